@@ -1,0 +1,223 @@
+"""Give a character with closed grooves for eyes and mouth real openings (a rigging step).
+
+The cat of the default content is modelled with its lids and lips as one sheet: the jaw could
+only stretch the chin and a blink folded the groove. This tool, run once by the content author,
+
+1. cuts the surface along the bottom of each groove (eye: ``en`` -> between ``ps``/``pi`` ->
+   ``ex``; mouth: ``ch_r`` -> ``sto`` -> ``ch_l``), with :mod:`app.deform.cut`, keeping the
+   faces' count and order so the hand-placed landmarks stay on their triangles;
+2. opens the eyes with the program's own zones (an arc of the upper lid about a pivot behind
+   the eye and a small one of the lower lid, each restricted to its side of the new slit), as
+   an artist would sculpt the neutral; the mouth stays closed (the lips touch along the cut);
+3. writes the mesh and its landmarks, re-evaluated on their triangles.
+
+Usage::
+
+    python tools/open_features.py resources/models/source/cat_head_closed.obj \
+        resources/models/cat_head.landmarks.json --out resources/models/cat_head.obj \
+        --eye-angle 14 --lower-angle 4
+
+Run it with ``--preview PNG`` to render the cut paths and the opened neutral.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from app.deform.cut import cut_along, groove_path, smooth_curve  # noqa: E402
+from app.io.meshes import read_mesh, write_obj  # noqa: E402
+from app.model.character import Character  # noqa: E402
+from app.model.cloning import apply_expression  # noqa: E402
+from app.model.landmarks import (  # noqa: E402
+    LandmarkSet,
+    SurfacePoint,
+    load_landmarks,
+    project_to_surface,
+    reproject,
+    save_landmarks,
+)
+from app.model.library import library_from_dict  # noqa: E402
+from app.model.mesh import TriMesh  # noqa: E402
+from app.model.catalog import default_catalog  # noqa: E402
+from app.resources import DEFAULT_LIBRARY  # noqa: E402
+
+
+def _vertex(mesh: TriMesh, p: np.ndarray) -> int:
+    return int(mesh.kdtree.query(p)[1])
+
+
+def slits(char: Character) -> dict[str, list[np.ndarray]]:
+    """Waypoints (3D) of each slit, from the landmarks."""
+    p = char.point
+    out = {}
+    for s in ("r", "l"):
+        out[f"eye_{s}"] = [p(f"en_{s}"), 0.5 * (p(f"ps_{s}") + p(f"pi_{s}")), p(f"ex_{s}")]
+    out["mouth"] = [p("ch_r"), p("sto"), p("ch_l")]
+    return out
+
+
+def cut_features(mesh: TriMesh, char: Character, which: list[str], groove_weight: float,
+                 follow_groove: tuple[str, ...] = ()
+                 ) -> tuple[TriMesh, dict[str, np.ndarray], dict[str, tuple[int, int]]]:
+    """Cut the slits named in ``which`` ("eye", "mouth"). A slit follows a smooth curve
+    through its landmarks (its vertices snapped onto it), or, for the kinds in
+    ``follow_groove``, the bottom of the mesh's own groove (a scan's lip seam).
+
+    Returns the cut mesh, each slit's vertex path, and for each slit the vertex of its
+    middle on the upper side and its copy on the lower side (where the lid margins meet)."""
+    v, f = mesh.vertices, mesh.faces
+    down = -char.frame.axis("y")
+    paths = {}
+    middles = {}
+    for name, points in slits(char).items():
+        if name.split("_")[0] not in which:
+            continue
+        current = TriMesh(v, f, mesh.name)
+        ids = [_vertex(current, q) for q in points]
+        # The guide: a smooth curve through the landmarks, laid on the surface.
+        guide = np.array([sp.point for sp in project_to_surface(current,
+                                                                smooth_curve(points, 48))])
+        v = v.copy()
+        kind = name.split("_")[0]
+        path = groove_path(v, f, ids, groove_weight,
+                           guide=None if kind in follow_groove else guide)
+        v, f, copies = cut_along(v, f, path, down)
+        paths[name] = path
+        inner = path[1:-1]
+        k = int(np.argmin(np.linalg.norm(v[inner] - points[1], axis=1)))
+        middles[name] = (int(inner[k]), int(copies[k]))
+    return TriMesh(v, f, mesh.name), paths, middles
+
+
+def _on_vertex(mesh: TriMesh, vertex: int) -> SurfacePoint:
+    """A surface point exactly on a vertex, on one of the faces that use it (so a vertex
+    of one lip is not confused with its copy on the other)."""
+    tri = int(np.flatnonzero((mesh.faces == vertex).any(axis=1))[0])
+    bary = (mesh.faces[tri] == vertex).astype(np.float64)
+    return SurfacePoint(mesh.vertices[vertex], tri, bary)
+
+
+def put_lid_landmarks(mesh: TriMesh, landmarks, middles) -> LandmarkSet:
+    """Palpebrale superius / inferius are the lid margins' midpoints: after a cut they sit
+    on the two sides of the slit's middle, so the eye opening measures the gap itself."""
+    out = landmarks.copy()
+    for name, (upper, lower) in middles.items():
+        if name.startswith("eye_"):
+            s = name[-1]
+            out.set(f"ps_{s}", _on_vertex(mesh, upper))
+            out.set(f"pi_{s}", _on_vertex(mesh, lower))
+    return out
+
+
+def subdivide(mesh: TriMesh, landmarks, times: int) -> tuple[TriMesh, LandmarkSet]:
+    """Loop-subdivide ``times`` (trimesh) and put the landmarks back on the finer surface."""
+    import trimesh
+
+    v, f = mesh.vertices, mesh.faces
+    for _ in range(times):
+        v, f = trimesh.remesh.subdivide_loop(v, f)
+    fine = TriMesh(np.asarray(v), np.asarray(f), mesh.name)
+    codes = list(landmarks)
+    out = landmarks.copy()
+    for code, sp in zip(codes, project_to_surface(fine, landmarks.points(codes)), strict=True):
+        out.set(code, sp)
+    return fine, out
+
+
+def _open_eyes_doc(angle: float, lower: float) -> dict:
+    """The default library's measures with one expression that opens both eyes."""
+    doc = json.loads(Path(DEFAULT_LIBRARY).read_text())
+    blink = {e["name"]: e for e in doc["expressions"]}
+    zones = []
+    for s, name in (("r", "eye_blink_right"), ("l", "eye_blink_left")):
+        upper = copy.deepcopy(blink[name]["zones"][0])
+        upper["id"] = f"open_upper_{s}"
+        upper["motion"]["angle_deg"] = -angle
+        lower_zone = copy.deepcopy(upper)
+        lower_zone["id"] = f"open_lower_{s}"
+        lower_zone["centre"] = {"landmark": f"pi_{s}"}
+        lower_zone["motion"]["angle_deg"] = lower
+        lower_zone["restriction"]["closer_to"] = f"pi_{s}"
+        lower_zone["restriction"]["than"] = f"ps_{s}"
+        zones += [upper, lower_zone]
+    doc["expressions"] = [{"name": "open_eyes", "steps": 16, "zones": zones}]
+    return doc
+
+
+def open_eyes(mesh: TriMesh, landmarks, angle: float, lower: float) -> np.ndarray:
+    char = Character(mesh, landmarks, mesh.name)
+    lib = library_from_dict(_open_eyes_doc(angle, lower), "open_eyes", default_catalog())
+    return apply_expression(lib.expression("open_eyes"), char, lib)
+
+
+def _preview(path: Path, closed: TriMesh, opened: TriMesh, paths, landmarks_closed,
+             landmarks_open) -> None:
+    import pyvista as pv
+    from PIL import Image
+
+    from app.ui.render import Renderer
+
+    images = []
+    for mesh, lms, draw_paths in ((closed, landmarks_closed, True), (opened, landmarks_open,
+                                                                       False)):
+        char = Character(mesh, lms, mesh.name)
+        r = Renderer(char, 700)
+        if draw_paths:
+            for ids in paths.values():
+                r.plotter.add_mesh(pv.lines_from_points(closed.vertices[ids]), color="red",
+                                   line_width=4)
+        images.append(r.image(mesh.vertices)[:, :, :3])
+        r.close()
+    Image.fromarray(np.concatenate(images, axis=1)).save(path)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("mesh")
+    ap.add_argument("landmarks")
+    ap.add_argument("--out", required=True, help="mesh to write; landmarks beside it")
+    ap.add_argument("--cut", nargs="+", default=["eye", "mouth"], choices=["eye", "mouth"])
+    ap.add_argument("--eye-angle", type=float, default=14.0,
+                    help="degrees the upper lids are raised")
+    ap.add_argument("--lower-angle", type=float, default=4.0,
+                    help="degrees the lower lids are lowered")
+    ap.add_argument("--groove-weight", type=float, default=2.0)
+    ap.add_argument("--follow-groove", nargs="*", default=[], choices=["eye", "mouth"],
+                    help="slits that follow the mesh's groove instead of a smooth curve")
+    ap.add_argument("--subdivide", type=int, default=0, help="Loop subdivisions first")
+    ap.add_argument("--preview", help="PNG of the cut paths and the opened neutral")
+    args = ap.parse_args(argv)
+
+    mesh = read_mesh(args.mesh)
+    lms = load_landmarks(args.landmarks)
+    if args.subdivide:
+        mesh, lms = subdivide(mesh, lms, args.subdivide)
+    char = Character(mesh, lms, mesh.name)
+    cut, paths, middles = cut_features(mesh, char, args.cut, args.groove_weight,
+                                       tuple(args.follow_groove))
+    lms_cut = put_lid_landmarks(cut, reproject(cut, lms), middles)
+    vertices = cut.vertices
+    if "eye" in args.cut and args.eye_angle:
+        vertices = open_eyes(cut, lms_cut, args.eye_angle, args.lower_angle)
+    out_mesh = TriMesh(np.round(vertices, 6), cut.faces, Path(args.out).name)
+    lms_out = reproject(out_mesh, lms_cut)
+    out = Path(args.out)
+    write_obj(out, out_mesh)
+    save_landmarks(out.with_name(out.stem + ".landmarks.json"), lms_out, out.name)
+    for name, ids in paths.items():
+        print(f"{name}: cut along {len(ids)} vertices")
+    if args.preview:
+        _preview(Path(args.preview), cut, out_mesh, paths, lms_cut, lms_out)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
