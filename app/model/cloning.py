@@ -34,6 +34,7 @@ from app.model.rules import Expression, MeasureDef
 LENGTH_TOLERANCE = 0.01  # proportion units (1 %)
 ANGLE_TOLERANCE = 0.01  # radians
 HELD_WEIGHT = 0.3  # weight of the measures an expression should leave about neutral
+SALIENT_CHANGE = 10.0  # a reached measure changed by this many tolerances counts in full
 SCALE_BOUNDS = (0.0, 4.0)  # how far the solve may scale a rule's own amount
 TILT_BOUND = 1.0  # tan of the largest direction change the solve may make (45 degrees)
 
@@ -332,10 +333,17 @@ class _Solve:
                 target.restriction_weight(z.restriction, pts, self.values)
                 for z in expr.zones])
         self.tol = np.array([tolerance(m.kind) for m in fit])
-        # Residuals are divided by tol / weight: a held measure counts less.
-        self.scale = self.tol / np.array([1.0 if self.role[m.name] == "reached" else HELD_WEIGHT
-                                          for m in fit])
         self.stored = np.array([expr.proportions[m.name] for m in fit])
+        # Residuals are divided by tol / weight. A held measure counts less; so does a reached
+        # one the expression changes only a little on the base (a blink moves the brow 2 %
+        # while it closes the eye 94 %): the weight grows with the change, from the held
+        # weight to 1 at SALIENT_CHANGE tolerances, so the expression's intent wins where a
+        # target's proportions cannot hold everything.
+        change = np.abs(self.stored - np.array([1.0 if is_length(m.kind) else 0.0
+                                                for m in fit])) / np.maximum(self.tol, 1e-300)
+        weight = np.where([self.role[m.name] == "reached" for m in fit],
+                          np.clip(change / SALIENT_CHANGE, HELD_WEIGHT, 1.0), HELD_WEIGHT)
+        self.scale = self.tol / weight
         self.neutral = np.array([self.values[m.name] for m in fit])
         self.is_length = np.array([is_length(m.kind) for m in fit], dtype=bool)
         self.free_dir = [z.solve_direction and z.motion == "line" for z in expr.zones]
