@@ -34,6 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from app.deform.cut import cut_along, groove_path, smooth_curve  # noqa: E402
 from app.io.meshes import read_mesh, write_obj  # noqa: E402
+from app.model.catalog import default_catalog  # noqa: E402
 from app.model.character import Character  # noqa: E402
 from app.model.cloning import apply_expression  # noqa: E402
 from app.model.landmarks import (  # noqa: E402
@@ -46,7 +47,6 @@ from app.model.landmarks import (  # noqa: E402
 )
 from app.model.library import library_from_dict  # noqa: E402
 from app.model.mesh import TriMesh  # noqa: E402
-from app.model.catalog import default_catalog  # noqa: E402
 from app.resources import DEFAULT_LIBRARY  # noqa: E402
 
 
