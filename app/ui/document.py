@@ -186,6 +186,14 @@ class Document(QObject):
         self.edit_library(lib, f"New expression {name}", {"expression": name}, {})
         return name
 
+    def add_expressions(self, exprs, text: str) -> dict[str, str]:
+        """Append several expressions as one undo step (clashing names get a number, see
+        :func:`app.ui.edits.add_expressions`); returns ``{name asked for: name given}``."""
+        lib, given = edits.add_expressions(self.library, exprs)
+        first = next(iter(given.values()))
+        self.edit_library(lib, text, {"expression": first}, {})
+        return given
+
     def duplicate_expression(self, name: str) -> str:
         lib, new = edits.duplicate_expression(self.library, name)
         self.edit_library(lib, f"Duplicate {name}", {"expression": new}, {"expression": name})

@@ -63,6 +63,35 @@ def add_expression(lib: Library, name: str | None = None) -> tuple[Library, str]
     return _with_expressions(lib, [*lib.expressions, expr]), name
 
 
+def add_expressions(lib: Library, exprs) -> tuple[Library, dict[str, str]]:
+    """Append ``exprs`` after the library's expressions. One whose name the library already
+    has gets the first number free in both (``smile`` -> ``smile 2``); the others keep
+    theirs.
+
+    Returns the new library and ``{name asked for: name given}`` for every expression, in
+    order, so a caller can say which ones were renamed. Nothing is overwritten or dropped.
+    """
+    exprs = list(exprs)
+    if not exprs:
+        raise InputError("no expressions to add")
+    names = [e.name for e in exprs]
+    for n in names:
+        if names.count(n) > 1:
+            raise InputError(f"two expressions to add are named {n!r}")
+    have = set(lib.expression_names())
+    taken = have | set(names)
+    given: dict[str, str] = {}
+    out = []
+    for e in exprs:
+        name = e.name
+        if name in have:
+            name = unique_name(taken, name)
+            taken.add(name)
+        given[e.name] = name
+        out.append(e if name == e.name else replace(e, name=name))
+    return _with_expressions(lib, [*lib.expressions, *out]), given
+
+
 def duplicate_expression(lib: Library, name: str) -> tuple[Library, str]:
     i = _index(lib, name)
     new = unique_name(lib.expression_names(), f"{name} copy")

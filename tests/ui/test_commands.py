@@ -149,6 +149,27 @@ def test_library_operations(doc, preview, op):
     assert before["library"] != after["library"]
 
 
+def test_adding_several_expressions_is_one_step_and_renames_clashes(doc, preview):
+    from dataclasses import replace
+
+    smile = doc.library.expression("smile")
+    new = [replace(smile, name="smile", description="imported"),
+           replace(smile, name="smile 2"), replace(smile, name="grin")]
+    given = {}
+    before, after = round_trip(doc, preview,
+                               lambda: given.update(doc.add_expressions(new, "Import 3")))
+    names = [e["name"] for e in after["library"]["expressions"]]
+    # nothing overwritten: the first clash takes the next free number, past "smile 2"
+    assert names == ["smile", "jaw_open", "brow_up_r", "smile 3", "smile 2", "grin"]
+    assert given == {"smile": "smile 3", "smile 2": "smile 2", "grin": "grin"}
+    assert doc.library.expression("smile") == smile
+    assert doc.library.expression("smile 3").description == "imported"
+    with pytest.raises(ValueError, match="two expressions"):
+        edits.add_expressions(doc.library, [new[2], new[2]])
+    with pytest.raises(ValueError, match="no expressions"):
+        edits.add_expressions(doc.library, [])
+
+
 def test_rename_keeps_the_slider(doc, preview):
     doc.rename_expression("smile", "grin")
     assert preview.weights.get("grin") == 1.0 and "smile" not in preview.weights
