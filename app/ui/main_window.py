@@ -291,6 +291,7 @@ class MainWindow(QMainWindow):
         for a in (self.act_new_expr, self.act_dup_expr, self.act_rename_expr,
                   self.act_delete_expr):
             x.addAction(a)
+        x.addAction(self.library.import_action)
         x.addSeparator()
         for a in (self.act_record, self.act_clone, self.act_clone_all):
             x.addAction(a)
@@ -346,6 +347,7 @@ class MainWindow(QMainWindow):
         self.library.selection_changed.connect(self._expression_selected)
         self.library.clone_requested.connect(self.clone)
         self.library.message.connect(lambda m: self.statusBar().showMessage(m, 8000))
+        self.library.job_started.connect(self._keep_job)
         self.rules.zone_selected.connect(self._zone_selected)
         self.rules.edited.connect(self._rule_edited)
         self.measures.measure_selected.connect(self._measure_selected)
@@ -761,6 +763,13 @@ class MainWindow(QMainWindow):
         self.jobs.append(job)
         job.finished.connect(lambda j=job: self.jobs.remove(j) if j in self.jobs else None)
         return job
+
+    def _keep_job(self, job: Job) -> None:
+        """Hold a panel's job until it ends (and cancel it at shutdown)."""
+        if job.done:
+            return
+        self.jobs.append(job)
+        job.finished.connect(lambda j=job: self.jobs.remove(j) if j in self.jobs else None)
 
     def _job_failed(self, title: str, exc: BaseException, tb: str) -> None:
         if isinstance(exc, InputError):

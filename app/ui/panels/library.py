@@ -4,22 +4,31 @@ Each row shows an expression's thumbnail (the base with the expression, rendered
 its name and state, and an intensity slider. The preview is the mix of all sliders, blended
 from baked displacements; with *Preview follows selection* on, selecting an expression shows
 it alone at full intensity.
+
+*Import from blendshapes…* captures a blendshape set of the base as rule-based expressions
+(:mod:`app.ui.capture_import`): in a worker thread, one undo step for all of them, and the
+quality of each fit shown after the import and on the rows of the captured expressions.
 """
 
 from __future__ import annotations
 
+import html
 import json
+import sys
+from pathlib import Path
 
 from PySide6.QtCore import QSize, Qt, QTimer, Signal
-from PySide6.QtGui import QColor, QPainter, QPixmap
+from PySide6.QtGui import QAction, QColor, QPainter, QPixmap
 from PySide6.QtWidgets import (
     QCheckBox,
+    QDialog,
     QGridLayout,
     QHBoxLayout,
     QInputDialog,
     QLabel,
     QListWidget,
     QListWidgetItem,
+    QMessageBox,
     QPushButton,
     QSlider,
     QVBoxLayout,
@@ -27,9 +36,14 @@ from PySide6.QtWidgets import (
 )
 
 from app.errors import InputError
+from app.model.capture import CaptureOptions, CaptureQuality
+from app.model.character import Character
 from app.model.cloning import apply_expression, record_expression, record_library
+from app.ui import capture_import
 from app.ui.document import Document
+from app.ui.modal import run_loop
 from app.ui.preview_state import Preview
+from app.ui.workers import Job
 
 THUMB = 76
 SLIDER_MAX = 150  # percent
@@ -94,6 +108,7 @@ class LibraryPanel(QWidget):
     selection_changed = Signal(str)  # expression name ("" for none)
     clone_requested = Signal(list)  # names
     message = Signal(str)
+    job_started = Signal(object)  # a Job the window keeps (and stops when it closes)
 
     def __init__(self, doc: Document, preview: Preview, thumbnails=None,
                  parent: QWidget | None = None):
@@ -134,6 +149,15 @@ class LibraryPanel(QWidget):
         for k, b in enumerate((self.new_button, self.dup_button, self.rename_button,
                                self.delete_button, self.up_button, self.down_button)):
             g.addWidget(b, k // 3, k % 3)
+        self.import_action = QAction("Import expressions from &blendshapes…", self)
+        self.import_action.setStatusTip("Capture a folder of meshes or a GLB's morph targets "
+                                        "of the base as rule-based expressions")
+        self.import_action.triggered.connect(self.import_blendshapes_dialog)
+        self.import_button = button("Import from blendshapes…", "Capture a folder of meshes "
+                                    "(one per expression) or a GLB/glTF's morph targets of the "
+                                    "base as rule-based expressions",
+                                    self.import_blendshapes_dialog)
+        g.addWidget(self.import_button, 2, 0, 1, 3)
         lay.addLayout(g)
         row = QHBoxLayout()
         self.record_button = button("Record proportions", "Apply every expression to the base "
@@ -160,6 +184,12 @@ class LibraryPanel(QWidget):
         self._thumb_timer.setInterval(0)
         self._thumb_timer.timeout.connect(self._render_one_thumbnail)
         self._record_cache: dict[tuple, dict] = {}
+        # capture_key -> the quality of a captured expression (while its zones are unedited)
+        self.captured: dict[tuple, CaptureQuality] = {}
+        self.import_job: Job | None = None
+        self.report_dialog: capture_import.CaptureReportDialog | None = None
+        self.last_error: QMessageBox | None = None
+        self._import_dir = ""
         self._thumbs_later = False
         self._later = QTimer(self)
         self._later.setSingleShot(True)
@@ -203,6 +233,7 @@ class LibraryPanel(QWidget):
             item = QListWidgetItem()
             item.setData(Qt.ItemDataRole.UserRole, name)
             row = ExpressionRow(name, self._weight_moved)
+            row.label.setToolTip(self.doc.library.expression(name).description)
             item.setSizeHint(row.sizeHint())
             self.list.addItem(item)
             self.list.setItemWidget(item, row)
@@ -284,9 +315,15 @@ class LibraryPanel(QWidget):
                     worst = max((abs(r.error) / r.tolerance for r in clone.residuals
                                  if r.role == "reached" and not r.refused), default=0.0)
                     parts.append("cloned ✓" if clone.ok else f"cloned ⚠ {worst:.1f}× tol")
+            quality = self.capture_quality(name)
+            if quality is not None:
+                parts.append(capture_import.short_quality(quality))
             text = " · ".join(parts)
             row.state.setText(text)
-            row.state.setToolTip(problem or text)
+            tip = problem or text
+            if quality is not None and not problem:
+                tip = f"{text}\n{self.doc.library.expression(name).description}"
+            row.state.setToolTip(tip)
             colour = "#a05a00" if ("out of date" in text or "⚠" in text) else "#555"
             row.state.setStyleSheet(f"color: {colour}; font-size: 11px;")
 
@@ -413,3 +450,104 @@ class LibraryPanel(QWidget):
             text += " Refused: " + "; ".join(f"{k}: {v}" for k, v in refused.items())
         self.info.setText(text)
         self.message.emit(text)
+
+    # -- import from blendshapes --------------------------------------------------------------
+    def capture_quality(self, name: str):
+        """The capture quality of expression ``name`` if it was captured on the current base
+        in this session and its zones are still the captured ones, else ``None``."""
+        expr = self.doc.library.expression(name)
+        return self.captured.get(capture_import.capture_key(self.doc.base.mesh, expr))
+
+    def import_blendshapes_dialog(self) -> Job | None:
+        """Ask for the blendshapes and the fit, then :meth:`import_blendshapes`."""
+        if self.import_job is not None:
+            return None
+        d = capture_import.ImportDialog(self._import_dir, self)
+        if run_loop(d) != QDialog.DialogCode.Accepted:
+            return None
+        source = d.source()
+        self._import_dir = str(source if source.is_dir() else source.parent)
+        return self.import_blendshapes(source, d.options())
+
+    def import_blendshapes(self, source, options: CaptureOptions | None = None) -> Job | None:
+        """Capture the blendshapes at ``source`` (a folder of meshes or a GLB/glTF) on the
+        base, in a worker thread; on success every captured expression is added in one undo
+        step and the report is shown. Returns the job (``None`` while another import runs)."""
+        if self.import_job is not None:
+            return None
+        source = Path(source)
+        options = options or CaptureOptions()
+        entry = self.doc.base
+        # a snapshot the worker owns: the landmarks may be edited while it runs, and the
+        # document's cached character is used by the GUI thread
+        base = Character(entry.mesh, entry.landmarks.copy(), entry.name)
+        measures = self.doc.library
+        title = "Import expressions from blendshapes"
+        job = Job(self, title,
+                  lambda progress: capture_import.run_capture(source, base, measures, options,
+                                                              progress),
+                  self._imported, on_error=self._import_failed, on_cancel=self._import_cancelled)
+        self.import_job = job
+        self.import_button.setEnabled(False)
+        self.import_action.setEnabled(False)
+        job.finished.connect(self._import_finished)
+        self.info.setText(f"Capturing the blendshapes of {source.name}…")
+        self.job_started.emit(job)
+        return job
+
+    def _import_finished(self) -> None:
+        self.import_job = None
+        self.import_button.setEnabled(True)
+        self.import_action.setEnabled(True)
+
+    def _imported(self, outcome: capture_import.CaptureOutcome) -> None:
+        if self.doc.base.mesh is not outcome.base_mesh:
+            self._error(f"The base was replaced while {outcome.source.name} was being "
+                        "captured; nothing was added. Import again on the new base.")
+            return
+        exprs = [r.expression for r in outcome.results]
+        try:
+            given = self.doc.add_expressions(
+                exprs, f"Import {len(exprs)} expression{'s' if len(exprs) != 1 else ''} from "
+                       f"{outcome.source.name}")
+        except InputError as exc:
+            self._error(f"{outcome.source.name}: the captured expressions cannot be added: {exc}")
+            return
+        for r in outcome.results:
+            self.captured[capture_import.capture_key(outcome.base_mesh, r.expression)] = (
+                r.quality)
+        self._update_states()
+        renamed = [f"{a} → {b}" for a, b in given.items() if a != b]
+        text = f"Imported {len(given)} expression(s) from {outcome.source.name}."
+        if renamed:
+            text += " Renamed (name taken): " + ", ".join(renamed) + "."
+        self.info.setText(text)
+        self.message.emit(text)
+        if self.report_dialog is not None:
+            self.report_dialog.close()
+        self.report_dialog = capture_import.CaptureReportDialog(outcome, given, self)
+        self.report_dialog.show()
+
+    def _import_failed(self, exc: BaseException, tb: str) -> None:
+        if isinstance(exc, InputError):
+            text = str(exc)
+        else:  # a bug: the traceback goes to the terminal, the dialog says what it was
+            print(tb, file=sys.stderr)
+            text = f"internal error ({type(exc).__name__}: {exc})"
+        self._error(f"Nothing was imported. {text}")
+
+    def _import_cancelled(self) -> None:
+        text = "Import from blendshapes cancelled: the library is unchanged."
+        self.info.setText(text)
+        self.message.emit(text)
+
+    def _error(self, text: str) -> None:
+        self.info.setText(f"<span style='color:#a00'>{html.escape(text)}</span>")
+        self.message.emit(text)
+        box = QMessageBox(QMessageBox.Icon.Critical, "Import expressions from blendshapes",
+                          text, QMessageBox.StandardButton.Ok, self)
+        box.setObjectName("capture_error")
+        box.setTextFormat(Qt.TextFormat.PlainText)
+        box.setTextInteractionFlags(Qt.TextInteractionFlag.TextSelectableByMouse)
+        box.open()  # not a modal loop
+        self.last_error = box
