@@ -11,7 +11,11 @@ Usage (needs an X display; ``make screenshots`` runs it under Xvfb)::
    (translucent spheres and ellipsoids with their motion arrows), the preview following;
 3. ``library.png`` -- the expression library with thumbnails and a mix of two expressions;
 4. ``clone.png`` -- an expression cloned onto a target, side by side with the base, with the
-   per-measure residuals.
+   per-measure residuals;
+5. ``capture_import.png`` -- *Import expressions from blendshapes…* on the ICT-FaceKit
+   fixture (``tests/data/blendshapes``, its own base): the captured expressions in the
+   library with their quality, and the report dialog (painted over the window's grab, since
+   ``grab()`` holds the window only). ``--only capture_import`` makes just this one.
 
 The window uses a throw-away settings file, so the layout is the default one.
 """
@@ -54,6 +58,51 @@ def shoot(app, win, path: Path) -> None:
     print(f"wrote {path} ({pm.width()}x{pm.height()})")
 
 
+def capture_import_shot(app, win, path: Path) -> None:
+    """5. Import the ICT fixture's blendshapes on the ICT base; the window with the report."""
+    from PySide6.QtGui import QColor, QPainter
+
+    from app.io.meshes import read_mesh
+    from app.model.landmarks import load_landmarks
+    from app.model.project import ModelEntry, Project
+
+    fixture = ROOT / "tests" / "data" / "blendshapes"
+    glb = fixture / "ict_face.glb"
+    mesh = read_mesh(glb)
+    base = ModelEntry("ict_face", glb, mesh,
+                      load_landmarks(fixture / "ict_face.landmarks.json", mesh=mesh))
+    targets = [t for t in win.doc.project.targets if t.name == "lee_perry_smith"]
+    win.doc.set_project(Project(base, targets, win.doc.library, None, 0))
+    settle(app, win, 0.5)
+    job = win.library.import_blendshapes(glb)
+    while not job.done:
+        app.processEvents()
+        time.sleep(0.02)
+    if job.outcome != "ok":
+        raise SystemExit(f"the import failed: {job.error}")
+    win.library.select("smile_L")
+    win.history_dock.raise_()
+    win.act_zones.setChecked(False)  # 48 zones hide the face
+    win.landmarks.labels.setChecked(False)
+    report = win.library.report_dialog
+    # over the viewports' lower left, clear of the library dock
+    report.move(win.mapToGlobal(win.rect().bottomLeft()) + type(win.pos())(
+        40, -report.height() - 60))
+    settle(app, win, 0.5)
+    pm = win.grab()
+    painter = QPainter(pm)
+    at = win.mapFromGlobal(report.mapToGlobal(report.rect().topLeft()))
+    painter.drawPixmap(at, report.grab())
+    painter.setPen(QColor("#555555"))
+    painter.drawRect(at.x(), at.y(), report.width() - 1, report.height() - 1)
+    painter.end()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not pm.save(str(path)):
+        raise SystemExit(f"cannot write {path}")
+    print(f"wrote {path} ({pm.width()}x{pm.height()})")
+    report.close()
+
+
 def choose_target(win, name: str) -> None:
     names = [t.name for t in win.doc.project.targets]
     if name in names:
@@ -63,6 +112,7 @@ def choose_target(win, name: str) -> None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "screenshots")
+    ap.add_argument("--only", choices=["capture_import"], help="make just this picture")
     args = ap.parse_args(argv)
     if not os.environ.get("DISPLAY"):
         print("screenshots need a display: run under xvfb-run (make screenshots)",
@@ -86,6 +136,11 @@ def main(argv=None) -> int:
     win.resize(1560, 960)
     win.show()
     settle(app, win, 1.0)
+    if args.only == "capture_import":
+        capture_import_shot(app, win, args.out / "capture_import.png")
+        win.doc.stack.setClean()
+        win.close()
+        return 0
     lib = win.library
     names = lib.names()
 
@@ -139,6 +194,9 @@ def main(argv=None) -> int:
         time.sleep(0.02)
     win.residuals_dock.raise_()
     shoot(app, win, args.out / "clone.png")
+
+    # 5. expressions imported from blendshapes, with their quality
+    capture_import_shot(app, win, args.out / "capture_import.png")
 
     win.doc.stack.setClean()
     win._dirty_without_undo = False

@@ -182,7 +182,7 @@ def capture_key(mesh, expr) -> tuple:
 
 def short_quality(q: CaptureQuality) -> str:
     """The few characters a library row has room for."""
-    return f"captured {q.share:.0%}, max err {q.max_error:.3f} iod"
+    return f"captured {q.share:.0%}, max {q.max_error:.3f} iod"
 
 
 # ------------------------------------------------------------------------------------------
