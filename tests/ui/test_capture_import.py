@@ -180,6 +180,18 @@ def test_cancel_leaves_the_library_untouched_and_the_window_responsive(win, qtbo
     assert len(ticks) >= 5 and max(np.diff(ticks)) < 1.0  # repainting all along
 
 
+def test_closing_the_window_stops_a_running_import(win, qtbot):
+    before = win.doc.library.to_dict()
+    job = win.library.import_blendshapes(ICT_GLB, CaptureOptions())
+    qtbot.waitUntil(lambda: job.dialog is not None
+                    and job.dialog.labelText().startswith("Fitting"), timeout=30000)
+    win.shutdown()  # what closing the window does, after the save prompt
+    assert job.thread.isFinished()
+    finish(qtbot, job, 10000)
+    assert job.outcome == "cancelled"
+    assert win.doc.library.to_dict() == before
+
+
 def _error_of(win, qtbot, source) -> str:
     lib = win.library
     before, count = win.doc.library.to_dict(), win.doc.stack.count()
