@@ -107,10 +107,13 @@ def _on_vertex(mesh: TriMesh, vertex: int) -> SurfacePoint:
 
 def put_lid_landmarks(mesh: TriMesh, landmarks, middles) -> LandmarkSet:
     """Palpebrale superius / inferius are the lid margins' midpoints: after a cut they sit
-    on the two sides of the slit's middle, so the eye opening measures the gap itself."""
+    on the two sides of the slit's middle, so the eye opening measures the gap itself. The
+    stomion is where the lips meet: the middle of the mouth's cut, on the upper lip."""
     out = landmarks.copy()
     for name, (upper, lower) in middles.items():
-        if name.startswith("eye_"):
+        if name == "mouth":
+            out.set("sto", _on_vertex(mesh, upper))
+        elif name.startswith("eye_"):
             s = name[-1]
             out.set(f"ps_{s}", _on_vertex(mesh, upper))
             out.set(f"pi_{s}", _on_vertex(mesh, lower))
