@@ -116,3 +116,9 @@ def test_cat_jaw_open_parts_the_lips(library):
     assert len(twins) == 2, "sto should sit on the cut, where each lip has its own vertex"
     gap = np.linalg.norm(v[twins[0]] - v[twins[1]]) / cat.frame.scale
     assert gap > 0.05
+
+
+@pytest.mark.parametrize("side", ["r", "l"])
+def test_every_target_has_open_eyes_to_blink(target, side):
+    """A blink must have something to close: no shipped target has its eyes shut."""
+    assert _lid_gap(target, target.mesh.vertices, side) > 0.04, target.name

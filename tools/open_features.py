@@ -97,6 +97,108 @@ def cut_features(mesh: TriMesh, char: Character, which: list[str], groove_weight
     return TriMesh(v, f, mesh.name), paths, middles
 
 
+def _hidden_from_front(points: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """For points and triangles in a frame whose +z looks at the viewer: is each point
+    behind some triangle (a ray towards +z hits it)?"""
+    def cross2(p, q, r):
+        return ((q[..., 0] - p[..., 0]) * (r[..., 1] - p[..., 1])
+                - (q[..., 1] - p[..., 1]) * (r[..., 0] - p[..., 0]))
+
+    a, b, c = tri[:, 0][None], tri[:, 1][None], tri[:, 2][None]
+    hidden = np.zeros(len(points), dtype=bool)
+    for k in range(0, len(points), 256):
+        o = points[k:k + 256][:, None, :]
+        d = cross2(a, b, c)
+        d = np.where(np.abs(d) < 1e-300, 1e-300, d)
+        w0, w1 = cross2(b, c, o) / d, cross2(c, a, o) / d
+        w2 = 1.0 - w0 - w1
+        inside = (w0 > 1e-9) & (w1 > 1e-9) & (w2 > 1e-9)
+        z = w0 * a[..., 2] + w1 * b[..., 2] + w2 * c[..., 2]
+        hidden[k:k + 256] = (inside & (z > o[..., 2] + 1e-6)).any(axis=1)
+    return hidden
+
+
+def remove_box_vertices(faces: np.ndarray, removed: np.ndarray) -> np.ndarray:
+    """Vertices of the deleted faces: the new border runs through them."""
+    return np.unique(faces[removed])
+
+
+def _smooth_border(vertices: np.ndarray, faces: np.ndarray, allowed: np.ndarray,
+                   iterations: int) -> np.ndarray:
+    """Relax the border vertices in ``allowed`` along their border (each towards the mean of
+    its two border neighbours): the teeth a deletion leaves on an opening's edge go."""
+    border = np.array(sorted(_border_edges(faces)))
+    v = vertices.copy()
+    if not len(border):
+        return v
+    ok = np.isin(border, allowed).all(axis=1)
+    border = border[ok]
+    nbr: dict[int, list[int]] = {}
+    for a, b in border.tolist():
+        nbr.setdefault(a, []).append(b)
+        nbr.setdefault(b, []).append(a)
+    ids = np.array([k for k, n in nbr.items() if len(n) == 2])
+    if not len(ids):
+        return v
+    pairs = np.array([nbr[k] for k in ids])
+    for _ in range(iterations):
+        v[ids] = 0.5 * v[ids] + 0.25 * (v[pairs[:, 0]] + v[pairs[:, 1]])
+    return v
+
+
+def _border_edges(faces: np.ndarray) -> set:
+    e = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    edges, count = np.unique(e, axis=0, return_counts=True)
+    return {tuple(x) for x in edges[count == 1].tolist()}
+
+
+def remove_eye_pockets(mesh: TriMesh, char: Character) -> tuple[TriMesh, LandmarkSet]:
+    """A scan of closed eyes joins the lids through a pocket of skin folded into the head.
+    Delete, around each eye, the faces hidden from the front (seen through the face frame's
+    z): the lids are then two sheets meeting at the corners, as on the base. Landmarks keep
+    their faces (renumbered); one on a deleted face is put back on the surface."""
+    fr = char.frame
+    v = fr.point_to_frame(mesh.vertices) / fr.scale
+    f = mesh.faces
+    centres = v[f].mean(axis=1)
+    remove = np.zeros(len(f), dtype=bool)
+    for s in ("r", "l"):
+        p = {k: fr.point_to_frame(char.point(f"{k}_{s}")) / fr.scale
+             for k in ("ps", "pi", "en", "ex")}
+        lo, hi = sorted([p["en"][0], p["ex"][0]])
+        mid = 0.5 * (p["ps"] + p["pi"])
+        zref = min(p["ps"][2], p["pi"][2])
+        box = ((centres[:, 0] > lo - 0.03) & (centres[:, 0] < hi + 0.03)
+               & (np.abs(centres[:, 1] - mid[1]) < 0.15) & (centres[:, 2] > zref - 0.5))
+        idx = np.flatnonzero(box)
+        near = np.linalg.norm(centres[:, :2] - mid[:2], axis=1) < 0.5
+        remove[idx[_hidden_from_front(centres[idx], v[f[near]])]] = True
+        # Then trim the teeth the cut leaves: faces in the box with two edges on the border.
+        for _ in range(6):
+            border = _border_edges(f[~remove])
+            e = np.sort(np.stack([f[idx][:, [0, 1]], f[idx][:, [1, 2]], f[idx][:, [2, 0]]],
+                                 axis=1), axis=2)
+            on = np.array([[tuple(x) in border for x in tri] for tri in e]).sum(axis=1)
+            teeth = idx[(on >= 2) & ~remove[idx]]
+            if not len(teeth):
+                break
+            remove[teeth] = True
+    kept = np.flatnonzero(~remove)
+    vertices = _smooth_border(mesh.vertices, f[kept], remove_box_vertices(f, remove), 12)
+    mesh = TriMesh(vertices, mesh.faces, mesh.name)
+    renumber = np.full(len(f), -1)
+    renumber[kept] = np.arange(len(kept))
+    out = TriMesh(mesh.vertices, f[kept], mesh.name)
+    lms = char.landmarks.copy()
+    for code, sp in char.landmarks.items():
+        if renumber[sp.triangle] >= 0:
+            lms.set(code, SurfacePoint(sp.point, int(renumber[sp.triangle]), sp.barycentric))
+        else:
+            lms.set(code, project_to_surface(out, sp.point[None])[0])
+    print(f"removed {remove.sum()} hidden faces behind the lids")
+    return out, lms
+
+
 def _on_vertex(mesh: TriMesh, vertex: int) -> SurfacePoint:
     """A surface point exactly on a vertex, on one of the faces that use it (so a vertex
     of one lip is not confused with its copy on the other)."""
@@ -187,7 +289,8 @@ def main(argv=None) -> int:
     ap.add_argument("mesh")
     ap.add_argument("landmarks")
     ap.add_argument("--out", required=True, help="mesh to write; landmarks beside it")
-    ap.add_argument("--cut", nargs="+", default=["eye", "mouth"], choices=["eye", "mouth"])
+    ap.add_argument("--cut", nargs="*", default=["eye", "mouth"], choices=["eye", "mouth"],
+                    help="grooves to cut (none: --cut with no value)")
     ap.add_argument("--eye-angle", type=float, default=14.0,
                     help="degrees the upper lids are raised")
     ap.add_argument("--lower-angle", type=float, default=4.0,
@@ -195,6 +298,9 @@ def main(argv=None) -> int:
     ap.add_argument("--groove-weight", type=float, default=2.0)
     ap.add_argument("--follow-groove", nargs="*", default=[], choices=["eye", "mouth"],
                     help="slits that follow the mesh's groove instead of a smooth curve")
+    ap.add_argument("--eye-pockets", action="store_true",
+                    help="delete the skin pocket a scan models between closed lids "
+                         "instead of cutting the eyes")
     ap.add_argument("--subdivide", type=int, default=0, help="Loop subdivisions first")
     ap.add_argument("--preview", help="PNG of the cut paths and the opened neutral")
     args = ap.parse_args(argv)
@@ -204,11 +310,14 @@ def main(argv=None) -> int:
     if args.subdivide:
         mesh, lms = subdivide(mesh, lms, args.subdivide)
     char = Character(mesh, lms, mesh.name)
+    if args.eye_pockets:
+        mesh, lms = remove_eye_pockets(mesh, char)
+        char = Character(mesh, lms, mesh.name)
     cut, paths, middles = cut_features(mesh, char, args.cut, args.groove_weight,
                                        tuple(args.follow_groove))
     lms_cut = put_lid_landmarks(cut, reproject(cut, lms), middles)
     vertices = cut.vertices
-    if "eye" in args.cut and args.eye_angle:
+    if ("eye" in args.cut or args.eye_pockets) and args.eye_angle:
         vertices = open_eyes(cut, lms_cut, args.eye_angle, args.lower_angle)
     out_mesh = TriMesh(np.round(vertices, 6), cut.faces, Path(args.out).name)
     lms_out = reproject(out_mesh, lms_cut)
