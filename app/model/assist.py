@@ -5,7 +5,8 @@ wrap each step in one undoable command (store the old and the new :class:`Review
 
 - :func:`propose_from_picks` -- from 4 or more picked landmarks (any species), every other
   landmark of a template (the base face by default) carried over by a similarity fit and a
-  thin-plate spline, then projected onto the target surface, each with a confidence.
+  thin-plate spline, projected onto the target surface and, for the landmarks with a
+  geometric definition, moved by the rules of :mod:`app.model.refine`; each with a confidence.
 - :func:`detect` (in :mod:`app.detect.pipeline`) -- automatic detection on human-like faces;
   :func:`proposals_from_detection` turns its result into proposals.
 - :func:`mirror_plane`, :func:`mirror_landmarks`, :func:`snap_to_midline` -- symmetry.
@@ -113,12 +114,17 @@ def snap_to_surface(mesh: TriMesh, points: np.ndarray) -> list[SurfacePoint]:
 
 def propose_from_picks(mesh: TriMesh, picks: Mapping[str, SurfacePoint],
                        template: Mapping[str, SurfacePoint],
-                       codes: Iterable[str] | None = None) -> dict[str, Proposal]:
+                       codes: Iterable[str] | None = None,
+                       template_mesh: TriMesh | None = None,
+                       refine: bool = True) -> dict[str, Proposal]:
     """Propose landmarks on ``mesh`` from a few picked ones and a landmarked template.
 
     The template's landmarks are carried onto the target by a similarity fit of the picks
-    followed by a thin-plate spline through them (:func:`app.deform.assist.transfer_points`),
-    then projected onto the target surface (closest point).
+    followed by a thin-plate spline through them (:func:`app.deform.assist.transfer_points`)
+    and projected onto the target surface (closest point); then, with ``refine``, the
+    landmarks with a geometric definition are moved by :func:`app.model.refine.refine_landmarks`
+    (outline depth from the head's width, zygion at the widest point, tragion at the ear's root,
+    eyelid margins on an eye opening, glabella and nasion on the midline profile).
 
     Parameters
     ----------
@@ -131,12 +137,25 @@ def propose_from_picks(mesh: TriMesh, picks: Mapping[str, SurfacePoint],
         A landmarked model, e.g. the base face's :class:`LandmarkSet`.
     codes : iterable of str, optional
         Which codes to propose (default: every template code not picked).
+    template_mesh : TriMesh, optional
+        The template's mesh. The rules are also applied on the template, each landmark keeps
+        the template's offset from its rule's answer, and a rule that does not describe the
+        template's own landmark is not used for it (:func:`app.model.refine.template_offsets`):
+        so the template onto itself, or onto a rotated, scaled copy, is reproduced exactly.
+        Default: the bundled base face's mesh when ``template`` is its landmark set
+        (:func:`bundled_template_mesh`); for any other template without a mesh the rules are
+        skipped (the plain transfer).
+    refine : bool
+        Apply the geometric rules (default). ``False`` gives the plain transfer.
 
     Returns
     -------
     dict of code -> Proposal
         In template order. Confidence falls with the distance to the nearest pick (in units of
-        the picks' spread) and with the gap between the carried point and the surface.
+        the picks' spread) and with the gap between the carried point and the surface; a
+        landmark a rule placed has it scaled by the rule's factor
+        (:data:`app.model.refine.RULE_CONFIDENCE`: low for the outline, whose place on a
+        non-human head is partly a matter of definition).
 
     Raises
     ------
@@ -166,8 +185,71 @@ def propose_from_picks(mesh: TriMesh, picks: Mapping[str, SurfacePoint],
     near = np.min(np.linalg.norm(carried[:, None, :] - dst[None, :, :], axis=2), axis=1)
     gap = np.array([np.linalg.norm(sp.point - p) for sp, p in zip(sps, carried, strict=True)])
     conf = np.clip(1.0 - 0.5 * near / spread, 0.05, 1.0) * np.clip(1.0 - gap / spread, 0.05, 1)
+    if refine and template_mesh is None:
+        template_mesh = bundled_template_mesh(template)
+    if refine and template_mesh is not None:
+        sps, conf = _refined(mesh, template, template_mesh, shared, src, dst, wanted, sps, conf)
     return {c: Proposal(c, sp, round(float(k), 3), "picks")
             for c, sp, k in zip(wanted, sps, conf, strict=True)}
+
+
+_BUNDLED: dict = {}
+
+
+def bundled_template_mesh(template: Mapping[str, SurfacePoint]) -> TriMesh | None:
+    """The bundled base face's mesh if ``template`` holds its landmarks (the default template
+    of the command line and the interface), else ``None``. Read once."""
+    from app.resources import DEFAULT_BASE_MESH, landmarks_beside
+
+    if "landmarks" not in _BUNDLED:
+        path = landmarks_beside(DEFAULT_BASE_MESH)
+        try:
+            from app.model.landmarks import load_landmarks
+
+            lms = load_landmarks(path)
+            _BUNDLED["landmarks"] = {c: lms[c].point for c in lms}
+        except (OSError, InputError):
+            _BUNDLED["landmarks"] = {}
+    known = _BUNDLED["landmarks"]
+    if not known or set(known) != set(template):
+        return None
+    if any(not np.allclose(template[c].point, p, rtol=0, atol=1e-9) for c, p in known.items()):
+        return None
+    if "mesh" not in _BUNDLED:
+        from app.io.meshes import read_mesh
+
+        try:
+            _BUNDLED["mesh"] = read_mesh(DEFAULT_BASE_MESH)
+        except (OSError, InputError):
+            _BUNDLED["mesh"] = None
+    return _BUNDLED["mesh"]
+
+
+def _refined(mesh, template, template_mesh, shared, src, dst, wanted, sps, conf):
+    """:func:`propose_from_picks`' geometric rules (unchanged when the template has no frame)."""
+    from app.deform.assist import similarity_fit
+    from app.model.refine import carried_frame, frame_of, refine_landmarks, template_offsets
+
+    tpoints = {c: np.asarray(template[c].point, dtype=np.float64) for c in template}
+    tframe = frame_of(tpoints)
+    if tframe is None:
+        return sps, conf
+    picked = dict(zip(shared, dst, strict=True))
+    frame = carried_frame(tframe, similarity_fit(src, dst), picked)
+    local = {c: tframe.point_to_frame(p) / tframe.scale for c, p in tpoints.items()}
+    offsets = template_offsets(template_mesh, tpoints) if template_mesh is not None else None
+    est = {c: sp.point for c, sp in zip(wanted, sps, strict=True)}
+    moved = refine_landmarks(mesh, frame, est, picked, local, offsets)
+    if not moved:
+        return sps, conf
+    sps, conf = list(sps), np.array(conf, dtype=np.float64)
+    index = {c: i for i, c in enumerate(wanted)}
+    codes = list(moved)
+    snapped = snap_to_surface(mesh, np.array([moved[c].point for c in codes]))
+    for c, sp in zip(codes, snapped, strict=True):
+        sps[index[c]] = sp
+        conf[index[c]] *= moved[c].confidence
+    return sps, conf
 
 
 def proposals_from_detection(detection) -> dict[str, Proposal]:

@@ -1,0 +1,186 @@
+"""Surface features that landmark definitions refer to: rays, sections, openings, thin parts.
+
+Pure functions over vertex and face arrays (numpy/scipy only); :mod:`app.model.refine` builds
+the landmark rules on them (tragion at the ear, zygion at the widest point, the eyelid margins
+on an eye opening, nasion and glabella on the midline profile, ...).
+
+- :func:`vertex_normals` -- area-weighted vertex normals.
+- :func:`line_hits` -- every crossing of a straight line with the surface (Moller-Trumbore,
+  all triangles at once).
+- :func:`plane_section_points` -- the segments where a plane cuts the surface.
+- :func:`boundary_loops` -- the open edges of a mesh grouped into connected loops (an eye
+  opening, a mouth opening, the rim of a mask).
+- :func:`thin_vertices` -- vertices whose surface has the opposite side within a given
+  thickness (an ear, a lip, an eyelid), found from the normals of near vertices.
+- :func:`edges` -- the unique undirected edges.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+
+def edges(faces) -> np.ndarray:
+    """The unique undirected edges ``(e, 2)`` (lower index first) of a triangle list."""
+    f = np.asarray(faces, dtype=np.int64)
+    e = np.vstack([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    return np.unique(np.sort(e, axis=1), axis=0)
+
+
+def vertex_normals(vertices, faces) -> np.ndarray:
+    """Unit vertex normals, the area-weighted mean of the incident face normals.
+
+    A vertex on no face (or only on degenerate ones) gets the zero vector.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    t = v[f]
+    fn = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+    vn = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(vn, f[:, k], fn)
+    length = np.linalg.norm(vn, axis=1, keepdims=True)
+    return np.divide(vn, length, out=np.zeros_like(vn), where=length > 0)
+
+
+def line_hits(vertices, faces, origin, direction) -> tuple[np.ndarray, np.ndarray]:
+    """Where the line ``origin + s * direction`` (both ways) crosses the surface.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+    faces : (m, 3) int
+    origin, direction : (3,) float
+        ``direction`` need not be a unit vector; ``s`` is in its units.
+
+    Returns
+    -------
+    s : (k,) float
+        Line parameters of the hits, sorted.
+    triangles : (k,) int
+        The triangle of each hit.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    o = np.asarray(origin, dtype=np.float64).reshape(3)
+    d = np.asarray(direction, dtype=np.float64).reshape(3)
+    a = v[f[:, 0]]
+    e1 = v[f[:, 1]] - a
+    e2 = v[f[:, 2]] - a
+    p = np.cross(d, e2)
+    det = np.einsum("ij,ij->i", e1, p)
+    ok = np.abs(det) > 1e-300
+    inv = np.divide(1.0, det, out=np.zeros_like(det), where=ok)
+    tv = o - a
+    u = np.einsum("ij,ij->i", tv, p) * inv
+    q = np.cross(tv, e1)
+    w = (q @ d) * inv
+    s = np.einsum("ij,ij->i", e2, q) * inv
+    hit = ok & (u >= 0) & (w >= 0) & (u + w <= 1)
+    tri = np.flatnonzero(hit)
+    order = np.argsort(s[tri], kind="stable")
+    return s[tri][order], tri[order]
+
+
+def plane_section_points(vertices, faces, normal, offset) -> np.ndarray:
+    """The segments where the plane ``normal . x = offset`` cuts the triangles.
+
+    Returns
+    -------
+    (k, 2, 3) float
+        One segment per triangle that the plane crosses (its two edge crossings); triangles
+        that only touch the plane at a vertex or lie in it are left out.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    n = np.asarray(normal, dtype=np.float64).reshape(3)
+    sd = (v @ n - float(offset))[f]  # (m, 3)
+    crossing = (sd.min(axis=1) < 0) & (sd.max(axis=1) > 0)
+    tri = np.flatnonzero(crossing)
+    if len(tri) == 0:
+        return np.zeros((0, 2, 3))
+    s = sd[tri]
+    corners = v[f[tri]]
+    found = np.zeros((len(tri), 2, 3))
+    count = np.zeros(len(tri), dtype=np.int64)
+    for i, j in ((0, 1), (1, 2), (2, 0)):
+        si, sj = s[:, i], s[:, j]
+        hit = si * sj < 0
+        t = np.divide(si, si - sj, out=np.zeros_like(si), where=hit)
+        point = corners[:, i] + t[:, None] * (corners[:, j] - corners[:, i])
+        take = hit & (count < 2)
+        found[take, count[take]] = point[take]
+        count += take
+    return found[count == 2]
+
+
+def boundary_loops(faces) -> list[np.ndarray]:
+    """The mesh's open edges (used by one triangle only), grouped into connected loops.
+
+    Returns
+    -------
+    list of (k,) int
+        Vertex indices of each connected group of boundary edges (an opening), largest first.
+        A non-manifold tangle of boundary edges stays one group.
+    """
+    f = np.asarray(faces, dtype=np.int64)
+    e = np.sort(np.vstack([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    uniq, count = np.unique(e, axis=0, return_counts=True)
+    open_edges = uniq[count == 1]
+    if len(open_edges) == 0:
+        return []
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    ids, inverse = np.unique(open_edges, return_inverse=True)
+    inverse = inverse.reshape(-1, 2)
+    graph = coo_matrix((np.ones(len(inverse)), (inverse[:, 0], inverse[:, 1])),
+                       shape=(len(ids), len(ids)))
+    n, label = connected_components(graph, directed=False)
+    loops = [ids[label == k] for k in range(n)]
+    return sorted(loops, key=len, reverse=True)
+
+
+def thin_vertices(vertices, normals, candidates, thickness: float,
+                  max_partners: int = 500) -> np.ndarray:
+    """Which of ``candidates`` lie on a thin part of the surface (an ear, a lip, an eyelid).
+
+    A vertex is thin when another candidate within ``thickness`` faces the opposite way
+    (normals more than 120 degrees apart) and each lies behind the other's surface: the two
+    sides of a plate. Normals must be consistently oriented (outwards or inwards, either).
+
+    Parameters
+    ----------
+    vertices, normals : (n, 3) float
+    candidates : (k,) int
+        Vertex indices to test (e.g. those near a landmark); both sides of a plate must be
+        among them.
+    thickness : float
+    max_partners : int
+        The opposite side is looked for among an even subsample of at most this many
+        candidates (a plate's far side is sampled densely enough; keeps dense meshes fast).
+
+    Returns
+    -------
+    (k,) bool
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    vn = np.asarray(normals, dtype=np.float64)
+    idx = np.asarray(candidates, dtype=np.int64)
+    out = np.zeros(len(idx), dtype=bool)
+    if len(idx) < 2:
+        return out
+    step = max(1, -(-len(idx) // max_partners))
+    partners = idx[::step]
+    pairs = cKDTree(v[idx]).sparse_distance_matrix(cKDTree(v[partners]), thickness,
+                                                   output_type="ndarray")
+    if len(pairs) == 0:
+        return out
+    k = pairs["i"]
+    a, b = idx[k], partners[pairs["j"]]
+    d = v[b] - v[a]
+    opposite = np.einsum("ij,ij->i", vn[a], vn[b]) < -0.5
+    behind = (np.einsum("ij,ij->i", vn[a], d) < 0) & (np.einsum("ij,ij->i", vn[b], -d) < 0)
+    out[np.unique(k[opposite & behind])] = True
+    return out

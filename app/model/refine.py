@@ -1,0 +1,371 @@
+"""Geometric refinement of proposed landmarks: the rules that place a landmark by its definition.
+
+A landmark carried from a template by a smooth map (:func:`app.deform.assist.transfer_points`)
+lands where the template's shape says; on another species the definition of many landmarks
+is geometric, and the target's own surface says better. After the transfer,
+:func:`refine_landmarks` applies these rules, each in a neighbourhood of the carried estimate:
+
+``outline`` (``t``, ``go``, ``tr``, ``ft``)
+    Far from the picks the map's depth comes from the picks' depth (the nose), which is a poor
+    guide to the depth of a head: a cartoon with a flat face had its tragion carried to the
+    cheek. The point is rebuilt in the target's face frame with the template's lateral and
+    depth coordinates (in inter-ocular distances, the head's width scaling with the eyes'), the
+    carried height kept, and moved onto the surface along the ray from the head's vertical axis
+    (:data:`HEAD_AXIS_DEPTH` behind the eyes) through it (the hit nearest the rebuilt point;
+    the closest surface point when the ray misses).
+``lateral`` (``zy``)
+    Zygion is the most lateral point of the face at its height: the vertex farthest from the
+    midline within :data:`LATERAL_RADIUS` of the estimate, at the same height, off the ear.
+``ear`` (``t``)
+    Tragion is where the ear leaves the head. When the neighbourhood holds a thin plate (an
+    ear: both sides within :data:`EAR_THICKNESS`), the point moves to the nearest vertex of the
+    plate's root (a head vertex next to an ear vertex).
+``opening`` (``ps``, ``pi``, ``en``, ``ex``)
+    When an eye is modelled open (a boundary loop of eye size next to the estimate), the
+    eyelid margins are on it: ``ps`` its highest point, ``pi`` its lowest, ``en`` its medial and
+    ``ex`` its lateral end.
+``profile`` (``g``, ``n``)
+    On the midline profile (the surface cut by the face frame's mirror plane): glabella is the
+    most forward point between nasion and trichion, nasion the deepest point between glabella
+    and pronasale; only an extremum strictly inside the stretch counts.
+
+Each rule returns nothing when its feature is not there (no ear, no opening, a monotonic
+profile), and the estimate stands. With the template's own mesh, every rule is also applied on
+the template to its own landmarks, and the template's offset from the rule's answer is carried
+over (:func:`template_offsets`): the template's landmarks are then reproduced exactly, and a
+target receives the template's way of placing the landmark relative to the feature.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from app.deform.assist import Similarity
+from app.deform.features import (
+    boundary_loops,
+    line_hits,
+    plane_section_points,
+    thin_vertices,
+    vertex_normals,
+)
+from app.deform.frame import FaceFrame, face_frame
+from app.model.mesh import TriMesh
+
+#: The landmarks on the outline of the face (ears, jaw angle, cheekbone width, hairline,
+#: temples), where neither a template's shape nor MediaPipe's face mesh is reliable.
+OUTLINE_CODES = ("t_r", "t_l", "zy_r", "zy_l", "go_r", "go_l", "tr", "ft_r", "ft_l")
+#: Depth of the head's vertical axis behind the eyes, in inter-ocular distances (iod).
+HEAD_AXIS_DEPTH = 0.6
+#: Search radius (iod) and height band of the lateral rule.
+LATERAL_RADIUS = 0.2
+LATERAL_BAND = 0.08
+#: Zygion is at least this far (iod) in front of the tragion.
+LATERAL_AHEAD = 0.15
+#: The ear rule: neighbourhood (iod), thickness of a plate (iod), vertices that make an ear.
+EAR_RADIUS = 0.5
+EAR_THICKNESS = 0.15
+EAR_MIN_VERTICES = 30
+#: The opening rule: a loop at most this wide (iod) passing within this distance (iod).
+OPENING_MAX_EXTENT = 0.8
+OPENING_NEAR = 0.15
+#: The profile rule: the extremum must be this far (share of the stretch) from its ends.
+PROFILE_MARGIN = 0.1
+#: With the template's mesh, a rule is not used for a code whose template landmark is farther
+#: than this (iod) from the rule's answer on the template: the rule does not describe how the
+#: template places it (the base face's zygion, a mask's rim next to it being wider).
+OFFSET_LIMIT = 0.1
+
+RULES = {
+    "outline": ("t_r", "t_l", "go_r", "go_l", "tr", "ft_r", "ft_l"),
+    "ear": ("t_r", "t_l"),
+    "lateral": ("zy_r", "zy_l"),
+    "opening": ("ps_r", "ps_l", "pi_r", "pi_l", "en_r", "en_l", "ex_r", "ex_l"),
+    "profile": ("g", "n"),
+}
+#: Confidence factor of a landmark a rule placed: how well its feature pins it down.
+RULE_CONFIDENCE = {"outline": 0.5, "lateral": 0.8, "ear": 0.7, "opening": 1.0, "profile": 0.8}
+#: Per opening code: frame axis and sign of the extreme (``en`` medial, ``ex`` lateral).
+_OPENING_EXTREME = {"ps": (1, 1.0), "pi": (1, -1.0), "en": (0, -1.0), "ex": (0, 1.0)}
+#: Profile codes: the landmarks bounding the stretch, and which extreme of depth.
+_PROFILE = {"g": ("n", "tr", 1.0), "n": ("g", "prn", -1.0)}
+
+
+@dataclass(frozen=True)
+class Refined:
+    """A landmark moved by a rule: where to, by which rule, and the rule's confidence factor."""
+
+    point: np.ndarray
+    rule: str
+    confidence: float
+
+
+def frame_of(points: Mapping[str, np.ndarray]) -> FaceFrame | None:
+    """The face frame of a landmarked model (``ex_r``, ``ex_l``, ``sn`` or ``gn``, ``n``)."""
+    lower = "sn" if "sn" in points else "gn"
+    if not all(c in points for c in ("ex_r", "ex_l", lower, "n")):
+        return None
+    try:
+        return face_frame(points["ex_r"], points["ex_l"], points[lower], points["n"])
+    except ValueError:
+        return None
+
+
+def carried_frame(template: FaceFrame, sim: Similarity,
+                  picks: Mapping[str, np.ndarray]) -> FaceFrame:
+    """The target's face frame: the template's carried by ``sim``, its ``x`` axis, origin and
+    scale taken from the picked outer eye corners when both are picked."""
+    x = sim.rotation @ template.axes[0]
+    y = sim.rotation @ template.axes[1]
+    origin = sim.apply(template.origin)
+    scale = sim.scale * template.scale
+    if "ex_r" in picks and "ex_l" in picks:
+        d = np.asarray(picks["ex_l"], float) - np.asarray(picks["ex_r"], float)
+        if np.linalg.norm(d) > 0:
+            scale = float(np.linalg.norm(d))
+            x = d / scale
+            origin = (np.asarray(picks["ex_l"], float) + np.asarray(picks["ex_r"], float)) / 2
+    y = y - (y @ x) * x
+    y /= np.linalg.norm(y)
+    return FaceFrame(origin, np.stack([x, y, np.cross(x, y)]), scale)
+
+
+class _Surface:
+    """A mesh with the derived data the rules need, cached on the mesh."""
+
+    def __init__(self, mesh: TriMesh):
+        self.mesh = mesh
+        cache = mesh._cache
+        if "refine.normals" not in cache:
+            cache["refine.normals"] = vertex_normals(mesh.vertices, mesh.faces)
+        self.normals = cache["refine.normals"]
+        if "refine.edges" not in cache:
+            f = mesh.faces
+            e = np.vstack([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+            cache["refine.edges"] = np.unique(np.sort(e, axis=1), axis=0)
+        self.edges = cache["refine.edges"]
+
+    @property
+    def loops(self) -> list[np.ndarray]:
+        cache = self.mesh._cache
+        if "refine.loops" not in cache:
+            cache["refine.loops"] = boundary_loops(self.mesh.faces)
+        return cache["refine.loops"]
+
+    def near(self, point, radius) -> np.ndarray:
+        return np.asarray(self.mesh.kdtree.query_ball_point(point, radius), dtype=np.int64)
+
+    def nearest_on_surface(self, point) -> np.ndarray:
+        from app.model.assist import snap_to_surface
+
+        return snap_to_surface(self.mesh, np.asarray(point, float)[None])[0].point
+
+
+# --- the rules --------------------------------------------------------------------------------
+# Each takes the surface, the frame, the code, the current positions (code -> point, the
+# estimate of ``code`` among them) and the template's frame coordinates of ``code``, and returns
+# a surface point or None.
+
+
+def _outline(surf: _Surface, frame: FaceFrame, code, pos, local):
+    if local is None:
+        return None
+    est = frame.point_to_frame(pos[code]) / frame.scale
+    target = np.array([local[0], est[1], local[2]])
+    axis = np.array([0.0, target[1], -HEAD_AXIS_DEPTH])
+    direction = frame.to_model(target - axis) * frame.scale
+    if np.linalg.norm(direction) < 1e-9:
+        return None
+    start = frame.point_to_model(axis * frame.scale)
+    rebuilt = start + direction
+    closest = surf.nearest_on_surface(rebuilt)
+    s, _ = line_hits(surf.mesh.vertices, surf.mesh.faces, start, direction)
+    s = s[s > 0]
+    if len(s) == 0:  # the ray misses (e.g. under a cartoon's cranium): the nearest surface
+        return closest
+    hit = start + s[np.argmin(np.abs(s - 1.0))] * direction  # the hit nearest the rebuilt point
+    gap = float(np.linalg.norm(closest - rebuilt))
+    if np.linalg.norm(hit - rebuilt) > 2.0 * gap + 0.05 * frame.scale:
+        return closest  # the ray grazes past the surface to another part of it
+    return hit
+
+
+def _lateral(surf: _Surface, frame: FaceFrame, code, pos, local):
+    est = frame.point_to_frame(pos[code]) / frame.scale
+    idx = surf.near(pos[code], LATERAL_RADIUS * frame.scale)
+    if len(idx) < 3:
+        return None
+    lp = frame.point_to_frame(surf.mesh.vertices[idx]) / frame.scale
+    ok = np.abs(lp[:, 1] - est[1]) < LATERAL_BAND
+    tragion = "t" + code[2:]
+    if tragion in pos:  # the zygomatic arch runs forward from in front of the ear
+        ok &= lp[:, 2] >= (frame.point_to_frame(pos[tragion]) / frame.scale)[2] + LATERAL_AHEAD
+    ok &= ~thin_vertices(surf.mesh.vertices, surf.normals, idx, EAR_THICKNESS * frame.scale)
+    if ok.sum() < 3:
+        return None
+    side = np.sign(est[0]) if est[0] != 0 else (-1.0 if code.endswith("_r") else 1.0)
+    j = np.flatnonzero(ok)[np.argmax(side * lp[ok, 0])]
+    return surf.mesh.vertices[idx[j]].copy()
+
+
+def _ear(surf: _Surface, frame: FaceFrame, code, pos, local):
+    idx = surf.near(pos[code], EAR_RADIUS * frame.scale)
+    if len(idx) < EAR_MIN_VERTICES:
+        return None
+    thin = thin_vertices(surf.mesh.vertices, surf.normals, idx, EAR_THICKNESS * frame.scale)
+    if thin.sum() < EAR_MIN_VERTICES:
+        return None
+    is_thin = np.zeros(surf.mesh.n_vertices, dtype=bool)
+    is_thin[idx[thin]] = True
+    region = np.zeros(surf.mesh.n_vertices, dtype=bool)
+    region[idx] = True
+    a, b = surf.edges[:, 0], surf.edges[:, 1]
+    root = np.zeros(surf.mesh.n_vertices, dtype=bool)
+    m = is_thin[a] & ~is_thin[b] & region[b]
+    root[b[m]] = True
+    m = is_thin[b] & ~is_thin[a] & region[a]
+    root[a[m]] = True
+    cand = np.flatnonzero(root)
+    if len(cand) == 0:
+        return None
+    d = np.linalg.norm(surf.mesh.vertices[cand] - pos[code], axis=1)
+    return surf.mesh.vertices[cand[np.argmin(d)]].copy()
+
+
+def _opening(surf: _Surface, frame: FaceFrame, code, pos, local):
+    best = None
+    for loop in surf.loops:
+        lp = frame.point_to_frame(surf.mesh.vertices[loop]) / frame.scale
+        if np.ptp(lp, axis=0).max() > OPENING_MAX_EXTENT:
+            continue
+        d = float(np.min(np.linalg.norm(surf.mesh.vertices[loop] - pos[code], axis=1)))
+        if d < OPENING_NEAR * frame.scale and (best is None or d < best[0]):
+            best = (d, loop, lp)
+    if best is None:
+        return None
+    _, loop, lp = best
+    axis, sign = _OPENING_EXTREME[code.split("_")[0]]
+    if axis == 0:  # medial / lateral: relative to the midline, on the code's side
+        sign *= -1.0 if code.endswith("_r") else 1.0
+    return surf.mesh.vertices[loop[np.argmax(sign * lp[:, axis])]].copy()
+
+
+def _profile(surf: _Surface, frame: FaceFrame, code, pos, local, section=None):
+    lo, hi, sign = _PROFILE[code]
+    if lo not in pos or hi not in pos or section is None or len(section) == 0:
+        return None
+    a = frame.point_to_frame(pos[lo]) / frame.scale
+    b = frame.point_to_frame(pos[hi]) / frame.scale
+    y0, y1 = sorted((a[1], b[1]))
+    span = y1 - y0
+    if span <= 0:
+        return None
+    floor = min(a[2], b[2], (frame.point_to_frame(pos[code]) / frame.scale)[2]) - 0.3
+    sel = section[(section[:, 1] > y0) & (section[:, 1] < y1) & (section[:, 2] > floor)]
+    if len(sel) < 3:
+        return None
+    j = int(np.argmax(sign * sel[:, 2]))
+    if min(sel[j, 1] - y0, y1 - sel[j, 1]) < PROFILE_MARGIN * span:
+        return None  # no extremum inside the stretch: the profile is monotonic there
+    return frame.point_to_model(sel[j] * frame.scale)
+
+
+_RULE_FUNCTIONS = {"outline": _outline, "lateral": _lateral, "opening": _opening, "ear": _ear,
+                   "profile": _profile}
+
+
+def _apply_rules(mesh: TriMesh, frame: FaceFrame, positions: dict[str, np.ndarray],
+                 movable, local: Mapping[str, np.ndarray]):
+    """Run the rules in order over the ``movable`` codes; returns code -> (point, rule)."""
+    surf = _Surface(mesh)
+    pos = {c: np.asarray(p, dtype=np.float64) for c, p in positions.items()}
+    found: dict[str, tuple[np.ndarray, str]] = {}
+    section = None
+    for rule, codes in RULES.items():
+        fn = _RULE_FUNCTIONS[rule]
+        for code in codes:
+            if code not in movable or code not in pos:
+                continue
+            if rule == "profile":
+                if section is None:
+                    seg = plane_section_points(mesh.vertices, mesh.faces, frame.axes[0],
+                                               float(frame.axes[0] @ frame.origin))
+                    section = frame.point_to_frame(seg.reshape(-1, 3)) / frame.scale
+                p = fn(surf, frame, code, pos, local.get(code), section=section)
+            else:
+                p = fn(surf, frame, code, pos, local.get(code))
+            if p is None:
+                continue
+            pos[code] = np.asarray(p, dtype=np.float64)
+            found[code] = (pos[code], rule)
+    return found
+
+
+def template_offsets(template_mesh: TriMesh, template: Mapping[str, np.ndarray]
+                     ) -> dict[str, tuple[str, np.ndarray]]:
+    """Per code, the rule that places it on the template and the template landmark's offset
+    from that rule's answer, in the template's face frame (iod).
+
+    The rules are run on the template with its own landmarks as the estimates; cached on the
+    template mesh per landmark set.
+    """
+    frame = frame_of(template)
+    if frame is None:
+        return {}
+    key = ("refine.offsets",
+           tuple(sorted((c, tuple(np.round(np.asarray(p, float), 12))) for c, p in
+                        template.items())))
+    cache = template_mesh._cache
+    if key in cache:
+        return cache[key]
+    local = {c: frame.point_to_frame(p) / frame.scale for c, p in template.items()}
+    found = _apply_rules(template_mesh, frame, dict(template), set(template), local)
+    out = {c: (rule, frame.to_frame(np.asarray(template[c], float) - p) / frame.scale)
+           for c, (p, rule) in found.items()}
+    cache[key] = out
+    return out
+
+
+def refine_landmarks(mesh: TriMesh, frame: FaceFrame, estimates: Mapping[str, np.ndarray],
+                     fixed: Mapping[str, np.ndarray], template_local: Mapping[str, np.ndarray],
+                     offsets: Mapping[str, tuple[str, np.ndarray]] | None = None
+                     ) -> dict[str, Refined]:
+    """Move carried landmarks to where their geometric definition puts them.
+
+    Parameters
+    ----------
+    mesh : TriMesh
+        The target.
+    frame : FaceFrame
+        The target's face frame (:func:`carried_frame`).
+    estimates : mapping of code -> (3,) float
+        The carried landmarks, on the surface; only these are moved.
+    fixed : mapping of code -> (3,) float
+        The picked landmarks (they bound the profile rule, they are never moved).
+    template_local : mapping of code -> (3,) float
+        The template's landmarks in its own face frame, in iod (the outline rule's lateral and
+        depth coordinates).
+    offsets : mapping of code -> (rule, (3,) float), optional
+        :func:`template_offsets`: added where the same rule placed the code on the template;
+        without them the rules' answers are used as they are.
+
+    Returns
+    -------
+    dict of code -> Refined
+        Only the landmarks a rule moved; ``point`` is not yet snapped onto the surface when an
+        offset was added.
+    """
+    positions = {**{c: np.asarray(p, float) for c, p in fixed.items()},
+                 **{c: np.asarray(p, float) for c, p in estimates.items()}}
+    found = _apply_rules(mesh, frame, positions, set(estimates), template_local)
+    out = {}
+    for code, (p, rule) in found.items():
+        if offsets and code in offsets and offsets[code][0] == rule:
+            offset = offsets[code][1]
+            if np.linalg.norm(offset) > OFFSET_LIMIT:
+                continue
+            p = p + frame.to_model(offset) * frame.scale
+        out[code] = Refined(p, rule, RULE_CONFIDENCE[rule])
+    return out
