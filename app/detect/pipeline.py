@@ -33,6 +33,7 @@ from app.detect.mapping import EX_L, EX_R, N_MESH_POINTS, MediaPipeTable, defaul
 from app.errors import InputError
 from app.model.landmarks import SurfacePoint, project_to_surface
 from app.model.mesh import TriMesh
+from app.model.refine import OUTLINE_CODES as OUTLINE
 
 Progress = Callable[[int, int, str], bool | None]
 
@@ -50,9 +51,14 @@ GOOD_ENOUGH = 0.07
 #: Codes on the face's outline (ears, jaw angle, cheekbone width, hairline, temples), where
 #: MediaPipe's mesh is least accurate: 0.17-0.35 iod mean error on the shipped humans against
 #: 0.03-0.04 for the rest (docs/landmarking/README.md). Their confidence is scaled by
-#: OUTLINE_FACTOR so a reviewer looks at them first.
-OUTLINE_CODES = frozenset({"t_r", "t_l", "go_r", "go_l", "zy_r", "zy_l", "tr", "ft_r", "ft_l"})
+#: OUTLINE_FACTOR so a reviewer looks at them first (when they are not derived, see below).
+OUTLINE_CODES = frozenset(OUTLINE)
 OUTLINE_FACTOR = 0.4
+#: Codes that ``detect(derive=True)`` places from the other detected landmarks (a proposal from
+#: them as picks, with the geometric rules of app.model.refine) instead of MediaPipe's: the
+#: outline, and nasion and glabella, which MediaPipe puts low on a textureless render. Codes
+#: MediaPipe's rays miss (through an opened eye) are derived too.
+DERIVED_CODES = OUTLINE_CODES | {"n", "g"}
 
 _AXES = [(0, 0, 1), (0, 0, -1), (0, 1, 0), (0, -1, 0), (1, 0, 0), (-1, 0, 0)]
 _DIAGONALS = [(sx, sy, sz) for sx in (1, -1) for sy in (1, -1) for sz in (1, -1)]
@@ -80,6 +86,9 @@ class Detection:
     seconds : float
     camera : Camera or None
         The refined frontal view.
+    derived : tuple of str
+        The codes placed from the other detected landmarks rather than by MediaPipe
+        (:data:`DERIVED_CODES` and those MediaPipe missed).
     """
 
     detected: bool
@@ -89,6 +98,7 @@ class Detection:
     scores: dict = field(default_factory=dict)
     seconds: float = 0.0
     camera: Camera | None = None
+    derived: tuple[str, ...] = ()
 
 
 @dataclass
@@ -144,7 +154,7 @@ def _frontal_camera(gate: GateResult, table: MediaPipeTable, size: int,
 
 def detect(mesh: TriMesh, renderer, landmarker=None, progress: Progress | None = None,
            table: MediaPipeTable | None = None, diagonals: bool = True,
-           search_size: int = 320, refine_size: int = 512) -> Detection:
+           search_size: int = 320, refine_size: int = 512, derive: bool = True) -> Detection:
     """Detect landmarks on a human-like face.
 
     Parameters
@@ -163,6 +173,10 @@ def detect(mesh: TriMesh, renderer, landmarker=None, progress: Progress | None =
         Also search the eight diagonal directions when no axis view passes.
     search_size, refine_size : int
         Image sizes (pixels) of the view search and of the refined frontal views.
+    derive : bool
+        Place :data:`DERIVED_CODES` (and codes MediaPipe missed) from the other detected
+        landmarks, as :func:`app.model.assist.propose_from_picks` does from picks, with the
+        bundled base face as the template (default). ``False`` keeps MediaPipe's.
 
     Returns
     -------
@@ -184,7 +198,7 @@ def detect(mesh: TriMesh, renderer, landmarker=None, progress: Progress | None =
         landmarker = FaceLandmarker()
     try:
         return _detect(mesh, renderer, landmarker, progress, table, diagonals, t0,
-                       search_size, refine_size)
+                       search_size, refine_size, derive)
     finally:
         if own:
             landmarker.close()
@@ -196,7 +210,7 @@ def _tick(progress, done, total, label):
 
 
 def _detect(mesh, renderer, landmarker, progress, table, diagonals, t0, search_size,
-            refine_size) -> Detection:
+            refine_size, derive=True) -> Detection:
     v = mesh.vertices
     centre = (v.max(axis=0) + v.min(axis=0)) / 2.0
     radius = float(np.max(np.linalg.norm(v - centre, axis=1)))
@@ -300,12 +314,41 @@ def _detect(mesh, renderer, landmarker, progress, table, diagonals, t0, search_s
             conf *= OUTLINE_FACTOR
         points[codes[i]] = sp
         confidence[codes[i]] = round(float(conf), 3)
+    margin = float(np.clip((FINAL_MEDIAN - worst) / (FINAL_MEDIAN - 0.03), 0.2, 1.0))
+    derived = _derive(mesh, points, confidence, margin) if derive else ()
     _tick(progress, total, total, "done")
     msg = (f"detected {len(points)} landmarks (shape misfit {main.gate.median:.3f} iod, "
            f"stability {stability:.3f} iod, mean confidence "
            f"{np.mean(list(confidence.values())):.2f})")
+    if derived:
+        msg = msg[:-1] + f"; {len(derived)} derived from the others)"
     return Detection(True, msg, points, confidence, scores, time.perf_counter() - t0,
-                     views[0].camera)
+                     views[0].camera, derived)
+
+
+def _derive(mesh: TriMesh, points: dict, confidence: dict, margin: float) -> tuple[str, ...]:
+    """Replace, in place, :data:`DERIVED_CODES` (and add codes MediaPipe missed) by a proposal
+    from the other detected landmarks; returns the codes so placed."""
+    from app.model.assist import bundled_template, propose_from_picks
+
+    template = bundled_template()
+    if template is None:
+        return ()
+    picks = {c: sp for c, sp in points.items() if c not in DERIVED_CODES}
+    wanted = [c for c in template if c in DERIVED_CODES or c not in points]
+    try:
+        proposals = propose_from_picks(mesh, picks, template, codes=wanted)
+    except InputError:
+        return ()
+    for c, p in proposals.items():
+        points[c] = p.point
+        confidence[c] = round(float(p.confidence * margin), 3)
+    order = [c for c in template if c in points] + [c for c in points if c not in template]
+    for d in (points, confidence):  # catalog order, as detected codes come
+        items = {c: d[c] for c in order}
+        d.clear()
+        d.update(items)
+    return tuple(proposals)
 
 
 def _face_normals(mesh: TriMesh) -> np.ndarray:

@@ -196,27 +196,32 @@ def propose_from_picks(mesh: TriMesh, picks: Mapping[str, SurfacePoint],
 _BUNDLED: dict = {}
 
 
+def bundled_template() -> LandmarkSet | None:
+    """The bundled base face's landmarks (the default template), or ``None`` if not shipped.
+    Read once."""
+    if "landmarks" not in _BUNDLED:
+        from app.model.landmarks import load_landmarks
+        from app.resources import DEFAULT_BASE_MESH, landmarks_beside
+
+        try:
+            _BUNDLED["landmarks"] = load_landmarks(landmarks_beside(DEFAULT_BASE_MESH))
+        except (OSError, InputError):
+            _BUNDLED["landmarks"] = None
+    return _BUNDLED["landmarks"]
+
+
 def bundled_template_mesh(template: Mapping[str, SurfacePoint]) -> TriMesh | None:
     """The bundled base face's mesh if ``template`` holds its landmarks (the default template
     of the command line and the interface), else ``None``. Read once."""
-    from app.resources import DEFAULT_BASE_MESH, landmarks_beside
-
-    if "landmarks" not in _BUNDLED:
-        path = landmarks_beside(DEFAULT_BASE_MESH)
-        try:
-            from app.model.landmarks import load_landmarks
-
-            lms = load_landmarks(path)
-            _BUNDLED["landmarks"] = {c: lms[c].point for c in lms}
-        except (OSError, InputError):
-            _BUNDLED["landmarks"] = {}
-    known = _BUNDLED["landmarks"]
-    if not known or set(known) != set(template):
+    known = bundled_template()
+    if known is None or set(known) != set(template):
         return None
-    if any(not np.allclose(template[c].point, p, rtol=0, atol=1e-9) for c, p in known.items()):
+    if any(not np.allclose(template[c].point, known[c].point, rtol=0, atol=1e-9)
+           for c in known):
         return None
     if "mesh" not in _BUNDLED:
         from app.io.meshes import read_mesh
+        from app.resources import DEFAULT_BASE_MESH
 
         try:
             _BUNDLED["mesh"] = read_mesh(DEFAULT_BASE_MESH)
