@@ -8,7 +8,9 @@
 2. Unless ``--no-detect``, automatic detection runs (human-like faces; see
    :mod:`app.detect.pipeline`). A face that fails the gates is reported "not detected".
 3. With 4 or more picks, every landmark still missing is proposed from the picks and a
-   template (the base face's landmarks by default).
+   template (the base face's landmarks by default), with the geometric rules of
+   :mod:`app.model.refine` when the template's mesh is known (``--template-mesh``, or the
+   bundled base face's).
 
 Every landmark written is reported with where it came from and its confidence. The output is
 an ordinary landmarks document; ``--report`` also writes the confidences as JSON.
@@ -34,6 +36,10 @@ def register(subparsers, common) -> None:
     p.add_argument("--out", required=True, help="the landmarks JSON to write")
     p.add_argument("--template", help="landmarks of the template model the proposals are "
                                       "carried from (default: the bundled base face's)")
+    p.add_argument("--template-mesh", help="the template's mesh, for the geometric rules "
+                                           "(default: the bundled base face's for the default "
+                                           "template; without one a --template is carried by "
+                                           "the plain transfer)")
     p.add_argument("--no-detect", action="store_true", help="skip automatic detection")
     p.add_argument("--min-confidence", type=float, default=0.0,
                    help="leave out proposals below this confidence (0-1, default 0)")
@@ -76,12 +82,13 @@ def run(args) -> int:
         review = review.with_proposals(proposals_from_detection(detection))
     if len(picks) >= 4:
         template, source = args.template, None
+        tmesh = read_mesh(args.template_mesh) if args.template_mesh else None
         if template:
-            tmpl = load_landmarks(template)
+            tmpl = load_landmarks(template, mesh=tmesh)
             source = template
         else:
             tmpl, source = default_template()
-        props = propose_from_picks(mesh, picks, tmpl)
+        props = propose_from_picks(mesh, picks, tmpl, template_mesh=tmesh)
         review = review.with_proposals(props, replace_existing=False)
         say(f"{name}: {len(props)} landmarks proposed from {len(picks)} picks "
             f"(template: {source})")

@@ -14,8 +14,9 @@ is geometric, and the target's own surface says better. After the transfer,
     (:data:`HEAD_AXIS_DEPTH` behind the eyes) through it (the hit nearest the rebuilt point;
     the closest surface point when the ray misses).
 ``lateral`` (``zy``)
-    Zygion is the most lateral point of the face at its height: the vertex farthest from the
-    midline within :data:`LATERAL_RADIUS` of the estimate, at the same height, off the ear.
+    Zygion is the most lateral point of the cheekbone arch: the vertex farthest from the
+    midline within :data:`LATERAL_RADIUS` of the estimate, at the same height, off the ear and
+    at least :data:`LATERAL_AHEAD` in front of the tragion (the arch runs forward from there).
 ``ear`` (``t``)
     Tragion is where the ear leaves the head. When the neighbourhood holds a thin plate (an
     ear: both sides within :data:`EAR_THICKNESS`), the point moves to the nearest vertex of the
@@ -30,10 +31,18 @@ is geometric, and the target's own surface says better. After the transfer,
     and pronasale; only an extremum strictly inside the stretch counts.
 
 Each rule returns nothing when its feature is not there (no ear, no opening, a monotonic
-profile), and the estimate stands. With the template's own mesh, every rule is also applied on
-the template to its own landmarks, and the template's offset from the rule's answer is carried
-over (:func:`template_offsets`): the template's landmarks are then reproduced exactly, and a
-target receives the template's way of placing the landmark relative to the feature.
+profile), and the estimate stands. The rules run in the order above (the ear rule starts from
+the outline rule's tragion, zygion is placed in front of the tragion found).
+
+Every rule is also applied on the template, to its own landmarks (:func:`template_offsets`):
+the template's offset from the rule's answer is carried over to the target, so the template
+onto itself (or a rotated, scaled copy of it) is reproduced exactly and a target receives the
+template's way of placing the landmark relative to the feature; a rule whose answer on the
+template is farther than :data:`OFFSET_LIMIT` from the template's landmark does not describe
+it and is not used for that code.
+
+The constants are in inter-ocular distances (iod); they were set on the shipped models
+(docs/landmarking/README.md gives the figures with and without the rules).
 """
 
 from __future__ import annotations
@@ -46,6 +55,7 @@ import numpy as np
 from app.deform.assist import Similarity
 from app.deform.features import (
     boundary_loops,
+    edges,
     line_hits,
     plane_section_points,
     thin_vertices,
@@ -142,9 +152,7 @@ class _Surface:
             cache["refine.normals"] = vertex_normals(mesh.vertices, mesh.faces)
         self.normals = cache["refine.normals"]
         if "refine.edges" not in cache:
-            f = mesh.faces
-            e = np.vstack([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-            cache["refine.edges"] = np.unique(np.sort(e, axis=1), axis=0)
+            cache["refine.edges"] = edges(mesh.faces)
         self.edges = cache["refine.edges"]
 
     @property
