@@ -7,7 +7,7 @@ on an eye opening, nasion and glabella on the midline profile, ...).
 - :func:`vertex_normals` -- area-weighted vertex normals.
 - :func:`line_hits` -- every crossing of a straight line with the surface (Moller-Trumbore,
   all triangles at once).
-- :func:`plane_section_points` -- the segments where a plane cuts the surface.
+- :func:`plane_section_points` -- points of the curve where a plane cuts the surface.
 - :func:`boundary_loops` -- the open edges of a mesh grouped into connected loops (an eye
   opening, a mouth opening, the rim of a mask).
 - :func:`thin_vertices` -- vertices whose surface has the opposite side within a given
@@ -83,36 +83,45 @@ def line_hits(vertices, faces, origin, direction) -> tuple[np.ndarray, np.ndarra
     return s[tri][order], tri[order]
 
 
-def plane_section_points(vertices, faces, normal, offset) -> np.ndarray:
-    """The segments where the plane ``normal . x = offset`` cuts the triangles.
+def plane_section_points(vertices, faces, normal, offset, tolerance: float = 1e-9,
+                         edge_list=None) -> np.ndarray:
+    """Points of the curve where the plane ``normal . x = offset`` cuts the surface.
+
+    Every edge whose ends lie strictly on both sides gives its crossing point, and every vertex
+    within ``tolerance`` (relative to the mesh's size) of the plane is a point of the curve
+    itself, so a plane through a row of vertices (a symmetric model's midline) gives the same
+    curve as that plane moved by rounding noise.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+    faces : (m, 3) int
+    normal : (3,) float
+        A unit vector.
+    offset : float
+    tolerance : float
+    edge_list : (e, 2) int, optional
+        :func:`edges` of ``faces``, if already known.
 
     Returns
     -------
-    (k, 2, 3) float
-        One segment per triangle that the plane crosses (its two edge crossings); triangles
-        that only touch the plane at a vertex or lie in it are left out.
+    (k, 3) float
+        Unordered points on the section (each edge once).
     """
     v = np.asarray(vertices, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64)
     n = np.asarray(normal, dtype=np.float64).reshape(3)
-    sd = (v @ n - float(offset))[f]  # (m, 3)
-    crossing = (sd.min(axis=1) < 0) & (sd.max(axis=1) > 0)
-    tri = np.flatnonzero(crossing)
-    if len(tri) == 0:
-        return np.zeros((0, 2, 3))
-    s = sd[tri]
-    corners = v[f[tri]]
-    found = np.zeros((len(tri), 2, 3))
-    count = np.zeros(len(tri), dtype=np.int64)
-    for i, j in ((0, 1), (1, 2), (2, 0)):
-        si, sj = s[:, i], s[:, j]
-        hit = si * sj < 0
-        t = np.divide(si, si - sj, out=np.zeros_like(si), where=hit)
-        point = corners[:, i] + t[:, None] * (corners[:, j] - corners[:, i])
-        take = hit & (count < 2)
-        found[take, count[take]] = point[take]
-        count += take
-    return found[count == 2]
+    sd = v @ n - float(offset)
+    size = float(np.ptp(v, axis=0).max()) if len(v) else 0.0
+    on = np.abs(sd) <= tolerance * max(size, 1e-300)
+    e = edges(faces) if edge_list is None else np.asarray(edge_list, dtype=np.int64)
+    si, sj = sd[e[:, 0]], sd[e[:, 1]]
+    cross = (si * sj < 0) & ~on[e[:, 0]] & ~on[e[:, 1]]
+    a, b = e[cross, 0], e[cross, 1]
+    t = si[cross] / (si[cross] - sj[cross])
+    points = v[a] + t[:, None] * (v[b] - v[a])
+    used = np.zeros(len(v), dtype=bool)
+    used[np.asarray(faces, dtype=np.int64).ravel()] = True
+    return np.vstack([points, v[on & used]])
 
 
 def boundary_loops(faces) -> list[np.ndarray]:
@@ -159,7 +168,8 @@ def thin_vertices(vertices, normals, candidates, thickness: float,
     thickness : float
     max_partners : int
         The opposite side is looked for among an even subsample of at most this many
-        candidates (a plate's far side is sampled densely enough; keeps dense meshes fast).
+        candidates, as long as the subsample stays denser than half the thickness (keeps dense
+        meshes fast; the far side of a plate is still sampled).
 
     Returns
     -------
@@ -171,10 +181,13 @@ def thin_vertices(vertices, normals, candidates, thickness: float,
     out = np.zeros(len(idx), dtype=bool)
     if len(idx) < 2:
         return out
+    tree = cKDTree(v[idx])
     step = max(1, -(-len(idx) // max_partners))
+    if step > 1:
+        spacing = float(np.median(tree.query(v[idx], k=2)[0][:, 1]))
+        step = max(1, min(step, int(0.5 * thickness / max(spacing, 1e-300))))
     partners = idx[::step]
-    pairs = cKDTree(v[idx]).sparse_distance_matrix(cKDTree(v[partners]), thickness,
-                                                   output_type="ndarray")
+    pairs = tree.sparse_distance_matrix(cKDTree(v[partners]), thickness, output_type="ndarray")
     if len(pairs) == 0:
         return out
     k = pairs["i"]

@@ -162,6 +162,19 @@ class _Surface:
             cache["refine.loops"] = boundary_loops(self.mesh.faces)
         return cache["refine.loops"]
 
+    def thin(self, idx: np.ndarray, thickness: float) -> np.ndarray:
+        """:func:`thin_vertices` of ``idx``, cached per mesh for the thickness (to 1 %)."""
+        key = ("refine.thin", round(float(np.log(thickness)) / np.log(1.01)))
+        cache = self.mesh._cache
+        if key not in cache:
+            cache[key] = (np.zeros(self.mesh.n_vertices, dtype=bool),
+                          np.zeros(self.mesh.n_vertices, dtype=bool))
+        known, value = cache[key]
+        if not known[idx].all():
+            value[idx] = thin_vertices(self.mesh.vertices, self.normals, idx, thickness)
+            known[idx] = True
+        return value[idx]
+
     def near(self, point, radius) -> np.ndarray:
         return np.asarray(self.mesh.kdtree.query_ball_point(point, radius), dtype=np.int64)
 
@@ -210,7 +223,7 @@ def _lateral(surf: _Surface, frame: FaceFrame, code, pos, local):
     tragion = "t" + code[2:]
     if tragion in pos:  # the zygomatic arch runs forward from in front of the ear
         ok &= lp[:, 2] >= (frame.point_to_frame(pos[tragion]) / frame.scale)[2] + LATERAL_AHEAD
-    ok &= ~thin_vertices(surf.mesh.vertices, surf.normals, idx, EAR_THICKNESS * frame.scale)
+    ok &= ~surf.thin(idx, EAR_THICKNESS * frame.scale)
     if ok.sum() < 3:
         return None
     side = np.sign(est[0]) if est[0] != 0 else (-1.0 if code.endswith("_r") else 1.0)
@@ -222,7 +235,7 @@ def _ear(surf: _Surface, frame: FaceFrame, code, pos, local):
     idx = surf.near(pos[code], EAR_RADIUS * frame.scale)
     if len(idx) < EAR_MIN_VERTICES:
         return None
-    thin = thin_vertices(surf.mesh.vertices, surf.normals, idx, EAR_THICKNESS * frame.scale)
+    thin = surf.thin(idx, EAR_THICKNESS * frame.scale)
     if thin.sum() < EAR_MIN_VERTICES:
         return None
     is_thin = np.zeros(surf.mesh.n_vertices, dtype=bool)
@@ -298,9 +311,10 @@ def _apply_rules(mesh: TriMesh, frame: FaceFrame, positions: dict[str, np.ndarra
                 continue
             if rule == "profile":
                 if section is None:
-                    seg = plane_section_points(mesh.vertices, mesh.faces, frame.axes[0],
-                                               float(frame.axes[0] @ frame.origin))
-                    section = frame.point_to_frame(seg.reshape(-1, 3)) / frame.scale
+                    cut = plane_section_points(mesh.vertices, mesh.faces, frame.axes[0],
+                                               float(frame.axes[0] @ frame.origin),
+                                               edge_list=surf.edges)
+                    section = frame.point_to_frame(cut) / frame.scale
                 p = fn(surf, frame, code, pos, local.get(code), section=section)
             else:
                 p = fn(surf, frame, code, pos, local.get(code))

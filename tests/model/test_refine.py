@@ -1,0 +1,149 @@
+"""Proposals from picks with the geometric rules, on the shipped models against their
+hand-placed landmarks (the figures of docs/landmarking/README.md, with a margin)."""
+
+import time
+
+import numpy as np
+import pytest
+
+from app.io.meshes import read_mesh
+from app.model.assist import bundled_template, bundled_template_mesh, propose_from_picks
+from app.model.landmarks import LandmarkSet, SurfacePoint, load_landmarks
+from app.model.mesh import TriMesh
+from app.model.refine import OUTLINE_CODES, template_offsets
+from app.resources import MODELS
+from tests.conftest import similarity
+
+PICKS = {
+    4: ("ex_r", "ex_l", "prn", "sto"),
+    6: ("ex_r", "ex_l", "prn", "ch_r", "ch_l", "gn"),
+    8: ("ex_r", "ex_l", "prn", "ch_r", "ch_l", "gn", "n", "sn"),
+}
+#: Mean error per landmark (iod) reached with the rules (benchmarks/bench_landmarks.py), the
+#: limit asserted is about 10 % above it; the plain transfer was 0.077 / 0.070 / 0.061 (scan),
+#: 0.154 / 0.156 / 0.177 (Suzanne), 0.139 / 0.127 / 0.129 (cat).
+LIMITS = {
+    ("lee_perry_smith", 4): 0.080, ("lee_perry_smith", 6): 0.065,
+    ("lee_perry_smith", 8): 0.062,
+    ("suzanne", 4): 0.110, ("suzanne", 6): 0.110, ("suzanne", 8): 0.125,
+    ("cat_head", 4): 0.135, ("cat_head", 6): 0.120, ("cat_head", 8): 0.130,
+}
+
+
+def _model(stem):
+    mesh = read_mesh(MODELS / f"{stem}.obj")
+    return mesh, load_landmarks(MODELS / f"{stem}.landmarks.json", mesh=mesh)
+
+
+@pytest.fixture(scope="module")
+def models():
+    return {s: _model(s) for s in ("base_face", "lee_perry_smith", "suzanne", "cat_head")}
+
+
+@pytest.fixture(scope="module")
+def template(models):
+    return models["base_face"][1]
+
+
+def _errors(mesh, truth, template, codes, **kw):
+    picks = LandmarkSet(points={c: truth[c] for c in codes})
+    props = propose_from_picks(mesh, picks, template,
+                               codes=[c for c in truth if c not in picks], **kw)
+    iod = float(np.linalg.norm(truth["ex_r"].point - truth["ex_l"].point))
+    return {c: float(np.linalg.norm(p.point.point - truth[c].point)) / iod
+            for c, p in props.items()}, props
+
+
+def test_the_bundled_template_is_recognised(models, template):
+    assert bundled_template() == template
+    assert bundled_template_mesh(template) is not None
+    moved = LandmarkSet(points={c: SurfacePoint(sp.point + 1e-3) for c, sp in template.items()})
+    assert bundled_template_mesh(moved) is None  # another landmark set: no mesh guessed
+
+
+@pytest.mark.parametrize("k", [4, 6, 8])
+def test_round_trip_on_the_base_is_exact(models, template, k):
+    mesh, truth = models["base_face"]
+    err, _ = _errors(mesh, truth, template, PICKS[k])
+    assert max(err.values()) < 1e-6
+
+
+def test_a_rotated_scaled_copy_of_the_base_is_exact(models, template):
+    mesh, truth = models["base_face"]
+    copy = TriMesh(similarity(mesh.vertices), mesh.faces, "copy")
+    moved = {c: similarity(sp.point[None])[0] for c, sp in truth.items()}
+    picks = LandmarkSet(points={c: SurfacePoint(moved[c], truth[c].triangle,
+                                                truth[c].barycentric) for c in PICKS[6]})
+    props = propose_from_picks(copy, picks, template)
+    iod = float(np.linalg.norm(moved["ex_r"] - moved["ex_l"]))
+    assert len(props) == len(truth) - 6
+    for c, p in props.items():
+        assert np.linalg.norm(p.point.point - moved[c]) / iod < 1e-6, c
+
+
+@pytest.mark.parametrize("target, k", sorted(LIMITS))
+def test_proposal_accuracy_on_the_shipped_targets(models, template, target, k):
+    mesh, truth = models[target]
+    err, props = _errors(mesh, truth, template, PICKS[k])
+    assert len(err) == len(truth) - len(PICKS[k])
+    assert np.mean(list(err.values())) <= LIMITS[(target, k)]
+    for p in props.values():  # on the surface: triangle and weights agree with the point
+        corners = mesh.vertices[mesh.faces[p.point.triangle]]
+        np.testing.assert_allclose(p.point.barycentric @ corners, p.point.point, atol=1e-9)
+        assert 0.0 < p.confidence <= 1.0
+
+
+@pytest.mark.parametrize("target", ["lee_perry_smith", "suzanne", "cat_head"])
+def test_the_rules_beat_the_plain_transfer(models, template, target):
+    mesh, truth = models[target]
+    refined, _ = _errors(mesh, truth, template, PICKS[6])
+    plain, _ = _errors(mesh, truth, template, PICKS[6], refine=False)
+    assert np.mean(list(refined.values())) <= 0.92 * np.mean(list(plain.values()))
+    out_r = np.mean([refined[c] for c in OUTLINE_CODES])
+    out_p = np.mean([plain[c] for c in OUTLINE_CODES])
+    assert out_r <= 0.8 * out_p  # the outline is where the rules act most
+
+
+def test_individual_rules_on_the_targets(models, template):
+    # tragion at the scan's ear, gonion and nasion on the cartoon, eyelids on its eye openings
+    scan, scan_truth = models["lee_perry_smith"]
+    err, props = _errors(scan, scan_truth, template, PICKS[6])
+    assert err["t_r"] < 0.15 and err["t_l"] < 0.15
+    monkey, monkey_truth = models["suzanne"]
+    err, props = _errors(monkey, monkey_truth, template, PICKS[6])
+    assert err["go_r"] < 0.3 and err["go_l"] < 0.3  # the plain transfer: 0.77
+    assert err["n"] < 0.06  # 0.22
+    for c in ("ps_r", "ps_l", "pi_r", "pi_l"):
+        assert err[c] < 0.06, c  # 0.10-0.15
+    # the outline is flagged for review
+    assert max(props[c].confidence for c in ("t_r", "go_r", "tr")) <= 0.5
+
+
+def test_a_template_without_its_mesh_gets_the_plain_transfer(models, template):
+    mesh, truth = models["suzanne"]
+    other = LandmarkSet(points={c: SurfacePoint(sp.point) for c, sp in template.items()
+                                if c != "tr"})
+    picks = LandmarkSet(points={c: truth[c] for c in PICKS[6]})
+    a = propose_from_picks(mesh, picks, other)
+    b = propose_from_picks(mesh, picks, other, refine=False)
+    assert {c: p.point for c, p in a.items()} == {c: p.point for c, p in b.items()}
+
+
+def test_template_offsets_are_small_where_a_rule_is_used(models, template):
+    mesh, _ = models["base_face"]
+    offsets = template_offsets(mesh, {c: sp.point for c, sp in template.items()})
+    assert {"t_r", "go_l", "tr", "ps_r", "n", "g"} <= set(offsets)
+    # the base face is a mask: its tragion and gonion are on its rim, reproduced exactly
+    for c in ("t_r", "t_l", "go_r", "go_l", "tr", "ft_r", "ft_l"):
+        assert np.linalg.norm(offsets[c][1]) < 1e-6, c
+    for c in ("ps_r", "pi_l", "en_r", "ex_l"):
+        assert np.linalg.norm(offsets[c][1]) < 0.02, c  # on the eye opening
+
+
+def test_proposals_stay_fast(models, template):
+    mesh, truth = models["lee_perry_smith"]
+    picks = LandmarkSet(points={c: truth[c] for c in PICKS[6]})
+    propose_from_picks(mesh, picks, template)  # caches (normals, openings, template offsets)
+    t0 = time.perf_counter()
+    propose_from_picks(mesh, picks, template)
+    assert time.perf_counter() - t0 < 1.0  # ~0.05 s measured; generous for a loaded machine
