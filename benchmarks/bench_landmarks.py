@@ -14,12 +14,19 @@ Errors are per landmark, divided by the model's own inter-ocular distance (``ex_
 
 What is measured
 ----------------
-1. Detection (human-like models): the detected landmarks against the hand-placed ones.
+1. Detection (human-like models): the detected landmarks against the hand-placed ones, as
+   ``detect`` returns them (the outline, nasion and glabella derived from the other detected
+   landmarks) and with MediaPipe's own points for every code (``derive=False``, the method
+   before).
 2. Proposals from 4, 6 and 8 picks (:data:`PICKS`) on every target, carried from the base
    face's landmarks (or the canonical face's when the base face is not shipped): the picks are
-   the target's own hand-placed landmarks, the other landmarks are scored.
+   the target's own hand-placed landmarks, the other landmarks are scored; with the geometric
+   rules (the default) and with the plain transfer (``refine=False``, the method before).
 3. Time: detection (view search included) on a mesh of about 35k vertices, cold (MediaPipe
-   import and model load included) and warm (median of 3); proposals (median of 20).
+   import and model load included) and warm (median of 3); proposals: the first call on a
+   fresh mesh (its normals, openings and thin parts not yet cached) and the median of 20
+   repeated calls; the very first proposal of a process also reads the bundled base mesh and
+   runs the rules on it once.
 """
 
 from __future__ import annotations
@@ -78,13 +85,21 @@ def errors(got: dict, truth: LandmarkSet) -> dict[str, float]:
             for c, p in got.items() if c in truth}
 
 
+OUTLINE = ("t_r", "t_l", "go_r", "go_l", "zy_r", "zy_l", "tr", "ft_r", "ft_l")
+
+
 def summary(err: dict[str, float], worst: int = 5) -> dict:
     if not err:
         return {"n": 0}
     vals = np.array(list(err.values()))
     weakest = sorted(err, key=err.get, reverse=True)[:worst]
+    inner = [v for c, v in err.items() if c not in OUTLINE]
+    outer = [v for c, v in err.items() if c in OUTLINE]
     return {"n": len(vals), "mean": float(vals.mean()), "median": float(np.median(vals)),
-            "max": float(vals.max()), "weakest": {c: round(err[c], 3) for c in weakest}}
+            "max": float(vals.max()), "weakest": {c: round(err[c], 3) for c in weakest},
+            "mean_no_outline": float(np.mean(inner)) if inner else None,
+            "n_no_outline": len(inner),
+            "mean_outline": float(np.mean(outer)) if outer else None}
 
 
 def detection_accuracy(models, landmarker) -> dict:
@@ -93,19 +108,22 @@ def detection_accuracy(models, landmarker) -> dict:
 
     out = {}
     for name, (mesh, truth) in models.items():
-        with DetectionRenderer(mesh.vertices, mesh.faces) as r:
-            det = detect(mesh, r, landmarker)
-        row = {"detected": det.detected, "message": det.message,
-               "seconds": round(det.seconds, 2)}
-        if det.detected:
-            row |= summary(errors({c: sp.point for c, sp in det.points.items()}, truth))
-            conf = det.confidence
-            err = errors({c: sp.point for c, sp in det.points.items()}, truth)
-            sure = [err[c] for c in err if conf.get(c, 0) >= 0.5]
-            row["mean_confident"] = float(np.mean(sure)) if sure else None
-            row["n_confident"] = len(sure)
-            row["per_landmark"] = {c: round(v, 3) for c, v in err.items()}
-        out[name] = row
+        for derive in (True, False):
+            with DetectionRenderer(mesh.vertices, mesh.faces) as r:
+                det = detect(mesh, r, landmarker, derive=derive)
+            row = {"detected": det.detected, "message": det.message,
+                   "seconds": round(det.seconds, 2), "derived": list(det.derived)}
+            if det.detected:
+                err = errors({c: sp.point for c, sp in det.points.items()}, truth)
+                row |= summary(err)
+                conf = det.confidence
+                sure = [err[c] for c in err if conf.get(c, 0) >= 0.5]
+                row["mean_confident"] = float(np.mean(sure)) if sure else None
+                row["n_confident"] = len(sure)
+                row["per_landmark"] = {c: round(v, 3) for c, v in err.items()}
+            out[name if derive else f"{name} (MediaPipe only)"] = row
+            if not det.detected:
+                break
     return out
 
 
@@ -118,17 +136,31 @@ def proposal_accuracy(template: LandmarkSet, targets) -> dict:
         for k, codes in PICKS.items():
             codes = [c for c in codes if c in truth and c in template]
             picks = LandmarkSet(points={c: truth[c] for c in codes})
-            props = propose_from_picks(mesh, picks, template,
-                                       codes=[c for c in truth if c not in picks])
+            wanted = [c for c in truth if c not in picks]
+            fresh = TriMesh(mesh.vertices, mesh.faces, mesh.name)  # nothing cached on it
+            t0 = time.perf_counter()
+            props = propose_from_picks(fresh, picks, template, codes=wanted)
+            first = time.perf_counter() - t0
             err = errors({c: p.point.point for c, p in props.items()}, truth)
-            t = []
+            fresh = TriMesh(mesh.vertices, mesh.faces, mesh.name)
+            t0 = time.perf_counter()
+            plain = propose_from_picks(fresh, picks, template, codes=wanted, refine=False)
+            first_plain = time.perf_counter() - t0
+            err_plain = errors({c: p.point.point for c, p in plain.items()}, truth)
+            t, t_plain = [], []
             for _ in range(20):
                 t0 = time.perf_counter()
                 propose_from_picks(mesh, picks, template)
                 t.append(time.perf_counter() - t0)
-            out[name][k] = summary(err) | {"ms": 1000 * statistics.median(t),
-                                           "per_landmark": {c: round(v, 3)
-                                                            for c, v in err.items()}}
+                t0 = time.perf_counter()
+                propose_from_picks(mesh, picks, template, refine=False)
+                t_plain.append(time.perf_counter() - t0)
+            out[name][k] = summary(err) | {
+                "ms": 1000 * statistics.median(t), "ms_first": 1000 * first,
+                "plain": summary(err_plain) | {"ms": 1000 * statistics.median(t_plain),
+                                               "ms_first": 1000 * first_plain},
+                "per_landmark": {c: round(v, 3) for c, v in err.items()},
+                "per_landmark_plain": {c: round(v, 3) for c, v in err_plain.items()}}
     return out
 
 
@@ -206,6 +238,16 @@ def main() -> int:
         targets = {"mediapipe_canonical (tests/data)": canonical_model()}
 
     results = {"template": "base_face" if base else "mediapipe_canonical (tests/data)"}
+    # The first proposal of a process also reads the bundled base mesh and runs the rules on it
+    # once (detection's derived codes would do it otherwise): timed before anything else.
+    from app.model.assist import bundled_template_mesh
+    from app.model.refine import template_offsets
+
+    t0 = time.perf_counter()
+    tmesh = bundled_template_mesh(template)
+    if tmesh is not None:
+        template_offsets(tmesh, {c: sp.point for c, sp in template.items()})
+    results["first_proposal_setup_ms"] = 1000 * (time.perf_counter() - t0)
     with FaceLandmarker() as lm:
         results["detection"] = detection_accuracy(humans, lm)
         # The other shipped targets must not be detected wrongly either.
@@ -214,24 +256,41 @@ def main() -> int:
     results["proposals"] = proposal_accuracy(template, targets)
     results["time"] = detection_time()
 
+    def no_outline(r):
+        return f"{r['mean_no_outline']:.3f} ({r['n_no_outline']})" \
+            if r.get("mean_no_outline") is not None else ""
+
+    def outline(r):
+        return f"{r['mean_outline']:.3f}" if r.get("mean_outline") is not None else ""
+
     print("## Detection (error / inter-ocular distance)\n")
-    print("| model | result | mean | median | max | mean (conf >= 0.5) | weakest |")
-    print("|---|---|---|---|---|---|---|")
+    print("| model | result | mean | median | max | mean without outline (n) | outline mean "
+          "| mean (conf >= 0.5) | weakest |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for name, r in {**results["detection"], **results["detection_others"]}.items():
         if r["detected"]:
-            print(f"| {name} | {r['n']} detected | {r['mean']:.3f} | {r['median']:.3f} | "
-                  f"{r['max']:.3f} | {r['mean_confident']:.3f} ({r['n_confident']}) | "
+            derived = f", {len(r['derived'])} derived" if r["derived"] else ""
+            print(f"| {name} | {r['n']} detected{derived} | {r['mean']:.3f} | "
+                  f"{r['median']:.3f} | {r['max']:.3f} | {no_outline(r)} | {outline(r)} | "
+                  f"{r['mean_confident']:.3f} ({r['n_confident']}) | "
                   f"{', '.join(f'{c} {v:.2f}' for c, v in r['weakest'].items())} |")
         else:
-            print(f"| {name} | {r['message']} | | | | | |")
+            print(f"| {name} | {r['message']} | | | | | | | |")
     print(f"\n## Proposals from picks (template: {results['template']})\n")
-    print("| target | picks | mean | median | max | time (ms) | weakest |")
-    print("|---|---|---|---|---|---|---|")
+    print("| target | picks | mean | median | max | mean without outline | outline mean | "
+          "plain transfer: mean (without outline) | time first / repeated (ms) | "
+          "plain, first / repeated (ms) | weakest |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for name, per in results["proposals"].items():
         for k, r in per.items():
+            p = r["plain"]
             print(f"| {name} | {k} | {r['mean']:.3f} | {r['median']:.3f} | {r['max']:.3f} | "
-                  f"{r['ms']:.1f} | "
+                  f"{r['mean_no_outline']:.3f} | {outline(r)} | {p['mean']:.3f} "
+                  f"({p['mean_no_outline']:.3f}) | {r['ms_first']:.0f} / {r['ms']:.0f} | "
+                  f"{p['ms_first']:.0f} / {p['ms']:.0f} | "
                   f"{', '.join(f'{c} {v:.2f}' for c, v in r['weakest'].items())} |")
+    print(f"\nfirst proposal of the process: {results['first_proposal_setup_ms']:.0f} ms more "
+          "(bundled base mesh read, rules run on it once)")
     t = results["time"]
     print(f"\n## Time\n\ndetection on {t['mesh']} ({t['vertices']} vertices, "
           f"{t['views_tried']} views searched): cold {t['cold_s']:.2f} s (fresh process: "

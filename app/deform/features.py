@@ -21,11 +21,19 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 
+def _edge_keys(faces) -> tuple[np.ndarray, int]:
+    """Each triangle side as one integer ``low * n + high``, and ``n``."""
+    f = np.asarray(faces, dtype=np.int64)
+    n = int(f.max()) + 1 if f.size else 1
+    e = np.vstack([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    return e.min(axis=1) * n + e.max(axis=1), n
+
+
 def edges(faces) -> np.ndarray:
     """The unique undirected edges ``(e, 2)`` (lower index first) of a triangle list."""
-    f = np.asarray(faces, dtype=np.int64)
-    e = np.vstack([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-    return np.unique(np.sort(e, axis=1), axis=0)
+    keys, n = _edge_keys(faces)
+    k = np.unique(keys)
+    return np.stack([k // n, k % n], axis=1)
 
 
 def vertex_normals(vertices, faces) -> np.ndarray:
@@ -133,12 +141,12 @@ def boundary_loops(faces) -> list[np.ndarray]:
         Vertex indices of each connected group of boundary edges (an opening), largest first.
         A non-manifold tangle of boundary edges stays one group.
     """
-    f = np.asarray(faces, dtype=np.int64)
-    e = np.sort(np.vstack([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-    uniq, count = np.unique(e, axis=0, return_counts=True)
-    open_edges = uniq[count == 1]
-    if len(open_edges) == 0:
+    keys, n = _edge_keys(faces)
+    uniq, count = np.unique(keys, return_counts=True)
+    single = uniq[count == 1]
+    if len(single) == 0:
         return []
+    open_edges = np.stack([single // n, single % n], axis=1)
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
