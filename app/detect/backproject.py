@@ -50,8 +50,13 @@ def ray_triangle(origins, directions, a, b, c):
     return np.where(hit, t, np.inf), np.column_stack([1.0 - u - v, u, v])
 
 
-def backproject(camera: Camera, pixels, vertices, faces):
+def backproject(camera: Camera, pixels, vertices, faces, through_openings: bool = False):
     """The surface points seen at ``pixels`` by ``camera`` (the first hit along each ray).
+
+    A ray that enters an opening (an open eye or mouth of a closed head) first meets the
+    inside of the head, a triangle seen from its back. Such hits are dropped (NaN, as a miss)
+    unless ``through_openings``: which side is the back is decided by most of the hits, so a
+    mesh whose triangles all wind the other way is read the same.
 
     Parameters
     ----------
@@ -130,6 +135,12 @@ def backproject(camera: Camera, pixels, vertices, faces):
     first = order[np.flatnonzero(np.r_[True, np.diff(pair_q[order]) != 0])]
     hit = np.isfinite(t[first])
     first = first[hit]
+    if not through_openings and len(first):
+        c = corners[first]
+        facing = np.einsum("kx,kx->k", np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]),
+                           dirs[pair_q[first]])
+        outside = np.sign(np.median(np.sign(facing))) or -1.0
+        first = first[np.sign(facing) == outside]
     q = qid[pair_q[first]]
     wts = np.clip(b[first], 0.0, 1.0)
     wts /= wts.sum(axis=1, keepdims=True)

@@ -1,0 +1,207 @@
+"""Surface features that landmark definitions refer to: rays, sections, openings, thin parts.
+
+Pure functions over vertex and face arrays (numpy/scipy only); :mod:`app.model.refine` builds
+the landmark rules on them (tragion at the ear, zygion at the widest point, the eyelid margins
+on an eye opening, nasion and glabella on the midline profile, ...).
+
+- :func:`vertex_normals` -- area-weighted vertex normals.
+- :func:`line_hits` -- every crossing of a straight line with the surface (Moller-Trumbore,
+  all triangles at once).
+- :func:`plane_section_points` -- points of the curve where a plane cuts the surface.
+- :func:`boundary_loops` -- the open edges of a mesh grouped into connected loops (an eye
+  opening, a mouth opening, the rim of a mask).
+- :func:`thin_vertices` -- vertices whose surface has the opposite side within a given
+  thickness (an ear, a lip, an eyelid), found from the normals of near vertices.
+- :func:`edges` -- the unique undirected edges.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+
+def _edge_keys(faces) -> tuple[np.ndarray, int]:
+    """Each triangle side as one integer ``low * n + high``, and ``n``."""
+    f = np.asarray(faces, dtype=np.int64)
+    n = int(f.max()) + 1 if f.size else 1
+    e = np.vstack([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    return e.min(axis=1) * n + e.max(axis=1), n
+
+
+def edges(faces) -> np.ndarray:
+    """The unique undirected edges ``(e, 2)`` (lower index first) of a triangle list."""
+    keys, n = _edge_keys(faces)
+    k = np.unique(keys)
+    return np.stack([k // n, k % n], axis=1)
+
+
+def vertex_normals(vertices, faces) -> np.ndarray:
+    """Unit vertex normals, the area-weighted mean of the incident face normals.
+
+    A vertex on no face (or only on degenerate ones) gets the zero vector.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    t = v[f]
+    fn = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+    vn = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(vn, f[:, k], fn)
+    length = np.linalg.norm(vn, axis=1, keepdims=True)
+    return np.divide(vn, length, out=np.zeros_like(vn), where=length > 0)
+
+
+def line_hits(vertices, faces, origin, direction) -> tuple[np.ndarray, np.ndarray]:
+    """Where the line ``origin + s * direction`` (both ways) crosses the surface.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+    faces : (m, 3) int
+    origin, direction : (3,) float
+        ``direction`` need not be a unit vector; ``s`` is in its units.
+
+    Returns
+    -------
+    s : (k,) float
+        Line parameters of the hits, sorted.
+    triangles : (k,) int
+        The triangle of each hit.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    o = np.asarray(origin, dtype=np.float64).reshape(3)
+    d = np.asarray(direction, dtype=np.float64).reshape(3)
+    a = v[f[:, 0]]
+    e1 = v[f[:, 1]] - a
+    e2 = v[f[:, 2]] - a
+    p = np.cross(d, e2)
+    det = np.einsum("ij,ij->i", e1, p)
+    ok = np.abs(det) > 1e-300
+    inv = np.divide(1.0, det, out=np.zeros_like(det), where=ok)
+    tv = o - a
+    u = np.einsum("ij,ij->i", tv, p) * inv
+    q = np.cross(tv, e1)
+    w = (q @ d) * inv
+    s = np.einsum("ij,ij->i", e2, q) * inv
+    hit = ok & (u >= 0) & (w >= 0) & (u + w <= 1)
+    tri = np.flatnonzero(hit)
+    order = np.argsort(s[tri], kind="stable")
+    return s[tri][order], tri[order]
+
+
+def plane_section_points(vertices, faces, normal, offset, tolerance: float = 1e-9,
+                         edge_list=None) -> np.ndarray:
+    """Points of the curve where the plane ``normal . x = offset`` cuts the surface.
+
+    Every edge whose ends lie strictly on both sides gives its crossing point, and every vertex
+    within ``tolerance`` (relative to the mesh's size) of the plane is a point of the curve
+    itself, so a plane through a row of vertices (a symmetric model's midline) gives the same
+    curve as that plane moved by rounding noise.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+    faces : (m, 3) int
+    normal : (3,) float
+        A unit vector.
+    offset : float
+    tolerance : float
+    edge_list : (e, 2) int, optional
+        :func:`edges` of ``faces``, if already known.
+
+    Returns
+    -------
+    (k, 3) float
+        Unordered points on the section (each edge once).
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    n = np.asarray(normal, dtype=np.float64).reshape(3)
+    sd = v @ n - float(offset)
+    size = float(np.ptp(v, axis=0).max()) if len(v) else 0.0
+    on = np.abs(sd) <= tolerance * max(size, 1e-300)
+    e = edges(faces) if edge_list is None else np.asarray(edge_list, dtype=np.int64)
+    si, sj = sd[e[:, 0]], sd[e[:, 1]]
+    cross = (si * sj < 0) & ~on[e[:, 0]] & ~on[e[:, 1]]
+    a, b = e[cross, 0], e[cross, 1]
+    t = si[cross] / (si[cross] - sj[cross])
+    points = v[a] + t[:, None] * (v[b] - v[a])
+    used = np.zeros(len(v), dtype=bool)
+    used[np.asarray(faces, dtype=np.int64).ravel()] = True
+    return np.vstack([points, v[on & used]])
+
+
+def boundary_loops(faces) -> list[np.ndarray]:
+    """The mesh's open edges (used by one triangle only), grouped into connected loops.
+
+    Returns
+    -------
+    list of (k,) int
+        Vertex indices of each connected group of boundary edges (an opening), largest first.
+        A non-manifold tangle of boundary edges stays one group.
+    """
+    keys, n = _edge_keys(faces)
+    uniq, count = np.unique(keys, return_counts=True)
+    single = uniq[count == 1]
+    if len(single) == 0:
+        return []
+    open_edges = np.stack([single // n, single % n], axis=1)
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    ids, inverse = np.unique(open_edges, return_inverse=True)
+    inverse = inverse.reshape(-1, 2)
+    graph = coo_matrix((np.ones(len(inverse)), (inverse[:, 0], inverse[:, 1])),
+                       shape=(len(ids), len(ids)))
+    n, label = connected_components(graph, directed=False)
+    loops = [ids[label == k] for k in range(n)]
+    return sorted(loops, key=len, reverse=True)
+
+
+def thin_vertices(vertices, normals, candidates, thickness: float,
+                  max_partners: int = 500) -> np.ndarray:
+    """Which of ``candidates`` lie on a thin part of the surface (an ear, a lip, an eyelid).
+
+    A vertex is thin when another candidate within ``thickness`` faces the opposite way
+    (normals more than 120 degrees apart) and each lies behind the other's surface: the two
+    sides of a plate. Normals must be consistently oriented (outwards or inwards, either).
+
+    Parameters
+    ----------
+    vertices, normals : (n, 3) float
+    candidates : (k,) int
+        Vertex indices to test (e.g. those near a landmark); both sides of a plate must be
+        among them.
+    thickness : float
+    max_partners : int
+        The opposite side is looked for among an even subsample of at most this many
+        candidates, as long as the subsample stays denser than half the thickness (keeps dense
+        meshes fast; the far side of a plate is still sampled).
+
+    Returns
+    -------
+    (k,) bool
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    vn = np.asarray(normals, dtype=np.float64)
+    idx = np.asarray(candidates, dtype=np.int64)
+    out = np.zeros(len(idx), dtype=bool)
+    if len(idx) < 2:
+        return out
+    tree = cKDTree(v[idx])
+    step = max(1, -(-len(idx) // max_partners))
+    if step > 1:
+        spacing = float(np.median(tree.query(v[idx], k=2)[0][:, 1]))
+        step = max(1, min(step, int(0.5 * thickness / max(spacing, 1e-300))))
+    partners = idx[::step]
+    pairs = tree.sparse_distance_matrix(cKDTree(v[partners]), thickness, output_type="ndarray")
+    if len(pairs) == 0:
+        return out
+    k = pairs["i"]
+    a, b = idx[k], partners[pairs["j"]]
+    d = v[b] - v[a]
+    opposite = np.einsum("ij,ij->i", vn[a], vn[b]) < -0.5
+    behind = (np.einsum("ij,ij->i", vn[a], d) < 0) & (np.einsum("ij,ij->i", vn[b], -d) < 0)
+    out[np.unique(k[opposite & behind])] = True
+    return out
