@@ -49,3 +49,29 @@ def test_backproject_off_image_and_nan_pixels_miss():
     pts, tri, _ = backproject(cam, np.array([[-5.0, 50], [50, 500], [np.nan, 3]]),
                               mesh.vertices, mesh.faces)
     assert np.isnan(pts).all() and (tri == -1).all()
+
+
+def _sphere_with_hole():
+    import trimesh
+
+    s = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
+    v, f = np.asarray(s.vertices), np.asarray(s.faces)
+    centres = v[f].mean(axis=1)
+    return v, f[centres[:, 2] < 0.9]  # an opening around the +z pole
+
+
+def test_ray_through_an_opening_does_not_land_inside_the_head():
+    v, f = _sphere_with_hole()
+    cam = Camera.look_at(np.zeros(3), [0, 0, 1], [0, 1, 0], 6.0, 30.0, 200)
+    centre_px, _ = cam.project(np.array([[0.0, 0.0, 1.0]]))
+    side_px, _ = cam.project(np.array([[0.0, 0.7, 0.71]]))
+    # Most of a view sees the outside: a grid over the sphere decides which side that is.
+    g = np.linspace(40, 160, 9)
+    grid = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
+    pixels = np.vstack([centre_px, side_px, grid])
+    for faces in (f, f[:, ::-1]):  # either winding
+        pts, tri, _ = backproject(cam, pixels, v, faces)
+        assert np.isnan(pts[0]).all() and tri[0] == -1  # through the hole: a miss
+        assert pts[1, 2] > 0.5  # beside it: the front surface
+        inside, _, _ = backproject(cam, pixels, v, faces, through_openings=True)
+        assert inside[0, 2] < -0.9  # what the ray would have hit: the far inside
