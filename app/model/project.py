@@ -2,8 +2,12 @@
 
 The project file references meshes (paths relative to the project file, so a project folder
 can be moved) and holds the landmarks and the library itself, so one file is the whole
-authoring state. A mesh that cannot be found is reported as :class:`MissingMeshError`, naming
-the entry, so the application can ask the user for the new location instead of failing.
+authoring state. That includes the landmark proposals still awaiting review
+(:class:`app.model.assist.Proposal`: detected, carried from picks or mirrored, with a
+confidence), kept apart from the confirmed landmarks and never used for cloning; an entry
+without proposals writes none, so such files are unchanged. A mesh that cannot be found is
+reported as :class:`MissingMeshError`, naming the entry, so the application can ask the user
+for the new location instead of failing.
 """
 
 from __future__ import annotations
@@ -14,16 +18,34 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from app.errors import DocumentError, InputError
+from app.model.assist import SOURCES, Proposal
 from app.model.character import Character
-from app.model.landmarks import LandmarkSet, landmarks_from_dict, landmarks_to_dict
+from app.model.landmarks import (
+    LANDMARKS_FORMAT,
+    LANDMARKS_VERSION,
+    LandmarkSet,
+    landmarks_from_dict,
+    landmarks_to_dict,
+)
 from app.model.library import Library, library_from_dict
 from app.model.mesh import TriMesh
 from app.model.schema import PROJECT_FORMAT, PROJECT_VERSION, read_json, validate
 
+_vec3 = {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}
+_proposal = {
+    "type": "object", "additionalProperties": False,
+    "required": ["point", "confidence", "source"],
+    "properties": {"point": _vec3, "triangle": {"type": "integer", "minimum": 0},
+                   "barycentric": _vec3,
+                   "confidence": {"type": "number", "minimum": 0, "maximum": 1},
+                   "source": {"enum": list(SOURCES)}},
+    "dependentRequired": {"triangle": ["barycentric"], "barycentric": ["triangle"]},
+}
 _model_entry = {
     "type": "object", "additionalProperties": False, "required": ["name", "mesh", "landmarks"],
     "properties": {"name": {"type": "string", "minLength": 1}, "mesh": {"type": "string"},
-                   "landmarks": {"type": "object"}},
+                   "landmarks": {"type": "object"},
+                   "proposals": {"type": "object", "additionalProperties": _proposal}},
 }
 PROJECT_SCHEMA = {
     "type": "object", "additionalProperties": False,
@@ -50,12 +72,21 @@ class MissingMeshError(InputError):
 
 @dataclass
 class ModelEntry:
-    """One model of the project: its mesh (with the file it came from) and landmarks."""
+    """One model of the project: its mesh (with the file it came from) and landmarks.
+
+    Attributes
+    ----------
+    landmarks : LandmarkSet
+        The confirmed landmarks: the only ones measures, rules and clones use.
+    proposals : dict of code -> Proposal
+        Suggestions awaiting the artist's review; never a code that is confirmed.
+    """
 
     name: str
     mesh_path: Path
     mesh: TriMesh
     landmarks: LandmarkSet
+    proposals: dict[str, Proposal] = field(default_factory=dict)
 
     def character(self) -> Character:
         return Character(self.mesh, self.landmarks, self.name)
@@ -75,12 +106,61 @@ class Project:
 
         def entry(e: ModelEntry) -> dict:
             mesh = Path(os.path.relpath(e.mesh_path.resolve(), where))
-            return {"name": e.name, "mesh": mesh.as_posix(),
-                    "landmarks": landmarks_to_dict(e.landmarks, e.mesh_path.name)}
+            out = {"name": e.name, "mesh": mesh.as_posix(),
+                   "landmarks": landmarks_to_dict(e.landmarks, e.mesh_path.name)}
+            if e.proposals:
+                out["proposals"] = proposals_to_dict(e.proposals, e.landmarks.catalog)
+            return out
 
         return {"format": PROJECT_FORMAT, "version": PROJECT_VERSION,
                 "base": entry(self.base), "targets": [entry(t) for t in self.targets],
                 "library": self.library.to_dict(), "current_target": self.current_target}
+
+
+def proposals_to_dict(proposals: dict[str, Proposal], catalog) -> dict:
+    """The ``proposals`` object of a project entry (catalog order)."""
+    out = {}
+    for code in catalog.codes:
+        p = proposals.get(code)
+        if p is None:
+            continue
+        sp = p.point
+        row: dict = {"point": sp.point.tolist()}
+        if sp.triangle is not None:
+            row["triangle"] = sp.triangle
+            row["barycentric"] = sp.barycentric.tolist()
+        row["confidence"] = float(p.confidence)
+        row["source"] = p.source
+        out[code] = row
+    return out
+
+
+def proposals_from_dict(doc: dict, source: str, jpath: str, catalog, mesh: TriMesh,
+                        confirmed: LandmarkSet) -> dict[str, Proposal]:
+    """Build an entry's proposals (already structure-checked by :data:`PROJECT_SCHEMA`).
+
+    The points are checked as landmarks are (catalog code, finite, triangle of ``mesh``,
+    barycentric weights); a code that is also confirmed is refused.
+    """
+    if not doc:
+        return {}
+    as_landmarks = {"format": LANDMARKS_FORMAT, "version": LANDMARKS_VERSION,
+                    "landmarks": {c: {k: v for k, v in row.items()
+                                      if k not in ("confidence", "source")}
+                                  for c, row in doc.items()}}
+    try:
+        points = landmarks_from_dict(as_landmarks, source, catalog, mesh)
+    except DocumentError as exc:
+        raise DocumentError(source, jpath + exc.path[len("$.landmarks"):], exc.problem) \
+            from None
+    out = {}
+    for code in points:
+        if code in confirmed:
+            raise DocumentError(source, f"{jpath}.{code}", f"landmark {code!r} is both "
+                                "confirmed and proposed")
+        row = doc[code]
+        out[code] = Proposal(code, points[code], float(row["confidence"]), row["source"])
+    return out
 
 
 def project_from_dict(doc, source: str, where: Path, read_mesh, catalog=None,
@@ -110,7 +190,9 @@ def project_from_dict(doc, source: str, where: Path, read_mesh, catalog=None,
         except DocumentError as exc:
             raise DocumentError(source, jpath + ".landmarks" + exc.path[1:], exc.problem) \
                 from None
-        return ModelEntry(d["name"], mesh_path, mesh, lms)
+        props = proposals_from_dict(d.get("proposals", {}), source, jpath + ".proposals",
+                                    catalog, mesh, lms)
+        return ModelEntry(d["name"], mesh_path, mesh, lms, props)
 
     base = entry(doc["base"], "$.base")
     targets = [entry(t, f"$.targets[{i}]") for i, t in enumerate(doc["targets"])]

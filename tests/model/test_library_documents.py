@@ -149,3 +149,39 @@ def test_project_reports_embedded_faults_at_project_path(tmp_path, base, small_l
     with pytest.raises(DocumentError) as info:
         load_project(tmp_path / "project.json")
     assert info.value.path == "$.base.landmarks.landmarks.ex_r.triangle"
+
+
+def test_project_keeps_proposals_apart_from_confirmed_landmarks(tmp_path, base, small_library,
+                                                                face_mesh):
+    from app.model.assist import Proposal, propose_from_picks
+    from app.model.landmarks import LandmarkSet
+
+    write_obj(tmp_path / "face.obj", face_mesh)
+    picks = LandmarkSet(points={c: base.landmarks[c]
+                                for c in ("ex_r", "ex_l", "prn", "ch_r", "ch_l", "gn")})
+    props = propose_from_picks(face_mesh, picks, base.landmarks)
+    props["tr"] = Proposal("tr", props["tr"].point, 0.25, "detected")
+    entry = ModelEntry("face", tmp_path / "face.obj", face_mesh, picks, props)
+    plain = ModelEntry("plain", tmp_path / "face.obj", face_mesh, picks.copy())
+    save_project(tmp_path / "project.json", Project(entry, [plain], small_library))
+    doc = json.loads((tmp_path / "project.json").read_text())
+    assert "proposals" not in doc["targets"][0]  # no proposals, nothing written
+    again = load_project(tmp_path / "project.json")
+    assert again.base.landmarks == picks  # confirmed only
+    assert again.base.proposals == props  # bit-identical points, confidences, sources
+    assert list(again.base.proposals) == [c for c in default_catalog().codes if c in props]
+    assert again.targets[0].proposals == {}
+
+    def refused(edit, path):
+        bad = copy.deepcopy(doc)
+        edit(bad["base"]["proposals"])
+        (tmp_path / "bad.json").write_text(json.dumps(bad))
+        with pytest.raises(DocumentError) as info:
+            load_project(tmp_path / "bad.json")
+        assert info.value.path == path
+
+    refused(lambda p: p.update(ex_r=p["sn"]), "$.base.proposals.ex_r")  # also confirmed
+    refused(lambda p: p["sn"].update(confidence=1.5), "$.base.proposals.sn.confidence")
+    refused(lambda p: p["sn"].update(source="guess"), "$.base.proposals.sn.source")
+    refused(lambda p: p["sn"].update(triangle=10**6), "$.base.proposals.sn.triangle")
+    refused(lambda p: p.update(zz=p["sn"]), "$.base.proposals.zz")
