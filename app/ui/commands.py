@@ -6,6 +6,9 @@ cheap and exact). ``redo()`` sets the new value and ``undo()`` the old one throu
 document's mutators, so running ``redo()`` twice is harmless. Only
 :class:`app.ui.document.Document` creates and pushes them.
 
+Landmark commands may also carry the entry's proposals (old and new dicts): confirming a
+landmark removes its proposal and refines the proposals carried from picks, in the same step.
+
 Drags: successive moves of one landmark during one drag share a ``drag_id`` and merge into
 one command; a drag that ends where it began makes the command obsolete (Qt then drops it).
 Edits typed into one field of the rule or measure editor merge the same way while the field
@@ -28,26 +31,31 @@ def _same_point(a: SurfacePoint | None, b: SurfacePoint | None) -> bool:
 
 
 class SetLandmark(QUndoCommand):
-    """Place, move or remove one landmark of one model (``new=None`` removes it)."""
+    """Place, move or remove one landmark of one model (``new=None`` removes it).
+
+    ``proposals``, if given, replaces the entry's proposals in the same step (the old ones
+    are kept for undo)."""
 
     def __init__(self, doc, entry, code: str, new: SurfacePoint | None, text: str = "",
-                 drag_id: int | None = None):
+                 drag_id: int | None = None, proposals: dict | None = None):
         self.doc = doc
         self.entry = entry
         self.code = code
         self.old = entry.landmarks.get(code)
         self.new = new
         self.drag_id = drag_id
+        self.old_proposals = None if proposals is None else dict(entry.proposals)
+        self.new_proposals = None if proposals is None else dict(proposals)
         if not text:
             verb = "Delete" if new is None else ("Move" if self.old is not None else "Place")
             text = f"{verb} {code} on {entry.name}"
         super().__init__(text)
 
     def redo(self):
-        self.doc._apply_landmark(self.entry, self.code, self.new)
+        self.doc._apply_review(self.entry, {self.code: self.new}, self.new_proposals)
 
     def undo(self):
-        self.doc._apply_landmark(self.entry, self.code, self.old)
+        self.doc._apply_review(self.entry, {self.code: self.old}, self.old_proposals)
 
     def id(self) -> int:
         return LANDMARK_ID if self.drag_id is not None else -1
@@ -57,8 +65,37 @@ class SetLandmark(QUndoCommand):
                 and other.entry is self.entry and other.code == self.code):
             return False
         self.new = other.new
-        self.setObsolete(_same_point(self.old, self.new))
+        if other.new_proposals is not None:
+            if self.old_proposals is None:  # this drag's first moves left them alone
+                self.old_proposals = other.old_proposals
+            self.new_proposals = other.new_proposals
+        self.setObsolete(_same_point(self.old, self.new)
+                         and self.old_proposals == self.new_proposals)
         return True
+
+
+class SetReview(QUndoCommand):
+    """Change several landmarks of one model and its proposals at once: accepting one or
+    all proposals, rejecting them, adding detected or carried ones, mirroring a side.
+
+    ``landmarks`` maps codes to their new point (``None`` removes); ``proposals`` is the
+    entry's whole new proposal dict (``None`` leaves it alone)."""
+
+    def __init__(self, doc, entry, text: str, landmarks: dict | None = None,
+                 proposals: dict | None = None):
+        super().__init__(text)
+        self.doc = doc
+        self.entry = entry
+        self.new = dict(landmarks or {})
+        self.old = {c: entry.landmarks.get(c) for c in self.new}
+        self.new_proposals = None if proposals is None else dict(proposals)
+        self.old_proposals = None if proposals is None else dict(entry.proposals)
+
+    def redo(self):
+        self.doc._apply_review(self.entry, self.new, self.new_proposals)
+
+    def undo(self):
+        self.doc._apply_review(self.entry, self.old, self.old_proposals)
 
 
 class SetLibrary(QUndoCommand):

@@ -4,6 +4,12 @@ Views and panels read the project from here and subscribe to its signals; they c
 only by calling the methods below, which push a command (:mod:`app.ui.commands`) on
 :attr:`Document.stack`. The commands call back the ``_apply_*`` mutators, which change the
 model and emit the signals, so redo, undo and the first do all take the same path.
+
+Landmark review: each entry holds its confirmed landmarks and the proposals awaiting the
+artist (:attr:`app.model.project.ModelEntry.proposals`). Proposing (detection, picks) only
+ever changes proposals; accepting, rejecting, placing or dragging a proposed landmark are
+commands like any other edit. Whenever the confirmed set changes, the proposals that were
+carried from picks are carried again from the new set (about 10 ms), in the same step.
 """
 
 from __future__ import annotations
@@ -14,6 +20,7 @@ from PySide6.QtCore import QObject, Signal
 from PySide6.QtGui import QUndoStack
 
 from app.errors import InputError
+from app.model.assist import MIN_PICKS, Proposal, proposals_from_detection, propose_from_picks
 from app.model.catalog import default_catalog
 from app.model.character import Character
 from app.model.landmarks import LandmarkSet, SurfacePoint
@@ -25,7 +32,8 @@ from app.ui import commands, edits
 class Document(QObject):
     """A project being edited."""
 
-    landmarks_changed = Signal(object, str)  # entry, code
+    landmarks_changed = Signal(object, str)  # entry, code ("" for several)
+    proposals_changed = Signal(object)  # entry
     library_changed = Signal(object)  # hint: {"expression": name, "measure": name, ...}
     models_changed = Signal()  # base replaced, targets added or removed
     current_target_changed = Signal()
@@ -39,6 +47,8 @@ class Document(QObject):
         self._versions: dict[int, int] = {}
         self._chars: dict[int, tuple[int, Character]] = {}
         self._drag = 0
+        self._bundled_template: LandmarkSet | None = None
+        self._propose_check: tuple | None = None
 
     # -- reading ------------------------------------------------------------------------------
     @property
@@ -82,18 +92,32 @@ class Document(QObject):
         self.project = project
         self._versions.clear()
         self._chars.clear()
+        self._propose_check = None
         self.project_replaced.emit()
         self.stack.setClean()
 
     # -- mutators: called by commands only ----------------------------------------------------
     def _apply_landmark(self, entry: ModelEntry, code: str, sp: SurfacePoint | None) -> None:
-        if sp is None:
-            if code in entry.landmarks:
-                entry.landmarks.remove(code)
-        else:
-            entry.landmarks.set(code, sp)
-        self._versions[id(entry)] = self.version(entry) + 1
-        self.landmarks_changed.emit(entry, code)
+        self._apply_review(entry, {code: sp}, None)
+
+    def _apply_review(self, entry: ModelEntry, landmarks: dict, proposals: dict | None) -> None:
+        """Set landmarks (code -> point, ``None`` removes) and, unless ``None``, replace the
+        entry's proposals; then tell the views once."""
+        for code, sp in landmarks.items():
+            if sp is None:
+                if code in entry.landmarks:
+                    entry.landmarks.remove(code)
+            else:
+                entry.landmarks.set(code, sp)
+        changed_props = proposals is not None and proposals != entry.proposals
+        if proposals is not None:
+            entry.proposals = dict(proposals)
+        if landmarks:
+            self._versions[id(entry)] = self.version(entry) + 1
+            self.landmarks_changed.emit(entry, next(iter(landmarks)) if len(landmarks) == 1
+                                        else "")
+        if changed_props:
+            self.proposals_changed.emit(entry)
 
     def _apply_library(self, lib: Library, hint: dict) -> None:
         self.project.library = lib
@@ -124,20 +148,30 @@ class Document(QObject):
             self._set_current(index)
 
     def place_landmark(self, entry: ModelEntry, code: str, sp: SurfacePoint) -> None:
-        self.stack.push(commands.SetLandmark(self, entry, code, sp))
+        """Place (or move) a landmark: it is confirmed there, its proposal (if any) goes."""
+        text = ""
+        if code in entry.proposals:
+            text = f"Place {code} on {entry.name} (was proposed)"
+        self.stack.push(commands.SetLandmark(self, entry, code, sp, text=text,
+                                             proposals=self._proposals_after(entry, {code: sp})))
 
     def begin_drag(self) -> int:
         self._drag += 1
         return self._drag
 
     def drag_landmark(self, entry: ModelEntry, code: str, sp: SurfacePoint, drag_id: int):
-        """One move of a drag; all moves of one ``drag_id`` merge into one undo step."""
-        self.stack.push(commands.SetLandmark(self, entry, code, sp, text=f"Move {code} on "
-                                             f"{entry.name}", drag_id=drag_id))
+        """One move of a drag; all moves of one ``drag_id`` merge into one undo step.
+        Dragging a proposed landmark confirms it where it is dropped."""
+        verb = "Move" if code in entry.landmarks or code not in entry.proposals else "Confirm"
+        self.stack.push(commands.SetLandmark(self, entry, code, sp, text=f"{verb} {code} on "
+                                             f"{entry.name}", drag_id=drag_id,
+                                             proposals=self._proposals_after(entry, {code: sp})))
 
     def delete_landmark(self, entry: ModelEntry, code: str) -> None:
         if code in entry.landmarks:
-            self.stack.push(commands.SetLandmark(self, entry, code, None))
+            self.stack.push(commands.SetLandmark(self, entry, code, None,
+                                                 proposals=self._proposals_after(entry,
+                                                                                 {code: None})))
 
     def mirror_plane(self, entry: ModelEntry):
         """The face's bilateral symmetry plane (:func:`app.model.assist.mirror_plane`: from the
@@ -158,11 +192,134 @@ class Document(QObject):
         if not proposals:
             return 0
         other = "left" if from_side == "right" else "right"
-        self.stack.beginMacro(f"Mirror {from_side} landmarks to the {other} on {entry.name}")
-        for code, prop in proposals.items():
-            self.stack.push(commands.SetLandmark(self, entry, code, prop.point))
-        self.stack.endMacro()
+        changes = {code: prop.point for code, prop in proposals.items()}
+        self.stack.push(commands.SetReview(
+            self, entry, f"Mirror {from_side} landmarks to the {other} on {entry.name}",
+            changes, self._proposals_after(entry, changes)))
         return len(proposals)
+
+    # -- landmark review (proposals) ---------------------------------------------------------
+    def template_for(self, entry: ModelEntry):
+        """The landmarked model proposals are carried from: the project's base for a target
+        when it has at least as many landmarks as the bundled base face, else the bundled
+        base face's (the template of ``python main.py landmarks``)."""
+        if self._bundled_template is None:
+            from app.commands.landmarks import default_template
+
+            self._bundled_template = default_template()[0]
+        bundled = self._bundled_template
+        base = self.project.base.landmarks
+        if entry is not self.project.base and len(base) >= len(bundled):
+            return base
+        return bundled
+
+    def propose_problem(self, entry: ModelEntry) -> str | None:
+        """Why "propose from picks" cannot run on ``entry`` now (``None``: it can).
+
+        It runs the same checks as the proposal itself (enough shared landmarks, not
+        coplanar) on one code, about a millisecond; cached per landmark version."""
+        template = self.template_for(entry)
+        key = (id(entry), self.version(entry), len(entry.landmarks), id(template),
+               self.version(self.project.base), id(entry.mesh))
+        if self._propose_check is not None and self._propose_check[0] == key:
+            return self._propose_check[1]
+        todo = [c for c in template if c not in entry.landmarks]
+        if len(entry.landmarks) < MIN_PICKS:
+            why = (f"confirm at least {MIN_PICKS} landmarks first (not all in one plane), "
+                   f"{len(entry.landmarks)} so far")
+        elif not todo:
+            why = "every landmark of the template is confirmed"
+        else:
+            try:
+                propose_from_picks(entry.mesh, entry.landmarks, template, codes=todo[:1])
+                why = None
+            except InputError as exc:
+                why = str(exc)
+        self._propose_check = (key, why)
+        return why
+
+    def _proposals_after(self, entry: ModelEntry, changes: dict) -> dict | None:
+        """The entry's proposals once ``changes`` (code -> point or ``None``) are applied:
+        confirmed codes lose their proposal, and proposals carried from picks are carried
+        again from the new confirmed set. ``None`` when nothing would change."""
+        if not entry.proposals:
+            return None
+        confirmed = entry.landmarks.copy()
+        for code, sp in changes.items():
+            if sp is None:
+                if code in confirmed:
+                    confirmed.remove(code)
+            else:
+                confirmed.set(code, sp)
+        props = {c: p for c, p in entry.proposals.items() if c not in confirmed}
+        again = [c for c, p in props.items() if p.source == "picks"]
+        if again:
+            try:
+                props.update(propose_from_picks(entry.mesh, confirmed, self.template_for(entry),
+                                                codes=again))
+            except InputError:
+                pass  # too few or coplanar picks now: keep them as they were
+        return None if props == entry.proposals else props
+
+    def propose_from_picks(self, entry: ModelEntry) -> int:
+        """Propose every landmark not confirmed, carried from the template through the
+        confirmed ones (replacing earlier proposals of those codes); one undo step.
+
+        Raises
+        ------
+        InputError
+            Fewer than 4 confirmed landmarks shared with the template, or coplanar ones.
+        """
+        props = propose_from_picks(entry.mesh, entry.landmarks, self.template_for(entry))
+        return self.add_proposals(entry, props, f"Propose {len(props)} landmarks from "
+                                  f"{len(entry.landmarks)} on {entry.name}")
+
+    def add_detection(self, entry: ModelEntry, detection) -> int:
+        """Add the proposals of a :class:`app.detect.pipeline.Detection` (none when it was
+        not detected); returns how many were proposed."""
+        props = proposals_from_detection(detection)
+        return self.add_proposals(entry, props, f"Detect landmarks on {entry.name}")
+
+    def add_proposals(self, entry: ModelEntry, proposals: dict[str, Proposal], text: str) -> int:
+        """Add proposals, replacing earlier ones of the same codes, never over a confirmed
+        landmark; one undo step (none when nothing changes). Returns how many were added."""
+        new = {c: p for c, p in proposals.items() if c not in entry.landmarks}
+        merged = {**entry.proposals, **new}
+        if not new or merged == entry.proposals:
+            return 0
+        self.stack.push(commands.SetReview(self, entry, text, None, merged))
+        return len(new)
+
+    def accept_proposals(self, entry: ModelEntry, codes) -> int:
+        """Confirm the given proposals where they are; one undo step."""
+        codes = [c for c in codes if c in entry.proposals]
+        if not codes:
+            return 0
+        changes = {c: entry.proposals[c].point for c in codes}
+        after = self._proposals_after(entry, changes)
+        if after is None:  # cannot happen (the accepted codes leave), but stay exact
+            after = {c: p for c, p in entry.proposals.items() if c not in changes}
+        text = (f"Accept {codes[0]} on {entry.name}" if len(codes) == 1
+                else f"Accept {len(codes)} proposed landmarks on {entry.name}")
+        self.stack.push(commands.SetReview(self, entry, text, changes, after))
+        return len(codes)
+
+    def accept_all(self, entry: ModelEntry) -> int:
+        return self.accept_proposals(entry, list(entry.proposals))
+
+    def reject_proposals(self, entry: ModelEntry, codes) -> int:
+        """Drop the given proposals; one undo step."""
+        codes = [c for c in codes if c in entry.proposals]
+        if not codes:
+            return 0
+        props = {c: p for c, p in entry.proposals.items() if c not in codes}
+        text = (f"Reject {codes[0]} on {entry.name}" if len(codes) == 1
+                else f"Reject {len(codes)} proposed landmarks on {entry.name}")
+        self.stack.push(commands.SetReview(self, entry, text, None, props))
+        return len(codes)
+
+    def reject_all(self, entry: ModelEntry) -> int:
+        return self.reject_proposals(entry, list(entry.proposals))
 
     def edit_library(self, new: Library, text: str, hint: dict | None = None,
                      undo_hint: dict | None = None, merge_key: str | None = None) -> None:
