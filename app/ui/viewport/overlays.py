@@ -16,8 +16,44 @@ from vtkmodules.vtkFiltersCore import vtkAppendPolyData
 SIDE_COLOURS = {"right": (0.86, 0.16, 0.16), "left": (0.16, 0.32, 0.9),
                 "midline": (0.1, 0.6, 0.2)}
 SELECTED_COLOUR = (1.0, 0.85, 0.0)
+#: Proposed landmarks are hollow rings coloured by confidence, from amber (low) through
+#: magenta to violet (high): hues the confirmed markers (red, blue, green by side) and the
+#: selection (yellow) do not use.
+PROPOSAL_RAMP = ((0.0, (1.0, 0.62, 0.0)), (0.5, (0.93, 0.1, 0.62)), (1.0, (0.5, 0.0, 0.85)))
 ZONE_COLOURS = [(0.95, 0.45, 0.1), (0.2, 0.55, 0.95), (0.55, 0.2, 0.8), (0.1, 0.7, 0.55),
                 (0.9, 0.2, 0.5), (0.6, 0.6, 0.1)]
+
+
+def confidence_colour(confidence: float) -> tuple[float, float, float]:
+    """The colour of a proposed landmark of this confidence (in [0, 1]), see
+    :data:`PROPOSAL_RAMP`."""
+    c = float(np.clip(confidence, 0.0, 1.0))
+    for (c0, a), (c1, b) in zip(PROPOSAL_RAMP, PROPOSAL_RAMP[1:], strict=False):
+        if c <= c1:
+            t = (c - c0) / (c1 - c0)
+            return tuple(float((1 - t) * x + t * y) for x, y in zip(a, b, strict=True))
+    return PROPOSAL_RAMP[-1][1]
+
+
+@dataclass
+class ProposalGlyphs:
+    """Proposed landmarks as drawn (hollow rings lying on the surface).
+
+    Attributes
+    ----------
+    codes : list of str
+    points : (k, 3) float
+        On the displayed surface.
+    normals : (k, 3) float
+        Surface normals there (the rings' axes); zero rows face the default axis.
+    colours : (k, 3) float
+        From :func:`confidence_colour`.
+    """
+
+    codes: list
+    points: np.ndarray
+    normals: np.ndarray
+    colours: np.ndarray
 
 
 @dataclass

@@ -6,10 +6,14 @@ measures), turns mouse input into pick results and hands those to whoever listen
 place (:meth:`ModelView.shape_buffers`), so a slider can reshape a large mesh without
 allocating anything.
 
+Confirmed landmarks are solid spheres coloured by side; proposed ones (awaiting review) are
+hollow rings lying on the surface, coloured by their confidence
+(:func:`app.ui.viewport.overlays.confidence_colour`), with their labels in italics.
+
 Mouse, with the landmark tool on: a click (press and release without moving) on the surface
-emits :attr:`ModelView.surface_clicked`; pressing on a landmark marker selects it and dragging
-moves it along the surface (:attr:`marker_dragged` for every move, :attr:`marker_released` at
-the end); dragging anywhere else turns the camera as usual.
+emits :attr:`ModelView.surface_clicked`; pressing on a landmark marker (confirmed or
+proposed) selects it and dragging moves it along the surface (:attr:`marker_dragged` for every
+move, :attr:`marker_released` at the end); dragging anywhere else turns the camera as usual.
 """
 
 from __future__ import annotations
@@ -21,8 +25,10 @@ from PySide6.QtWidgets import QHBoxLayout, QLabel, QSizePolicy, QVBoxLayout, QWi
 from pyvistaqt import QtInteractor
 from vtkmodules.util.numpy_support import vtk_to_numpy
 from vtkmodules.vtkCommonCore import vtkStringArray
+from vtkmodules.vtkCommonTransforms import vtkTransform
 from vtkmodules.vtkFiltersCore import vtkGlyph3D
-from vtkmodules.vtkFiltersSources import vtkSphereSource
+from vtkmodules.vtkFiltersGeneral import vtkTransformFilter
+from vtkmodules.vtkFiltersSources import vtkDiskSource, vtkSphereSource
 from vtkmodules.vtkInteractionStyle import vtkInteractorStyleTrackballCamera
 from vtkmodules.vtkRenderingCore import (
     vtkActor,
@@ -38,6 +44,9 @@ from app.ui.viewport.picking import PickResult, SurfacePicker
 SKIN = (0.86, 0.72, 0.62)
 CLICK_SLOP = 4  # pixels a click may move and still be a click, not a camera drag
 MARKER_HIT = 9  # pixels around a marker's centre that grab it
+RING_OUTER, RING_INNER = 1.2, 0.7  # a proposal's ring, in confirmed-marker radii
+RING_LIFT = 0.35  # rings float this many marker radii above the surface, not in it
+PROPOSAL_TEXT = (0.33, 0.0, 0.45)
 
 
 def _cells(faces: np.ndarray) -> np.ndarray:
@@ -103,6 +112,39 @@ class _ToolStyle(vtkInteractorStyleTrackballCamera):
                 view.surface_clicked.emit(hit)
 
 
+def _add_labels(plotter, renderer, pts, labels, name: str, colour=(0, 0, 0),
+                italic: bool = False) -> pv.PolyData:
+    """Text labels at ``pts`` (hidden where the surface covers them), as actor ``name``;
+    returns the polydata whose points place them."""
+    lab = pv.PolyData(np.asarray(pts, dtype=np.float64).copy())
+    arr = vtkStringArray()
+    arr.SetName("labels")
+    for text in labels:
+        arr.InsertNextValue(str(text))
+    lab.GetPointData().AddArray(arr)
+    vis = vtkSelectVisiblePoints()
+    vis.SetInputData(lab)
+    vis.SetRenderer(renderer)
+    hier = vtkPointSetToLabelHierarchy()
+    hier.SetInputConnection(vis.GetOutputPort())
+    hier.SetLabelArrayName("labels")
+    tp = hier.GetTextProperty()
+    tp.SetFontSize(11)
+    tp.SetColor(*colour)
+    tp.SetItalic(italic)
+    lm = vtkLabelPlacementMapper()
+    lm.SetInputConnection(hier.GetOutputPort())
+    lm.SetShapeToRoundedRect()
+    lm.SetStyleToFilled()
+    lm.SetBackgroundColor(1, 1, 1)
+    lm.SetBackgroundOpacity(0.55)
+    lm.SetMargin(1)
+    a2 = vtkActor2D()
+    a2.SetMapper(lm)
+    plotter.add_actor(a2, name=name, reset_camera=False, render=False)
+    return lab
+
+
 class _MarkerLayer:
     """Landmark spheres, the selection halo and the labels, as persistent VTK pipelines whose
     point coordinates are overwritten in place when only positions change."""
@@ -143,32 +185,7 @@ class _MarkerLayer:
         plotter.add_actor(actor, name="landmarks", reset_camera=False, render=False)
         self.src = src
         if labels:
-            lab = pv.PolyData(pts.copy())
-            arr = vtkStringArray()
-            arr.SetName("labels")
-            for text in labels:
-                arr.InsertNextValue(str(text))
-            lab.GetPointData().AddArray(arr)
-            vis = vtkSelectVisiblePoints()
-            vis.SetInputData(lab)
-            vis.SetRenderer(self.renderer)
-            hier = vtkPointSetToLabelHierarchy()
-            hier.SetInputConnection(vis.GetOutputPort())
-            hier.SetLabelArrayName("labels")
-            tp = hier.GetTextProperty()
-            tp.SetFontSize(11)
-            tp.SetColor(0, 0, 0)
-            lm = vtkLabelPlacementMapper()
-            lm.SetInputConnection(hier.GetOutputPort())
-            lm.SetShapeToRoundedRect()
-            lm.SetStyleToFilled()
-            lm.SetBackgroundColor(1, 1, 1)
-            lm.SetBackgroundOpacity(0.55)
-            lm.SetMargin(1)
-            a2 = vtkActor2D()
-            a2.SetMapper(lm)
-            plotter.add_actor(a2, name="labels", reset_camera=False, render=False)
-            self.label_src = lab
+            self.label_src = _add_labels(plotter, self.renderer, pts, labels, "labels")
 
     def move(self, pts, label_pts) -> None:
         if self.src is not None:
@@ -203,6 +220,69 @@ class _MarkerLayer:
             plotter.add_actor(self.halo, name="selected", reset_camera=False, render=False)
         self.halo.SetPosition(*map(float, point))
         self.halo.VisibilityOn()
+
+
+class _ProposalLayer:
+    """Proposed landmarks: hollow rings on the surface (oriented by its normals), coloured by
+    confidence, with italic labels; positions and normals are overwritten in place."""
+
+    def __init__(self, renderer):
+        self.renderer = renderer
+        self.src = None
+        self.label_src = None
+
+    def rebuild(self, plotter, glyphs, radius: float, labels: bool) -> None:
+        for name in ("proposals", "proposal_labels"):
+            plotter.remove_actor(name, render=False)
+        self.src = self.label_src = None
+        if glyphs is None or not len(glyphs.codes):
+            return
+        src = pv.PolyData(np.asarray(glyphs.points, dtype=np.float64).copy())
+        src.point_data["rgb"] = (np.asarray(glyphs.colours) * 255).astype(np.uint8)
+        src.point_data.active_scalars_name = "rgb"
+        src.point_data["Normals"] = np.asarray(glyphs.normals, dtype=np.float64).copy()
+        src.point_data.active_normals_name = "Normals"
+        disk = vtkDiskSource()
+        disk.SetInnerRadius(RING_INNER * radius)
+        disk.SetOuterRadius(RING_OUTER * radius)
+        disk.SetCircumferentialResolution(28)
+        turn = vtkTransform()
+        turn.RotateY(90.0)  # the disk's axis (z) onto x, which vtkGlyph3D aligns with normals
+        axis_x = vtkTransformFilter()
+        axis_x.SetTransform(turn)
+        axis_x.SetInputConnection(disk.GetOutputPort())
+        glyph = vtkGlyph3D()
+        glyph.SetInputData(src)
+        glyph.SetSourceConnection(axis_x.GetOutputPort())
+        glyph.ScalingOff()
+        glyph.OrientOn()
+        glyph.SetVectorModeToUseNormal()
+        glyph.SetColorModeToColorByScalar()
+        mapper = vtkPolyDataMapper()
+        mapper.SetInputConnection(glyph.GetOutputPort())
+        mapper.SetColorModeToDirectScalars()
+        mapper.ScalarVisibilityOn()
+        actor = vtkActor()
+        actor.SetMapper(mapper)
+        actor.GetProperty().LightingOff()  # flat: the colour is the confidence, not shading
+        actor.PickableOff()
+        plotter.add_actor(actor, name="proposals", reset_camera=False, render=False)
+        self.src = src
+        if labels:
+            self.label_src = _add_labels(plotter, self.renderer, glyphs.points, glyphs.codes,
+                                         "proposal_labels", PROPOSAL_TEXT, italic=True)
+
+    def move(self, glyphs, lifted, label_pts) -> None:
+        if self.src is not None:
+            np.copyto(vtk_to_numpy(self.src.GetPoints().GetData()), lifted)
+            np.copyto(vtk_to_numpy(self.src.GetPointData().GetNormals()), glyphs.normals)
+            self.src.GetPoints().Modified()
+            self.src.GetPointData().GetNormals().Modified()
+            self.src.Modified()
+        if self.label_src is not None:
+            np.copyto(vtk_to_numpy(self.label_src.GetPoints().GetData()), label_pts)
+            self.label_src.GetPoints().Modified()
+            self.label_src.Modified()
 
 
 class ModelView(QWidget):
@@ -255,6 +335,9 @@ class ModelView(QWidget):
         self._marker_codes: list[str] = []
         self._marker_key = None
         self._markers = _MarkerLayer(self.plotter.renderer)
+        self._proposals = _ProposalLayer(self.plotter.renderer)
+        self._proposal_key = None
+        self._proposal_codes: list[str] = []
         self.size = 1.0
         self.scale = 1.0
         self._closed = False
@@ -314,26 +397,47 @@ class ModelView(QWidget):
     # -- overlays -----------------------------------------------------------------------------
     def set_landmarks(self, codes: list[str], points: np.ndarray, colours: np.ndarray,
                       selected: str | None, labels: list[str] | None,
-                      normals: np.ndarray | None = None) -> None:
+                      normals: np.ndarray | None = None,
+                      proposed: overlays.ProposalGlyphs | None = None) -> None:
         """Markers (one per code), the selected one highlighted, optional text labels.
 
         ``normals`` (one per point) lift the label anchors off the surface, or the
-        visibility test would hide them. When only the positions change (a slider move, a
-        drag), the existing VTK pipelines are updated in place.
+        visibility test would hide them. ``proposed`` are the landmarks awaiting review,
+        drawn as rings (their codes never repeat confirmed ones); they can be grabbed like
+        the others. When only the positions change (a slider move, a drag), the existing VTK
+        pipelines are updated in place.
         """
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        self._marker_codes = list(codes)
-        self._marker_points = pts
         r = self.marker_radius()
         key = (tuple(codes), np.asarray(colours).tobytes(), r, bool(labels))
         if key != self._marker_key:
             self._marker_key = key
             self._markers.rebuild(self.plotter, pts, colours, r, labels)
         self._markers.move(pts, None if normals is None else pts + normals * (2.5 * r))
+        if proposed is not None and not len(proposed.codes):
+            proposed = None
+        pkey = None if proposed is None else (tuple(proposed.codes),
+                                              np.asarray(proposed.colours).tobytes(), r,
+                                              bool(labels))
+        if pkey != self._proposal_key:
+            self._proposal_key = pkey
+            self._proposals.rebuild(self.plotter, proposed, r, bool(labels))
+        self._proposal_codes = [] if proposed is None else list(proposed.codes)
+        if proposed is not None:
+            ppts = np.asarray(proposed.points, dtype=np.float64).reshape(-1, 3)
+            pn = np.asarray(proposed.normals, dtype=np.float64).reshape(-1, 3)
+            self._proposals.move(proposed, ppts + pn * (RING_LIFT * r), ppts + pn * (2.5 * r))
+            pts = np.vstack([pts, ppts])
+        self._marker_codes = list(codes) + self._proposal_codes
+        self._marker_points = pts
         if selected in self._marker_codes:
             self._markers.select(self.plotter, pts[self._marker_codes.index(selected)], r)
         else:
             self._markers.select(self.plotter, None, r)
+
+    def proposal_codes(self) -> list[str]:
+        """The proposed landmarks drawn now (rings)."""
+        return list(self._proposal_codes)
 
     def marker_radius(self) -> float:
         return 0.035 * self.scale
