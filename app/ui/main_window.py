@@ -46,7 +46,12 @@ from app.ui.panels.residuals import ResidualsPanel
 from app.ui.panels.rules import RuleEditor
 from app.ui.preview_state import Preview
 from app.ui.viewport import MeasureGlyph, ModelView, PickResult, ZoneGlyph
-from app.ui.viewport.overlays import SIDE_COLOURS, ZONE_COLOURS
+from app.ui.viewport.overlays import (
+    SIDE_COLOURS,
+    ZONE_COLOURS,
+    ProposalGlyphs,
+    confidence_colour,
+)
 from app.ui.workers import Job
 
 APP_NAME = "Expression Cloning"
@@ -159,7 +164,7 @@ class MainWindow(QMainWindow):
     def _build_docks(self) -> None:
         L, R, B = (Qt.DockWidgetArea.LeftDockWidgetArea, Qt.DockWidgetArea.RightDockWidgetArea,
                    Qt.DockWidgetArea.BottomDockWidgetArea)
-        self.landmarks = LandmarkPanel(self.doc)
+        self.landmarks = LandmarkPanel(self.doc, start_job=self._start_job)
         self.library = LibraryPanel(self.doc, self.preview, self._thumbnails)
         self.rules = RuleEditor(self.doc)
         self.measures = MeasuresPanel(self.doc)
@@ -341,6 +346,8 @@ class MainWindow(QMainWindow):
         d.project_replaced.connect(self._project_replaced)
         d.library_changed.connect(lambda _h: self.refresh_overlays())
         d.landmarks_changed.connect(self._landmarks_changed)
+        d.proposals_changed.connect(
+            lambda e: self._mark([v for v in [self.view_of(e)] if v is not None], "markers"))
         self.preview.changed.connect(self._schedule_refresh)
         self.preview.clones_changed.connect(self.refresh_overlays)
         self.library.selection_changed.connect(self._expression_selected)
@@ -520,9 +527,10 @@ class MainWindow(QMainWindow):
         codes, pts, _ = self._landmark_frame(entry, view)
         return codes, pts
 
-    def _landmark_frame(self, entry: ModelEntry, view: ModelView):
-        """Codes, displayed positions and displayed normals of the entry's landmarks."""
-        lms = entry.landmarks
+    def _landmark_frame(self, entry: ModelEntry, view: ModelView, lms=None):
+        """Codes, displayed positions and displayed normals of the entry's landmarks (or of
+        ``lms``, a code -> SurfacePoint mapping on that mesh)."""
+        lms = entry.landmarks if lms is None else lms
         codes = list(lms)
         if not codes:
             return codes, np.zeros((0, 3)), np.zeros((0, 3))
@@ -554,9 +562,22 @@ class MainWindow(QMainWindow):
             cols = np.array([SIDE_COLOURS[self.doc.catalog[c].side] for c in codes]
                             ).reshape(-1, 3)
             sel = selected  # on the other model too: where the landmark is there
-            v.set_landmarks(codes, pts, cols, sel, codes if labels else None, nrm)
+            v.set_landmarks(codes, pts, cols, sel, codes if labels else None, nrm,
+                            self._proposal_glyphs(entry, v))
             if render:
                 v.render()
+
+    def _proposal_glyphs(self, entry: ModelEntry, view: ModelView) -> ProposalGlyphs | None:
+        """The entry's proposed landmarks as drawn (riding the preview like the others)."""
+        props = entry.proposals
+        if not props or not self.act_markers.isChecked():
+            return None
+        order = [c for c in self.doc.catalog.codes if c in props]
+        codes, pts, nrm = self._landmark_frame(entry, view, {c: props[c].point for c in order})
+        length = np.linalg.norm(nrm, axis=1, keepdims=True)
+        nrm = np.divide(nrm, length, out=np.zeros_like(nrm), where=length > 0)
+        cols = np.array([confidence_colour(props[c].confidence) for c in codes]).reshape(-1, 3)
+        return ProposalGlyphs(codes, pts, nrm, cols)
 
     def _zone_glyphs(self, entry: ModelEntry) -> list[ZoneGlyph]:
         name = self.selected_expression
@@ -1174,7 +1195,10 @@ class MainWindow(QMainWindow):
     def _help_keys(self) -> None:
         rows = [
             ("Click on a model", "place the landmark selected in the Landmarks panel there"),
-            ("Drag a landmark marker", "move it along the surface (one undo step)"),
+            ("Drag a landmark marker", "move it along the surface (one undo step); a proposed "
+             "one (a ring) is confirmed where it is dropped"),
+            ("A", "accept the selected proposed landmark (Landmarks panel: accept or reject "
+             "one or all, detect, propose from picks)"),
             ("Drag elsewhere", "turn the camera; wheel: zoom; middle drag: pan"),
             ("N", "next landmark that is not placed"),
             ("Delete", "remove the selected landmark"),

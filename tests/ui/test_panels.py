@@ -11,16 +11,16 @@ from PySide6.QtTest import QTest
 from app.model.cloning import NeutralValues
 
 
-def test_catalog_list_shows_placed_missing_and_mirror(window):
+def test_catalog_list_shows_confirmed_missing_and_mirror(window):
     panel = window.landmarks
     item = panel._items["ex_r"]
-    assert item.text(2) == "placed" and item.text(3) == "ex_l"
+    assert item.text(2) == "confirmed" and item.text(3) == "ex_l"
     assert panel._items["os_r"].text(2) == "missing"
     assert panel._items["n"].text(3) == "—"
     window.doc.delete_landmark(window.doc.base, "ex_r")
     assert item.text(2) == "missing"
     window.doc.stack.undo()
-    assert item.text(2) == "placed"
+    assert item.text(2) == "confirmed"
 
 
 def test_next_unplaced_shortcut(window, qtbot):

@@ -20,6 +20,7 @@ def same_project(a, b) -> None:
         assert np.array_equal(ea.mesh.vertices, eb.mesh.vertices)
         assert np.array_equal(ea.mesh.faces, eb.mesh.faces)
         assert ea.landmarks == eb.landmarks  # bit-identical points and barycentrics
+        assert ea.proposals == eb.proposals
     assert a.current_target == b.current_target
 
 

@@ -1,15 +1,28 @@
-"""The landmark panel: the catalog with what is placed on the model being landmarked.
+"""The landmark panel: the catalog with what is confirmed or proposed on the model being
+landmarked, the tools that place and propose landmarks, and the clone checklist.
 
 Choose a landmark in the list, then click the surface in that model's viewport to place it
 there; drag a marker to move it along the surface. ``N`` jumps to the next landmark that is
-not placed yet. The box at the bottom lists the expressions that cannot be cloned onto this
-model because landmarks they need are missing.
+not confirmed yet.
+
+Review: "Detect landmarks" (human-like faces, in a worker thread) and "Propose from picks"
+(once 4 or more landmarks that are not all in one plane are confirmed) add *proposed*
+landmarks, each with a confidence; they never replace confirmed ones. Proposals are listed
+as "proposed 0.82" and drawn as rings coloured by confidence; accept the selected one (``A``)
+or all of them, reject one or all, or drag a ring to confirm it where it is dropped. Every one
+of these is one undo step.
+
+The clone checklist at the bottom lists the expressions that cannot be cloned onto this
+model yet: the landmarks they need that are missing, and those that are only proposed.
+Only confirmed landmarks count.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 from PySide6.QtCore import Qt, Signal
-from PySide6.QtGui import QBrush, QColor
+from PySide6.QtGui import QBrush, QColor, QFont, QKeySequence
 from PySide6.QtWidgets import (
     QCheckBox,
     QComboBox,
@@ -18,7 +31,6 @@ from PySide6.QtWidgets import (
     QHeaderView,
     QLabel,
     QLineEdit,
-    QPushButton,
     QScrollArea,
     QTreeWidget,
     QTreeWidgetItem,
@@ -26,24 +38,51 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
+from app.errors import InputError
+from app.model.assist import checklist
 from app.model.project import ModelEntry
 from app.ui.document import Document
+from app.ui.panels.widgets import ERROR_STYLE, button_row
+from app.ui.viewport.overlays import PROPOSAL_RAMP, confidence_colour
 
-PLACED = "placed"
+CONFIRMED = "confirmed"
 MISSING = "missing"
+PROPOSED = "proposed"
+INFO_STYLE = "color: #333;"
+SOURCE_TEXT = {"picks": "carried from the confirmed landmarks (propose from picks)",
+               "detected": "detected on the rendered face (MediaPipe)",
+               "mirrored": "mirrored from the other side", "midline": "snapped to the midline"}
+
+
+def _hex(rgb, darken: float = 1.0) -> str:
+    return QColor.fromRgbF(*(min(1.0, c * darken) for c in rgb)).name()
 
 
 class LandmarkPanel(QWidget):
-    """Catalog list, landmark tools and the missing-landmark check for one model."""
+    """Catalog list, landmark tools, the review of proposals and the clone checklist for
+    one model.
+
+    Parameters
+    ----------
+    doc : Document
+    start_job : callable, optional
+        ``start_job(title, fn, on_done) -> Job`` runs detection in a worker thread (the
+        window's, so it shows errors and stops the job when closing); default: a plain
+        :class:`app.ui.workers.Job`.
+    """
 
     selected_changed = Signal(str)  # code ("" for none)
     entry_chosen = Signal(int)  # index into doc.entries()
     labels_toggled = Signal(bool)
 
-    def __init__(self, doc: Document, parent: QWidget | None = None):
+    def __init__(self, doc: Document, parent: QWidget | None = None,
+                 start_job: Callable | None = None):
         super().__init__(parent)
         self.doc = doc
         self.entry: ModelEntry | None = None
+        self._start_job = start_job or self._plain_job
+        self._detecting: ModelEntry | None = None
+        self.detection_job = None
         lay = QVBoxLayout(self)
         lay.setContentsMargins(4, 4, 4, 4)
 
@@ -59,7 +98,14 @@ class LandmarkPanel(QWidget):
         self.filter.setPlaceholderText("Filter by code, name or region")
         self.filter.setClearButtonEnabled(True)
         self.filter.textChanged.connect(self._apply_filter)
-        lay.addWidget(self.filter)
+        self.labels = QCheckBox("Labels")
+        self.labels.setToolTip("Show landmark labels in the viewports")
+        self.labels.setChecked(True)
+        self.labels.toggled.connect(self.labels_toggled.emit)
+        row = QHBoxLayout()
+        row.addWidget(self.filter, 1)
+        row.addWidget(self.labels)
+        lay.addLayout(row)
 
         self.tree = QTreeWidget()
         self.tree.setColumnCount(4)
@@ -82,34 +128,46 @@ class LandmarkPanel(QWidget):
         self.description.setMaximumHeight(48)
         lay.addWidget(self.description)
 
-        row = QHBoxLayout()
-        self.next_button = QPushButton("Next unplaced")
-        self.next_button.setToolTip("Select the next landmark that is not placed (N)")
-        self.next_button.clicked.connect(self.select_next_unplaced)
-        self.delete_button = QPushButton("Delete")
-        self.delete_button.setToolTip("Remove the selected landmark from the model")
-        self.delete_button.clicked.connect(self.delete_selected)
-        row.addWidget(self.next_button)
-        row.addWidget(self.delete_button)
-        lay.addLayout(row)
-        row = QHBoxLayout()
-        self.mirror_rl = QPushButton("Mirror R → L")
+        row, (self.next_button, self.delete_button, self.mirror_rl, self.mirror_lr) = \
+            button_row(("Next unplaced", self.select_next_unplaced),
+                       ("Delete", self.delete_selected),
+                       ("Mirror R→L", lambda: self._mirror("right")),
+                       ("Mirror L→R", lambda: self._mirror("left")))
+        self.next_button.setToolTip("Select the next landmark that is not confirmed (N)")
+        self.delete_button.setToolTip("Remove the selected landmark from the model (a proposed "
+                                      "one is rejected)")
         self.mirror_rl.setToolTip("Copy the subject's right-side landmarks onto the left, "
                                   "reflected across the face's mid-plane")
-        self.mirror_rl.clicked.connect(lambda: self._mirror("right"))
-        self.mirror_lr = QPushButton("Mirror L → R")
         self.mirror_lr.setToolTip("Copy the subject's left-side landmarks onto the right")
-        self.mirror_lr.clicked.connect(lambda: self._mirror("left"))
-        row.addWidget(self.mirror_rl)
-        row.addWidget(self.mirror_lr)
         lay.addLayout(row)
-        self.labels = QCheckBox("Show labels in the viewports")
-        self.labels.setChecked(True)
-        self.labels.toggled.connect(self.labels_toggled.emit)
-        lay.addWidget(self.labels)
+
+        # -- review of proposals
+        row, (self.detect_button, self.propose_button) = button_row(
+            ("Detect landmarks", self.detect), ("Propose from picks", self.propose))
+        self.detect_button.setToolTip("Find the landmarks on a human-like face (MediaPipe on "
+                                      "renders of the model); they are proposed, not confirmed")
+        lay.addLayout(row)
+        row, (self.accept_button, self.accept_all_button, self.reject_button,
+              self.reject_all_button) = button_row(
+            ("Accept", self.accept_selected), ("Accept all", self.accept_all),
+            ("Reject", self.reject_selected), ("Reject all", self.reject_all))
+        self.accept_button.setShortcut(QKeySequence("A"))
+        self.accept_button.setToolTip("Confirm the selected proposed landmark where it is (A)")
+        self.accept_all_button.setToolTip("Confirm every proposed landmark (one undo step)")
+        self.reject_button.setToolTip("Drop the selected proposal")
+        self.reject_all_button.setToolTip("Drop every proposal of this model")
+        lay.addLayout(row)
+        self.review = QLabel("")
+        self.review.setWordWrap(True)
+        self.review.setTextFormat(Qt.TextFormat.RichText)
+        self.review.setToolTip("Accept a proposal (A), reject it, or drag its ring on the model "
+                               "to confirm it where you drop it")
+        lay.addWidget(self.review)
 
         self.count = QLabel("")
+        self.count.setWordWrap(True)
         lay.addWidget(self.count)
+        lay.addWidget(QLabel("<b>Clone checklist</b> (counts confirmed landmarks only)"))
         self.check = QLabel("")
         self.check.setWordWrap(True)
         self.check.setTextFormat(Qt.TextFormat.RichText)
@@ -118,17 +176,19 @@ class LandmarkPanel(QWidget):
         scroll.setWidgetResizable(True)
         scroll.setFrameShape(QFrame.Shape.NoFrame)
         scroll.setWidget(self.check)
-        scroll.setMaximumHeight(96)
-        scroll.setMinimumHeight(40)
+        scroll.setMaximumHeight(110)
+        scroll.setMinimumHeight(48)
         lay.addWidget(scroll)
         self.message = QLabel("")
         self.message.setWordWrap(True)
-        self.message.setStyleSheet("color: #a00;")
+        self.message.setStyleSheet(ERROR_STYLE)
+        self.message.setTextInteractionFlags(Qt.TextInteractionFlag.TextSelectableByMouse)
         lay.addWidget(self.message)
 
         self._items: dict[str, QTreeWidgetItem] = {}
         self._build_items()
         doc.landmarks_changed.connect(self._landmarks_changed)
+        doc.proposals_changed.connect(lambda e: self._landmarks_changed(e, ""))
         doc.library_changed.connect(lambda _h: self._update_check())
         doc.models_changed.connect(self.refresh_models)
         doc.project_replaced.connect(self.refresh_models)
@@ -153,54 +213,115 @@ class LandmarkPanel(QWidget):
         self.model_box.blockSignals(False)
 
     def set_entry(self, entry: ModelEntry) -> None:
+        if entry is not self.entry:
+            self.say("")
         self.entry = entry
         self.refresh_models()
         self._refresh_states()
 
     # -- state --------------------------------------------------------------------------------
+    def state_text(self, code: str) -> str:
+        """What the list says about ``code``: confirmed, "proposed 0.82" or missing."""
+        if self.entry is None:
+            return ""
+        if code in self.entry.landmarks:
+            return CONFIRMED
+        p = self.entry.proposals.get(code)
+        return f"{PROPOSED} {p.confidence:.2f}" if p is not None else MISSING
+
     def _refresh_states(self) -> None:
         if self.entry is None:
             return
         placed = self.entry.landmarks
+        props = self.entry.proposals
         missing_brush = QBrush(QColor("#b00000"))
         ok_brush = QBrush(QColor("#006400"))
+        plain, italic = QFont(self.tree.font()), QFont(self.tree.font())
+        italic.setItalic(True)
         for code, item in self._items.items():
-            is_placed = code in placed
-            item.setText(2, PLACED if is_placed else MISSING)
-            item.setForeground(2, ok_brush if is_placed else missing_brush)
-        self.count.setText(f"{len(placed)} of {len(self.doc.catalog)} landmarks placed on "
-                           f"{self.entry.name}")
+            item.setText(2, self.state_text(code))
+            p = None if code in placed else props.get(code)
+            if p is not None:
+                brush = QBrush(QColor(_hex(confidence_colour(p.confidence), 0.8)))
+                item.setForeground(2, brush)
+                item.setForeground(0, brush)
+                item.setToolTip(2, f"Proposed, confidence {p.confidence:.2f}: "
+                                f"{SOURCE_TEXT.get(p.source, p.source)}. Accept (A), reject, or "
+                                "drag its ring to confirm it elsewhere.")
+                item.setFont(0, italic)
+            else:
+                item.setForeground(2, ok_brush if code in placed else missing_brush)
+                item.setForeground(0, QBrush(self.tree.palette().text().color()))
+                item.setToolTip(2, "")
+                item.setFont(0, plain)
+        n = len(self.doc.catalog)
+        low = sum(p.confidence < 0.5 for p in props.values())
+        self.count.setText(f"{len(placed)} of {n} landmarks confirmed on {self.entry.name}"
+                           + (f", {len(props)} proposed" if props else "")
+                           + (f" ({low} below 0.5)" if low else ""))
+        self._update_review()
         self._update_check()
         self._update_description()
+        self._update_buttons()
 
     def _landmarks_changed(self, entry, _code) -> None:
         if entry is self.entry:
             self._refresh_states()
 
+    def _update_review(self) -> None:
+        stops = "".join(f"<span style='color:{_hex(c)}'>◯</span>" for _, c in PROPOSAL_RAMP)
+        self.review.setText(f"<span style='color:#444'>● confirmed (colour: side) &nbsp; "
+                            f"{stops} proposed, confidence low → high; drag a ring to confirm "
+                            "it</span>")
+
+    def _update_buttons(self) -> None:
+        entry = self.entry
+        props = entry.proposals if entry is not None else {}
+        code = self.selected()
+        self.detect_button.setEnabled(entry is not None and self._detecting is None)
+        self.detect_button.setText("Detecting…" if self._detecting is not None
+                                   else "Detect landmarks")
+        why = self.doc.propose_problem(entry) if entry is not None else "no model"
+        self.propose_button.setEnabled(why is None)
+        self.propose_button.setToolTip(
+            "Carry the template's landmarks (the base face) through the confirmed ones onto "
+            "this model; they are proposed, not confirmed" + (f".\nNot now: {why}" if why
+                                                              else ""))
+        self.accept_button.setEnabled(code in props)
+        self.reject_button.setEnabled(code in props)
+        self.accept_all_button.setEnabled(bool(props))
+        self.reject_all_button.setEnabled(bool(props))
+
     def cannot_clone(self) -> list[tuple[str, list[str]]]:
-        """Expressions that cannot be applied to the model, with the landmarks they miss."""
+        """Expressions that cannot be applied to the model, with the landmarks they need that
+        are not confirmed (missing or only proposed)."""
         if self.entry is None:
             return []
-        lib = self.doc.library
-        out = []
-        for e in lib.expressions:
-            missing = sorted(c for c in lib.landmarks_needed(e) if c not in self.entry.landmarks)
-            if missing:
-                out.append((e.name, missing))
-        return out
+        items = checklist(self.doc.library, self.entry.landmarks)
+        return [(i.expression, sorted(i.missing)) for i in items if not i.ready]
 
     def _update_check(self) -> None:
-        blocked = self.cannot_clone()
-        if not self.doc.library.expressions:
+        if self.entry is None or not self.doc.library.expressions:
             self.check.setText("")
-        elif not blocked:
+            return
+        items = [i for i in checklist(self.doc.library, self.entry.landmarks,
+                                      self.entry.proposals) if not i.ready]
+        if not items:
             self.check.setText("<span style='color:#006400'>Every expression can be cloned "
                                "onto this model.</span>")
-        else:
-            rows = "".join(f"<li><b>{name}</b>: missing {', '.join(miss)}</li>"
-                           for name, miss in blocked)
-            self.check.setText(f"<span style='color:#a00'>Cannot be cloned for missing "
-                               f"landmarks:</span><ul style='margin:0'>{rows}</ul>")
+            return
+        rows = []
+        for i in items:
+            parts = []
+            if i.missing:
+                parts.append(f"missing {', '.join(i.missing)}")
+            if i.proposed:
+                parts.append(f"<i>proposed, not accepted:</i> {', '.join(i.proposed)}")
+            rows.append(f"<li><b>{i.expression}</b>: {'; '.join(parts)}</li>")
+        total = len(self.doc.library.expressions)
+        self.check.setText(f"<span style='color:#a00'>{len(items)} of {total} expressions "
+                           f"cannot be cloned yet:</span><ul style='margin:0'>{''.join(rows)}"
+                           "</ul>")
 
     def _update_description(self) -> None:
         code = self.selected()
@@ -210,6 +331,11 @@ class LandmarkPanel(QWidget):
         lm = self.doc.catalog[code]
         self.description.setText(f"<b>{lm.code}</b> — {lm.name}: {lm.description}")
         self.description.setToolTip(lm.description)
+
+    def say(self, text: str, error: bool = False) -> None:
+        """One line under the panel: an error (red) or what an action did."""
+        self.message.setStyleSheet(ERROR_STYLE if error else INFO_STYLE)
+        self.message.setText(text)
 
     # -- selection ----------------------------------------------------------------------------
     def selected(self) -> str:
@@ -224,11 +350,13 @@ class LandmarkPanel(QWidget):
 
     def _current_changed(self, *_):
         self._update_description()
-        self.message.setText("")
+        self.say("")
+        self._update_buttons()
         self.selected_changed.emit(self.selected())
 
     def select_next_unplaced(self) -> str:
-        """Select the first landmark after the current one (wrapping) that is not placed."""
+        """Select the first landmark after the current one (wrapping) that is not confirmed
+        (missing or proposed)."""
         if self.entry is None:
             return ""
         codes = list(self.doc.catalog.codes)
@@ -239,13 +367,17 @@ class LandmarkPanel(QWidget):
             if code not in self.entry.landmarks and not self._items[code].isHidden():
                 self.select(code)
                 return code
-        self.message.setText("Every landmark is placed.")
+        self.say("Every landmark is confirmed.")
         return ""
 
     def delete_selected(self) -> None:
         code = self.selected()
-        if self.entry is not None and code and code in self.entry.landmarks:
+        if self.entry is None or not code:
+            return
+        if code in self.entry.landmarks:
             self.doc.delete_landmark(self.entry, code)
+        elif code in self.entry.proposals:
+            self.doc.reject_proposals(self.entry, [code])
 
     def _mirror(self, side: str) -> None:
         if self.entry is None:
@@ -253,12 +385,102 @@ class LandmarkPanel(QWidget):
         try:
             n = self.doc.mirror_landmarks(self.entry, side)
         except Exception as exc:  # an InputError naming the missing landmarks
-            self.message.setText(str(exc))
+            self.say(str(exc), error=True)
             return
-        self.message.setText("" if n else f"No {side}-side landmarks to mirror.")
+        self.say("" if n else f"No {side}-side landmarks to mirror.", error=not n)
 
     def _apply_filter(self, text: str) -> None:
         t = text.strip().lower()
         for lm in self.doc.catalog:
             hay = f"{lm.code} {lm.name} {lm.region}".lower()
             self._items[lm.code].setHidden(bool(t) and t not in hay)
+
+    # -- proposals ----------------------------------------------------------------------------
+    def _plain_job(self, title: str, fn, on_done):
+        from app.ui.workers import Job
+
+        return Job(self, title, fn, on_done)
+
+    def detect(self):
+        """Detect the landmarks of the current model in a worker thread; returns the job
+        (``None`` if one is already running). The result is added as proposals."""
+        entry = self.entry
+        if entry is None or self._detecting is not None:
+            return None
+        from app.ui.detection import GuiThreadRenderer, detection_work
+
+        mesh = entry.mesh
+        self._detecting = entry
+        self.say(f"Detecting landmarks on {entry.name}…")
+        renderer = GuiThreadRenderer(mesh.vertices, mesh.faces, self)
+        job = self._start_job(f"Detecting landmarks on {entry.name}",
+                              detection_work(mesh, renderer),
+                              lambda det: self._detected(entry, mesh, det))
+        job.finished.connect(renderer.close)
+        job.finished.connect(renderer.deleteLater)
+        job.finished.connect(self._detection_finished)
+        self.detection_job = job
+        self._update_buttons()
+        return job
+
+    def _detection_finished(self) -> None:
+        job, self._detecting = self.detection_job, None
+        if job is not None and job.outcome != "ok":
+            self.say("Detection was cancelled." if job.outcome == "cancelled"
+                     else f"Detection failed: {job.error}", error=job.outcome == "error")
+        self._update_buttons()
+
+    def _detected(self, entry: ModelEntry, mesh, det) -> None:
+        if not any(e is entry for e in self.doc.entries()) or entry.mesh is not mesh:
+            self.say(f"{entry.name} changed while its landmarks were detected: nothing "
+                     "proposed.", error=True)
+            return
+        if not det.detected:
+            reason = det.message.removeprefix("not detected: ")
+            self.say(f"Landmarks not detected on {entry.name} ({reason}): nothing proposed. "
+                     "Confirm 4 or more landmarks (eye corners, nose tip, mouth corners), "
+                     "then Propose from picks.", error=True)
+            return
+        n = self.doc.add_detection(entry, det)
+        kept = sum(c in entry.landmarks for c in det.points)
+        text = (f"Detected {len(det.points)} landmarks on {entry.name} in {det.seconds:.1f} s: "
+                f"{n} proposed")
+        if kept:
+            text += f" ({kept} already confirmed, left as they are)"
+        self.say(text + ".")
+
+    def propose(self) -> int:
+        """Propose every landmark that is not confirmed from the confirmed ones (inline: it
+        takes about 10 ms). Returns how many were proposed."""
+        if self.entry is None:
+            return 0
+        try:
+            n = self.doc.propose_from_picks(self.entry)
+        except InputError as exc:
+            self.say(str(exc), error=True)
+            return 0
+        self.say(f"{n} landmarks proposed from the {len(self.entry.landmarks)} confirmed "
+                 f"on {self.entry.name}." if n else "Nothing new to propose.")
+        return n
+
+    def accept_selected(self) -> None:
+        code = self.selected()
+        if self.entry is not None and code in self.entry.proposals:
+            self.doc.accept_proposals(self.entry, [code])
+
+    def accept_all(self) -> None:
+        if self.entry is not None:
+            n = self.doc.accept_all(self.entry)
+            if n:
+                self.say(f"Accepted {n} proposed landmarks on {self.entry.name}.")
+
+    def reject_selected(self) -> None:
+        code = self.selected()
+        if self.entry is not None and code in self.entry.proposals:
+            self.doc.reject_proposals(self.entry, [code])
+
+    def reject_all(self) -> None:
+        if self.entry is not None:
+            n = self.doc.reject_all(self.entry)
+            if n:
+                self.say(f"Rejected {n} proposed landmarks on {self.entry.name}.")
