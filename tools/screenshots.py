@@ -11,7 +11,11 @@ Usage (needs an X display; ``make screenshots`` runs it under Xvfb)::
    (translucent spheres and ellipsoids with their motion arrows), the preview following;
 3. ``library.png`` -- the expression library with thumbnails and a mix of two expressions;
 4. ``clone.png`` -- an expression cloned onto a target, side by side with the base, with the
-   per-measure residuals.
+   per-measure residuals;
+5. ``landmark_review.png`` -- landmarks detected on the head scan (6 confirmed by hand, a few
+   proposals accepted): proposals as rings coloured by confidence next to the confirmed
+   spheres, "proposed 0.82" in the list, the clone checklist (from picks if MediaPipe is not
+   installed).
 
 The window uses a throw-away settings file, so the layout is the default one.
 """
@@ -139,6 +143,40 @@ def main(argv=None) -> int:
         time.sleep(0.02)
     win.residuals_dock.raise_()
     shoot(app, win, args.out / "clone.png")
+
+    # 5. reviewing proposed landmarks next to confirmed ones: the head scan as a new target
+    # with 6 landmarks confirmed by hand, detected, a few proposals accepted
+    lib.select("")
+    win.preview.solo(None)
+    win.measures.table.setCurrentCell(-1, 0)
+    win.landmarks.labels.setChecked(True)
+    scan = next(p for p in default_target_meshes() if p.stem == "lee_perry_smith")
+    entry = entry_from_mesh(scan, read_mesh(scan), name="head_scan")
+    for code in list(entry.landmarks):
+        if code not in ("ex_r", "ex_l", "prn", "ch_r", "ch_l", "gn"):
+            entry.landmarks.remove(code)
+    win.doc.add_target(entry)
+    settle(app, win)
+    win._view_activated(win.target_view)
+    win.landmarks_dock.raise_()
+    try:
+        import mediapipe  # noqa: F401
+
+        job = win.landmarks.detect()
+        while job is not None and not job.done:
+            app.processEvents()
+            time.sleep(0.02)
+    except ImportError:
+        win.landmarks.propose()
+    said = win.landmarks.message.text()
+    win.doc.accept_proposals(entry, ["n", "sn", "ls", "li", "en_r", "en_l"])
+    win.landmarks.select("chk_r")
+    win.landmarks.say(said)
+    win.reset_cameras()
+    win.target_view.plotter.renderer.GetActiveCamera().Zoom(0.8)
+    win.history_dock.raise_()
+    win.statusBar().clearMessage()
+    shoot(app, win, args.out / "landmark_review.png")
 
     win.doc.stack.setClean()
     win._dirty_without_undo = False
