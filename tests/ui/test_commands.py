@@ -123,7 +123,7 @@ def test_drag_merges_into_one_step_and_a_round_trip_is_obsolete(doc):
     assert e.landmarks["ch_r"] == path[-1]
 
 
-def test_mirror_is_one_macro(doc, preview):
+def test_mirror_is_one_step(doc, preview):
     e = doc.base
     for code in ("ch_l", "ex_l"):
         e.landmarks.remove(code)

@@ -127,15 +127,21 @@ def test_propose_from_picks_lists_and_draws_proposals_and_keeps_the_confirmed(
 
 
 def test_propose_needs_four_confirmed_landmarks_not_in_one_plane(window_factory, project):
-    project.targets = [shipped("suzanne", keep=("ex_r", "ex_l", "prn"))]
+    project.targets = [shipped("suzanne", keep=("ex_r", "ex_l", "ch_r"))]
     win = window_factory(project)
     win._view_activated(win.target_view)
     panel = win.landmarks
     assert not panel.propose_button.isEnabled()
     assert "at least 4" in panel.propose_button.toolTip()
     t = win.doc.target
-    full = shipped("suzanne", keep=("ch_r",))
-    win.doc.place_landmark(t, "ch_r", full.landmarks["ch_r"])
+    full = shipped("suzanne", keep=("ch_l", "prn"))
+    # both eye corners and both mouth corners: symmetric, so in one plane
+    win.doc.place_landmark(t, "ch_l", full.landmarks["ch_l"])
+    assert not panel.propose_button.isEnabled()
+    assert "coplanar" in panel.propose_button.toolTip()
+    panel.propose()
+    assert "coplanar" in panel.message.text() and not t.proposals
+    win.doc.place_landmark(t, "prn", full.landmarks["prn"])  # the nose tip, off that plane
     assert panel.propose_button.isEnabled()
 
 
