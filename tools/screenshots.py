@@ -12,7 +12,11 @@ Usage (needs an X display; ``make screenshots`` runs it under Xvfb)::
 3. ``library.png`` -- the expression library with thumbnails and a mix of two expressions;
 4. ``clone.png`` -- an expression cloned onto a target, side by side with the base, with the
    per-measure residuals;
-5. ``capture_import.png`` -- *Import expressions from blendshapes…* on the ICT-FaceKit
+5. ``landmark_review.png`` -- landmarks detected on the head scan (6 confirmed by hand, a few
+   proposals accepted): proposals as rings coloured by confidence next to the confirmed
+   spheres, "proposed 0.82" in the list, the clone checklist (from picks if MediaPipe is not
+   installed).
+6. ``capture_import.png`` -- *Import expressions from blendshapes…* on the ICT-FaceKit
    fixture (``tests/data/blendshapes``, its own base): the captured expressions in the
    library with their quality, and the report dialog (painted over the window's grab, since
    ``grab()`` holds the window only). ``--only capture_import`` makes just this one.
@@ -195,7 +199,41 @@ def main(argv=None) -> int:
     win.residuals_dock.raise_()
     shoot(app, win, args.out / "clone.png")
 
-    # 5. expressions imported from blendshapes, with their quality
+    # 5. reviewing proposed landmarks next to confirmed ones: the head scan as a new target
+    # with 6 landmarks confirmed by hand, detected, a few proposals accepted
+    lib.select("")
+    win.preview.solo(None)
+    win.measures.table.setCurrentCell(-1, 0)
+    win.landmarks.labels.setChecked(True)
+    scan = next(p for p in default_target_meshes() if p.stem == "lee_perry_smith")
+    entry = entry_from_mesh(scan, read_mesh(scan), name="head_scan")
+    for code in list(entry.landmarks):
+        if code not in ("ex_r", "ex_l", "prn", "ch_r", "ch_l", "gn"):
+            entry.landmarks.remove(code)
+    win.doc.add_target(entry)
+    settle(app, win)
+    win._view_activated(win.target_view)
+    win.landmarks_dock.raise_()
+    try:
+        import mediapipe  # noqa: F401
+
+        job = win.landmarks.detect()
+        while job is not None and not job.done:
+            app.processEvents()
+            time.sleep(0.02)
+    except ImportError:
+        win.landmarks.propose()
+    said = win.landmarks.message.text()
+    win.doc.accept_proposals(entry, ["n", "sn", "ls", "li", "en_r", "en_l"])
+    win.landmarks.select("chk_r")
+    win.landmarks.say(said)
+    win.reset_cameras()
+    win.target_view.plotter.renderer.GetActiveCamera().Zoom(0.8)
+    win.history_dock.raise_()
+    win.statusBar().clearMessage()
+    shoot(app, win, args.out / "landmark_review.png")
+
+    # 6. expressions imported from blendshapes, with their quality
     capture_import_shot(app, win, args.out / "capture_import.png")
 
     win.doc.stack.setClean()
