@@ -165,23 +165,11 @@ class _MarkerLayer:
         src = pv.PolyData(pts.copy())
         src.point_data["rgb"] = (np.asarray(colours) * 255).astype(np.uint8)
         src.point_data.active_scalars_name = "rgb"
-        glyph = vtkGlyph3D()
-        glyph.SetInputData(src)
         sphere = vtkSphereSource()
         sphere.SetRadius(radius)
         sphere.SetThetaResolution(12)
         sphere.SetPhiResolution(12)
-        glyph.SetSourceConnection(sphere.GetOutputPort())
-        glyph.ScalingOff()
-        glyph.OrientOff()
-        glyph.SetColorModeToColorByScalar()
-        mapper = vtkPolyDataMapper()
-        mapper.SetInputConnection(glyph.GetOutputPort())
-        mapper.SetColorModeToDirectScalars()
-        mapper.ScalarVisibilityOn()
-        actor = vtkActor()
-        actor.SetMapper(mapper)
-        actor.PickableOff()
+        actor = _glyph_actor(src, sphere, orient=False)
         plotter.add_actor(actor, name="landmarks", reset_camera=False, render=False)
         self.src = src
         if labels:
@@ -222,6 +210,29 @@ class _MarkerLayer:
         self.halo.VisibilityOn()
 
 
+def _glyph_actor(src, source, orient: bool) -> vtkActor:
+    """One copy of ``source`` at each point of ``src``, coloured by its ``rgb`` (uint8) and,
+    with ``orient``, turned to its normal; not pickable (picks go to the mesh)."""
+    glyph = vtkGlyph3D()
+    glyph.SetInputData(src)
+    glyph.SetSourceConnection(source.GetOutputPort())
+    glyph.ScalingOff()
+    if orient:
+        glyph.OrientOn()
+        glyph.SetVectorModeToUseNormal()
+    else:
+        glyph.OrientOff()
+    glyph.SetColorModeToColorByScalar()
+    mapper = vtkPolyDataMapper()
+    mapper.SetInputConnection(glyph.GetOutputPort())
+    mapper.SetColorModeToDirectScalars()
+    mapper.ScalarVisibilityOn()
+    actor = vtkActor()
+    actor.SetMapper(mapper)
+    actor.PickableOff()
+    return actor
+
+
 class _ProposalLayer:
     """Proposed landmarks: hollow rings on the surface (oriented by its normals), coloured by
     confidence, with italic labels; positions and normals are overwritten in place."""
@@ -251,21 +262,8 @@ class _ProposalLayer:
         axis_x = vtkTransformFilter()
         axis_x.SetTransform(turn)
         axis_x.SetInputConnection(disk.GetOutputPort())
-        glyph = vtkGlyph3D()
-        glyph.SetInputData(src)
-        glyph.SetSourceConnection(axis_x.GetOutputPort())
-        glyph.ScalingOff()
-        glyph.OrientOn()
-        glyph.SetVectorModeToUseNormal()
-        glyph.SetColorModeToColorByScalar()
-        mapper = vtkPolyDataMapper()
-        mapper.SetInputConnection(glyph.GetOutputPort())
-        mapper.SetColorModeToDirectScalars()
-        mapper.ScalarVisibilityOn()
-        actor = vtkActor()
-        actor.SetMapper(mapper)
+        actor = _glyph_actor(src, axis_x, orient=True)
         actor.GetProperty().LightingOff()  # flat: the colour is the confidence, not shading
-        actor.PickableOff()
         plotter.add_actor(actor, name="proposals", reset_camera=False, render=False)
         self.src = src
         if labels:
