@@ -152,26 +152,42 @@ def _border_edges(faces: np.ndarray) -> set:
     return {tuple(x) for x in edges[count == 1].tolist()}
 
 
-def remove_eye_pockets(mesh: TriMesh, char: Character) -> tuple[TriMesh, LandmarkSet]:
-    """A scan of closed eyes joins the lids through a pocket of skin folded into the head.
-    Delete, around each eye, the faces hidden from the front (seen through the face frame's
-    z): the lids are then two sheets meeting at the corners, as on the base. Landmarks keep
-    their faces (renumbered); one on a deleted face is put back on the surface."""
+def _pocket_regions(char: Character, which) -> list[tuple[float, float, np.ndarray, float]]:
+    """(x low, x high, middle, depth of the front) of each opening, in the face frame / iod."""
+    fr = char.frame
+
+    def f(code):
+        return fr.point_to_frame(char.point(code)) / fr.scale
+
+    out = []
+    if "eye" in which:
+        for s in ("r", "l"):
+            lo, hi = sorted([f(f"en_{s}")[0], f(f"ex_{s}")[0]])
+            mid = 0.5 * (f(f"ps_{s}") + f(f"pi_{s}"))
+            out.append((lo, hi, mid, min(f(f"ps_{s}")[2], f(f"pi_{s}")[2])))
+    if "mouth" in which:
+        lo, hi = sorted([f("ch_r")[0], f("ch_l")[0]])
+        out.append((lo, hi, f("sto"), f("sto")[2]))
+    return out
+
+
+def remove_pockets(mesh: TriMesh, char: Character, which=("eye",)
+                   ) -> tuple[TriMesh, LandmarkSet]:
+    """A scan of closed eyes (or a closed mouth) joins the lids (lips) through a pocket of
+    skin folded into the head. Delete, around each opening, the faces hidden from the front
+    (seen through the face frame's z): the lids are then two sheets meeting at the corners,
+    as on the base. Landmarks keep their faces (renumbered); one on a deleted face is put back
+    on the surface."""
     fr = char.frame
     v = fr.point_to_frame(mesh.vertices) / fr.scale
     f = mesh.faces
     centres = v[f].mean(axis=1)
     remove = np.zeros(len(f), dtype=bool)
-    for s in ("r", "l"):
-        p = {k: fr.point_to_frame(char.point(f"{k}_{s}")) / fr.scale
-             for k in ("ps", "pi", "en", "ex")}
-        lo, hi = sorted([p["en"][0], p["ex"][0]])
-        mid = 0.5 * (p["ps"] + p["pi"])
-        zref = min(p["ps"][2], p["pi"][2])
+    for lo, hi, mid, zref in _pocket_regions(char, which):
         box = ((centres[:, 0] > lo - 0.03) & (centres[:, 0] < hi + 0.03)
                & (np.abs(centres[:, 1] - mid[1]) < 0.15) & (centres[:, 2] > zref - 0.5))
         idx = np.flatnonzero(box)
-        near = np.linalg.norm(centres[:, :2] - mid[:2], axis=1) < 0.5
+        near = np.linalg.norm(centres[:, :2] - mid[:2], axis=1) < 0.5 + 0.5 * (hi - lo)
         remove[idx[_hidden_from_front(centres[idx], v[f[near]])]] = True
         # Then trim the teeth the cut leaves: faces in the box with two edges on the border.
         for _ in range(6):
@@ -195,7 +211,7 @@ def remove_eye_pockets(mesh: TriMesh, char: Character) -> tuple[TriMesh, Landmar
             lms.set(code, SurfacePoint(sp.point, int(renumber[sp.triangle]), sp.barycentric))
         else:
             lms.set(code, project_to_surface(out, sp.point[None])[0])
-    print(f"removed {remove.sum()} hidden faces behind the lids")
+    print(f"removed {remove.sum()} hidden faces behind the {' and '.join(which)} openings")
     return out, lms
 
 
@@ -298,9 +314,9 @@ def main(argv=None) -> int:
     ap.add_argument("--groove-weight", type=float, default=2.0)
     ap.add_argument("--follow-groove", nargs="*", default=[], choices=["eye", "mouth"],
                     help="slits that follow the mesh's groove instead of a smooth curve")
-    ap.add_argument("--eye-pockets", action="store_true",
-                    help="delete the skin pocket a scan models between closed lids "
-                         "instead of cutting the eyes")
+    ap.add_argument("--pockets", nargs="*", default=[], choices=["eye", "mouth"],
+                    help="delete the skin pocket a scan models between closed lids (lips) "
+                         "instead of cutting")
     ap.add_argument("--subdivide", type=int, default=0, help="Loop subdivisions first")
     ap.add_argument("--preview", help="PNG of the cut paths and the opened neutral")
     args = ap.parse_args(argv)
@@ -310,14 +326,14 @@ def main(argv=None) -> int:
     if args.subdivide:
         mesh, lms = subdivide(mesh, lms, args.subdivide)
     char = Character(mesh, lms, mesh.name)
-    if args.eye_pockets:
-        mesh, lms = remove_eye_pockets(mesh, char)
+    if args.pockets:
+        mesh, lms = remove_pockets(mesh, char, args.pockets)
         char = Character(mesh, lms, mesh.name)
     cut, paths, middles = cut_features(mesh, char, args.cut, args.groove_weight,
                                        tuple(args.follow_groove))
     lms_cut = put_lid_landmarks(cut, reproject(cut, lms), middles)
     vertices = cut.vertices
-    if ("eye" in args.cut or args.eye_pockets) and args.eye_angle:
+    if ("eye" in args.cut or "eye" in args.pockets) and args.eye_angle:
         vertices = open_eyes(cut, lms_cut, args.eye_angle, args.lower_angle)
     out_mesh = TriMesh(np.round(vertices, 6), cut.faces, Path(args.out).name)
     lms_out = reproject(out_mesh, lms_cut)

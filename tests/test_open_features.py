@@ -1,0 +1,74 @@
+"""The shipped targets are reproducible from their closed originals (tools/open_features.py).
+
+Runs the commands of `resources/models/README.md` ("Openings") into a temporary folder and
+compares the mesh and the landmarks with the shipped files; checks what each step promised.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+MODELS = ROOT / "resources" / "models"
+SOURCE = MODELS / "source"
+
+COMMANDS = {
+    "cat_head": ["--subdivide", "1", "--eye-angle", "30", "--lower-angle", "8"],
+    "suzanne": ["--cut", "mouth"],
+    "lee_perry_smith": ["--pockets", "eye", "mouth", "--cut", "--eye-angle", "25",
+                        "--lower-angle", "6"],
+}
+
+
+def _tool():
+    spec = importlib.util.spec_from_file_location("open_features",
+                                                  ROOT / "tools" / "open_features.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.parametrize("name", sorted(COMMANDS))
+def test_shipped_target_is_rebuilt_from_its_closed_original(name, tmp_path, capsys):
+    out = tmp_path / f"{name}.obj"
+    code = _tool().main([str(SOURCE / f"{name}_closed.obj"),
+                         str(SOURCE / f"{name}_closed.landmarks.json"), "--out", str(out),
+                         *COMMANDS[name]])
+    assert code == 0
+    assert out.read_text() == (MODELS / f"{name}.obj").read_text()
+    built = json.loads(out.with_name(f"{name}.landmarks.json").read_text())
+    shipped = json.loads((MODELS / f"{name}.landmarks.json").read_text())
+    assert built.keys() == shipped.keys()
+    b, s = built["landmarks"], shipped["landmarks"]
+    assert b.keys() == s.keys()
+    for code_ in b:
+        assert b[code_]["triangle"] == s[code_]["triangle"], code_
+        np.testing.assert_allclose(b[code_]["point"], s[code_]["point"], atol=1e-9)
+
+
+def test_cut_keeps_the_hand_placed_landmarks_where_they_were():
+    """Cutting moves the lip landmark it puts on the slit (sto); the others stay within a
+    hundredth of the inter-ocular distance (the mouth corners sit on triangles whose
+    vertices are snapped onto the smooth cut curve)."""
+    from app.io.meshes import read_mesh
+    from app.model.character import Character
+    from app.model.landmarks import load_landmarks, reproject
+
+    tool = _tool()
+    mesh = read_mesh(SOURCE / "suzanne_closed.obj")
+    lms = load_landmarks(SOURCE / "suzanne_closed.landmarks.json")
+    char = Character(mesh, lms, "suzanne")
+    cut, paths, middles = tool.cut_features(mesh, char, ["mouth"], 2.0)
+    assert len(cut.faces) == len(mesh.faces)
+    after = tool.put_lid_landmarks(cut, reproject(cut, lms), middles)
+    iod = char.frame.scale
+    moved = {c: float(np.linalg.norm(after[c].point - lms[c].point)) / iod for c in lms}
+    assert max(d for c, d in moved.items() if c != "sto") < 0.01, moved
+    assert sum(d > 1e-9 for d in moved.values()) <= 3  # sto and the two corners at most
+    upper, lower = middles["mouth"]
+    assert np.array_equal(cut.vertices[upper], cut.vertices[lower]) and upper != lower
