@@ -37,8 +37,8 @@ class SolveResult:
 def solve_parameters(residuals: Callable[[np.ndarray], np.ndarray] | None, x0, lower, upper,
                      reg_weight: float = 0.05, max_evaluations: int = 200,
                      batch: Callable[[np.ndarray], np.ndarray] | None = None,
-                     diff_step: float = 1e-6) -> SolveResult:
-    """Minimise ``|residuals(x)|^2 + reg_weight^2 |x - x0|^2`` within bounds.
+                     diff_step: float = 1e-6, prior: np.ndarray | None = None) -> SolveResult:
+    """Minimise ``|residuals(x)|^2 + reg_weight^2 |x - x0|^2 + |prior (x - x0)|^2`` in bounds.
 
     Parameters
     ----------
@@ -56,6 +56,9 @@ def solve_parameters(residuals: Callable[[np.ndarray], np.ndarray] | None, x0, l
         the forward-difference Jacobian is one batch call instead of ``p`` calls.
     diff_step : float
         Finite-difference step (absolute, parameters are of order 1).
+    prior : (k, p) float, optional
+        Further linear regularisation rows (e.g. ``w (x_i - x_j)``: keep two parameters
+        alike), on the departure from ``x0``.
     """
     if residuals is None and batch is None:
         raise ValueError("give residuals or batch")
@@ -74,11 +77,16 @@ def solve_parameters(residuals: Callable[[np.ndarray], np.ndarray] | None, x0, l
         return SolveResult(x0, r, 1, True, "no free parameters")
     count = [0]
     reg = reg_weight * np.eye(len(x0))
+    if prior is not None and len(prior):
+        prior = np.asarray(prior, dtype=np.float64)
+        if prior.ndim != 2 or prior.shape[1] != len(x0):
+            raise ValueError("prior must have one column per parameter")
+        reg = np.vstack([reg, prior])
 
     def fun(x):
         count[0] += 1
         r = np.asarray(residuals(x), dtype=np.float64)
-        return np.concatenate([r, reg_weight * (x - x0)])
+        return np.concatenate([r, reg @ (x - x0)])
 
     jac = "2-point"
     if batch is not None:

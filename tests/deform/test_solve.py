@@ -63,6 +63,21 @@ def test_regularisation_pulls_an_underdetermined_problem_towards_x0():
     assert np.allclose(res.x, [0.6, 0.4], atol=1e-5)
 
 
+def test_prior_rows_decide_how_the_open_part_is_shared():
+    # Only x0 + 3 x1 = 8 is observed. The pull towards x0 alone puts the change mostly on x1
+    # (the nearest point: 1 + 0.4, 1 + 1.2); a strong prior row 10 (x0 - x1) keeps them equal.
+    def data(x):
+        return np.array([(x[0] + 3 * x[1] - 8.0) / 1e-3])
+
+    x0 = np.array([1.0, 1.0])
+    free = solve_parameters(data, x0, [-5, -5], [5, 5])
+    assert np.allclose(free.x, [1.4, 2.2], atol=1e-4)
+    tied = solve_parameters(data, x0, [-5, -5], [5, 5], prior=np.array([[10.0, -10.0]]))
+    assert np.allclose(tied.x, [2.0, 2.0], atol=1e-3)
+    with pytest.raises(ValueError, match="one column per parameter"):
+        solve_parameters(data, x0, [-5, -5], [5, 5], prior=np.ones((1, 3)))
+
+
 def test_respects_bounds():
     truth = np.array([2.0, 1.3, -0.5])
     lo, hi = np.array([0.0, 0.0, -0.2]), np.array([1.5, 5.0, 2.0])
