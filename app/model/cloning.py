@@ -8,7 +8,9 @@ The flow of the paper (Sec. V) with the solve of DESIGN section 5:
 * :func:`clone_expression` evaluates the rules on a target, solves the zone amounts (and the
   directions the rules leave free) so that the target's measures reproduce the stored
   proportions, warping only landmarks and measure polylines, then warps the mesh once and
-  reports the residual of every measure.
+  reports the residual of every measure. The zones' scales are not independent: overlapping
+  zones and mirror images are pulled alike, and mirror partners share a scale where both the
+  expression and the target are symmetric (:class:`_Solve`).
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from app.deform.warp import ZoneArrays, warp, warp_dense
 from app.errors import InputError
 from app.model.character import Character, measure_value
 from app.model.library import Library
-from app.model.rules import Expression, MeasureDef
+from app.model.rules import Expression, MeasureDef, PointRef
 
 LENGTH_TOLERANCE = 0.01  # proportion units (1 %)
 ANGLE_TOLERANCE = 0.01  # radians
@@ -37,6 +39,18 @@ HELD_WEIGHT = 0.3  # weight of the measures an expression should leave about neu
 SALIENT_CHANGE = 10.0  # a reached measure changed by this many tolerances counts in full
 SCALE_BOUNDS = (0.0, 4.0)  # how far the solve may scale a rule's own amount
 TILT_BOUND = 1.0  # tan of the largest direction change the solve may make (45 degrees)
+PULL_WEIGHT = 0.05  # pull of every parameter towards the rule's own (scale 1, no tilt)
+# The zones of one expression are not independent (DESIGN-DECISIONS, "Scales of many zones").
+SMOOTH_WEIGHT = 2.0  # pull of overlapping zones' scales towards each other (x overlap)
+MIRROR_WEIGHT = 1.0  # pull of a zone's scale towards the zones at its mirror image (x overlap)
+NEAR_SYMMETRIC = 5.0  # ... on expressions whose left/right proportions agree within this (tol)
+MIRROR_TIE = True  # share one scale between mirror partners when the expression
+TIE_WITHIN = 1.0  # ... is symmetric within this many tolerances
+TIE_TARGET_WITHIN = 1.0  # ... and so is the target
+MIRROR_MATCH = 0.25  # a mirror partner's centre: within this share of the mean radius
+MIRROR_RADIUS_RATIO = 1.5  # and radii within this ratio
+MIRROR_DIRECTION = 0.2  # free directions this close to mirror images share their tilt
+ROBUST_SCALE = 2.0  # data residuals beyond this many tolerances count linearly (soft L1)
 
 
 def tolerance(kind: str) -> float:
@@ -157,6 +171,92 @@ class Probe:
                     m.name in self.lines and d[self.lines[m.name]].any()):
                 out.add(m.name)
         return out
+
+
+def _catalog_of(char: Character | None = None):
+    cat = getattr(getattr(char, "landmarks", None), "catalog", None)
+    if cat is None:
+        from app.model.catalog import default_catalog
+
+        cat = default_catalog()
+    return cat
+
+
+def mirror_code(code: str, catalog) -> str:
+    """The catalog's mirror partner of a landmark (itself on the midline).
+
+    A code the catalog does not know is mirrored by its ``_r`` / ``_l`` suffix.
+    """
+    try:
+        partner = catalog.mirror_of(code)
+    except KeyError:
+        partner = None
+        if code.endswith(("_r", "_l")):
+            partner = code[:-1] + ("l" if code[-1] == "r" else "r")
+    return partner or code
+
+
+def measure_mirrors(library: Library, catalog=None) -> dict[str, str]:
+    """Measure name -> the name of its mirror image, for measures with a distinct partner.
+
+    Two measures are mirror images when they are of the same kind (and axis) and the landmarks
+    of one are the catalog's mirror partners of the other's (in order, or reversed for a
+    distance or a surface path): ``eye_opening_r`` and ``eye_opening_l``. A midline measure
+    (``mouth_width``) is its own mirror and is not listed.
+    """
+    catalog = catalog or _catalog_of()
+    by_key: dict[tuple, str] = {}
+    for m in library.measures:
+        by_key[(m.kind, m.axis, m.landmarks)] = m.name
+    out = {}
+    for m in library.measures:
+        lm = tuple(mirror_code(c, catalog) for c in m.landmarks)
+        keys = [lm] + ([lm[::-1]] if m.kind in ("distance", "tangential") else [])
+        for k in keys:
+            partner = by_key.get((m.kind, m.axis, k))
+            if partner is not None and partner != m.name:
+                out[m.name] = partner
+                break
+    return out
+
+
+def asymmetry(expr: Expression, library: Library, catalog=None) -> float:
+    """How far the expression is from left/right symmetric on the base, in tolerances.
+
+    The largest difference between the recorded proportions of a pair of mirror-image
+    measures (:func:`measure_mirrors`), divided by the measure's tolerance; ``inf`` when the
+    expression has no such pair (nothing says it is symmetric).
+    """
+    pairs = measure_mirrors(library, catalog)
+    worst = -1.0
+    for a, b in pairs.items():
+        if a in expr.proportions and b in expr.proportions:
+            worst = max(worst, abs(expr.proportions[a] - expr.proportions[b])
+                        / tolerance(library.measure(a).kind))
+    return worst if worst >= 0 else float("inf")
+
+
+def is_symmetric(expr: Expression, library: Library, catalog=None,
+                 within: float = 1.0) -> bool:
+    """Whether every pair of mirror-image proportions agrees within ``within`` tolerances."""
+    return asymmetry(expr, library, catalog) <= within * (1 + 1e-9)
+
+
+def target_asymmetry(values: dict, library: Library, catalog=None) -> float:
+    """How far a model is from left/right symmetric, in tolerances: the largest difference
+    between the neutral values of a pair of mirror-image measures (relative, for lengths),
+    over the pairs ``values`` can give; ``inf`` when there is none."""
+    worst = -1.0
+    for a, b in measure_mirrors(library, catalog).items():
+        m = library.measure(a)
+        try:
+            va, vb = values[a], values[b]
+        except InputError:
+            continue
+        diff = (abs(va - vb) / max(0.5 * (abs(va) + abs(vb)), 1e-300) if is_length(m.kind)
+                else abs(va - vb))
+        worst = max(worst, diff / tolerance(m.kind))
+    return worst if worst >= 0 else float("inf")
 
 
 def _check_landmarks(expr: Expression, char: Character, library: Library) -> None:
@@ -302,6 +402,25 @@ class _Solve:
     restriction weights do not depend on the parameters, so they are computed once; each
     evaluation warps only the probe points, for a whole batch of parameter vectors at once
     (the finite-difference Jacobian is one batch).
+
+    The zones of an expression are not free of each other (DESIGN-DECISIONS, "Scales of many
+    zones"); an expression captured from a sculpt has 40+ zones for 10-25 measures, and left
+    alone the solve would trade neighbouring zones against each other:
+
+    * :attr:`prior` holds rows ``w (s_i - s_j)`` pulling the scales of overlapping zones
+      together (``SMOOTH_WEIGHT`` x their overlap) and, on an expression whose mirror-image
+      proportions agree within ``NEAR_SYMMETRIC`` tolerances, each zone's scale towards the
+      scales of the zones at its mirror image (``MIRROR_WEIGHT`` x the overlap of those zones
+      with the zone's mirrored sphere);
+    * when the expression and the target are both symmetric within ``TIE_WITHIN`` and
+      ``TIE_TARGET_WITHIN`` tolerances (:func:`asymmetry`, :func:`target_asymmetry`), a zone
+      and its mirror partner (:func:`mirror_partners`) share one scale, and their free
+      directions mirrored tilts;
+      on an asymmetric target (a scan) each side keeps its own scale, as its own proportions
+      need;
+    * data residuals beyond ``ROBUST_SCALE`` tolerances count linearly (a soft L1 loss), so a
+      measure a target cannot hold (Suzanne's lip stands 0.03 iod in front of its eyes,
+      against 0.23 on the ICT face) is not chased at the price of every other.
     """
 
     def __init__(self, expr: Expression, target: Character, library: Library):
@@ -326,6 +445,10 @@ class _Solve:
         pts = self.probe.points if self.probe else np.zeros((0, 3))
         zones = [target.build_zone(rule, self.values) for rule in expr.zones]
         self.arrays = ZoneArrays.from_zones(zones)
+        # Centre and largest semi-axis of every zone on this target.
+        self.centres = self.arrays.centre
+        self.radii = (1.0 / np.linalg.svd(self.arrays.metric, compute_uv=False).min(axis=1)
+                      if len(zones) else np.zeros(0))
         self.weights = None
         if any(z.restriction is not None for z in expr.zones):
             self.weights = np.stack([
@@ -356,35 +479,110 @@ class _Solve:
         self.e1 = np.array([b[0] for b in basis]).reshape(-1, 3)
         self.e2 = np.array([b[1] for b in basis]).reshape(-1, 3)
         self.angle0 = self.arrays.angle[0]
-        layout, k = [], 0
-        for free in self.free_dir:
-            layout.append((k, k + 1 if free else None))
-            k += 3 if free else 1
-        self.layout = layout
-        self.n_params = k
+        catalog = _catalog_of(target)
+        asym = asymmetry(expr, library, catalog)
+        self.near_symmetric = asym <= NEAR_SYMMETRIC * (1 + 1e-9)
+        self.mirrored = mirrored_centres(expr, target, self.values)
+        tie = (MIRROR_TIE and asym <= TIE_WITHIN * (1 + 1e-9)
+               and target_asymmetry(self.values, library, catalog)
+               <= TIE_TARGET_WITHIN * (1 + 1e-9))
+        self.partner = (mirror_partners(expr, self.centres, self.radii, self.mirrored, catalog)
+                        if tie else [None] * len(expr.zones))
+        self._layout()
+        self.prior = self._smoothness()
+
+    def _layout(self) -> None:
+        """Parameter indices per zone: its scale, and its tilt with the map into its basis.
+
+        A zone tied to its mirror partner (of lower index) uses the partner's scale; its
+        tilt is the partner's mirrored (``tilt_map`` takes the partner's tilt coordinates to
+        the zone's own basis) when both directions are free and mirror images.
+        """
+        n_zones = len(self.expr.zones)
+        x_axis = self.target.frame.axis("x")
+        mirror = np.eye(3) - 2.0 * np.outer(x_axis, x_axis)
+        self.scale_index = np.zeros(n_zones, dtype=np.int64)
+        self.tilt_index: list[int | None] = [None] * n_zones
+        self.tilt_map = np.broadcast_to(np.eye(2), (n_zones, 2, 2)).copy()
+        self.owns_tilt = [False] * n_zones
+        self.param_kind: list[str] = []
+        for z in range(n_zones):
+            p = self.partner[z]
+            if p is not None and p < z:
+                self.scale_index[z] = self.scale_index[p]
+            else:
+                self.scale_index[z] = len(self.param_kind)
+                self.param_kind.append("scale")
+            if not self.free_dir[z]:
+                continue
+            if (p is not None and p < z and self.free_dir[p]
+                    and np.linalg.norm(mirror @ self.dir0[p] - self.dir0[z]) < MIRROR_DIRECTION):
+                self.tilt_index[z] = self.tilt_index[p]
+                me1, me2 = mirror @ self.e1[p], mirror @ self.e2[p]
+                self.tilt_map[z] = [[self.e1[z] @ me1, self.e1[z] @ me2],
+                                    [self.e2[z] @ me1, self.e2[z] @ me2]]
+            else:
+                self.tilt_index[z] = len(self.param_kind)
+                self.owns_tilt[z] = True
+                self.param_kind += ["tilt", "tilt"]
+        self.n_params = len(self.param_kind)
+
+    def _smoothness(self) -> np.ndarray | None:
+        """The rows ``w (s_i - s_j)`` of :attr:`prior` (see the class), or ``None``.
+
+        Two zones overlap by ``1 - d / (r_i + r_j)`` (0 when they do not meet), with ``d``
+        the distance of their centres and ``r`` their largest semi-axes on the target.
+        """
+        rows = []
+        c, r = self.centres, self.radii
+        rsum = r[:, None] + r[None]
+
+        def add(weights):
+            for i, j in zip(*np.nonzero(weights), strict=True):
+                a, b = self.scale_index[i], self.scale_index[j]
+                if a != b:
+                    row = np.zeros(self.n_params)
+                    row[a], row[b] = 1.0, -1.0
+                    rows.append(weights[i, j] * row)
+
+        if SMOOTH_WEIGHT and len(c) > 1:
+            overlap = np.clip(1.0 - np.linalg.norm(c[:, None] - c[None], axis=-1) / rsum,
+                              0.0, 1.0)
+            add(SMOOTH_WEIGHT * np.triu(overlap, 1))
+        if MIRROR_WEIGHT and len(c) > 1 and self.near_symmetric:
+            m = np.where(np.isfinite(self.mirrored), self.mirrored, np.inf)
+            overlap = np.clip(1.0 - np.linalg.norm(m[:, None] - c[None], axis=-1) / rsum,
+                              0.0, 1.0)
+            np.fill_diagonal(overlap, 0.0)
+            add(MIRROR_WEIGHT * overlap)
+        return np.array(rows) if rows else None
 
     def unpack(self, x: np.ndarray) -> list:
-        return [(x[i], (x[j], x[j + 1]) if j is not None else (0.0, 0.0))
-                for i, j in self.layout]
+        out = []
+        for z, si in enumerate(self.scale_index):
+            j = self.tilt_index[z]
+            tilt = ((0.0, 0.0) if j is None else
+                    tuple(float(v) for v in self.tilt_map[z] @ x[j:j + 2]))
+            out.append((x[si], tilt))
+        return out
 
     def x0(self):
-        x0, lo, hi = [], [], []
-        for free in self.free_dir:
-            x0.append(1.0), lo.append(SCALE_BOUNDS[0]), hi.append(SCALE_BOUNDS[1])
-            if free:
-                x0 += [0.0, 0.0]
-                lo += [-TILT_BOUND] * 2
-                hi += [TILT_BOUND] * 2
-        return np.array(x0), np.array(lo), np.array(hi)
+        x0 = np.array([1.0 if k == "scale" else 0.0 for k in self.param_kind])
+        lo = np.array([SCALE_BOUNDS[0] if k == "scale" else -TILT_BOUND
+                       for k in self.param_kind])
+        hi = np.array([SCALE_BOUNDS[1] if k == "scale" else TILT_BOUND
+                       for k in self.param_kind])
+        return x0, lo, hi
 
     def _motions(self, X: np.ndarray):
         """Zone motions for a batch of parameter vectors ``(B, p)``."""
         n_batch = X.shape[0]
-        scale = np.stack([X[:, i] for i, _ in self.layout], axis=1)  # (B, Z)
+        scale = X[:, self.scale_index]  # (B, Z)
         d = np.broadcast_to(self.dir0, (n_batch,) + self.dir0.shape).copy()
-        for z, (_, j) in enumerate(self.layout):
+        for z, j in enumerate(self.tilt_index):
             if j is not None:
-                d[:, z] += X[:, j, None] * self.e1[z] + X[:, j + 1, None] * self.e2[z]
+                tv = X[:, j:j + 2] @ self.tilt_map[z].T
+                d[:, z] += tv[:, 0, None] * self.e1[z] + tv[:, 1, None] * self.e2[z]
         norm = np.linalg.norm(d, axis=-1, keepdims=True)
         d = np.where(norm > 0, d / np.maximum(norm, 1e-300), 0.0)
         return (d * (scale * self.amount)[..., None], scale * self.angle0)
@@ -397,13 +595,86 @@ class _Solve:
         return np.where(self.is_length, vals / np.where(self.is_length, self.neutral, 1.0),
                         vals - self.neutral)
 
+    def pack(self, params) -> np.ndarray:
+        """The parameter vector of per-zone ``(scale, tilt)`` (inverse of :meth:`unpack`)."""
+        x = np.zeros(self.n_params)
+        for z, (s, t) in enumerate(params):
+            x[self.scale_index[z]] = s
+            if self.owns_tilt[z]:
+                x[self.tilt_index[z]:self.tilt_index[z] + 2] = t
+        return x
+
     def proportions(self, params) -> np.ndarray:
-        x = np.concatenate([[s] + ([t[0], t[1]] if j is not None else [])
-                            for (s, t), (_, j) in zip(params, self.layout, strict=True)])
-        return self.proportions_batch(x[None, :])[0]
+        return self.proportions_batch(self.pack(params)[None, :])[0]
 
     def residuals_batch(self, X: np.ndarray) -> np.ndarray:
-        return (self.proportions_batch(X) - self.stored) / self.scale
+        """Data residuals in tolerances, through the soft L1 loss: their squares are
+        ``2 f^2 (sqrt(1 + (r / f)^2) - 1)``, ``r^2`` for small ``r`` and ``2 f |r|`` beyond
+        ``f = ROBUST_SCALE`` (scipy's ``soft_l1``, kept off the regularisation rows)."""
+        r = (self.proportions_batch(X) - self.stored) / self.scale
+        if ROBUST_SCALE:
+            # r * sqrt(2 / (1 + sqrt(1 + (r / f)^2))): the same, exact for small r
+            r = r * np.sqrt(2.0 / (1.0 + np.sqrt(1.0 + (r / ROBUST_SCALE) ** 2)))
+        return r
+
+
+def mirrored_centres(expr: Expression, target: Character, values: dict) -> np.ndarray:
+    """Per zone, where its rule's centre lands once mirrored, on ``target`` (NaN if it cannot).
+
+    The mirrored rule has its landmarks replaced by their catalog partners and the ``x`` of
+    its face-frame offset negated; it is evaluated on the target's own landmarks, so an
+    asymmetric target gets the point that plays the mirrored part on it.
+    """
+    catalog = _catalog_of(target)
+    out = np.full((len(expr.zones), 3), np.nan)
+    for i, rule in enumerate(expr.zones):
+        c = rule.centre
+        ref = PointRef(tuple(mirror_code(k, catalog) for k in c.landmarks),
+                       (-c.offset[0], c.offset[1], c.offset[2]), c.offset_unit)
+        try:
+            out[i] = target.resolve_point(ref, values)
+        except (InputError, KeyError):
+            pass
+    return out
+
+
+def mirror_partners(expr: Expression, centres: np.ndarray, radii: np.ndarray,
+                    mirrored: np.ndarray, catalog=None) -> list[int | None]:
+    """Per zone, the index of the zone that is its mirror image, or ``None``.
+
+    Zone ``j`` mirrors zone ``i`` when both move alike (line or arc), their radii differ by
+    less than ``MIRROR_RADIUS_RATIO``, their restrictions are mirror images (or both absent),
+    and ``j``'s centre lies within ``MIRROR_MATCH`` x their mean radius of ``i``'s mirrored
+    centre (:func:`mirrored_centres`), nearer than ``i`` itself is. The relation is kept only
+    where it is mutual, so a zone has at most one partner, and zones on the midline
+    (``glabella``, ``lip_upper``) have none. Rules fitted one by one (captured expressions)
+    pair up by where they act, whatever their ids.
+    """
+    catalog = catalog or _catalog_of()
+    rules = list(expr.zones)
+    best: list[int | None] = [None] * len(rules)
+    for i, rule in enumerate(rules):
+        at = mirrored[i]
+        if not np.isfinite(at).all():
+            continue
+        res = rule.restriction
+        mres = None if res is None else (res.kind, tuple(mirror_code(k, catalog)
+                                                          for k in res.landmarks))
+        found, nearest = None, np.linalg.norm(centres[i] - at) / radii[i]
+        for j, other in enumerate(rules):
+            if j == i or other.motion != rule.motion:
+                continue
+            ores = other.restriction
+            if (None if ores is None else (ores.kind, ores.landmarks)) != mres:
+                continue
+            ratio = radii[j] / radii[i]
+            if not 1 / MIRROR_RADIUS_RATIO <= ratio <= MIRROR_RADIUS_RATIO:
+                continue
+            d = np.linalg.norm(centres[j] - at) / (0.5 * (radii[i] + radii[j]))
+            if d < MIRROR_MATCH and d < nearest:
+                found, nearest = j, d
+        best[i] = found
+    return [j if j is not None and best[j] == i else None for i, j in enumerate(best)]
 
 
 def _normal_basis_or_zero(d: np.ndarray):
@@ -430,7 +701,8 @@ def clone_expression(expr: Expression, library: Library, target: Character,
     if sv.fit:
         initial = sv.proportions(sv.unpack(x0))
         if solve:
-            res = solve_parameters(None, x0, lo, hi, batch=sv.residuals_batch)
+            res = solve_parameters(None, x0, lo, hi, batch=sv.residuals_batch, prior=sv.prior,
+                                   reg_weight=PULL_WEIGHT)
             x, evaluations = res.x, res.evaluations
         achieved = sv.proportions(sv.unpack(x))
     else:
