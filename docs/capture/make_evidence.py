@@ -1,6 +1,7 @@
 """Reproduce the capture evidence in docs/capture/README.md.
 
     .venv/bin/python docs/capture/make_evidence.py [--ict ../shared/data/blendshapes/ict_generic]
+    .venv/bin/python docs/capture/make_evidence.py --sheet-only   # step 3 alone, stored library
 
 1. Captures the 17 ICT-FaceKit expressions (default options) with the landmarks of
    ``resources/blendshapes/ict_generic.landmarks.json``; writes the library to
@@ -39,7 +40,7 @@ from app.model.capture import (  # noqa: E402
     read_examples,
 )
 from app.model.cloning import apply_expression  # noqa: E402
-from app.model.library import save_library  # noqa: E402
+from app.model.library import load_library, save_library  # noqa: E402
 from app.resources import DEFAULT_BASE_MESH, default_target_meshes  # noqa: E402
 
 ICT_LANDMARKS = ROOT / "resources" / "blendshapes" / "ict_generic.landmarks.json"
@@ -129,7 +130,15 @@ def main(argv=None) -> int:
     ap.add_argument("--ict", type=Path,
                     default=ROOT.parent / "shared" / "data" / "blendshapes" / "ict_generic")
     ap.add_argument("--no-render", action="store_true")
+    ap.add_argument("--sheet-only", action="store_true",
+                    help="only re-render the contact sheet from the stored captured library "
+                         "(after a change to cloning or to the targets)")
     args = ap.parse_args(argv)
+    if args.sheet_only:
+        base = load_character(args.ict / "neutral.obj", ICT_LANDMARKS, "ict_generic")
+        for f in contact_sheet(base, load_library(ICT_LIBRARY)):
+            print(f)
+        return 0
     lines: list[str] = []
     base, lib = capture_ict(args.ict, lines)
     round_trip(lines)
