@@ -52,8 +52,20 @@ def vertex_normals(vertices, faces) -> np.ndarray:
     return np.divide(vn, length, out=np.zeros_like(vn), where=length > 0)
 
 
-def line_hits(vertices, faces, origin, direction) -> tuple[np.ndarray, np.ndarray]:
+def triangle_edges(vertices, faces) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(a, e1, e2)``: each triangle's first corner and its two edges from it, the part of
+    :func:`line_hits` that depends on the mesh only (worth keeping for many lines)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    a = v[f[:, 0]]
+    return a, v[f[:, 1]] - a, v[f[:, 2]] - a
+
+
+def line_hits(vertices, faces, origin, direction, edges_of=None
+              ) -> tuple[np.ndarray, np.ndarray]:
     """Where the line ``origin + s * direction`` (both ways) crosses the surface.
+
+    ``edges_of``: :func:`triangle_edges` of the mesh, if already computed.
 
     Parameters
     ----------
@@ -69,13 +81,9 @@ def line_hits(vertices, faces, origin, direction) -> tuple[np.ndarray, np.ndarra
     triangles : (k,) int
         The triangle of each hit.
     """
-    v = np.asarray(vertices, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64)
     o = np.asarray(origin, dtype=np.float64).reshape(3)
     d = np.asarray(direction, dtype=np.float64).reshape(3)
-    a = v[f[:, 0]]
-    e1 = v[f[:, 1]] - a
-    e2 = v[f[:, 2]] - a
+    a, e1, e2 = triangle_edges(vertices, faces) if edges_of is None else edges_of
     p = np.cross(d, e2)
     det = np.einsum("ij,ij->i", e1, p)
     ok = np.abs(det) > 1e-300

@@ -59,6 +59,7 @@ from app.deform.features import (
     line_hits,
     plane_section_points,
     thin_vertices,
+    triangle_edges,
     vertex_normals,
 )
 from app.deform.frame import FaceFrame, face_frame
@@ -156,6 +157,13 @@ class _Surface:
         self.edges = cache["refine.edges"]
 
     @property
+    def triangle_edges(self):
+        cache = self.mesh._cache
+        if "refine.triangle_edges" not in cache:
+            cache["refine.triangle_edges"] = triangle_edges(self.mesh.vertices, self.mesh.faces)
+        return cache["refine.triangle_edges"]
+
+    @property
     def loops(self) -> list[np.ndarray]:
         cache = self.mesh._cache
         if "refine.loops" not in cache:
@@ -202,7 +210,8 @@ def _outline(surf: _Surface, frame: FaceFrame, code, pos, local):
     start = frame.point_to_model(axis * frame.scale)
     rebuilt = start + direction
     closest = surf.nearest_on_surface(rebuilt)
-    s, _ = line_hits(surf.mesh.vertices, surf.mesh.faces, start, direction)
+    s, _ = line_hits(surf.mesh.vertices, surf.mesh.faces, start, direction,
+                     surf.triangle_edges)
     s = s[s > 0]
     if len(s) == 0:  # the ray misses (e.g. under a cartoon's cranium): the nearest surface
         return closest
