@@ -17,7 +17,7 @@ from app.errors import InputError
 EXIT_USAGE = 2
 EXIT_BUG = 1
 # Modules that add commands (``register(subparsers, common)``), e.g. capture and landmarks.
-PLUGIN_COMMANDS = ("app.commands.capture", "app.commands.landmarks")
+PLUGIN_COMMANDS = ("app.commands.capture", "app.commands.landmarks", "app.commands.openings")
 
 
 def _progress_bar(total: int, desc: str, quiet: bool):

@@ -56,10 +56,10 @@ def test_cut_keeps_the_hand_placed_landmarks_where_they_were():
     hundredth of the inter-ocular distance (the mouth corners sit on triangles whose
     vertices are snapped onto the smooth cut curve)."""
     from app.io.meshes import read_mesh
+    from app.model import openings as tool
     from app.model.character import Character
     from app.model.landmarks import load_landmarks, reproject
 
-    tool = _tool()
     mesh = read_mesh(SOURCE / "suzanne_closed.obj")
     lms = load_landmarks(SOURCE / "suzanne_closed.landmarks.json")
     char = Character(mesh, lms, "suzanne")
@@ -72,3 +72,35 @@ def test_cut_keeps_the_hand_placed_landmarks_where_they_were():
     assert sum(d > 1e-9 for d in moved.values()) <= 3  # sto and the two corners at most
     upper, lower = middles["mouth"]
     assert np.array_equal(cut.vertices[upper], cut.vertices[lower]) and upper != lower
+
+
+def test_openings_command_writes_the_opened_mesh_and_its_landmarks(tmp_path, capsys):
+    from app.cli import main
+    from app.io.meshes import read_mesh
+    from app.model.landmarks import load_landmarks
+
+    out = tmp_path / "suz.obj"
+    assert main(["openings", str(SOURCE / "suzanne_closed.obj"),
+                 str(SOURCE / "suzanne_closed.landmarks.json"), "--out", str(out),
+                 "--cut", "mouth"]) == 0
+    assert "mouth: cut along" in capsys.readouterr().out
+    mesh = read_mesh(out)
+    lms = load_landmarks(out.with_name("suz.landmarks.json"), mesh=mesh)
+    # The same geometry as the shipped Suzanne (the file names its own mesh in its header).
+    assert np.array_equal(mesh.vertices, read_mesh(MODELS / "suzanne.obj").vertices)
+    assert lms.mesh_name == "suz.obj"
+
+
+def test_openings_command_names_the_missing_landmarks(tmp_path, capsys):
+    from app.cli import main
+
+    doc = json.loads((SOURCE / "suzanne_closed.landmarks.json").read_text())
+    for code in ("sto", "ps_r"):
+        del doc["landmarks"][code]
+    bad = tmp_path / "bad.landmarks.json"
+    bad.write_text(json.dumps(doc))
+    assert main(["openings", str(SOURCE / "suzanne_closed.obj"), str(bad), "--out",
+                 str(tmp_path / "x.obj")]) == 2
+    err = capsys.readouterr().err
+    assert "ps_r" in err and "sto" in err and "Traceback" not in err
+    assert not (tmp_path / "x.obj").exists()

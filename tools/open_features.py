@@ -1,30 +1,16 @@
-"""Give a character with closed grooves for eyes and mouth real openings (a rigging step).
+"""Give a character closed-groove eyes and mouth real openings, with a preview picture.
 
-The cat of the default content is modelled with its lids and lips as one sheet: the jaw could
-only stretch the chin and a blink folded the groove. This tool, run once by the content author,
+The same as ``python main.py openings`` (:mod:`app.model.openings`), plus ``--preview PNG``:
+the cut paths on the closed model beside the opened neutral. The shipped targets were made
+with the commands of ``resources/models/README.md`` ("Openings"), e.g.::
 
-1. cuts the surface along the bottom of each groove (eye: ``en`` -> between ``ps``/``pi`` ->
-   ``ex``; mouth: ``ch_r`` -> ``sto`` -> ``ch_l``), with :mod:`app.deform.cut`, keeping the
-   faces' count and order so the hand-placed landmarks stay on their triangles;
-2. opens the eyes with the program's own zones (an arc of the upper lid about a pivot behind
-   the eye and a small one of the lower lid, each restricted to its side of the new slit), as
-   an artist would sculpt the neutral; the mouth stays closed (the lips touch along the cut);
-3. writes the mesh and its landmarks, re-evaluated on their triangles.
-
-Usage::
-
-    python tools/open_features.py resources/models/source/cat_head_closed.obj \
-        resources/models/cat_head.landmarks.json --out resources/models/cat_head.obj \
-        --eye-angle 14 --lower-angle 4
-
-Run it with ``--preview PNG`` to render the cut paths and the opened neutral.
+    python tools/open_features.py resources/models/source/cat_head_closed.obj \\
+        resources/models/source/cat_head_closed.landmarks.json \\
+        --out resources/models/cat_head.obj --subdivide 1 --eye-angle 30 --lower-angle 8
 """
 
 from __future__ import annotations
 
-import argparse
-import copy
-import json
 import sys
 from pathlib import Path
 
@@ -32,268 +18,23 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from app.deform.cut import cut_along, groove_path, smooth_curve  # noqa: E402
-from app.io.meshes import read_mesh, write_obj  # noqa: E402
-from app.model.catalog import default_catalog  # noqa: E402
-from app.model.character import Character  # noqa: E402
-from app.model.cloning import apply_expression  # noqa: E402
-from app.model.landmarks import (  # noqa: E402
-    LandmarkSet,
-    SurfacePoint,
-    load_landmarks,
-    project_to_surface,
-    reproject,
-    save_landmarks,
-)
-from app.model.library import library_from_dict  # noqa: E402
-from app.model.mesh import TriMesh  # noqa: E402
-from app.resources import DEFAULT_LIBRARY  # noqa: E402
+from app.commands.openings import add_arguments, run  # noqa: E402
 
 
-def _vertex(mesh: TriMesh, p: np.ndarray) -> int:
-    return int(mesh.kdtree.query(p)[1])
-
-
-def slits(char: Character) -> dict[str, list[np.ndarray]]:
-    """Waypoints (3D) of each slit, from the landmarks."""
-    p = char.point
-    out = {}
-    for s in ("r", "l"):
-        out[f"eye_{s}"] = [p(f"en_{s}"), 0.5 * (p(f"ps_{s}") + p(f"pi_{s}")), p(f"ex_{s}")]
-    out["mouth"] = [p("ch_r"), p("sto"), p("ch_l")]
-    return out
-
-
-def cut_features(mesh: TriMesh, char: Character, which: list[str], groove_weight: float,
-                 follow_groove: tuple[str, ...] = ()
-                 ) -> tuple[TriMesh, dict[str, np.ndarray], dict[str, tuple[int, int]]]:
-    """Cut the slits named in ``which`` ("eye", "mouth"). A slit follows a smooth curve
-    through its landmarks (its vertices snapped onto it), or, for the kinds in
-    ``follow_groove``, the bottom of the mesh's own groove (a scan's lip seam).
-
-    Returns the cut mesh, each slit's vertex path, and for each slit the vertex of its
-    middle on the upper side and its copy on the lower side (where the lid margins meet)."""
-    v, f = mesh.vertices, mesh.faces
-    down = -char.frame.axis("y")
-    paths = {}
-    middles = {}
-    for name, points in slits(char).items():
-        if name.split("_")[0] not in which:
-            continue
-        current = TriMesh(v, f, mesh.name)
-        ids = [_vertex(current, q) for q in points]
-        # The guide: a smooth curve through the landmarks, laid on the surface.
-        guide = np.array([sp.point for sp in project_to_surface(current,
-                                                                smooth_curve(points, 48))])
-        v = v.copy()
-        kind = name.split("_")[0]
-        path = groove_path(v, f, ids, groove_weight,
-                           guide=None if kind in follow_groove else guide)
-        v, f, copies = cut_along(v, f, path, down)
-        paths[name] = path
-        inner = path[1:-1]
-        k = int(np.argmin(np.linalg.norm(v[inner] - points[1], axis=1)))
-        middles[name] = (int(inner[k]), int(copies[k]))
-    return TriMesh(v, f, mesh.name), paths, middles
-
-
-def _hidden_from_front(points: np.ndarray, tri: np.ndarray) -> np.ndarray:
-    """For points and triangles in a frame whose +z looks at the viewer: is each point
-    behind some triangle (a ray towards +z hits it)?"""
-    def cross2(p, q, r):
-        return ((q[..., 0] - p[..., 0]) * (r[..., 1] - p[..., 1])
-                - (q[..., 1] - p[..., 1]) * (r[..., 0] - p[..., 0]))
-
-    a, b, c = tri[:, 0][None], tri[:, 1][None], tri[:, 2][None]
-    hidden = np.zeros(len(points), dtype=bool)
-    for k in range(0, len(points), 256):
-        o = points[k:k + 256][:, None, :]
-        d = cross2(a, b, c)
-        d = np.where(np.abs(d) < 1e-300, 1e-300, d)
-        w0, w1 = cross2(b, c, o) / d, cross2(c, a, o) / d
-        w2 = 1.0 - w0 - w1
-        inside = (w0 > 1e-9) & (w1 > 1e-9) & (w2 > 1e-9)
-        z = w0 * a[..., 2] + w1 * b[..., 2] + w2 * c[..., 2]
-        hidden[k:k + 256] = (inside & (z > o[..., 2] + 1e-6)).any(axis=1)
-    return hidden
-
-
-def remove_box_vertices(faces: np.ndarray, removed: np.ndarray) -> np.ndarray:
-    """Vertices of the deleted faces: the new border runs through them."""
-    return np.unique(faces[removed])
-
-
-def _smooth_border(vertices: np.ndarray, faces: np.ndarray, allowed: np.ndarray,
-                   iterations: int) -> np.ndarray:
-    """Relax the border vertices in ``allowed`` along their border (each towards the mean of
-    its two border neighbours): the teeth a deletion leaves on an opening's edge go."""
-    border = np.array(sorted(_border_edges(faces)))
-    v = vertices.copy()
-    if not len(border):
-        return v
-    ok = np.isin(border, allowed).all(axis=1)
-    border = border[ok]
-    nbr: dict[int, list[int]] = {}
-    for a, b in border.tolist():
-        nbr.setdefault(a, []).append(b)
-        nbr.setdefault(b, []).append(a)
-    ids = np.array([k for k, n in nbr.items() if len(n) == 2])
-    if not len(ids):
-        return v
-    pairs = np.array([nbr[k] for k in ids])
-    for _ in range(iterations):
-        v[ids] = 0.5 * v[ids] + 0.25 * (v[pairs[:, 0]] + v[pairs[:, 1]])
-    return v
-
-
-def _border_edges(faces: np.ndarray) -> set:
-    e = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
-    edges, count = np.unique(e, axis=0, return_counts=True)
-    return {tuple(x) for x in edges[count == 1].tolist()}
-
-
-def _pocket_regions(char: Character, which) -> list[tuple[float, float, np.ndarray, float]]:
-    """(x low, x high, middle, depth of the front) of each opening, in the face frame / iod."""
-    fr = char.frame
-
-    def f(code):
-        return fr.point_to_frame(char.point(code)) / fr.scale
-
-    out = []
-    if "eye" in which:
-        for s in ("r", "l"):
-            lo, hi = sorted([f(f"en_{s}")[0], f(f"ex_{s}")[0]])
-            mid = 0.5 * (f(f"ps_{s}") + f(f"pi_{s}"))
-            out.append((lo, hi, mid, min(f(f"ps_{s}")[2], f(f"pi_{s}")[2])))
-    if "mouth" in which:
-        lo, hi = sorted([f("ch_r")[0], f("ch_l")[0]])
-        out.append((lo, hi, f("sto"), f("sto")[2]))
-    return out
-
-
-def remove_pockets(mesh: TriMesh, char: Character, which=("eye",)
-                   ) -> tuple[TriMesh, LandmarkSet]:
-    """A scan of closed eyes (or a closed mouth) joins the lids (lips) through a pocket of
-    skin folded into the head. Delete, around each opening, the faces hidden from the front
-    (seen through the face frame's z): the lids are then two sheets meeting at the corners,
-    as on the base. Landmarks keep their faces (renumbered); one on a deleted face is put back
-    on the surface."""
-    fr = char.frame
-    v = fr.point_to_frame(mesh.vertices) / fr.scale
-    f = mesh.faces
-    centres = v[f].mean(axis=1)
-    remove = np.zeros(len(f), dtype=bool)
-    for lo, hi, mid, zref in _pocket_regions(char, which):
-        box = ((centres[:, 0] > lo - 0.03) & (centres[:, 0] < hi + 0.03)
-               & (np.abs(centres[:, 1] - mid[1]) < 0.15) & (centres[:, 2] > zref - 0.5))
-        idx = np.flatnonzero(box)
-        near = np.linalg.norm(centres[:, :2] - mid[:2], axis=1) < 0.5 + 0.5 * (hi - lo)
-        remove[idx[_hidden_from_front(centres[idx], v[f[near]])]] = True
-        # Then trim the teeth the cut leaves: faces in the box with two edges on the border.
-        for _ in range(6):
-            border = _border_edges(f[~remove])
-            e = np.sort(np.stack([f[idx][:, [0, 1]], f[idx][:, [1, 2]], f[idx][:, [2, 0]]],
-                                 axis=1), axis=2)
-            on = np.array([[tuple(x) in border for x in tri] for tri in e]).sum(axis=1)
-            teeth = idx[(on >= 2) & ~remove[idx]]
-            if not len(teeth):
-                break
-            remove[teeth] = True
-    kept = np.flatnonzero(~remove)
-    vertices = _smooth_border(mesh.vertices, f[kept], remove_box_vertices(f, remove), 12)
-    mesh = TriMesh(vertices, mesh.faces, mesh.name)
-    renumber = np.full(len(f), -1)
-    renumber[kept] = np.arange(len(kept))
-    out = TriMesh(mesh.vertices, f[kept], mesh.name)
-    lms = char.landmarks.copy()
-    for code, sp in char.landmarks.items():
-        if renumber[sp.triangle] >= 0:
-            lms.set(code, SurfacePoint(sp.point, int(renumber[sp.triangle]), sp.barycentric))
-        else:
-            lms.set(code, project_to_surface(out, sp.point[None])[0])
-    print(f"removed {remove.sum()} hidden faces behind the {' and '.join(which)} openings")
-    return out, lms
-
-
-def _on_vertex(mesh: TriMesh, vertex: int) -> SurfacePoint:
-    """A surface point exactly on a vertex, on one of the faces that use it (so a vertex
-    of one lip is not confused with its copy on the other)."""
-    tri = int(np.flatnonzero((mesh.faces == vertex).any(axis=1))[0])
-    bary = (mesh.faces[tri] == vertex).astype(np.float64)
-    return SurfacePoint(mesh.vertices[vertex], tri, bary)
-
-
-def put_lid_landmarks(mesh: TriMesh, landmarks, middles) -> LandmarkSet:
-    """Palpebrale superius / inferius are the lid margins' midpoints: after a cut they sit
-    on the two sides of the slit's middle, so the eye opening measures the gap itself. The
-    stomion is where the lips meet: the middle of the mouth's cut, on the upper lip."""
-    out = landmarks.copy()
-    for name, (upper, lower) in middles.items():
-        if name == "mouth":
-            out.set("sto", _on_vertex(mesh, upper))
-        elif name.startswith("eye_"):
-            s = name[-1]
-            out.set(f"ps_{s}", _on_vertex(mesh, upper))
-            out.set(f"pi_{s}", _on_vertex(mesh, lower))
-    return out
-
-
-def subdivide(mesh: TriMesh, landmarks, times: int) -> tuple[TriMesh, LandmarkSet]:
-    """Loop-subdivide ``times`` (trimesh) and put the landmarks back on the finer surface."""
-    import trimesh
-
-    v, f = mesh.vertices, mesh.faces
-    for _ in range(times):
-        v, f = trimesh.remesh.subdivide_loop(v, f)
-    fine = TriMesh(np.asarray(v), np.asarray(f), mesh.name)
-    codes = list(landmarks)
-    out = landmarks.copy()
-    for code, sp in zip(codes, project_to_surface(fine, landmarks.points(codes)), strict=True):
-        out.set(code, sp)
-    return fine, out
-
-
-def _open_eyes_doc(angle: float, lower: float) -> dict:
-    """The default library's measures with one expression that opens both eyes."""
-    doc = json.loads(Path(DEFAULT_LIBRARY).read_text())
-    blink = {e["name"]: e for e in doc["expressions"]}
-    zones = []
-    for s, name in (("r", "eye_blink_right"), ("l", "eye_blink_left")):
-        upper = copy.deepcopy(blink[name]["zones"][0])
-        upper["id"] = f"open_upper_{s}"
-        upper["motion"]["angle_deg"] = -angle
-        lower_zone = copy.deepcopy(upper)
-        lower_zone["id"] = f"open_lower_{s}"
-        lower_zone["centre"] = {"landmark": f"pi_{s}"}
-        lower_zone["motion"]["angle_deg"] = lower
-        lower_zone["restriction"]["closer_to"] = f"pi_{s}"
-        lower_zone["restriction"]["than"] = f"ps_{s}"
-        zones += [upper, lower_zone]
-    doc["expressions"] = [{"name": "open_eyes", "steps": 16, "zones": zones}]
-    return doc
-
-
-def open_eyes(mesh: TriMesh, landmarks, angle: float, lower: float) -> np.ndarray:
-    char = Character(mesh, landmarks, mesh.name)
-    lib = library_from_dict(_open_eyes_doc(angle, lower), "open_eyes", default_catalog())
-    return apply_expression(lib.expression("open_eyes"), char, lib)
-
-
-def _preview(path: Path, closed: TriMesh, opened: TriMesh, paths, landmarks_closed,
-             landmarks_open) -> None:
+def _preview(path: Path, opened) -> None:
     import pyvista as pv
     from PIL import Image
 
+    from app.model.character import Character
     from app.ui.render import Renderer
 
     images = []
-    for mesh, lms, draw_paths in ((closed, landmarks_closed, True), (opened, landmarks_open,
-                                                                       False)):
-        char = Character(mesh, lms, mesh.name)
-        r = Renderer(char, 700)
+    for mesh, lms, draw_paths in ((opened.closed_mesh, opened.closed_landmarks, True),
+                                  (opened.mesh, opened.landmarks, False)):
+        r = Renderer(Character(mesh, lms, mesh.name), 700)
         if draw_paths:
-            for ids in paths.values():
-                r.plotter.add_mesh(pv.lines_from_points(closed.vertices[ids]), color="red",
+            for ids in opened.cut_paths.values():
+                r.plotter.add_mesh(pv.lines_from_points(mesh.vertices[ids]), color="red",
                                    line_width=4)
         images.append(r.image(mesh.vertices)[:, :, :3])
         r.close()
@@ -301,49 +42,15 @@ def _preview(path: Path, closed: TriMesh, opened: TriMesh, paths, landmarks_clos
 
 
 def main(argv=None) -> int:
+    import argparse
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("mesh")
-    ap.add_argument("landmarks")
-    ap.add_argument("--out", required=True, help="mesh to write; landmarks beside it")
-    ap.add_argument("--cut", nargs="*", default=["eye", "mouth"], choices=["eye", "mouth"],
-                    help="grooves to cut (none: --cut with no value)")
-    ap.add_argument("--eye-angle", type=float, default=14.0,
-                    help="degrees the upper lids are raised")
-    ap.add_argument("--lower-angle", type=float, default=4.0,
-                    help="degrees the lower lids are lowered")
-    ap.add_argument("--groove-weight", type=float, default=2.0)
-    ap.add_argument("--follow-groove", nargs="*", default=[], choices=["eye", "mouth"],
-                    help="slits that follow the mesh's groove instead of a smooth curve")
-    ap.add_argument("--pockets", nargs="*", default=[], choices=["eye", "mouth"],
-                    help="delete the skin pocket a scan models between closed lids (lips) "
-                         "instead of cutting")
-    ap.add_argument("--subdivide", type=int, default=0, help="Loop subdivisions first")
+    add_arguments(ap)
     ap.add_argument("--preview", help="PNG of the cut paths and the opened neutral")
     args = ap.parse_args(argv)
-
-    mesh = read_mesh(args.mesh)
-    lms = load_landmarks(args.landmarks)
-    if args.subdivide:
-        mesh, lms = subdivide(mesh, lms, args.subdivide)
-    char = Character(mesh, lms, mesh.name)
-    if args.pockets:
-        mesh, lms = remove_pockets(mesh, char, args.pockets)
-        char = Character(mesh, lms, mesh.name)
-    cut, paths, middles = cut_features(mesh, char, args.cut, args.groove_weight,
-                                       tuple(args.follow_groove))
-    lms_cut = put_lid_landmarks(cut, reproject(cut, lms), middles)
-    vertices = cut.vertices
-    if ("eye" in args.cut or "eye" in args.pockets) and args.eye_angle:
-        vertices = open_eyes(cut, lms_cut, args.eye_angle, args.lower_angle)
-    out_mesh = TriMesh(np.round(vertices, 6), cut.faces, Path(args.out).name)
-    lms_out = reproject(out_mesh, lms_cut)
-    out = Path(args.out)
-    write_obj(out, out_mesh)
-    save_landmarks(out.with_name(out.stem + ".landmarks.json"), lms_out, out.name)
-    for name, ids in paths.items():
-        print(f"{name}: cut along {len(ids)} vertices")
+    opened = run(args)
     if args.preview:
-        _preview(Path(args.preview), cut, out_mesh, paths, lms_cut, lms_out)
+        _preview(Path(args.preview), opened)
     return 0
 
 
