@@ -190,14 +190,9 @@ def render_panel(mesh, landmarks, catalog, axes, view, size, labels=True, title=
 
 
 def _font(px: int):
-    from PIL import ImageFont
+    from app.ui.render import font
 
-    for name in ("DejaVuSans-Bold.ttf", "DejaVuSans.ttf"):
-        try:
-            return ImageFont.truetype(name, px)
-        except OSError:
-            continue
-    return ImageFont.load_default()
+    return font(px, bold=True)
 
 
 def _text(draw, xy, text, fill, font):

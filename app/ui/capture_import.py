@@ -27,7 +27,6 @@ from pathlib import Path
 from PySide6.QtCore import Qt
 from PySide6.QtGui import QColor
 from PySide6.QtWidgets import (
-    QAbstractItemView,
     QCheckBox,
     QDialog,
     QDialogButtonBox,
@@ -39,7 +38,6 @@ from PySide6.QtWidgets import (
     QLineEdit,
     QPushButton,
     QSpinBox,
-    QTableWidget,
     QTableWidgetItem,
     QVBoxLayout,
     QWidget,
@@ -58,6 +56,7 @@ from app.model.capture import (
 )
 from app.model.character import Character
 from app.model.library import Library
+from app.ui.panels.widgets import read_only_table
 
 # A first look at a large set: a smaller vertex sample, a shorter fit, only the built-in
 # candidate zones (about ten times faster, shares some points lower).
@@ -313,11 +312,8 @@ class CaptureReportDialog(QDialog):
         self.summary = QLabel(head)
         self.summary.setWordWrap(True)
         lay.addWidget(self.summary)
-        t = QTableWidget(len(res), len(COLUMNS))
-        t.setHorizontalHeaderLabels([c[0].upper() + c[1:] for c in COLUMNS])
-        t.verticalHeader().setVisible(False)
-        t.setEditTriggers(QAbstractItemView.EditTrigger.NoEditTriggers)
-        t.setSelectionBehavior(QAbstractItemView.SelectionBehavior.SelectRows)
+        t = read_only_table([c[0].upper() + c[1:] for c in COLUMNS], len(res),
+                            fit_columns=False)
         for i, r in enumerate(res):
             q = r.quality
             cells = (q.expression, given.get(q.expression, q.expression), f"{q.zones}",

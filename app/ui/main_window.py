@@ -36,6 +36,7 @@ from app.errors import InputError
 from app.model.cloning import NeutralValues
 from app.model.landmarks import SurfacePoint
 from app.model.project import MissingMeshError, ModelEntry, Project, load_project, save_project
+from app.ui import edits
 from app.ui.dialogs import ExportDialog
 from app.ui.document import Document, default_project, entry_from_mesh
 from app.ui.modal import run_loop
@@ -1084,11 +1085,7 @@ class MainWindow(QMainWindow):
     def import_target_path(self, path: Path) -> Job:
         def done(entry):
             names = {t.name for t in self.doc.project.targets} | {self.doc.base.name}
-            if entry.name in names:
-                k = 2
-                while f"{entry.name} {k}" in names:
-                    k += 1
-                entry.name = f"{entry.name} {k}"
+            entry.name = edits.unique_name(names, entry.name)
             self.doc.add_target(entry)
             self.active_entry = entry
             self.landmarks.set_entry(entry)

@@ -109,8 +109,11 @@ class Renderer:
         self.plotter.close()
 
 
-def _font(size: int):
-    for name in ("DejaVuSans.ttf", "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf"):
+def font(size: int, bold: bool = False):
+    """A DejaVu Sans of ``size`` pixels (bold if asked and available), else Pillow's own."""
+    names = ("DejaVuSans-Bold.ttf",) if bold else ()
+    names += ("DejaVuSans.ttf", "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf")
+    for name in names:
         try:
             return ImageFont.truetype(name, size)
         except OSError:
@@ -145,13 +148,13 @@ def compose(rows: list[tuple[str, list[tuple[str, np.ndarray]]]], size: int) -> 
     cols = max(len(cells) for _, cells in rows)
     sheet = Image.new("RGB", (label_w + cols * size, head_h + len(rows) * size), "white")
     draw = ImageDraw.Draw(sheet)
-    font = _font(15)
+    label_font = font(15)
     for j, (name, _) in enumerate(rows[0][1]):
         draw.text((label_w + j * size + size // 2, head_h // 2), name.replace("_", " "),
-                  fill="black", font=font, anchor="mm")
+                  fill="black", font=label_font, anchor="mm")
     for i, (model, cells) in enumerate(rows):
         y = head_h + i * size
-        draw.text((8, y + size // 2), model, fill="black", font=font, anchor="lm")
+        draw.text((8, y + size // 2), model, fill="black", font=label_font, anchor="lm")
         for j, (_, img) in enumerate(cells):
             sheet.paste(Image.fromarray(img[:, :, :3]), (label_w + j * size, y))
     return sheet

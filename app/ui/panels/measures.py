@@ -13,14 +13,11 @@ import math
 
 from PySide6.QtCore import QTimer, Signal
 from PySide6.QtWidgets import (
-    QAbstractItemView,
     QComboBox,
     QFormLayout,
     QHBoxLayout,
-    QHeaderView,
     QLabel,
     QLineEdit,
-    QTableWidget,
     QTableWidgetItem,
     QVBoxLayout,
     QWidget,
@@ -32,7 +29,7 @@ from app.model.cloning import NeutralValues, record_expression
 from app.model.rules import MeasureDef
 from app.ui import edits
 from app.ui.document import Document
-from app.ui.panels.widgets import button_row, error_label
+from app.ui.panels.widgets import button_row, error_label, read_only_table
 
 KINDS = ["distance", "axial", "tangential", "axis_angle", "angle"]
 COLUMNS = ["Measure", "Kind", "Landmarks", "Neutral", "Expression", "Proportion", "Stored"]
@@ -62,14 +59,8 @@ class MeasuresPanel(QWidget):
         self.caption = QLabel("")
         lay.addWidget(self.caption)
         row = QHBoxLayout()
-        self.table = QTableWidget(0, len(COLUMNS))
-        self.table.setHorizontalHeaderLabels(COLUMNS)
-        self.table.setSelectionBehavior(QAbstractItemView.SelectionBehavior.SelectRows)
-        self.table.setSelectionMode(QAbstractItemView.SelectionMode.SingleSelection)
-        self.table.setEditTriggers(QAbstractItemView.EditTrigger.NoEditTriggers)
-        self.table.verticalHeader().setVisible(False)
+        self.table = read_only_table(COLUMNS, fit_columns=False)
         self.table.setAlternatingRowColors(True)
-        self.table.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeMode.Interactive)
         self.table.horizontalHeader().setStretchLastSection(True)
         self.table.currentCellChanged.connect(lambda r, *_: self._row_changed(r))
         row.addWidget(self.table, 3)

@@ -6,16 +6,14 @@ import math
 
 from PySide6.QtGui import QBrush, QColor
 from PySide6.QtWidgets import (
-    QAbstractItemView,
-    QHeaderView,
     QLabel,
-    QTableWidget,
     QTableWidgetItem,
     QVBoxLayout,
     QWidget,
 )
 
 from app.model.cloning import CloneResult
+from app.ui.panels.widgets import read_only_table
 
 COLUMNS = ["Expression", "Measure", "Kind", "Role", "Stored", "Rules only", "Clone", "Error",
            "Tolerance", "OK"]
@@ -39,13 +37,8 @@ class ResidualsPanel(QWidget):
         self.summary = QLabel("Clone an expression to see how well each measure is reproduced.")
         self.summary.setWordWrap(True)
         lay.addWidget(self.summary)
-        self.table = QTableWidget(0, len(COLUMNS))
-        self.table.setHorizontalHeaderLabels(COLUMNS)
-        self.table.setEditTriggers(QAbstractItemView.EditTrigger.NoEditTriggers)
+        self.table = read_only_table(COLUMNS, select_rows=False)
         self.table.setAlternatingRowColors(True)
-        self.table.verticalHeader().setVisible(False)
-        self.table.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeMode.ResizeToContents)
-        self.table.horizontalHeader().setStretchLastSection(True)
         lay.addWidget(self.table, 1)
 
     def show_results(self, target: str, results: list[CloneResult]) -> None:

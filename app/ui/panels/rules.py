@@ -13,18 +13,15 @@ import re
 
 from PySide6.QtCore import Qt, Signal
 from PySide6.QtWidgets import (
-    QAbstractItemView,
     QCheckBox,
     QComboBox,
     QCompleter,
     QFormLayout,
     QHBoxLayout,
-    QHeaderView,
     QLabel,
     QLineEdit,
     QScrollArea,
     QSplitter,
-    QTableWidget,
     QTableWidgetItem,
     QVBoxLayout,
     QWidget,
@@ -33,7 +30,7 @@ from PySide6.QtWidgets import (
 from app.errors import DocumentError, InputError
 from app.ui import edits
 from app.ui.document import Document
-from app.ui.panels.widgets import button_row, error_label
+from app.ui.panels.widgets import button_row, error_label, read_only_table
 
 ZONE_COLUMNS = ["Zone", "Centre", "Radius", "Motion", "Amount", "Falloff", "Restriction"]
 
@@ -125,14 +122,7 @@ class RuleEditor(QWidget):
         left = QWidget()
         ll = QVBoxLayout(left)
         ll.setContentsMargins(0, 0, 0, 0)
-        self.table = QTableWidget(0, len(ZONE_COLUMNS))
-        self.table.setHorizontalHeaderLabels(ZONE_COLUMNS)
-        self.table.setSelectionBehavior(QAbstractItemView.SelectionBehavior.SelectRows)
-        self.table.setSelectionMode(QAbstractItemView.SelectionMode.SingleSelection)
-        self.table.setEditTriggers(QAbstractItemView.EditTrigger.NoEditTriggers)
-        self.table.verticalHeader().setVisible(False)
-        self.table.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeMode.ResizeToContents)
-        self.table.horizontalHeader().setStretchLastSection(True)
+        self.table = read_only_table(ZONE_COLUMNS)
         self.table.currentCellChanged.connect(lambda r, *_: self._zone_changed(r))
         ll.addWidget(self.table, 1)
         row, (self.add_button, self.dup_button, self.remove_button) = button_row(

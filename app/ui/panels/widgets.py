@@ -3,7 +3,14 @@
 from __future__ import annotations
 
 from PySide6.QtCore import Qt
-from PySide6.QtWidgets import QHBoxLayout, QLabel, QPushButton
+from PySide6.QtWidgets import (
+    QAbstractItemView,
+    QHBoxLayout,
+    QHeaderView,
+    QLabel,
+    QPushButton,
+    QTableWidget,
+)
 
 ERROR_STYLE = "color: #b00000;"
 
@@ -27,3 +34,24 @@ def error_label() -> QLabel:
     label.setStyleSheet(ERROR_STYLE)
     label.setTextInteractionFlags(Qt.TextInteractionFlag.TextSelectableByMouse)
     return label
+
+
+def read_only_table(columns, rows: int = 0, select_rows: bool = True,
+                    fit_columns: bool = True) -> QTableWidget:
+    """A table the user reads but does not type into: no row numbers, whole-row single
+    selection, columns sized to their contents with the last one stretched (or, without
+    ``fit_columns``, left for the user to size)."""
+    t = QTableWidget(rows, len(columns))
+    t.setHorizontalHeaderLabels(list(columns))
+    t.setEditTriggers(QAbstractItemView.EditTrigger.NoEditTriggers)
+    t.verticalHeader().setVisible(False)
+    if select_rows:
+        t.setSelectionBehavior(QAbstractItemView.SelectionBehavior.SelectRows)
+        t.setSelectionMode(QAbstractItemView.SelectionMode.SingleSelection)
+    header = t.horizontalHeader()
+    if fit_columns:
+        header.setSectionResizeMode(QHeaderView.ResizeMode.ResizeToContents)
+        header.setStretchLastSection(True)
+    else:
+        header.setSectionResizeMode(QHeaderView.ResizeMode.Interactive)
+    return t
