@@ -59,6 +59,8 @@ OUTLINE_FACTOR = 0.4
 #: outline, and nasion and glabella, which MediaPipe puts low on a textureless render. Codes
 #: MediaPipe's rays miss (through an opened eye) are derived too.
 DERIVED_CODES = OUTLINE_CODES | {"n", "g"}
+#: The codes the proposal's face frame is built on (:func:`app.model.refine.carried_frame`).
+FRAME_CODES = ("ex_r", "ex_l")
 
 _AXES = [(0, 0, 1), (0, 0, -1), (0, 1, 0), (0, -1, 0), (1, 0, 0), (-1, 0, 0)]
 _DIAGONALS = [(sx, sy, sz) for sx in (1, -1) for sy in (1, -1) for sz in (1, -1)]
@@ -338,6 +340,16 @@ def _derive(mesh: TriMesh, points: dict, confidence: dict, margin: float) -> tup
     wanted = [c for c in template if c in DERIVED_CODES or c not in points]
     try:
         proposals = propose_from_picks(mesh, picks, template, codes=wanted)
+        # The outline rules build on the face frame, whose axis and scale come from the outer
+        # eye corners; when the rays missed them (an opened eye), the first pass placed them
+        # on the opening: a second pass uses them as picks (LPS: outline 0.21 -> 0.16 iod).
+        frame_codes = [c for c in FRAME_CODES if c not in picks and c in proposals]
+        if frame_codes:
+            picks |= {c: proposals[c].point for c in frame_codes}
+            again = propose_from_picks(mesh, picks, template,
+                                       codes=[c for c in wanted if c not in frame_codes])
+            proposals = {c: proposals[c] if c in frame_codes else again[c]
+                         for c in proposals}
     except InputError:
         return ()
     for c, p in proposals.items():

@@ -23,8 +23,9 @@ is geometric, and the target's own surface says better. After the transfer,
     plate's root (a head vertex next to an ear vertex).
 ``opening`` (``ps``, ``pi``, ``en``, ``ex``)
     When an eye is modelled open (a boundary loop of eye size next to the estimate), the
-    eyelid margins are on it: ``ps`` its highest point, ``pi`` its lowest, ``en`` its medial and
-    ``ex`` its lateral end.
+    eyelid margins are on it: ``en`` its medial and ``ex`` its lateral end, ``ps`` and ``pi``
+    the peaks of the upper and lower lid's arcs (the points farthest above and below the chord
+    from ``en`` to ``ex``: on a slanted eye, a cat's, the highest point is the lateral corner).
 ``profile`` (``g``, ``n``)
     On the midline profile (the surface cut by the face frame's mirror plane): glabella is the
     most forward point between nasion and trichion, nasion the deepest point between glabella
@@ -277,9 +278,22 @@ def _opening(surf: _Surface, frame: FaceFrame, code, pos, local):
         return None
     _, loop, lp = best
     axis, sign = _OPENING_EXTREME[code.split("_")[0]]
+    side = -1.0 if code.endswith("_r") else 1.0
     if axis == 0:  # medial / lateral: relative to the midline, on the code's side
-        sign *= -1.0 if code.endswith("_r") else 1.0
-    return surf.mesh.vertices[loop[np.argmax(sign * lp[:, axis])]].copy()
+        return surf.mesh.vertices[loop[np.argmax(sign * side * lp[:, 0])]].copy()
+    # the lid margins: the peak of each lid's arc, the farthest from the chord between the
+    # opening's medial and lateral ends (a slanted eye's highest point is its lateral corner)
+    medial = lp[np.argmin(side * lp[:, 0]), :2]
+    lateral = lp[np.argmax(side * lp[:, 0]), :2]
+    chord = lateral - medial
+    if np.linalg.norm(chord) < 1e-12:
+        return None
+    chord /= np.linalg.norm(chord)
+    normal = np.array([-chord[1], chord[0]])
+    if normal[1] < 0:
+        normal = -normal
+    height = (lp[:, :2] - medial) @ normal
+    return surf.mesh.vertices[loop[np.argmax(sign * height)]].copy()
 
 
 def _profile(surf: _Surface, frame: FaceFrame, code, pos, local, section=None):

@@ -20,7 +20,7 @@ from app.resources import MODELS  # noqa: E402
 from app.ui.detect_render import DetectionRenderer  # noqa: E402
 
 #: model -> limit on the mean error per landmark (iod)
-LIMITS = {"base_face": 0.035, "lee_perry_smith": 0.066}  # measured 0.029 / 0.057
+LIMITS = {"base_face": 0.035, "lee_perry_smith": 0.062}  # measured 0.031 / 0.057
 
 
 @pytest.fixture(scope="module")

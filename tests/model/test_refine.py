@@ -26,7 +26,7 @@ LIMITS = {
     ("lee_perry_smith", 4): 0.080, ("lee_perry_smith", 6): 0.065,
     ("lee_perry_smith", 8): 0.062,
     ("suzanne", 4): 0.110, ("suzanne", 6): 0.110, ("suzanne", 8): 0.125,
-    ("cat_head", 4): 0.135, ("cat_head", 6): 0.120, ("cat_head", 8): 0.130,
+    ("cat_head", 4): 0.135, ("cat_head", 6): 0.113, ("cat_head", 8): 0.123,
 }
 
 
@@ -115,6 +115,11 @@ def test_individual_rules_on_the_targets(models, template):
     assert err["n"] < 0.06  # 0.22
     for c in ("ps_r", "ps_l", "pi_r", "pi_l"):
         assert err[c] < 0.06, c  # 0.10-0.15
+    # the cat's slanted eyes: its lid margins are the arcs' peaks, not the lateral corners
+    cat, cat_truth = models["cat_head"]
+    err, _ = _errors(cat, cat_truth, template, PICKS[6])
+    for c in ("ps_r", "ps_l", "pi_r", "pi_l"):
+        assert err[c] < 0.06, c  # the highest point: 0.17-0.18
     # the outline is flagged for review
     assert max(props[c].confidence for c in ("t_r", "go_r", "tr")) <= 0.5
 
@@ -136,8 +141,13 @@ def test_template_offsets_are_small_where_a_rule_is_used(models, template):
     # the base face is a mask: its tragion and gonion are on its rim, reproduced exactly
     for c in ("t_r", "t_l", "go_r", "go_l", "tr", "ft_r", "ft_l"):
         assert np.linalg.norm(offsets[c][1]) < 1e-6, c
-    for c in ("ps_r", "pi_l", "en_r", "ex_l"):
+    for c in ("en_r", "ex_l"):
         assert np.linalg.norm(offsets[c][1]) < 0.02, c  # on the eye opening
+    for c in ("ps_r", "ps_l", "pi_r", "pi_l"):
+        # the base face's lid margins are at the lids' highest / lowest points, a little along
+        # the margin from the arcs' peaks over its slightly slanted eye
+        along, off = abs(offsets[c][1][0]), np.linalg.norm(offsets[c][1][1:])
+        assert along < 0.06 and off < 0.01, (c, offsets[c][1])
 
 
 def test_proposals_stay_fast(models, template):
