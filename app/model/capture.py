@@ -258,6 +258,10 @@ class CaptureOptions:
         default; not a rule: it lives beside the library, see :func:`save_residuals`).
     seed : int
         Of the vertex sample (captures are reproducible).
+    feature_units : bool
+        Write the lengths of the mouth's and the jaw's zones in the mouth's own measures
+        (:data:`FEATURE_UNITS`) instead of inter-ocular distances, so that on a character
+        with a small mouth they stay as small as its mouth (:func:`in_feature_units`).
     """
 
     steps: int = 10
@@ -274,6 +278,7 @@ class CaptureOptions:
     motion_penalty: float = 0.15
     residual: bool = False
     seed: int = 0
+    feature_units: bool = True
 
     def __post_init__(self):
         if isinstance(self.steps, bool) or not isinstance(self.steps, int) or self.steps < 1:
@@ -537,6 +542,8 @@ def capture_expression(setup: CaptureSetup, name: str, example: np.ndarray,
     lap("fit")
     rules = [_to_rule(setup, pool[j], p) for j, p in zip(chosen, params, strict=True)]
     rules = _unique_ids(rules)
+    if opt.feature_units:
+        rules = [in_feature_units(r, setup.values) for r in rules]
     expr = Expression(name, tuple(rules), opt.steps, description or
                       f"Captured from an example mesh ({len(rules)} zones).")
     rec = record_expression(expr, base, setup.library)
@@ -656,6 +663,59 @@ def _unique_ids(rules: list[ZoneRule]) -> list[ZoneRule]:
         seen[r.id] = n
         out.append(r if n == 1 else replace(r, id=f"{r.id}_{n}"))
     return out
+
+
+#: Zone id prefixes (of :func:`candidate_rules`) -> the measure their lengths are written in:
+#: a mouth a third as wide as the base's keeps its lip zones a third as large, where in iod
+#: units they would cover the whole mouth and move it as one block (Suzanne: 69 -> 88 of 259
+#: measure-expression pairs within tolerance, no more folds; the eyes and brows stay in iod,
+#: the same change there folded Suzanne's lids).
+FEATURE_UNITS = (
+    (("lip_", "mouth_corner", "philtrum"), "mouth_width"),
+    (("jaw_side", "jaw_arc", "jaw_lower", "chin"), "lower_face_height"),
+)
+
+
+def feature_unit(zone_id: str) -> str | None:
+    """The measure :data:`FEATURE_UNITS` gives a zone id, or ``None`` (iod)."""
+    for prefixes, measure in FEATURE_UNITS:
+        if zone_id.startswith(prefixes):
+            return measure
+    return None
+
+
+def in_feature_units(rule: ZoneRule, values) -> ZoneRule:
+    """``rule`` with its iod lengths (radius, amount, centre offset, restriction extent) written
+    as factors of its feature's measure (:func:`feature_unit`), the same lengths on the base
+    (``values``: the base's neutral measures). Unchanged when the zone has no feature unit or
+    the library lacks its measure (or it is not positive on the base); pivots stay in iod (a jaw hinge
+    is where the head's size puts it)."""
+    measure = feature_unit(rule.id)
+    if measure is None:
+        return rule
+    try:
+        value = float(values[measure])
+    except (InputError, KeyError):
+        return rule
+    if not np.isfinite(value) or value <= 1e-9 * float(values["iod"]):  # also a negative one
+        return rule
+    k = float(values["iod"]) / value
+
+    def scaled(sc: Scaled | None) -> Scaled | None:
+        if sc is None or sc.measure != "iod":
+            return sc
+        return Scaled(_round(sc.factor * k, 6), measure)
+
+    def point(p: PointRef | None) -> PointRef | None:
+        if p is None or p.offset_unit != "iod" or not any(p.offset):
+            return p
+        return replace(p, offset=tuple(_round(o * k) for o in p.offset), offset_unit=measure)
+
+    res = rule.restriction
+    if res is not None and res.within is not None:
+        res = replace(res, within=scaled(res.within), centre=point(res.centre))
+    return replace(rule, radius=scaled(rule.radius), amount=scaled(rule.amount),
+                   centre=point(rule.centre), restriction=res)
 
 
 def _round(v: float, digits: int = 5) -> float:

@@ -154,6 +154,10 @@ class Character:
         """
         c = self.resolve_point(rule.centre, values)
         r = rule.radius.factor * values[rule.radius.measure]
+        if not r > 0:
+            raise InputError(f"zone {rule.id!r}: its radius {rule.radius.factor:g} x "
+                             f"{rule.radius.measure} is {r:g} on {self.name} (the measure's "
+                             "sign or size differs from the base's: check its landmarks)")
         if rule.motion == "line":
             d = self.direction(rule.direction, c)
             if tilt[0] or tilt[1]:

@@ -263,3 +263,38 @@ def test_residual_option_is_off_by_default_and_carried_through_landmarks(tmp_pat
     (tmp_path / "bad.npz").write_bytes(b"not a zip")
     with pytest.raises(Exception, match="cannot read"):
         load_residuals(tmp_path / "bad.npz")
+
+
+def test_mouth_zones_are_written_in_the_mouths_measures(ict):
+    """A captured half smile, its mouth zones in mouth widths: the same expression on the base,
+    and on a character with a narrow mouth (Suzanne's is 0.38 of the ICT face's, in iod) the
+    clone widens the mouth closer to the stored proportion than with the zones in iod."""
+    from app.jobs import load_character, load_default_or
+    from app.model.capture import feature_unit
+    from app.resources import MODELS
+
+    base, targets = ict
+    setup = CaptureSetup(base, load_default_or(None))
+    local = capture_expression(setup, "smile_L", targets["smile_L"])
+    plain = capture_expression(setup, "smile_L", targets["smile_L"],
+                               CaptureOptions(feature_units=False))
+    assert abs(local.quality.share - plain.quality.share) < 1e-3
+    np.testing.assert_allclose(local.vertices, plain.vertices, atol=1e-4 * setup.iod)
+    units = {z.id: z.radius.measure for z in local.expression.zones}
+    assert any(m == "mouth_width" for m in units.values()), units
+    for zid, m in units.items():
+        assert m == (feature_unit(zid) or "iod"), zid
+    assert all(z.radius.measure == "iod" for z in plain.expression.zones)
+
+    monkey = load_character(MODELS / "suzanne.obj")
+    lib = load_default_or(None)
+    errors = []
+    for res in (local, plain):
+        clone = clone_expression(res.expression, lib, monkey)
+        errors.append({r.measure: abs(r.error) / r.tolerance for r in clone.residuals
+                       if r.role == "reached" and not r.refused})
+    local_err, plain_err = errors
+    # the tilt of the corner-to-corner line is what a half smile does: 5.4 -> 0.8 tolerances
+    assert local_err["lip_line_tilt"] < 1.5 and plain_err["lip_line_tilt"] > 3.0, errors
+    within = [sum(e <= 1.0 for e in err.values()) for err in errors]
+    assert within[0] > within[1], errors
