@@ -129,3 +129,23 @@ def test_missing_landmark_names_it(base, small_library, face_mesh):
 def test_unrecorded_expression_cannot_be_cloned(base, small_library):
     with pytest.raises(InputError, match="record"):
         clone_expression(small_library.expression("smile"), small_library, base)
+
+
+def test_a_radius_that_is_not_positive_on_the_target_names_the_zone(base, small_library,
+                                                                    face_mesh):
+    """A radius written in a signed measure (mouth corner below the eye corner) on a target
+    whose landmarks turn that measure round is a named error, not a warp of nonsense."""
+    import dataclasses
+
+    from app.model.rules import Scaled
+
+    lib, _ = record_library(small_library, base)
+    expr = lib.expression("smile")
+    zone = dataclasses.replace(expr.zones[0], radius=Scaled(0.3, "corner_height_r"))
+    expr = dataclasses.replace(expr, zones=(zone, *expr.zones[1:]))
+    apply_expression(expr, base, lib)  # fine on the base
+    pts = landmark_points(face_mesh)
+    pts["ch_r"] = pts["ex_r"] + 0.3 * (pts["n"] - pts["sn"])  # the corner above the eye
+    target = make_character(face_mesh, pts, "odd")
+    with pytest.raises(InputError, match=rf"zone '{zone.id}'.*corner_height_r.*odd"):
+        apply_expression(expr, target, lib)
