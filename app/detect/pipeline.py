@@ -342,7 +342,7 @@ def _derive(mesh: TriMesh, points: dict, confidence: dict, margin: float) -> tup
         proposals = propose_from_picks(mesh, picks, template, codes=wanted)
         # The outline rules build on the face frame, whose axis and scale come from the outer
         # eye corners; when the rays missed them (an opened eye), the first pass placed them
-        # on the opening: a second pass uses them as picks (LPS: outline 0.21 -> 0.16 iod).
+        # on the opening: a second pass uses them as picks (scan: outline 0.20 -> 0.16 iod).
         frame_codes = [c for c in FRAME_CODES if c not in picks and c in proposals]
         if frame_codes:
             picks |= {c: proposals[c].point for c in frame_codes}

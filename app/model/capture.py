@@ -688,8 +688,8 @@ def in_feature_units(rule: ZoneRule, values) -> ZoneRule:
     """``rule`` with its iod lengths (radius, amount, centre offset, restriction extent) written
     as factors of its feature's measure (:func:`feature_unit`), the same lengths on the base
     (``values``: the base's neutral measures). Unchanged when the zone has no feature unit or
-    the library lacks its measure (or it is not positive on the base); pivots stay in iod (a jaw hinge
-    is where the head's size puts it)."""
+    the library lacks its measure (or it is not positive on the base); pivots stay in iod (a
+    jaw hinge is where the head's size puts it)."""
     measure = feature_unit(rule.id)
     if measure is None:
         return rule
