@@ -59,8 +59,10 @@ OUTLINE_FACTOR = 0.4
 #: outline, and nasion and glabella, which MediaPipe puts low on a textureless render. Codes
 #: MediaPipe's rays miss (through an opened eye) are derived too.
 DERIVED_CODES = OUTLINE_CODES | {"n", "g"}
-#: The codes the proposal's face frame is built on (:func:`app.model.refine.carried_frame`).
-FRAME_CODES = ("ex_r", "ex_l")
+#: The landmarks the outline is derived from (see :func:`_derive`): well spread, and where
+#: MediaPipe is surest. The scan: 0.064 from all detected landmarks (0.057 with the eye
+#: corners its rays miss placed first), 0.052 from these; with ``sn`` and ``sto`` 0.060.
+CORE_CODES = ("ex_r", "ex_l", "en_r", "en_l", "prn", "ch_r", "ch_l", "gn")
 
 _AXES = [(0, 0, 1), (0, 0, -1), (0, 1, 0), (0, -1, 0), (1, 0, 0), (-1, 0, 0)]
 _DIAGONALS = [(sx, sy, sz) for sx in (1, -1) for sy in (1, -1) for sz in (1, -1)]
@@ -90,7 +92,8 @@ class Detection:
         The refined frontal view.
     derived : tuple of str
         The codes placed from the other detected landmarks rather than by MediaPipe
-        (:data:`DERIVED_CODES` and those MediaPipe missed).
+        (:data:`DERIVED_CODES` and those MediaPipe missed), and the detected eye corners the
+        opening rule moved onto the mesh's eye openings.
     """
 
     detected: bool
@@ -317,50 +320,77 @@ def _detect(mesh, renderer, landmarker, progress, table, diagonals, t0, search_s
         points[codes[i]] = sp
         confidence[codes[i]] = round(float(conf), 3)
     margin = float(np.clip((FINAL_MEDIAN - worst) / (FINAL_MEDIAN - 0.03), 0.2, 1.0))
-    derived = _derive(mesh, points, confidence, margin) if derive else ()
+    derived, moved = _derive(mesh, points, confidence, margin) if derive else ((), ())
     _tick(progress, total, total, "done")
     msg = (f"detected {len(points)} landmarks (shape misfit {main.gate.median:.3f} iod, "
            f"stability {stability:.3f} iod, mean confidence "
            f"{np.mean(list(confidence.values())):.2f})")
     if derived:
-        msg = msg[:-1] + f"; {len(derived)} derived from the others)"
+        msg = msg[:-1] + f"; {len(derived)} derived from the others"
+        msg += f", {len(moved)} moved onto the eye openings)" if moved else ")"
     return Detection(True, msg, points, confidence, scores, time.perf_counter() - t0,
-                     views[0].camera, derived)
+                     views[0].camera, derived + moved)
 
 
-def _derive(mesh: TriMesh, points: dict, confidence: dict, margin: float) -> tuple[str, ...]:
+def _derive(mesh: TriMesh, points: dict, confidence: dict, margin: float
+            ) -> tuple[tuple[str, ...], tuple[str, ...]]:
     """Replace, in place, :data:`DERIVED_CODES` (and add codes MediaPipe missed) by a proposal
-    from the other detected landmarks; returns the codes so placed."""
+    from the other detected landmarks, and move the detected eye corners onto the mesh's eye
+    openings; returns the codes derived and the detected codes moved."""
     from app.model.assist import bundled_template, propose_from_picks
 
     template = bundled_template()
     if template is None:
-        return ()
+        return (), ()
     picks = {c: sp for c, sp in points.items() if c not in DERIVED_CODES}
     wanted = [c for c in template if c in DERIVED_CODES or c not in points]
     try:
         proposals = propose_from_picks(mesh, picks, template, codes=wanted)
-        # The outline rules build on the face frame, whose axis and scale come from the outer
-        # eye corners; when the rays missed them (an opened eye), the first pass placed them
-        # on the opening: a second pass uses them as picks (scan: outline 0.20 -> 0.16 iod).
-        frame_codes = [c for c in FRAME_CODES if c not in picks and c in proposals]
-        if frame_codes:
-            picks |= {c: proposals[c].point for c in frame_codes}
-            again = propose_from_picks(mesh, picks, template,
-                                       codes=[c for c in wanted if c not in frame_codes])
-            proposals = {c: proposals[c] if c in frame_codes else again[c]
-                         for c in proposals}
+        # The outline is far from the picks: a spline through forty noisy detected points bends
+        # there, and its rules build on the face frame of the outer eye corners, which the rays
+        # miss through an opened eye. It is derived again from the core landmarks (those
+        # placed in the first pass included), as a proposal from a few picks would.
+        core = {c: picks[c] if c in picks else proposals[c].point for c in CORE_CODES
+                if c in picks or c in proposals}
+        outline = [c for c in wanted if c in OUTLINE_CODES]
+        if outline and len(core) == len(CORE_CODES):
+            proposals |= propose_from_picks(mesh, core, template, codes=outline)
     except InputError:
-        return ()
+        return (), ()
     for c, p in proposals.items():
         points[c] = p.point
         confidence[c] = round(float(p.confidence * margin), 3)
+    snapped = _onto_openings(mesh, points, template)
     order = [c for c in template if c in points] + [c for c in points if c not in template]
     for d in (points, confidence):  # catalog order, as detected codes come
         items = {c: d[c] for c in order}
         d.clear()
         d.update(items)
-    return tuple(proposals)
+    return tuple(proposals), tuple(c for c in snapped if c not in proposals)
+
+
+def _onto_openings(mesh: TriMesh, points: dict, template) -> tuple[str, ...]:
+    """Move the detected eye corners onto the mesh's eye openings, where it has them (the
+    opening rule of :mod:`app.model.refine`, in the detected landmarks' own face frame);
+    returns the codes moved."""
+    from app.model.assist import bundled_template_mesh, snap_to_surface
+    from app.model.refine import RULES, frame_of, refine_landmarks, template_offsets
+
+    pos = {c: np.asarray(sp.point, dtype=np.float64) for c, sp in points.items()}
+    frame = frame_of(pos)
+    template_mesh = bundled_template_mesh(template)
+    if frame is None or template_mesh is None:
+        return ()
+    tpoints = {c: np.asarray(template[c].point, dtype=np.float64) for c in template}
+    codes = [c for c in RULES["opening"] if c in pos]
+    moved = refine_landmarks(mesh, frame, {c: pos[c] for c in codes},
+                             {c: p for c, p in pos.items() if c not in codes}, {},
+                             template_offsets(template_mesh, tpoints))
+    moved = {c: r for c, r in moved.items() if r.rule == "opening"}
+    for c, sp in zip(moved, snap_to_surface(mesh, np.array([r.point for r in moved.values()]))
+                     if moved else [], strict=True):
+        points[c] = sp
+    return tuple(c for c in moved)
 
 
 def _face_normals(mesh: TriMesh) -> np.ndarray:

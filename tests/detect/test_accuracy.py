@@ -20,7 +20,7 @@ from app.resources import MODELS  # noqa: E402
 from app.ui.detect_render import DetectionRenderer  # noqa: E402
 
 #: model -> limit on the mean error per landmark (iod)
-LIMITS = {"base_face": 0.035, "lee_perry_smith": 0.062}  # measured 0.031 / 0.057
+LIMITS = {"base_face": 0.031, "lee_perry_smith": 0.056}  # measured 0.028 / 0.051
 
 
 @pytest.fixture(scope="module")
@@ -50,7 +50,12 @@ def test_detection_accuracy_on_the_shipped_humans(landmarker, stem):
     assert np.mean(list(err.values())) <= LIMITS[stem]
     outline, outline_raw = (np.mean([e[c] for c in OUTLINE_CODES if c in e])
                             for e in (err, err_raw))
-    assert outline <= 0.6 * outline_raw  # 0.17 -> 0.05 (base), 0.35 -> 0.17 (scan)
+    assert outline <= 0.6 * outline_raw  # 0.17 -> 0.06 (base), 0.36 -> 0.13 (scan)
+    # detected eye corners on the mesh's eye openings, nearer the hand-placed ones
+    assert "moved onto the eye openings" in det.message
+    for c in ("en_r", "en_l"):
+        if c in raw.points:
+            assert c in det.derived and err[c] <= err_raw[c] + 0.005, (c, err[c], err_raw[c])
     assert set(det.confidence) == set(det.points)
     assert all(0.0 <= c <= 1.0 for c in det.confidence.values())
     for sp in det.points.values():
