@@ -24,8 +24,9 @@ is geometric, and the target's own surface says better. After the transfer,
 ``opening`` (``ps``, ``pi``, ``en``, ``ex``)
     When an eye is modelled open (a boundary loop of eye size next to the estimate), the
     eyelid margins are on it: ``en`` its medial and ``ex`` its lateral end, ``ps`` and ``pi``
-    the peaks of the upper and lower lid's arcs (the points farthest above and below the chord
-    from ``en`` to ``ex``: on a slanted eye, a cat's, the highest point is the lateral corner).
+    the highest and lowest points of the middle third of the upper and lower lid's margins
+    (Farkas' "middle portion": on a slanted eye, a cat's, the highest point overall is the
+    lateral corner).
 ``profile`` (``g``, ``n``)
     On the midline profile (the surface cut by the face frame's mirror plane): glabella is the
     most forward point between nasion and trichion, nasion the deepest point between glabella
@@ -83,6 +84,8 @@ EAR_MIN_VERTICES = 30
 #: The opening rule: a loop at most this wide (iod) passing within this distance (iod).
 OPENING_MAX_EXTENT = 0.8
 OPENING_NEAR = 0.15
+#: The opening rule: ``ps`` / ``pi`` are searched on this middle share of the eye's width.
+LID_MIDDLE = 1.0 / 3.0
 #: The profile rule: the extremum must be this far (share of the stretch) from its ends.
 PROFILE_MARGIN = 0.1
 #: With the template's mesh, a rule is not used for a code whose template landmark is farther
@@ -281,19 +284,25 @@ def _opening(surf: _Surface, frame: FaceFrame, code, pos, local):
     side = -1.0 if code.endswith("_r") else 1.0
     if axis == 0:  # medial / lateral: relative to the midline, on the code's side
         return surf.mesh.vertices[loop[np.argmax(sign * side * lp[:, 0])]].copy()
-    # the lid margins: the peak of each lid's arc, the farthest from the chord between the
-    # opening's medial and lateral ends (a slanted eye's highest point is its lateral corner)
+    # the lid margins (Farkas): the highest / lowest point of the middle portion of the lid's
+    # margin, the middle third of the chord between the opening's medial and lateral ends (a
+    # slanted eye's highest point overall is its lateral corner)
     medial = lp[np.argmin(side * lp[:, 0]), :2]
     lateral = lp[np.argmax(side * lp[:, 0]), :2]
     chord = lateral - medial
-    if np.linalg.norm(chord) < 1e-12:
+    length = float(np.linalg.norm(chord))
+    if length < 1e-12:
         return None
-    chord /= np.linalg.norm(chord)
-    normal = np.array([-chord[1], chord[0]])
+    normal = np.array([-chord[1], chord[0]]) / length
     if normal[1] < 0:
         normal = -normal
-    height = (lp[:, :2] - medial) @ normal
-    return surf.mesh.vertices[loop[np.argmax(sign * height)]].copy()
+    rel = lp[:, :2] - medial
+    along = rel @ chord / length**2
+    lid = (np.abs(along - 0.5) <= LID_MIDDLE / 2) & (sign * (rel @ normal) > 0)
+    if not lid.any():
+        return None
+    j = np.flatnonzero(lid)[np.argmax(sign * lp[lid, 1])]
+    return surf.mesh.vertices[loop[j]].copy()
 
 
 def _profile(surf: _Surface, frame: FaceFrame, code, pos, local, section=None):
