@@ -269,6 +269,8 @@ def test_mouth_zones_are_written_in_the_mouths_measures(ict):
     """A captured half smile, its mouth zones in mouth widths: the same expression on the base,
     and on a character with a narrow mouth (Suzanne's is 0.38 of the ICT face's, in iod) the
     clone widens the mouth closer to the stored proportion than with the zones in iod."""
+    import dataclasses
+
     from app.jobs import load_character, load_default_or
     from app.model.capture import feature_unit
     from app.resources import MODELS
@@ -285,12 +287,18 @@ def test_mouth_zones_are_written_in_the_mouths_measures(ict):
     for zid, m in units.items():
         assert m == (feature_unit(zid) or "iod"), zid
     assert all(z.radius.measure == "iod" for z in plain.expression.zones)
+    free = {z.id for z in local.expression.zones if z.solve_direction}
+    assert free and all(z.startswith("mouth_corner") for z in free), free
 
     monkey = load_character(MODELS / "suzanne.obj")
     lib = load_default_or(None)
     errors = []
     for res in (local, plain):
-        clone = clone_expression(res.expression, lib, monkey)
+        # the units alone: both with the rules' directions (FREE_DIRECTIONS lets the solve
+        # tilt the mouth corners, which also reaches the tilt from iod zones)
+        expr = dataclasses.replace(res.expression, zones=tuple(
+            dataclasses.replace(z, solve_direction=False) for z in res.expression.zones))
+        clone = clone_expression(expr, lib, monkey)
         errors.append({r.measure: abs(r.error) / r.tolerance for r in clone.residuals
                        if r.role == "reached" and not r.refused})
     local_err, plain_err = errors
