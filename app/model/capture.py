@@ -670,11 +670,15 @@ def _unique_ids(rules: list[ZoneRule]) -> list[ZoneRule]:
 #: Zone id prefixes (of :func:`candidate_rules`) -> the measure their lengths are written in:
 #: a mouth a third as wide as the base's keeps its lip zones a third as large, where in iod
 #: units they would cover the whole mouth and move it as one block (Suzanne: 69 -> 88 of 259
-#: measure-expression pairs within tolerance, no more folds; the eyes and brows stay in iod,
-#: the same change there folded Suzanne's lids).
+#: measure-expression pairs within tolerance, no more folds; the eyes stay in iod, the same
+#: change there folded Suzanne's lids). A brow zone is written in its side's brow height
+#: (``{s}``: the zone's side), on Suzanne 1.6 times the ICT face's in iod: her raised brows
+#: no longer fold (12 folded triangles -> 0; reached pairs: the scan 176 -> 181, Suzanne 91 ->
+#: 95).
 FEATURE_UNITS = (
     (("lip_", "mouth_corner", "philtrum"), "mouth_width"),
     (("jaw_side", "jaw_arc", "jaw_lower", "chin"), "lower_face_height"),
+    (("brow_",), "brow_height_{s}"),
 )
 
 
@@ -690,7 +694,10 @@ def feature_unit(zone_id: str) -> str | None:
     """The measure :data:`FEATURE_UNITS` gives a zone id, or ``None`` (iod)."""
     for prefixes, measure in FEATURE_UNITS:
         if zone_id.startswith(prefixes):
-            return measure
+            if "{s}" not in measure:
+                return measure
+            side = next((t for t in reversed(zone_id.split("_")) if t in SIDES), None)
+            return measure.format(s=side) if side else None
     return None
 
 
