@@ -33,15 +33,22 @@ def _polydata(vertices: np.ndarray, faces: np.ndarray) -> pv.PolyData:
 
 
 def _face_normal(char: Character) -> np.ndarray:
-    """The direction the face looks: the mean surface normal around the eyes and nose,
+    """The direction the face looks: the mean surface normal over the eyes, nose and mouth,
     made orthogonal to the eye line. On a long muzzle (a cat) the face frame's ``z`` leans
-    with the snout; this is the direction an artist would look from."""
+    with the snout; this is the direction an artist would look from. The region reaches the
+    mouth, so a muzzle whose mouth faces down (the cat's, Suzanne's) is seen a little from
+    below, where its mouth expressions show."""
     fr = char.frame
     v, f = char.mesh.vertices, char.mesh.faces
     tri = v[f]
     normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # area-weighted
     centres = tri.mean(axis=1)
-    near = np.linalg.norm(centres - fr.origin, axis=1) < 0.9 * fr.scale
+    centre, radius = fr.origin, 0.9 * fr.scale
+    if "sto" in char.landmarks:
+        mouth = char.point("sto")
+        centre = 0.5 * (fr.origin + mouth)
+        radius = max(radius, 0.6 * float(np.linalg.norm(mouth - fr.origin)))
+    near = np.linalg.norm(centres - centre, axis=1) < radius
     n = normals[near].sum(axis=0) if near.any() else fr.axis("z")
     x = fr.axis("x")
     n = n - np.dot(n, x) * x
