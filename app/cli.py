@@ -50,6 +50,18 @@ def cmd_clone(args) -> int:
     if names:
         for n in names:
             library.expression(n)
+    residuals = None
+    if args.residuals:
+        from app.model.capture import load_residuals
+
+        residuals = load_residuals(args.residuals)
+        known = [e.name for e in library.expressions if e.name in residuals[1]]
+        if not known:
+            raise InputError(f"{args.residuals}: no residual for any expression of the library "
+                             f"(it has {', '.join(sorted(residuals[1])) or 'none'})")
+        if not args.quiet:
+            print(f"per-vertex residual (not rules) added to: {', '.join(known)}",
+                  file=sys.stderr)
     # Load every target first: a bad file is reported before any long work starts.
     chars = [load_character(mesh, lms) for mesh, lms in _targets(args)]
     n_expr = len(names) if names else len(library.expressions)
@@ -64,7 +76,8 @@ def cmd_clone(args) -> int:
                 bar.n = done
                 bar.set_postfix_str(label, refresh=True)
 
-            res = clone_to_target(library, char, names, tick, offset=k * n_expr, total=total)
+            res = clone_to_target(library, char, names, tick, offset=k * n_expr, total=total,
+                                  residuals=residuals)
             bar.n = (k + 1) * n_expr
             bar.refresh()
             written = export_target(res, out_dir, glb=not args.no_glb, obj=args.obj,
@@ -95,6 +108,7 @@ def _print_residual_summary(results) -> None:
             refused = sum(1 for r in c.residuals if r.refused)
             flag = "ok " if c.ok else "off"
             extra = f", {refused} refused" if refused else ""
+            extra += ", + per-vertex residual" if c.residual else ""
             print(f"  {flag} {res.character.name:>18} {c.expression:<22} "
                   f"{len(c.residuals):3d} measures, worst {worst:5.2f} x tolerance{extra}, "
                   f"solve {1000 * c.solve_seconds:6.1f} ms")
@@ -252,6 +266,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--ply", action="store_true", help="also write one PLY per expression")
     c.add_argument("--no-glb", action="store_true", help="do not write the GLB")
     c.add_argument("--report", help="report path (default: OUT/clone_report.json)")
+    c.add_argument("--residuals", metavar="NPZ",
+                   help="add the per-vertex residuals of a capture (capture --residual writes "
+                        "<library>.residuals.npz) after the zones: not rules, off by default")
     c.set_defaults(func=cmd_clone)
 
     a = common(sub.add_parser("apply", help="one expression at an intensity -> OBJ/PLY/GLB"))

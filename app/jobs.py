@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -58,8 +58,13 @@ class TargetResult:
 
 def clone_to_target(library: Library, target: Character, names: list[str] | None = None,
                     progress: Progress | None = None, offset: int = 0,
-                    total: int | None = None) -> TargetResult:
-    """Clone the named expressions (default: all) onto ``target``."""
+                    total: int | None = None, residuals=None) -> TargetResult:
+    """Clone the named expressions (default: all) onto ``target``.
+
+    ``residuals``: ``(base landmarks, fields)`` from :func:`app.model.capture.load_residuals`;
+    an expression with a field gets its per-vertex residual added after the zones (not rules:
+    off unless asked for, and flagged in the result).
+    """
     exprs = [library.expression(n) for n in names] if names else list(library.expressions)
     total = total if total is not None else len(exprs)
     clones = []
@@ -67,7 +72,13 @@ def clone_to_target(library: Library, target: Character, names: list[str] | None
         if progress is not None and progress(offset + i, total, f"{target.name}: {e.name}") \
                 is False:
             raise Cancelled()
-        clones.append(clone_expression(e, library, target))
+        clone = clone_expression(e, library, target)
+        if residuals is not None and e.name in residuals[1]:
+            from app.model.capture import transfer_residual
+
+            extra = transfer_residual(residuals[1][e.name], residuals[0], target)
+            clone = replace(clone, vertices=clone.vertices + extra, residual=True)
+        clones.append(clone)
     return TargetResult(target, clones)
 
 

@@ -152,7 +152,7 @@ def cmd_capture(args) -> int:
         doc["residuals"] = {
             "file": str(residuals),
             "note": "per-vertex residual (not rules): what the zones leave over, carried onto "
-                    "targets through the landmarks by app.model.capture.transfer_residual; "
+                    "targets through the landmarks (python main.py clone --residuals); "
                     "the shares above are the zones' alone"}
     from app.io.atomic import atomic_write_text
 

@@ -992,23 +992,11 @@ def _frame_landmarks(char: Character, codes) -> np.ndarray:
 
 
 def _tps(src: np.ndarray, dst: np.ndarray):
-    """Thin-plate spline (3-D kernel |r|) mapping ``src`` landmarks onto ``dst``."""
-    n = len(src)
-    k = np.linalg.norm(src[:, None] - src[None], axis=-1)
-    p = np.c_[np.ones(n), src]
-    a = np.zeros((n + 4, n + 4))
-    a[:n, :n] = k + 1e-9 * np.eye(n)
-    a[:n, n:] = p
-    a[n:, :n] = p.T
-    rhs = np.zeros((n + 4, 3))
-    rhs[:n] = dst
-    coef = np.linalg.lstsq(a, rhs, rcond=None)[0]
+    """The 3-D thin-plate (biharmonic, kernel ``r``) spline mapping ``src`` landmarks onto
+    ``dst``, with its affine part (``scipy.interpolate.RBFInterpolator``)."""
+    from scipy.interpolate import RBFInterpolator
 
-    def apply(q):
-        kq = np.linalg.norm(q[:, None] - src[None], axis=-1)
-        return kq @ coef[:n] + np.c_[np.ones(len(q)), q] @ coef[n:]
-
-    return apply
+    return RBFInterpolator(src, dst, kernel="linear", degree=1)
 
 
 def transfer_residual(field: ResidualField, base_landmarks: dict, target: Character,

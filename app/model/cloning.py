@@ -380,6 +380,7 @@ class CloneResult:
     residuals: list[MeasureResidual]
     solve_seconds: float
     evaluations: int
+    residual: bool = False  # a capture's per-vertex residual was added (not rules)
 
     @property
     def ok(self) -> bool:
@@ -389,6 +390,7 @@ class CloneResult:
     def to_dict(self) -> dict:
         return {"expression": self.expression, "ok": self.ok,
                 "solve_seconds": self.solve_seconds, "evaluations": self.evaluations,
+                "residual_applied": self.residual,
                 "zones": [{"scale": float(s), "tilt": [float(t[0]), float(t[1])]}
                           for s, t in self.params],
                 "measures": [r.to_dict() for r in self.residuals]}

@@ -306,3 +306,44 @@ def test_mouth_zones_are_written_in_the_mouths_measures(ict):
     assert local_err["lip_line_tilt"] < 1.5 and plain_err["lip_line_tilt"] > 3.0, errors
     within = [sum(e <= 1.0 for e in err.values()) for err in errors]
     assert within[0] > within[1], errors
+
+
+def test_clone_adds_a_captured_residual_only_when_asked(tmp_path, capsys, ict):
+    """``capture --residual`` then ``clone --residuals``: onto the capture's own base the
+    clone with the residual is the example (nearly), without it the zones' fit; the report and
+    the output say which expressions got it. A residual file that fits no expression is a
+    one-line error."""
+    _, targets = ict
+    lib_path = tmp_path / "captured.json"
+    assert main(["capture", "--examples", str(ICT_GLB), "--landmarks", str(ICT_LANDMARKS),
+                 "--out", str(lib_path), "--expression", "smile_L", "--max-zones", "16",
+                 "--residual", "-q"]) == 0
+    npz = lib_path.with_name("captured.residuals.npz")
+    assert npz.exists()
+    errors = {}
+    for label, extra in (("zones", []), ("residual", ["--residuals", str(npz)])):
+        out = tmp_path / label
+        assert main(["clone", "--library", str(lib_path), "--mesh", str(ICT_GLB),
+                     "--landmarks", str(ICT_LANDMARKS), "--out", str(out), *extra]) == 0
+        glb = next(out.glob("*.glb"))
+        _, morphs = read_glb_targets(glb)
+        verts = dict(morphs)["smile_L"]
+        errors[label] = float(np.abs(verts - targets["smile_L"]).max())
+        report = json.loads((out / "clone_report.json").read_text())
+        flag = report["targets"][0]["expressions"][0]["residual_applied"]
+        assert flag is (label == "residual")
+    printed = capsys.readouterr()
+    assert "per-vertex residual (not rules) added to: smile_L" in printed.err
+    assert "+ per-vertex residual" in printed.out
+    assert errors["residual"] < 0.2 * errors["zones"], errors
+
+    other = tmp_path / "other.residuals.npz"
+    from app.model.capture import ResidualField, save_residuals
+    base, _ = ict
+    save_residuals(other, base, {"nothing_here": ResidualField(np.zeros((0, 3)),
+                                                               np.zeros((0, 3)))})
+    code = main(["clone", "--library", str(lib_path), "--mesh", str(ICT_GLB), "--landmarks",
+                 str(ICT_LANDMARKS), "--out", str(tmp_path / "x"), "--residuals", str(other)])
+    assert code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "nothing_here" in err
