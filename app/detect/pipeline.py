@@ -360,19 +360,19 @@ def _derive(mesh: TriMesh, points: dict, confidence: dict, margin: float
     for c, p in proposals.items():
         points[c] = p.point
         confidence[c] = round(float(p.confidence * margin), 3)
-    snapped = _onto_openings(mesh, points, template)
+    snapped = _onto_openings(mesh, points, template, [c for c in points if c not in proposals])
     order = [c for c in template if c in points] + [c for c in points if c not in template]
     for d in (points, confidence):  # catalog order, as detected codes come
         items = {c: d[c] for c in order}
         d.clear()
         d.update(items)
-    return tuple(proposals), tuple(c for c in snapped if c not in proposals)
+    return tuple(proposals), snapped
 
 
-def _onto_openings(mesh: TriMesh, points: dict, template) -> tuple[str, ...]:
-    """Move the detected eye corners onto the mesh's eye openings, where it has them (the
-    opening rule of :mod:`app.model.refine`, in the detected landmarks' own face frame);
-    returns the codes moved."""
+def _onto_openings(mesh: TriMesh, points: dict, template, detected) -> tuple[str, ...]:
+    """Move the ``detected`` eye corners and lid margins onto the mesh's eye openings, where
+    it has them (the opening rule of :mod:`app.model.refine`, in the landmarks' own face
+    frame); returns the codes moved."""
     from app.model.assist import bundled_template_mesh, snap_to_surface
     from app.model.refine import RULES, frame_of, refine_landmarks, template_offsets
 
@@ -382,7 +382,7 @@ def _onto_openings(mesh: TriMesh, points: dict, template) -> tuple[str, ...]:
     if frame is None or template_mesh is None:
         return ()
     tpoints = {c: np.asarray(template[c].point, dtype=np.float64) for c in template}
-    codes = [c for c in RULES["opening"] if c in pos]
+    codes = [c for c in RULES["opening"] if c in detected]
     moved = refine_landmarks(mesh, frame, {c: pos[c] for c in codes},
                              {c: p for c, p in pos.items() if c not in codes}, {},
                              template_offsets(template_mesh, tpoints))
