@@ -123,6 +123,16 @@ def cmd_apply(args) -> int:
     library = load_default_or(args.library)
     char = load_character(args.mesh, args.landmarks)
     verts = apply_to(library, char, args.expression, args.intensity, not args.rules_only)
+    note = ""
+    if args.residuals:
+        from app.model.capture import load_residuals, transfer_residual
+
+        lms, fields = load_residuals(args.residuals)
+        if args.expression not in fields:
+            raise InputError(f"{args.residuals}: no residual for {args.expression!r} (it has "
+                             f"{', '.join(sorted(fields)) or 'none'})")
+        verts = verts + args.intensity * transfer_residual(fields[args.expression], lms, char)
+        note = " (+ per-vertex residual, not rules)"
     out = Path(args.out)
     mesh = char.mesh.with_vertices(verts)
     ext = out.suffix.lower()
@@ -135,7 +145,7 @@ def cmd_apply(args) -> int:
     else:
         raise InputError(f"{out}: output must end in .obj, .ply or .glb")
     if not args.quiet:
-        print(f"{char.name}: {args.expression} at intensity {args.intensity:g} -> {out}")
+        print(f"{char.name}: {args.expression} at intensity {args.intensity:g}{note} -> {out}")
     return 0
 
 
@@ -280,6 +290,9 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--rules-only", action="store_true",
                    help="evaluate the rules on the model without the cloning solve")
     a.add_argument("--out", required=True, help="output mesh (.obj, .ply or .glb)")
+    a.add_argument("--residuals", metavar="NPZ",
+                   help="add the expression's per-vertex residual from a capture (capture "
+                        "--residual), scaled by the intensity: not rules, off by default")
     a.set_defaults(func=cmd_apply)
 
     m = common(sub.add_parser("measure", help="neutral measures of a landmarked model"))

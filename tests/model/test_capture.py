@@ -337,6 +337,18 @@ def test_clone_adds_a_captured_residual_only_when_asked(tmp_path, capsys, ict):
     assert "+ per-vertex residual" in printed.out
     assert errors["residual"] < 0.2 * errors["zones"], errors
 
+    # apply: the same residual, scaled by the intensity
+    halves = []
+    for extra in ([], ["--residuals", str(npz)]):
+        path = tmp_path / f"half{len(extra)}.glb"
+        assert main(["apply", "--library", str(lib_path), "--mesh", str(ICT_GLB), "--landmarks",
+                     str(ICT_LANDMARKS), "--expression", "smile_L", "--intensity", "0.5",
+                     "--rules-only", "--out", str(path), "-q", *extra]) == 0
+        halves.append(dict(read_glb_targets(path)[1])["smile_L"])
+    full = dict(read_glb_targets(next((tmp_path / "residual").glob("*.glb")))[1])["smile_L"]
+    zones = dict(read_glb_targets(next((tmp_path / "zones").glob("*.glb")))[1])["smile_L"]
+    np.testing.assert_allclose(halves[1] - halves[0], 0.5 * (full - zones), atol=1e-5)
+
     other = tmp_path / "other.residuals.npz"
     from app.model.capture import ResidualField, save_residuals
     base, _ = ict
