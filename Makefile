@@ -54,6 +54,7 @@ screenshots: setup
 
 sheet: setup
 	$(BIN)/python main.py render --out docs/expressions.png
+	$(BIN)/python main.py render --region mouth --no-per-model --out docs/expressions_mouth.png
 
 clean:
 	rm -rf $(VENV) .pytest_cache

@@ -212,7 +212,7 @@ def cmd_render(args) -> int:
     names = args.expression or library.expression_names()
     files = render_contact_sheet(library, base, targets, names, Path(args.out),
                                  per_model=not args.no_per_model, size=args.cell,
-                                 quiet=args.quiet)
+                                 quiet=args.quiet, region=args.region)
     if not args.quiet:
         for f in files:
             print(f)
@@ -316,6 +316,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--expression", nargs="+", metavar="NAME", help="only these expressions")
     s.add_argument("--cell", type=int, default=220, help="cell size in pixels")
     s.add_argument("--no-per-model", action="store_true", help="skip the per-model images")
+    s.add_argument("--region", choices=("face", "mouth", "eyes"), default="face",
+                   help="frame every cell on the whole face (default) or a close-up of the "
+                        "mouth or the eyes")
     s.set_defaults(func=cmd_render)
 
     v = sub.add_parser("validate", help="check a library or landmark JSON document")

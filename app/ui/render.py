@@ -18,6 +18,7 @@ if not os.environ.get("DISPLAY"):  # no X server: render through EGL, without X 
 import pyvista as pv  # noqa: E402
 from PIL import Image, ImageDraw, ImageFont  # noqa: E402
 
+from app.errors import InputError  # noqa: E402
 from app.model.character import Character  # noqa: E402
 from app.model.cloning import apply_expression, clone_expression  # noqa: E402
 from app.model.library import Library  # noqa: E402
@@ -60,11 +61,42 @@ def _face_normal(char: Character) -> np.ndarray:
     return d / np.linalg.norm(d)
 
 
-def face_camera(char: Character, view: str = "front", zoom: float = 1.0):
-    """Camera (position, focal point, view up) looking at the face from the front."""
+#: Close-up regions of :func:`face_camera`: the landmarks each frames (those the model has).
+REGIONS = {
+    "face": (),
+    "mouth": ("ch_r", "ch_l", "sn", "sto", "ls", "li", "gn", "cph_r", "cph_l"),
+    "eyes": ("ex_r", "ex_l", "en_r", "en_l", "ps_r", "ps_l", "pi_r", "pi_l", "sci_r", "sci_l",
+             "brm_r", "brm_l"),
+}
+
+
+def _region_camera(char: Character, region: str, front: np.ndarray, up: np.ndarray):
+    """A close-up of ``region``'s landmarks, from the same direction as the face view: their
+    box in the face frame, with a margin, at least half an inter-ocular distance wide."""
+    fr = char.frame
+    codes = [c for c in REGIONS[region] if c in char.landmarks]
+    if len(codes) < 2:
+        raise InputError(f"{char.name}: too few landmarks for a close-up of the {region} "
+                         f"(needs two of {', '.join(REGIONS[region])})")
+    local = fr.point_to_frame(np.array([char.point(c) for c in codes]))
+    lo, hi = local.min(axis=0), local.max(axis=0)
+    centre = fr.point_to_model(0.5 * (lo + hi))
+    extent = max(0.6 * float(np.max((hi - lo)[:2])), 0.25 * fr.scale)
+    distance = 4.2 * extent
+    return [tuple(centre + distance * front), tuple(centre), tuple(up)]
+
+
+def face_camera(char: Character, view: str = "front", zoom: float = 1.0, region: str = "face"):
+    """Camera (position, focal point, view up) looking at the face from the front; with
+    ``region`` ``"mouth"`` or ``"eyes"``, a close-up of that region (:data:`REGIONS`) from
+    the same direction."""
+    if region not in REGIONS:
+        raise InputError(f"unknown region {region!r}; expected one of {', '.join(REGIONS)}")
     fr = char.frame
     pts = np.array([char.point(c) for c in char.landmarks])
     front = _face_normal(char)
+    if region != "face":
+        return _region_camera(char, region, front, np.cross(front, fr.axis("x")))
     # Frame the head's silhouette around the face: the box of the mesh near the landmarks,
     # seen from the front.
     v = char.mesh.vertices
@@ -86,7 +118,8 @@ def face_camera(char: Character, view: str = "front", zoom: float = 1.0):
 class Renderer:
     """One off-screen plotter reused for many images of one model."""
 
-    def __init__(self, char: Character, size: int = 220, view: str = "front"):
+    def __init__(self, char: Character, size: int = 220, view: str = "front",
+                 region: str = "face"):
         self.char = char
         self.plotter = pv.Plotter(off_screen=True, window_size=(size, size))
         # A dark background: through the open eyes and mouth of a face mask one sees it, and
@@ -100,7 +133,7 @@ class Renderer:
         # inside of a mouth, so an opening reads as an opening.
         self.plotter.add_mesh(self.poly, color=SKIN, smooth_shading=True, specular=0.15,
                               name="face", backface_params={"color": INSIDE})
-        self.plotter.camera_position = face_camera(char, view)
+        self.plotter.camera_position = face_camera(char, view, region=region)
         self.plotter.camera.view_angle = 30.0
         self.plotter.enable_lightkit()
 
@@ -129,9 +162,11 @@ def font(size: int, bold: bool = False):
 
 
 def expression_images(library: Library, char: Character, names: list[str], is_base: bool,
-                      size: int, tick=None) -> list[tuple[str, np.ndarray]]:
-    """Neutral plus each expression on ``char`` (rules on the base, the clone on targets)."""
-    r = Renderer(char, size)
+                      size: int, tick=None, region: str = "face"
+                      ) -> list[tuple[str, np.ndarray]]:
+    """Neutral plus each expression on ``char`` (rules on the base, the clone on targets),
+    the whole face or a close-up of ``region`` (:data:`REGIONS`)."""
+    r = Renderer(char, size, region=region)
     try:
         out = [("neutral", r.image(char.mesh.vertices))]
         for n in names:
@@ -169,9 +204,15 @@ def compose(rows: list[tuple[str, list[tuple[str, np.ndarray]]]], size: int) -> 
 
 def render_contact_sheet(library: Library, base: Character, targets: list[Character],
                          names: list[str], out: Path, per_model: bool = True, size: int = 220,
-                         quiet: bool = False) -> list[Path]:
+                         quiet: bool = False, region: str = "face") -> list[Path]:
     """Render every expression on the base and each target; write the sheet (and, with
-    ``per_model``, one image per model beside it). Returns the files written."""
+    ``per_model``, one image per model beside it). Returns the files written.
+
+    ``region`` ``"mouth"`` or ``"eyes"`` frames every cell on that region instead of the whole
+    face: on a character whose mouth is small in its face (a cat's under its muzzle) the
+    face-sized cell shows little of what a mouth expression does."""
+    for char in (base, *targets):  # a model lacking the region's landmarks fails before work
+        face_camera(char, region=region)
     from tqdm import tqdm
 
     models = [(base, True)] + [(t, False) for t in targets]
@@ -182,7 +223,7 @@ def render_contact_sheet(library: Library, base: Character, targets: list[Charac
         for char, is_base in models:
             label = f"{char.name}\n(base)" if is_base else char.name
             rows.append((label, expression_images(library, char, names, is_base, size,
-                                                  tick=bar.update)))
+                                                  tick=bar.update, region=region)))
     finally:
         bar.close()
     out = Path(out)

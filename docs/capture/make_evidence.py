@@ -10,7 +10,8 @@
 2. Round trip: every expression of the bundled default library applied to the bundled base
    and captured back (at the expression's own step count): ``docs/capture/round_trip.json``.
 3. Renders the captured ICT library on the ICT base and cloned onto the bundled characters:
-   ``docs/capture/ict_contact_sheet.png``.
+   ``docs/capture/ict_contact_sheet.png``, and the mouths close up:
+   ``docs/capture/ict_contact_sheet_mouth.png``.
 4. Writes the tables as Markdown: ``docs/capture/tables.md``.
 """
 
@@ -121,8 +122,12 @@ def contact_sheet(base, lib):
     from app.ui.render import render_contact_sheet
 
     targets = [load_character(m) for m in default_target_meshes()]
-    return render_contact_sheet(lib, base, targets, lib.expression_names(),
-                                HERE / "ict_contact_sheet.png", per_model=False, size=180)
+    files = render_contact_sheet(lib, base, targets, lib.expression_names(),
+                                 HERE / "ict_contact_sheet.png", per_model=False, size=180)
+    # The mouths close up: the cat's is small under its muzzle in a face-sized cell.
+    return files + render_contact_sheet(lib, base, targets, lib.expression_names(),
+                                        HERE / "ict_contact_sheet_mouth.png", per_model=False,
+                                        size=180, region="mouth")
 
 
 def main(argv=None) -> int:

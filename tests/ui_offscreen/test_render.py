@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from PIL import Image
 
 from app.model.cloning import record_library
@@ -51,3 +52,69 @@ def test_expression_images_on_base_use_rules(base, small_library):
     imgs = expression_images(small_library, base, ["brow_up_r"], True, 64)
     assert [n for n, _ in imgs] == ["neutral", "brow_up_r"]
     assert imgs[0][1].shape[:2] == (64, 64)
+
+
+def test_region_close_ups_frame_the_mouth_and_the_eyes(base, small_library):
+    from app.ui.render import face_camera
+
+    pos, focus, _ = face_camera(base)
+    distance = {"face": np.linalg.norm(np.subtract(pos, focus))}
+    for region in ("mouth", "eyes"):
+        pos, focus, _ = face_camera(base, region=region)
+        distance[region] = np.linalg.norm(np.subtract(pos, focus))
+        focus_y = base.frame.point_to_frame(np.asarray(focus))[1] / base.frame.scale
+        # The mouth close-up looks at a point below the eyes, the eyes' at them.
+        if region == "mouth":
+            assert focus_y < -0.5
+        else:
+            assert abs(focus_y) < 0.3
+    assert distance["mouth"] < 0.7 * distance["face"]
+    assert distance["eyes"] < 0.9 * distance["face"]
+    # A mouth expression changes more of a mouth close-up than of the whole face.
+    face = expression_images(small_library, base, ["smile"], True, 96)
+    mouth = expression_images(small_library, base, ["smile"], True, 96, region="mouth")
+
+    def changed(imgs):
+        a, b = (np.asarray(i[1][:, :, :3], float).mean(axis=2) for i in imgs)
+        return (np.abs(a - b) > 8).mean()
+
+    assert changed(mouth) > 1.5 * changed(face)
+
+
+def test_region_close_up_names_the_model_lacking_its_landmarks(base, small_library, tmp_path):
+    from app.errors import InputError
+    from app.model.landmarks import LandmarkSet
+
+    bare = type(base)(base.mesh, LandmarkSet(points={c: base.landmarks[c] for c in
+                                                     ("ex_r", "ex_l", "sn", "n", "prn")}),
+                      "bare")
+    with pytest.raises(InputError, match="bare: too few landmarks for a close-up of the mouth"):
+        render_contact_sheet(small_library, bare, [], ["smile"], tmp_path / "s.png",
+                             quiet=True, region="mouth")
+    assert not (tmp_path / "s.png").exists()
+    with pytest.raises(InputError, match="unknown region 'nose'"):
+        render_contact_sheet(small_library, base, [], ["smile"], tmp_path / "s.png",
+                             quiet=True, region="nose")
+
+
+def test_render_command_writes_a_mouth_sheet(base, small_library, tmp_path, capsys):
+    from app.cli import main
+    from app.io.meshes import write_obj
+    from app.model.landmarks import save_landmarks
+    from app.model.library import save_library
+
+    lib, _ = record_library(small_library, base)
+    save_library(tmp_path / "lib.json", lib)
+    write_obj(tmp_path / "base.obj", base.mesh)
+    save_landmarks(tmp_path / "base.landmarks.json", base.landmarks, "base.obj")
+    args = ["render", "--library", str(tmp_path / "lib.json"), "--base", str(tmp_path / "base.obj"),
+            "--base-only", "--cell", "64", "--no-per-model", "-q"]
+    assert main(args + ["--region", "mouth", "--out", str(tmp_path / "mouth.png")]) == 0
+    assert main(args + ["--out", str(tmp_path / "face.png")]) == 0
+    mouth = np.asarray(Image.open(tmp_path / "mouth.png").convert("L"), dtype=float)
+    face = np.asarray(Image.open(tmp_path / "face.png").convert("L"), dtype=float)
+    assert mouth.shape == face.shape
+    assert np.abs(mouth - face).mean() > 5  # another framing, not the same picture
+    with pytest.raises(SystemExit):
+        main(args + ["--region", "nose", "--out", str(tmp_path / "nose.png")])
+    assert "invalid choice: 'nose'" in capsys.readouterr().err
