@@ -361,12 +361,28 @@ def _derive(mesh: TriMesh, points: dict, confidence: dict, margin: float
         points[c] = p.point
         confidence[c] = round(float(p.confidence * margin), 3)
     snapped = _onto_openings(mesh, points, template, [c for c in points if c not in proposals])
+    if "tr" in proposals:
+        _trichion(mesh, points)
     order = [c for c in template if c in points] + [c for c in points if c not in template]
     for d in (points, confidence):  # catalog order, as detected codes come
         items = {c: d[c] for c in order}
         d.clear()
         d.update(items)
     return tuple(proposals), snapped
+
+
+def _trichion(mesh: TriMesh, points: dict) -> None:
+    """Move a derived ``tr`` to the forehead-height norm above the nasion, a human's
+    (:func:`app.model.refine.trichion_by_norm`): the template's is on its mask's top border."""
+    from app.model.assist import snap_to_surface
+    from app.model.refine import frame_of, trichion_by_norm
+
+    frame = frame_of({c: np.asarray(sp.point, dtype=np.float64) for c, sp in points.items()})
+    if frame is None or "n" not in points:
+        return
+    p = trichion_by_norm(mesh, frame, points["n"].point)
+    if p is not None:
+        points["tr"] = snap_to_surface(mesh, p[None])[0]
 
 
 def _onto_openings(mesh: TriMesh, points: dict, template, detected) -> tuple[str, ...]:

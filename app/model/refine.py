@@ -88,6 +88,12 @@ OPENING_NEAR = 0.15
 LID_MIDDLE = 1.0 / 3.0
 #: The profile rule: the extremum must be this far (share of the stretch) from its ends.
 PROFILE_MARGIN = 0.1
+#: Forehead height, trichion to nasion, in inter-ocular distances (ex-ex): the population
+#: norm (72.2 / 98.2 mm in men, 67.5 / 94.4 mm in women: the forehead height II and biocular
+#: width of an adult anthropometric table, J Korean Assoc Maxillofac Plast Reconstr Surg 2019,
+#: doi:10.1186/s40902-019-0191-7, table 9; the mean of the two ratios). Used by
+#: :func:`trichion_by_norm` on faces detected as human.
+FOREHEAD_HEIGHT = 0.725
 #: With the template's mesh, a rule is not used for a code whose template landmark is farther
 #: than this (iod) from the rule's answer on the template: the rule does not describe how the
 #: template places it (the base face's zygion, a mask's rim next to it being wider).
@@ -355,6 +361,36 @@ def _apply_rules(mesh: TriMesh, frame: FaceFrame, positions: dict[str, np.ndarra
             pos[code] = np.asarray(p, dtype=np.float64)
             found[code] = (pos[code], rule)
     return found
+
+
+def trichion_by_norm(mesh: TriMesh, frame: FaceFrame, nasion) -> np.ndarray | None:
+    """The hairline's midpoint on a human face: the point of the midline profile above the
+    nasion at :data:`FOREHEAD_HEIGHT` from it, on the forehead (the front of the profile), or
+    the top of the profile when the head (a mask) ends nearer; ``None`` without a profile
+    above the nasion.
+
+    A template cannot say where a bald head's hairline is, nor can a face mask that ends at its
+    forehead (the bundled base face: its ``tr`` is on its top border, 0.57 iod from the
+    nasion); the norm can, on a face known to be human (detected by MediaPipe).
+    """
+    surf = _Surface(mesh)
+    cut = plane_section_points(mesh.vertices, mesh.faces, frame.axes[0],
+                               float(frame.axes[0] @ frame.origin), edge_list=surf.edges)
+    if len(cut) == 0:
+        return None
+    local = frame.point_to_frame(cut) / frame.scale
+    n = frame.point_to_frame(np.asarray(nasion, dtype=np.float64)) / frame.scale
+    up = local[(local[:, 1] > n[1]) & (local[:, 2] > -HEAD_AXIS_DEPTH)]
+    if len(up) == 0:
+        return None
+    d = np.linalg.norm(up[:, 1:] - n[1:], axis=1)
+    if d.max() < FOREHEAD_HEIGHT:
+        best = up[np.argmax(d)]  # the profile ends before: its top
+    else:
+        near = np.abs(d - FOREHEAD_HEIGHT) <= 0.02
+        best = (up[near][np.argmax(up[near, 2])] if near.any()
+                else up[np.argmin(np.abs(d - FOREHEAD_HEIGHT))])
+    return frame.point_to_model(best * frame.scale)
 
 
 def template_offsets(template_mesh: TriMesh, template: Mapping[str, np.ndarray]

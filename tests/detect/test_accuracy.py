@@ -20,7 +20,7 @@ from app.resources import MODELS  # noqa: E402
 from app.ui.detect_render import DetectionRenderer  # noqa: E402
 
 #: model -> limit on the mean error per landmark (iod)
-LIMITS = {"base_face": 0.031, "lee_perry_smith": 0.056}  # measured 0.028 / 0.051
+LIMITS = {"base_face": 0.031, "lee_perry_smith": 0.050}  # measured 0.028 / 0.048 (aim 0.05)
 
 
 @pytest.fixture(scope="module")
@@ -51,6 +51,8 @@ def test_detection_accuracy_on_the_shipped_humans(landmarker, stem):
     outline, outline_raw = (np.mean([e[c] for c in OUTLINE_CODES if c in e])
                             for e in (err, err_raw))
     assert outline <= 0.6 * outline_raw  # 0.17 -> 0.06 (base), 0.36 -> 0.13 (scan)
+    # the hairline at the forehead-height norm: the scan's bald head 0.24 iod off before
+    assert err["tr"] <= 0.1, err["tr"]
     # detected eye corners on the mesh's eye openings, nearer the hand-placed ones
     assert "moved onto the eye openings" in det.message
     for c in ("en_r", "en_l"):

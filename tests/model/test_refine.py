@@ -157,3 +157,27 @@ def test_proposals_stay_fast(models, template):
     t0 = time.perf_counter()
     propose_from_picks(mesh, picks, template)
     assert time.perf_counter() - t0 < 1.0  # ~0.05 s measured; generous for a loaded machine
+
+
+def test_trichion_by_norm_on_the_scan_and_on_a_mask(models):
+    from app.model.refine import FOREHEAD_HEIGHT, frame_of, trichion_by_norm
+
+    for stem, limit in (("lee_perry_smith", 0.1), ("base_face", 0.01)):
+        mesh, truth = models[stem]
+        pts = {c: truth[c].point for c in truth}
+        frame = frame_of(pts)
+        tr = trichion_by_norm(mesh, frame, pts["n"])
+        assert tr is not None
+        err = np.linalg.norm(tr - pts["tr"]) / frame.scale
+        assert err <= limit, (stem, err)
+        gap = np.linalg.norm(tr - pts["n"]) / frame.scale
+        if stem == "lee_perry_smith":  # a whole head: at the norm's distance from the nasion
+            assert abs(gap - FOREHEAD_HEIGHT) <= 0.03
+        else:  # the mask ends at its forehead: the top of its profile, its own tr
+            assert gap < FOREHEAD_HEIGHT - 0.1
+    # Nothing above the nasion (the plane misses the mesh): no answer rather than a guess.
+    mesh, truth = models["lee_perry_smith"]
+    pts = {c: truth[c].point for c in truth}
+    frame = frame_of(pts)
+    far = type(frame)(frame.origin + 100 * frame.scale * frame.axes[0], frame.axes, frame.scale)
+    assert trichion_by_norm(mesh, far, pts["n"]) is None
