@@ -83,22 +83,12 @@ def snap_to_surface(mesh: TriMesh, points: np.ndarray) -> list[SurfacePoint]:
     q = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(q) == 0:
         return []
-    cache = mesh._cache
-    inc = cache.get("assist.incidence")
-    if inc is None:
-        corner_vertex = mesh.faces.ravel()
-        order = np.argsort(corner_vertex, kind="stable")
-        indptr = np.zeros(mesh.n_vertices + 1, dtype=np.int64)
-        np.cumsum(np.bincount(corner_vertex, minlength=mesh.n_vertices), out=indptr[1:])
-        inc = cache["assist.incidence"] = (indptr, order // 3)
-    indptr, corner_faces = inc
     k = min(SNAP_NEIGHBOURS, mesh.n_vertices)
     _, near = mesh.kdtree.query(q, k=k)
     near = np.asarray(near).reshape(len(q), k)
     out = []
     for i in range(len(q)):
-        tris = np.unique(np.concatenate([corner_faces[indptr[j]:indptr[j + 1]]
-                                         for j in near[i]]))
+        tris = np.unique(mesh.faces_around(near[i]))
         if len(tris) == 0:  # only stray vertices nearby: fall back to the exact search
             out.extend(project_to_surface(mesh, q[i:i + 1]))
             continue
@@ -188,7 +178,8 @@ def propose_from_picks(mesh: TriMesh, picks: Mapping[str, SurfacePoint],
     if refine and template_mesh is None:
         template_mesh = bundled_template_mesh(template)
     if refine and template_mesh is not None:
-        sps, conf = _refined(mesh, template, template_mesh, shared, src, dst, wanted, sps, conf)
+        sps, conf = _refined(mesh, template, template_mesh, shared, src, dst, wanted, carried,
+                             sps, conf)
     return {c: Proposal(c, sp, round(float(k), 3), "picks")
             for c, sp, k in zip(wanted, sps, conf, strict=True)}
 
@@ -230,10 +221,17 @@ def bundled_template_mesh(template: Mapping[str, SurfacePoint]) -> TriMesh | Non
     return _BUNDLED["mesh"]
 
 
-def _refined(mesh, template, template_mesh, shared, src, dst, wanted, sps, conf):
+def _refined(mesh, template, template_mesh, shared, src, dst, wanted, carried, sps, conf):
     """:func:`propose_from_picks`' geometric rules (unchanged when the template has no frame)."""
     from app.deform.assist import similarity_fit
-    from app.model.refine import carried_frame, frame_of, refine_landmarks, template_offsets
+    from app.model.refine import (
+        RULES,
+        carried_frame,
+        frame_of,
+        from_the_front,
+        refine_landmarks,
+        template_offsets,
+    )
 
     tpoints = {c: np.asarray(template[c].point, dtype=np.float64) for c in template}
     tframe = frame_of(tpoints)
@@ -243,12 +241,22 @@ def _refined(mesh, template, template_mesh, shared, src, dst, wanted, sps, conf)
     frame = carried_frame(tframe, similarity_fit(src, dst), picked)
     local = {c: tframe.point_to_frame(p) / tframe.scale for c, p in tpoints.items()}
     offsets = template_offsets(template_mesh, tpoints) if template_mesh is not None else None
+    sps, conf = list(sps), np.array(conf, dtype=np.float64)
+    index = {c: i for i, c in enumerate(wanted)}
+    # Landmarks no rule places: off the surface, where a viewer facing the face sees them.
+    plain = [c for c in wanted if not any(c in codes for codes in RULES.values())]
+    if plain:
+        i = np.array([index[c] for c in plain])
+        closest = np.array([sps[j].point for j in i])
+        front = from_the_front(mesh, frame, carried[i], closest)
+        changed = np.flatnonzero(np.any(front != closest, axis=1))
+        if len(changed):
+            for j, sp in zip(i[changed], snap_to_surface(mesh, front[changed]), strict=True):
+                sps[j] = sp
     est = {c: sp.point for c, sp in zip(wanted, sps, strict=True)}
     moved = refine_landmarks(mesh, frame, est, picked, local, offsets)
     if not moved:
         return sps, conf
-    sps, conf = list(sps), np.array(conf, dtype=np.float64)
-    index = {c: i for i, c in enumerate(wanted)}
     codes = list(moved)
     snapped = snap_to_surface(mesh, np.array([moved[c].point for c in codes]))
     for c, sp in zip(codes, snapped, strict=True):

@@ -284,14 +284,8 @@ def _surface_index(mesh: TriMesh) -> dict[str, Any]:
         tree, tree_to_vertex = mesh.kdtree, None
     else:
         tree, tree_to_vertex = cKDTree(mesh.vertices[used]), used
-    # vertex -> incident faces as CSR arrays
-    vertex_of_corner = faces.ravel()
-    order = np.argsort(vertex_of_corner, kind="stable")
-    indptr = np.zeros(mesh.n_vertices + 1, dtype=np.int64)
-    np.cumsum(np.bincount(vertex_of_corner, minlength=mesh.n_vertices), out=indptr[1:])
-    corner_faces = order // 3
-    tri = mesh.vertices[faces]
-    max_edge = float(np.max(np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2), initial=0.0))
+    indptr, corner_faces = mesh.vertex_faces  # vertex -> incident faces as CSR arrays
+    max_edge = mesh.longest_edge
     index = {
         "tree": tree,
         "tree_to_vertex": tree_to_vertex,

@@ -56,6 +56,30 @@ class TriMesh:
         return cKDTree(self.vertices)
 
     @cached_property
+    def vertex_faces(self) -> tuple[np.ndarray, np.ndarray]:
+        """The triangles around each vertex, as CSR arrays ``(indptr, faces)``: those of vertex
+        ``i`` are ``faces[indptr[i]:indptr[i + 1]]``. Built once."""
+        corner_vertex = self.faces.ravel()
+        order = np.argsort(corner_vertex, kind="stable")
+        indptr = np.zeros(self.n_vertices + 1, dtype=np.int64)
+        np.cumsum(np.bincount(corner_vertex, minlength=self.n_vertices), out=indptr[1:])
+        return indptr, order // 3
+
+    def faces_around(self, vertices) -> np.ndarray:
+        """The triangles around ``vertices`` (indices), concatenated in their order; a triangle
+        around several of them comes once per vertex."""
+        indptr, faces = self.vertex_faces
+        v = np.asarray(vertices, dtype=np.int64).ravel()
+        counts = indptr[v + 1] - indptr[v]
+        start = np.repeat(indptr[v] - np.cumsum(counts) + counts, counts)
+        return faces[np.arange(int(counts.sum())) + start]
+
+    @cached_property
+    def longest_edge(self) -> float:
+        tri = self.vertices[self.faces]
+        return float(np.max(np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2), initial=0.0))
+
+    @cached_property
     def warp_index(self):
         """The spatial index the warp culls with, built once (see ``GridIndex``)."""
         from app.deform.warp import GridIndex

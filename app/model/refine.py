@@ -88,6 +88,14 @@ OPENING_NEAR = 0.15
 LID_MIDDLE = 1.0 / 3.0
 #: The profile rule: the extremum must be this far (share of the stretch) from its ends.
 PROFILE_MARGIN = 0.1
+#: Frontal projection (:func:`from_the_front`): a carried landmark farther than this (iod) from
+#: the surface is projected along the face's depth axis, if the surface is met within
+#: :data:`FRONTAL_REACH` of it and at most :data:`FRONTAL_RATIO` times as far as the closest
+#: surface point; nearer ones keep the closest point. Set on the shipped models: 6 picks within
+#: 0.10 iod on all three for a gap of 0.03-0.05, a reach of 0.15-0.25 and a ratio of 2-3.
+FRONTAL_GAP = 0.04
+FRONTAL_REACH = 0.2
+FRONTAL_RATIO = 2.0
 #: Forehead height, trichion to nasion, in inter-ocular distances (ex-ex): the population
 #: norm (72.2 / 98.2 mm in men, 67.5 / 94.4 mm in women: the forehead height II and biocular
 #: width of an adult anthropometric table, J Korean Assoc Maxillofac Plast Reconstr Surg 2019,
@@ -172,6 +180,12 @@ class _Surface:
         if "refine.triangle_edges" not in cache:
             cache["refine.triangle_edges"] = triangle_edges(self.mesh.vertices, self.mesh.faces)
         return cache["refine.triangle_edges"]
+
+    def triangles_near(self, point, radius) -> np.ndarray:
+        """The triangles with a corner within ``radius`` of ``point`` (with ``radius`` plus the
+        mesh's longest edge: every triangle that comes within ``radius``); some more than once,
+        harmless to a ray test."""
+        return self.mesh.faces_around(self.near(point, radius))
 
     @property
     def loops(self) -> list[np.ndarray]:
@@ -361,6 +375,50 @@ def _apply_rules(mesh: TriMesh, frame: FaceFrame, positions: dict[str, np.ndarra
             pos[code] = np.asarray(p, dtype=np.float64)
             found[code] = (pos[code], rule)
     return found
+
+
+def from_the_front(mesh: TriMesh, frame: FaceFrame, carried, closest) -> np.ndarray:
+    """Put carried landmarks that are off the surface where a viewer facing the face sees them.
+
+    A landmark carried from a template lands off the target's surface wherever the two shapes
+    differ. Its closest surface point slides along the surface to wherever it is nearest: on a
+    head whose side curves back steeply (a cat's), a brow end carried beside the eye went to the
+    front of the brow, 0.4 inter-ocular distances (iod) from where it belongs. Landmarks are
+    defined on a face seen from the front, so a point farther than :data:`FRONTAL_GAP` from the
+    surface is moved along the face frame's depth axis (either way) to the nearest crossing,
+    when that is within :data:`FRONTAL_REACH` and at most :data:`FRONTAL_RATIO` times as far as
+    the closest point (a ray past the edge of a cartoon's nose meets the muzzle behind it);
+    otherwise, and for nearer points, the closest point stands.
+
+    Parameters
+    ----------
+    carried, closest : (k, 3) float
+        The carried points and their closest surface points.
+
+    Returns
+    -------
+    (k, 3) float
+        The surface points chosen.
+    """
+    carried = np.asarray(carried, dtype=np.float64).reshape(-1, 3)
+    out = np.array(closest, dtype=np.float64).reshape(-1, 3)
+    far = np.linalg.norm(out - carried, axis=1) >= FRONTAL_GAP * frame.scale
+    if not far.any():
+        return out
+    surf = _Surface(mesh)
+    depth = frame.axes[2] * frame.scale
+    for i in np.flatnonzero(far):
+        q = carried[i]
+        # only the triangles the segment q -/+ FRONTAL_REACH * depth can cross
+        near = surf.triangles_near(q, FRONTAL_REACH * frame.scale + mesh.longest_edge)
+        if len(near) == 0:
+            continue
+        s, _ = line_hits(mesh.vertices, mesh.faces[near], q, depth)
+        if len(s) and np.min(np.abs(s)) <= FRONTAL_REACH:
+            hit = q + s[np.argmin(np.abs(s))] * depth
+            if np.linalg.norm(hit - q) <= FRONTAL_RATIO * np.linalg.norm(out[i] - q):
+                out[i] = hit
+    return out
 
 
 def trichion_by_norm(mesh: TriMesh, frame: FaceFrame, nasion) -> np.ndarray | None:

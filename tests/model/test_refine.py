@@ -19,14 +19,16 @@ PICKS = {
     6: ("ex_r", "ex_l", "prn", "ch_r", "ch_l", "gn"),
     8: ("ex_r", "ex_l", "prn", "ch_r", "ch_l", "gn", "n", "sn"),
 }
-#: Mean error per landmark (iod) reached with the rules (benchmarks/bench_landmarks.py), the
-#: limit asserted is about 10 % above it; the plain transfer was 0.077 / 0.070 / 0.061 (scan),
-#: 0.154 / 0.156 / 0.177 (Suzanne), 0.139 / 0.127 / 0.129 (cat).
+#: Mean error per landmark (iod) reached with the rules and the frontal projection
+#: (benchmarks/bench_landmarks.py): 0.067 / 0.051 / 0.054 (scan), 0.105 / 0.099 / 0.116
+#: (Suzanne), 0.109 / 0.097 / 0.102 (cat). The limit asserted is about 10 % above, and the issue's
+#: aim (0.10) for 6 picks; the plain transfer was 0.075 / 0.068 / 0.059 (scan), 0.154 / 0.156 /
+#: 0.177 (Suzanne), 0.140 / 0.125 / 0.126 (cat).
 LIMITS = {
-    ("lee_perry_smith", 4): 0.080, ("lee_perry_smith", 6): 0.065,
-    ("lee_perry_smith", 8): 0.062,
-    ("suzanne", 4): 0.110, ("suzanne", 6): 0.110, ("suzanne", 8): 0.125,
-    ("cat_head", 4): 0.135, ("cat_head", 6): 0.113, ("cat_head", 8): 0.123,
+    ("lee_perry_smith", 4): 0.074, ("lee_perry_smith", 6): 0.056,
+    ("lee_perry_smith", 8): 0.060,
+    ("suzanne", 4): 0.116, ("suzanne", 6): 0.100, ("suzanne", 8): 0.128,
+    ("cat_head", 4): 0.120, ("cat_head", 6): 0.100, ("cat_head", 8): 0.113,
 }
 
 
@@ -181,3 +183,60 @@ def test_trichion_by_norm_on_the_scan_and_on_a_mask(models):
     frame = frame_of(pts)
     far = type(frame)(frame.origin + 100 * frame.scale * frame.axes[0], frame.axes, frame.scale)
     assert trichion_by_norm(mesh, far, pts["n"]) is None
+
+
+def _profile_strip(xs, zs):
+    """A strip of triangles over the profile z(x), extruded along y in [-1, 1]."""
+    xs, zs = np.asarray(xs, float), np.asarray(zs, float)
+    verts = np.array([(x, y, z) for x, z in zip(xs, zs, strict=True) for y in (-1.0, 1.0)])
+    faces = []
+    for i in range(len(xs) - 1):
+        a, b, c, d = 2 * i, 2 * i + 1, 2 * i + 2, 2 * i + 3
+        faces += [(a, c, b), (b, c, d)]
+    return TriMesh(verts, np.array(faces), "strip")
+
+
+def test_from_the_front_moves_far_points_along_the_depth_axis():
+    from app.deform.frame import FaceFrame
+    from app.model.refine import FRONTAL_GAP, from_the_front
+
+    def on_slope(q, slope):  # closest point of the line z = -slope * x (x, z in the plane y)
+        d = np.array([1.0, 0.0, -slope]) / np.hypot(1.0, slope)
+        return (q @ d) * d
+
+    frame = FaceFrame(np.zeros(3), np.eye(3), 1.0)  # depth axis +z, 1 iod = 1
+    xs = np.linspace(0.0, 1.0, 21)
+    # A front (z = 0 for x < 0) and a side curving back at 1.5 : 1 (a cat's head beside the eye)
+    mesh = _profile_strip(np.r_[-1.0, xs], np.r_[0.0, -1.5 * xs])
+    q = np.array([[0.2, 0.0, -0.2],  # in front of the side, 0.055 from it: moved along z
+                  [-0.5, 0.0, 0.02],  # near the front: keeps its closest point
+                  [0.2, 0.0, 0.6]])  # far in front: the crossing is beyond the reach
+    closest = np.array([on_slope(q[0], 1.5), [-0.5, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    assert np.linalg.norm(closest[0] - q[0]) > FRONTAL_GAP
+    out = from_the_front(mesh, frame, q, closest)
+    np.testing.assert_allclose(out[0], [0.2, 0.0, -0.3], atol=1e-9)
+    np.testing.assert_allclose(out[1:], closest[1:])
+    # A steeper side (3 : 1): the crossing is more than twice as far as the surface (a ray
+    # grazing a slope that steep is no better guide): the closest point stands.
+    steep = _profile_strip(np.r_[-1.0, xs], np.r_[0.0, -3.0 * xs])
+    q = np.array([[0.08, 0.0, -0.1]])
+    near = on_slope(q[0], 3.0)[None]
+    assert np.linalg.norm(near - q) > FRONTAL_GAP
+    np.testing.assert_allclose(from_the_front(steep, frame, q, near), near)
+
+
+def test_the_frontal_projection_puts_the_cats_brow_ends_back(models):
+    import app.model.refine as refine
+
+    mesh, truth = models["cat_head"]
+    template = bundled_template()
+    err_on, _ = _errors(mesh, truth, template, PICKS[6])
+    old = refine.FRONTAL_GAP
+    try:
+        refine.FRONTAL_GAP = np.inf  # closest points only
+        err_off, _ = _errors(mesh, truth, template, PICKS[6])
+    finally:
+        refine.FRONTAL_GAP = old
+    for c in ("brl_r", "brl_l", "al_r", "al_l"):
+        assert err_on[c] < err_off[c] - 0.04, (c, err_on[c], err_off[c])
+    assert np.mean(list(err_on.values())) < np.mean(list(err_off.values()))
