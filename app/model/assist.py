@@ -86,20 +86,28 @@ def snap_to_surface(mesh: TriMesh, points: np.ndarray) -> list[SurfacePoint]:
     k = min(SNAP_NEIGHBOURS, mesh.n_vertices)
     _, near = mesh.kdtree.query(q, k=k)
     near = np.asarray(near).reshape(len(q), k)
+    # Every (query, triangle around one of its nearest vertices) pair once, tested together.
+    indptr, _ = mesh.vertex_faces
+    counts = (indptr[near + 1] - indptr[near]).sum(axis=1)
+    pair_q = np.repeat(np.arange(len(q)), counts)
+    m = len(mesh.faces)
+    key = np.unique(pair_q * m + mesh.faces_around(near.ravel()))
+    qid, tid = key // m, key % m
+    c = mesh.vertices[mesh.faces[tid]]
+    bary = closest_points_on_triangles(q[qid], c[:, 0], c[:, 1], c[:, 2])
+    pts = np.einsum("kc,kcx->kx", bary, c)
+    dist2 = np.sum((pts - q[qid]) ** 2, axis=1)
+    order = np.lexsort((tid, dist2, qid))  # per query the nearest, ties to the lowest index
+    first = order[np.flatnonzero(np.r_[True, np.diff(qid[order]) != 0])]
+    best = dict(zip(qid[first].tolist(), first.tolist(), strict=True))
     out = []
     for i in range(len(q)):
-        tris = np.unique(mesh.faces_around(near[i]))
-        if len(tris) == 0:  # only stray vertices nearby: fall back to the exact search
+        j = best.get(i)
+        if j is None:  # only stray vertices nearby: fall back to the exact search
             out.extend(project_to_surface(mesh, q[i:i + 1]))
-            continue
-        c = mesh.vertices[mesh.faces[tris]]
-        bary = closest_points_on_triangles(np.broadcast_to(q[i], (len(tris), 3)), c[:, 0],
-                                           c[:, 1], c[:, 2])
-        pts = np.einsum("kc,kcx->kx", bary, c)
-        j = int(np.argmin(np.sum((pts - q[i]) ** 2, axis=1)))
-        out.append(SurfacePoint(pts[j], int(tris[j]), bary[j]))
+        else:
+            out.append(SurfacePoint(pts[j], int(tid[j]), bary[j]))
     return out
-
 
 
 def propose_from_picks(mesh: TriMesh, picks: Mapping[str, SurfacePoint],
