@@ -91,9 +91,9 @@ def backproject(camera: Camera, pixels, vertices, faces, through_openings: bool 
     uv, z = camera.project(v)
     # Triangles entirely in front of the eye, with a finite projection.
     front = (z[f] > 0).all(axis=1)
-    tri_uv = uv[f]  # (m, 3, 2)
-    lo = tri_uv.min(axis=1)
-    hi = tri_uv.max(axis=1)
+    ua, ub, uc = uv[f[:, 0]], uv[f[:, 1]], uv[f[:, 2]]  # (m, 2) each: faster than (m, 3, 2)
+    lo = np.minimum(np.minimum(ua, ub), uc)
+    hi = np.maximum(np.maximum(ua, ub), uc)
     inside = front & np.isfinite(lo).all(axis=1) & (hi[:, 0] >= 0) & (lo[:, 0] < w) & \
         (hi[:, 1] >= 0) & (lo[:, 1] < h)
     tid = np.flatnonzero(inside)
@@ -102,6 +102,19 @@ def backproject(camera: Camera, pixels, vertices, faces, through_openings: bool 
     gw, gh = -(-w // CELL), -(-h // CELL)
     c0 = np.clip(np.floor(lo[tid] / CELL).astype(np.int64), 0, [gw - 1, gh - 1])
     c1 = np.clip(np.floor(hi[tid] / CELL).astype(np.int64), 0, [gw - 1, gh - 1])
+    qid = np.flatnonzero(query)
+    qx = np.floor(px[qid, 0] / CELL).astype(np.int64)
+    qy = np.floor(px[qid, 1] / CELL).astype(np.int64)
+    # Only triangles whose box covers a queried cell are binned: the number of queried cells
+    # inside each box, from a summed-area table of the queried cells.
+    sat = np.zeros((gh + 1, gw + 1), dtype=np.int64)
+    np.add.at(sat, (qy + 1, qx + 1), 1)
+    sat = sat.cumsum(axis=0).cumsum(axis=1)
+    covered = (sat[c1[:, 1] + 1, c1[:, 0] + 1] - sat[c0[:, 1], c1[:, 0] + 1]
+               - sat[c1[:, 1] + 1, c0[:, 0]] + sat[c0[:, 1], c0[:, 0]]) > 0
+    tid, c0, c1 = tid[covered], c0[covered], c1[covered]
+    if len(tid) == 0:
+        return points, tris, bary
     nx = c1[:, 0] - c0[:, 0] + 1
     ny = c1[:, 1] - c0[:, 1] + 1
     count = nx * ny
@@ -116,9 +129,7 @@ def backproject(camera: Camera, pixels, vertices, faces, through_openings: bool 
     indptr = np.zeros(gw * gh + 1, dtype=np.int64)
     np.cumsum(np.bincount(cell, minlength=gw * gh), out=indptr[1:])
 
-    qid = np.flatnonzero(query)
-    qcell = (np.floor(px[qid, 1] / CELL).astype(np.int64) * gw
-             + np.floor(px[qid, 0] / CELL).astype(np.int64))
+    qcell = qy * gw + qx
     start, stop = indptr[qcell], indptr[qcell + 1]
     m = stop - start
     if m.sum() == 0:
@@ -126,6 +137,12 @@ def backproject(camera: Camera, pixels, vertices, faces, through_openings: bool 
     pair_q = np.repeat(np.arange(len(qid)), m)
     offs = np.arange(len(pair_q)) - np.repeat(np.cumsum(m) - m, m)
     pair_t = cell_tri[np.repeat(start, m) + offs]
+    # Only the triangles whose projected box holds the pixel (a cell holds a hundred or so).
+    pix = px[qid[pair_q]]
+    keep = ((lo[pair_t] <= pix) & (pix <= hi[pair_t])).all(axis=1)
+    pair_q, pair_t = pair_q[keep], pair_t[keep]
+    if len(pair_q) == 0:
+        return points, tris, bary
     dirs = camera.rays(px[qid])
     eye = np.broadcast_to(np.asarray(camera.position, dtype=np.float64), (len(pair_q), 3))
     corners = v[f[pair_t]]
