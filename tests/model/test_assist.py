@@ -189,3 +189,20 @@ def test_snap_to_surface_agrees_with_the_exact_projection(base):
     for a, b, p in zip(fast, exact, pts, strict=True):
         assert np.linalg.norm(a.point - p) == pytest.approx(np.linalg.norm(b.point - p),
                                                             abs=1e-9)
+
+
+def test_snap_to_surface_near_only_stray_vertices_falls_back_to_the_exact_search(base):
+    from app.model.assist import SNAP_NEIGHBOURS, snap_to_surface
+
+    # A cloud of vertices on no face far above the mesh: the nearest vertices of a query
+    # there have no triangles, and the exact search answers.
+    top = base.mesh.vertices.max(axis=0) + 10.0
+    cloud = top + np.random.default_rng(1).normal(scale=0.01, size=(SNAP_NEIGHBOURS + 5, 3))
+    mesh = TriMesh(np.vstack([base.mesh.vertices, cloud]), base.mesh.faces, "stray")
+    q = np.vstack([top, base.mesh.vertices[:3] + 0.01])
+    fast = snap_to_surface(mesh, q)
+    exact = project_to_surface(mesh, q)
+    assert len(fast) == len(q)
+    for a, b in zip(fast, exact, strict=True):
+        np.testing.assert_allclose(a.point, b.point, atol=1e-9)
+        assert 0 <= a.triangle < len(mesh.faces)

@@ -408,3 +408,19 @@ def test_failed_save_keeps_the_old_file(tmp_path, monkeypatch):
         save_landmarks(path, ls)
     assert path.read_bytes() == old
     assert sorted(os.listdir(tmp_path)) == ["face.json"]
+
+
+def test_vertex_faces_and_faces_around():
+    mesh = bumpy_grid(5)
+    indptr, faces = mesh.vertex_faces
+    for v in range(mesh.n_vertices):  # each vertex's run lists exactly the faces using it
+        around = set(faces[indptr[v]:indptr[v + 1]].tolist())
+        assert around == set(np.flatnonzero((mesh.faces == v).any(axis=1)).tolist())
+    picked = [3, 7, 3, 12]
+    got = mesh.faces_around(picked)
+    want = np.concatenate([faces[indptr[v]:indptr[v + 1]] for v in picked])
+    np.testing.assert_array_equal(got, want)
+    assert len(mesh.faces_around([])) == 0
+    edges = np.concatenate([mesh.faces[:, [0, 1]], mesh.faces[:, [1, 2]], mesh.faces[:, [2, 0]]])
+    lengths = np.linalg.norm(mesh.vertices[edges[:, 0]] - mesh.vertices[edges[:, 1]], axis=1)
+    assert mesh.longest_edge == pytest.approx(lengths.max())
