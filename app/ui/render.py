@@ -135,7 +135,12 @@ class Renderer:
                               name="face", backface_params={"color": INSIDE})
         self.plotter.camera_position = face_camera(char, view, region=region)
         self.plotter.camera.view_angle = 30.0
-        self.plotter.enable_lightkit()
+        if region == "face":
+            self.plotter.enable_lightkit()
+        else:  # a close-up is lit from the camera: a mouth under a muzzle faces down, away
+            # from the light kit's key light, and its forms (a smile's corners) went grey
+            self.plotter.remove_all_lights()
+            self.plotter.add_light(pv.Light(light_type="headlight", intensity=1.0))
 
     def image(self, vertices: np.ndarray) -> np.ndarray:
         self.poly.points = np.asarray(vertices, dtype=np.float64)
