@@ -96,11 +96,11 @@ PROFILE_MARGIN = 0.1
 FRONTAL_GAP = 0.04
 FRONTAL_REACH = 0.2
 FRONTAL_RATIO = 2.0
-#: Forehead height, trichion to nasion, in inter-ocular distances (ex-ex): the population
-#: norm (72.2 / 98.2 mm in men, 67.5 / 94.4 mm in women: the forehead height II and biocular
-#: width of an adult anthropometric table, J Korean Assoc Maxillofac Plast Reconstr Surg 2019,
-#: doi:10.1186/s40902-019-0191-7, table 9; the mean of the two ratios). Used by
-#: :func:`trichion_by_norm` on faces detected as human.
+#: Forehead height, trichion to nasion, in inter-ocular distances (ex-ex): a population norm
+#: (72.2 / 98.2 mm in men, 67.5 / 94.4 mm in women: "forehead height II (tr-n)" and "biocular
+#: width (ex-ex)" of a published table of facial measurements, Maxillofacial Plastic and
+#: Reconstructive Surgery 2019, doi:10.1186/s40902-019-0191-7, table 9; the mean of the two
+#: ratios). Used by :func:`trichion_by_norm` on faces detected as human.
 FOREHEAD_HEIGHT = 0.725
 #: With the template's mesh, a rule is not used for a code whose template landmark is farther
 #: than this (iod) from the rule's answer on the template: the rule does not describe how the
@@ -180,12 +180,6 @@ class _Surface:
         if "refine.triangle_edges" not in cache:
             cache["refine.triangle_edges"] = triangle_edges(self.mesh.vertices, self.mesh.faces)
         return cache["refine.triangle_edges"]
-
-    def triangles_near(self, point, radius) -> np.ndarray:
-        """The triangles with a corner within ``radius`` of ``point`` (with ``radius`` plus the
-        mesh's longest edge: every triangle that comes within ``radius``); some more than once,
-        harmless to a ray test."""
-        return self.mesh.faces_around(self.near(point, radius))
 
     @property
     def loops(self) -> list[np.ndarray]:
@@ -405,12 +399,13 @@ def from_the_front(mesh: TriMesh, frame: FaceFrame, carried, closest) -> np.ndar
     far = np.linalg.norm(out - carried, axis=1) >= FRONTAL_GAP * frame.scale
     if not far.any():
         return out
-    surf = _Surface(mesh)
     depth = frame.axes[2] * frame.scale
+    reach = FRONTAL_REACH * frame.scale + mesh.longest_edge
     for i in np.flatnonzero(far):
         q = carried[i]
-        # only the triangles the segment q -/+ FRONTAL_REACH * depth can cross
-        near = surf.triangles_near(q, FRONTAL_REACH * frame.scale + mesh.longest_edge)
+        # only the triangles the segment q -/+ FRONTAL_REACH * depth can cross: those with a
+        # corner within the reach plus the longest edge (some listed twice: harmless here)
+        near = mesh.faces_around(mesh.kdtree.query_ball_point(q, reach))
         if len(near) == 0:
             continue
         s, _ = line_hits(mesh.vertices, mesh.faces[near], q, depth)
