@@ -41,6 +41,23 @@ def _targets(args) -> list:
     return [(m, lms[i] if lms else None) for i, m in enumerate(meshes)]
 
 
+def _residuals(args, library):
+    """``--residuals NPZ``: the capture's per-vertex residuals, ``(base landmarks, fields)``,
+    or ``None``; a file with none for the library's expressions is an error."""
+    if not args.residuals:
+        return None
+    from app.model.capture import load_residuals
+
+    residuals = load_residuals(args.residuals)
+    known = [e.name for e in library.expressions if e.name in residuals[1]]
+    if not known:
+        raise InputError(f"{args.residuals}: no residual for any expression of the library "
+                         f"(it has {', '.join(sorted(residuals[1])) or 'none'})")
+    if not args.quiet:
+        print(f"per-vertex residual (not rules) added to: {', '.join(known)}", file=sys.stderr)
+    return residuals
+
+
 def cmd_clone(args) -> int:
     from app.jobs import clone_to_target, export_target, load_character, load_default_or
     from app.jobs import write_report as write_json_report
@@ -50,18 +67,7 @@ def cmd_clone(args) -> int:
     if names:
         for n in names:
             library.expression(n)
-    residuals = None
-    if args.residuals:
-        from app.model.capture import load_residuals
-
-        residuals = load_residuals(args.residuals)
-        known = [e.name for e in library.expressions if e.name in residuals[1]]
-        if not known:
-            raise InputError(f"{args.residuals}: no residual for any expression of the library "
-                             f"(it has {', '.join(sorted(residuals[1])) or 'none'})")
-        if not args.quiet:
-            print(f"per-vertex residual (not rules) added to: {', '.join(known)}",
-                  file=sys.stderr)
+    residuals = _residuals(args, library)
     # Load every target first: a bad file is reported before any long work starts.
     chars = [load_character(mesh, lms) for mesh, lms in _targets(args)]
     n_expr = len(names) if names else len(library.expressions)
@@ -210,9 +216,10 @@ def cmd_render(args) -> int:
     base = load_character(args.base or DEFAULT_BASE_MESH, args.base_landmarks)
     targets = [load_character(m, lm) for m, lm in _targets(args)] if not args.base_only else []
     names = args.expression or library.expression_names()
+    residuals = _residuals(args, library)
     files = render_contact_sheet(library, base, targets, names, Path(args.out),
                                  per_model=not args.no_per_model, size=args.cell,
-                                 quiet=args.quiet, region=args.region)
+                                 quiet=args.quiet, region=args.region, residuals=residuals)
     if not args.quiet:
         for f in files:
             print(f)
@@ -319,6 +326,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--region", choices=("face", "mouth", "eyes"), default="face",
                    help="frame every cell on the whole face (default) or a close-up of the "
                         "mouth or the eyes")
+    s.add_argument("--residuals", metavar="NPZ",
+                   help="add a capture's per-vertex residuals (capture --residual) after the "
+                        "zones, as clone --residuals does; the rows say '+ residual'")
     s.set_defaults(func=cmd_render)
 
     v = sub.add_parser("validate", help="check a library or landmark JSON document")

@@ -986,6 +986,19 @@ def residual_field(base: Character, example: np.ndarray, fitted: np.ndarray,
     return ResidualField(pts, fr.to_frame(r[keep]))
 
 
+def library_residuals(base: Character, library: Library, examples
+                      ) -> tuple[dict, dict[str, ResidualField]]:
+    """The per-vertex residuals of a captured ``library`` against its ``examples`` (``[(name,
+    vertices)]`` on the base): each example minus its expression's zones on the base, as
+    ``capture --residual`` computes them; ``(base landmarks, fields)`` as
+    :func:`load_residuals` returns them. Examples without an expression are skipped."""
+    names = set(library.expression_names())
+    fields = {n: residual_field(base, ex, apply_expression(library.expression(n), base, library))
+              for n, ex in examples if n in names}
+    codes = list(base.landmarks)
+    return dict(zip(codes, _frame_landmarks(base, codes), strict=True)), fields
+
+
 def _frame_landmarks(char: Character, codes) -> np.ndarray:
     fr = char.frame
     return fr.to_frame(np.array([char.point(c) for c in codes]) - fr.origin) / fr.scale

@@ -167,10 +167,12 @@ def font(size: int, bold: bool = False):
 
 
 def expression_images(library: Library, char: Character, names: list[str], is_base: bool,
-                      size: int, tick=None, region: str = "face"
+                      size: int, tick=None, region: str = "face", residuals=None
                       ) -> list[tuple[str, np.ndarray]]:
     """Neutral plus each expression on ``char`` (rules on the base, the clone on targets),
-    the whole face or a close-up of ``region`` (:data:`REGIONS`)."""
+    the whole face or a close-up of ``region`` (:data:`REGIONS`); with ``residuals`` (``(base
+    landmarks, fields)`` of :func:`app.model.capture.load_residuals`) an expression that has
+    a field gets its per-vertex residual added after the zones."""
     r = Renderer(char, size, region=region)
     try:
         out = [("neutral", r.image(char.mesh.vertices))]
@@ -180,6 +182,10 @@ def expression_images(library: Library, char: Character, names: list[str], is_ba
                 v = apply_expression(e, char, library)
             else:
                 v = clone_expression(e, library, char).vertices
+            if residuals is not None and n in residuals[1]:
+                from app.model.capture import transfer_residual
+
+                v = v + transfer_residual(residuals[1][n], residuals[0], char)
             out.append((n, r.image(v)))
             if tick:
                 tick()
@@ -209,13 +215,15 @@ def compose(rows: list[tuple[str, list[tuple[str, np.ndarray]]]], size: int) -> 
 
 def render_contact_sheet(library: Library, base: Character, targets: list[Character],
                          names: list[str], out: Path, per_model: bool = True, size: int = 220,
-                         quiet: bool = False, region: str = "face") -> list[Path]:
+                         quiet: bool = False, region: str = "face",
+                         residuals=None) -> list[Path]:
     """Render every expression on the base and each target; write the sheet (and, with
     ``per_model``, one image per model beside it). Returns the files written.
 
     ``region`` ``"mouth"`` or ``"eyes"`` frames every cell on that region instead of the whole
     face: on a character whose mouth is small in its face (a cat's under its muzzle) the
-    face-sized cell shows little of what a mouth expression does."""
+    face-sized cell shows little of what a mouth expression does. ``residuals``: as
+    :func:`expression_images`; the rows say "+ residual" (it is not rules)."""
     for char in (base, *targets):  # a model lacking the region's landmarks fails before work
         face_camera(char, region=region)
     from tqdm import tqdm
@@ -227,8 +235,11 @@ def render_contact_sheet(library: Library, base: Character, targets: list[Charac
     try:
         for char, is_base in models:
             label = f"{char.name}\n(base)" if is_base else char.name
+            if residuals is not None and any(n in residuals[1] for n in names):
+                label += "\n+ residual"
             rows.append((label, expression_images(library, char, names, is_base, size,
-                                                  tick=bar.update, region=region)))
+                                                  tick=bar.update, region=region,
+                                                  residuals=residuals)))
     finally:
         bar.close()
     out = Path(out)

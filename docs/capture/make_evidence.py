@@ -11,7 +11,8 @@
    and captured back (at the expression's own step count): ``docs/capture/round_trip.json``.
 3. Renders the captured ICT library on the ICT base and cloned onto the bundled characters:
    ``docs/capture/ict_contact_sheet.png``, and the mouths close up:
-   ``docs/capture/ict_contact_sheet_mouth.png``.
+   ``docs/capture/ict_contact_sheet_mouth.png``, also with the optional per-vertex residual
+   added (``..._mouth_residual.png``, not rules).
 4. Writes the tables as Markdown: ``docs/capture/tables.md``.
 """
 
@@ -37,6 +38,7 @@ from app.model.capture import (  # noqa: E402
     CaptureSetup,
     capture_expression,
     capture_library,
+    library_residuals,
     opening_gap,
     read_examples,
 )
@@ -118,16 +120,22 @@ def round_trip(lines: list[str]):
     atomic_write_text(HERE / "round_trip.json", json.dumps(rows, indent=1) + "\n")
 
 
-def contact_sheet(base, lib):
+def contact_sheet(base, lib, ict: Path):
     from app.ui.render import render_contact_sheet
 
     targets = [load_character(m) for m in default_target_meshes()]
-    files = render_contact_sheet(lib, base, targets, lib.expression_names(),
-                                 HERE / "ict_contact_sheet.png", per_model=False, size=180)
-    # The mouths close up: the cat's is small under its muzzle in a face-sized cell.
-    return files + render_contact_sheet(lib, base, targets, lib.expression_names(),
-                                        HERE / "ict_contact_sheet_mouth.png", per_model=False,
-                                        size=180, region="mouth")
+    names = lib.expression_names()
+    files = render_contact_sheet(lib, base, targets, names, HERE / "ict_contact_sheet.png",
+                                 per_model=False, size=180)
+    # The mouths close up: the cat's is small under its muzzle in a face-sized cell; and the
+    # same with the optional per-vertex residual (not rules) added after the zones.
+    files += render_contact_sheet(lib, base, targets, names, HERE / "ict_contact_sheet_mouth.png",
+                                  per_model=False, size=180, region="mouth")
+    residuals = library_residuals(base, lib, read_examples(ict)[1])
+    return files + render_contact_sheet(lib, base, targets, names,
+                                        HERE / "ict_contact_sheet_mouth_residual.png",
+                                        per_model=False, size=180, region="mouth",
+                                        residuals=residuals)
 
 
 def main(argv=None) -> int:
@@ -141,7 +149,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.sheet_only:
         base = load_character(args.ict / "neutral.obj", ICT_LANDMARKS, "ict_generic")
-        for f in contact_sheet(base, load_library(ICT_LIBRARY)):
+        for f in contact_sheet(base, load_library(ICT_LIBRARY), args.ict):
             print(f)
         return 0
     lines: list[str] = []
@@ -150,7 +158,7 @@ def main(argv=None) -> int:
     atomic_write_text(HERE / "tables.md", "\n".join(lines) + "\n")
     print("\n".join(lines))
     if not args.no_render:
-        for f in contact_sheet(base, lib):
+        for f in contact_sheet(base, lib, args.ict):
             print(f)
     return 0
 

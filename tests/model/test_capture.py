@@ -263,6 +263,20 @@ def test_residual_option_is_off_by_default_and_carried_through_landmarks(tmp_pat
     (tmp_path / "bad.npz").write_bytes(b"not a zip")
     with pytest.raises(Exception, match="cannot read"):
         load_residuals(tmp_path / "bad.npz")
+    # The same residual from the stored expression and its example, without capturing again
+    # (what the evidence sheet with residuals uses); an example with no expression is skipped.
+    from dataclasses import replace
+
+    from app.model.capture import library_residuals
+
+    stored = replace(small_library, expressions=(replace(res.expression, name="j"),))
+    lms2, fields2 = library_residuals(base, stored, [("j", wobble), ("unknown", wobble)])
+    assert set(fields2) == {"j"}
+    np.testing.assert_allclose(fields2["j"].points, res.residual.points)
+    np.testing.assert_allclose(fields2["j"].vectors, res.residual.vectors)
+    assert set(lms2) == set(lms)
+    for c in lms:
+        np.testing.assert_allclose(lms2[c], lms[c])
 
 
 def test_mouth_zones_are_written_in_the_mouths_measures(ict):

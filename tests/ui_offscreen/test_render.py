@@ -118,3 +118,46 @@ def test_render_command_writes_a_mouth_sheet(base, small_library, tmp_path, caps
     with pytest.raises(SystemExit):
         main(args + ["--region", "nose", "--out", str(tmp_path / "nose.png")])
     assert "invalid choice: 'nose'" in capsys.readouterr().err
+
+
+def test_a_captured_residual_is_added_to_the_sheet_only_when_given(base, small_library,
+                                                                 tmp_path, capsys):
+    """``render --residuals``: the cells of an expression with a residual field change, the
+    others do not; a file matching no expression is a one-line error."""
+    from app.cli import main
+    from app.io.meshes import write_obj
+    from app.model.capture import ResidualField, load_residuals, save_residuals
+    from app.model.landmarks import save_landmarks
+    from app.model.library import save_library
+
+    lib, _ = record_library(small_library, base)
+    fr = base.frame
+    # A field on the lower half of the face: every vertex there pushed forward 0.05 iod.
+    local = fr.to_frame(base.mesh.vertices - fr.origin) / fr.scale
+    low = local[:, 1] < -0.4
+    field = ResidualField(local[low], np.tile([0.0, 0.0, 0.05], (int(low.sum()), 1)))
+    npz = tmp_path / "lib.residuals.npz"
+    save_residuals(npz, base, {"smile": field})
+    residuals = load_residuals(npz)
+    plain = expression_images(lib, base, ["smile", "brow_up_r"], True, 96, region="mouth")
+    extra = expression_images(lib, base, ["smile", "brow_up_r"], True, 96, region="mouth",
+                              residuals=residuals)
+
+    def gray(cell):
+        return np.asarray(cell[1][:, :, :3], float).mean(axis=2)
+
+    assert np.abs(gray(extra[1]) - gray(plain[1])).mean() > 1.0  # smile: its residual added
+    np.testing.assert_array_equal(gray(extra[2]), gray(plain[2]))  # no field: unchanged
+    np.testing.assert_array_equal(gray(extra[0]), gray(plain[0]))  # neutral: unchanged
+
+    save_library(tmp_path / "lib.json", lib)
+    write_obj(tmp_path / "base.obj", base.mesh)
+    save_landmarks(tmp_path / "base.landmarks.json", base.landmarks, "base.obj")
+    args = ["render", "--library", str(tmp_path / "lib.json"), "--base", str(tmp_path / "base.obj"),
+            "--base-only", "--cell", "64", "--no-per-model", "--out", str(tmp_path / "s.png")]
+    assert main(args + ["--residuals", str(npz)]) == 0
+    assert "per-vertex residual (not rules) added to: smile" in capsys.readouterr().err
+    save_residuals(npz, base, {"nothing_like_it": field})
+    assert main(args + ["--residuals", str(npz)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no residual for any expression of the library" in err[0]
