@@ -208,8 +208,10 @@ def thin_vertices(vertices, normals, candidates, thickness: float,
         return out
     k = pairs["i"]
     a, b = idx[k], partners[pairs["j"]]
+    na, nb = vn[a], vn[b]
+    opposite = np.einsum("ij,ij->i", na, nb) < -0.5  # most pairs are on one side: drop them
+    k, a, b, na, nb = k[opposite], a[opposite], b[opposite], na[opposite], nb[opposite]
     d = v[b] - v[a]
-    opposite = np.einsum("ij,ij->i", vn[a], vn[b]) < -0.5
-    behind = (np.einsum("ij,ij->i", vn[a], d) < 0) & (np.einsum("ij,ij->i", vn[b], -d) < 0)
-    out[np.unique(k[opposite & behind])] = True
+    behind = (np.einsum("ij,ij->i", na, d) < 0) & (np.einsum("ij,ij->i", nb, d) > 0)
+    out[k[behind]] = True
     return out
