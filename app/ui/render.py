@@ -93,10 +93,10 @@ def face_camera(char: Character, view: str = "front", zoom: float = 1.0, region:
     if region not in REGIONS:
         raise InputError(f"unknown region {region!r}; expected one of {', '.join(REGIONS)}")
     fr = char.frame
-    pts = np.array([char.point(c) for c in char.landmarks])
     front = _face_normal(char)
     if region != "face":
         return _region_camera(char, region, front, np.cross(front, fr.axis("x")))
+    pts = np.array([char.point(c) for c in char.landmarks])
     # Frame the head's silhouette around the face: the box of the mesh near the landmarks,
     # seen from the front.
     v = char.mesh.vertices
