@@ -118,6 +118,27 @@ def test_cat_jaw_open_parts_the_lips(library):
     assert gap > 0.05
 
 
+def test_jaw_open_drops_the_whole_lower_lip_of_every_target(library, target):
+    """The lower lip's margin drops nearly as much half-way to each corner as in its middle,
+    so the mouth opens round rather than in a V. Suzanne's li sits below a deep crease round
+    her lower lip; decided from li alone, her lower margin was half on the upper side and the
+    quarter points dropped 0.37 of the middle."""
+    v = clone_expression(library.expression("jaw_open"), library, target).vertices
+    lower, upper = target.opening_margins("li", "ls")
+    rest = target.mesh.vertices
+    x = target.frame.point_to_frame(rest[lower])[:, 0]
+    drop = -target.frame.to_frame(v[lower] - rest[lower])[:, 1] / target.frame.scale
+    order = np.argsort(x)
+    at = np.interp([0.25, 0.5, 0.75], (x[order] - x.min()) / np.ptp(x), drop[order])
+    assert at[1] > 0.05, target.name
+    assert min(at[0], at[2]) > 0.6 * at[1], (target.name, at)
+    # the middle half of the upper lip's margin stays, within a fifth of the lower's drop
+    xu = target.frame.point_to_frame(rest[upper])[:, 0]
+    middle = np.abs(xu - 0.5 * (x.min() + x.max())) < 0.25 * np.ptp(x)
+    lift = target.frame.to_frame(v[upper] - rest[upper])[middle, 1] / target.frame.scale
+    assert np.abs(lift).max() < 0.2 * at[1], target.name
+
+
 @pytest.mark.parametrize("side", ["r", "l"])
 def test_every_target_has_open_eyes_to_blink(target, side):
     """A blink must have something to close: no shipped target has its eyes shut."""

@@ -10,6 +10,8 @@ on an eye opening, nasion and glabella on the midline profile, ...).
 - :func:`plane_section_points` -- points of the curve where a plane cuts the surface.
 - :func:`boundary_loops` -- the open edges of a mesh grouped into connected loops (an eye
   opening, a mouth opening, the rim of a mask).
+- :func:`slit_margins` -- an opening's boundary cut into its two margins (upper and lower
+  lip, upper and lower lid) at its two farthest-apart points, the corners.
 - :func:`thin_vertices` -- vertices whose surface has the opposite side within a given
   thickness (an ear, a lip, an eyelid), found from the normals of near vertices.
 - :func:`edges` -- the unique undirected edges.
@@ -165,6 +167,53 @@ def boundary_loops(faces) -> list[np.ndarray]:
     n, label = connected_components(graph, directed=False)
     loops = [ids[label == k] for k in range(n)]
     return sorted(loops, key=len, reverse=True)
+
+
+def _boundary_cycle(faces, loop: np.ndarray) -> np.ndarray | None:
+    """The vertices of one boundary loop in the order its open edges join them, or ``None``
+    when the loop is not a single simple cycle (a non-manifold tangle)."""
+    keys, n = _edge_keys(faces)
+    uniq, count = np.unique(keys, return_counts=True)
+    single = uniq[count == 1]
+    a, b = single // n, single % n
+    inside = np.isin(a, loop) & np.isin(b, loop)
+    a, b = a[inside], b[inside]
+    if len(a) != len(loop) or len(loop) < 3:
+        return None
+    nbrs: dict[int, list[int]] = {}
+    for u, v in zip(a.tolist(), b.tolist()):
+        nbrs.setdefault(u, []).append(v)
+        nbrs.setdefault(v, []).append(u)
+    if any(len(x) != 2 for x in nbrs.values()):
+        return None
+    order = [int(loop[0])]
+    prev, cur = -1, int(loop[0])
+    for _ in range(len(loop) - 1):
+        nxt = nbrs[cur][0] if nbrs[cur][0] != prev else nbrs[cur][1]
+        prev, cur = cur, nxt
+        order.append(cur)
+    if len(set(order)) != len(loop):
+        return None
+    return np.asarray(order, dtype=np.int64)
+
+
+def slit_margins(vertices, faces, loop) -> tuple[np.ndarray, np.ndarray] | None:
+    """The two margins of an opening: its boundary loop split at the corners.
+
+    The corners are the loop's two vertices farthest apart (the ends of a lip or lid slit);
+    both margins include them, so a corner is on both sides. Returns ``None`` when the loop is
+    not a simple cycle.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    cycle = _boundary_cycle(faces, np.asarray(loop, dtype=np.int64))
+    if cycle is None:
+        return None
+    p = v[cycle]
+    d2 = ((p[:, None, :] - p[None, :, :]) ** 2).sum(axis=2)
+    i, j = sorted(np.unravel_index(int(np.argmax(d2)), d2.shape))
+    if i == j:
+        return None
+    return cycle[i:j + 1], np.concatenate([cycle[j:], cycle[:i + 1]])
 
 
 def thin_vertices(vertices, normals, candidates, thickness: float,

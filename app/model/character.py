@@ -13,6 +13,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from app.deform.features import boundary_loops, slit_margins
 from app.deform.frame import DegenerateFrameError, FaceFrame, face_frame
 from app.deform.geodesic import GeodesicPaths
 from app.deform.warp import Zone, falloff_weight
@@ -22,6 +23,13 @@ from app.model.rules import Direction, Expression, MeasureDef, PointRef, Restric
 
 # Landmarks the face frame is built from; "sn" may be replaced by "gn".
 FRAME_LANDMARKS = ("ex_r", "ex_l", "n", "sn")
+
+# An opening's margins are measured from their middle part: the vertices farther than this
+# share of the corner-to-corner distance from both corners (see Character._middle).
+CORNER_SHARE = 0.45
+# Two landmarks face each other across an opening when the way between them over the surface
+# is at least this many times their straight distance (see Character.opening_margins).
+DETOUR = 1.5
 
 
 class Character:
@@ -95,25 +103,97 @@ class Character:
     def surface_side(self, closer_to: str, than: str) -> np.ndarray:
         """Per vertex, ``q = (d_than - d_closer) / (d_than + d_closer)`` in [-1, 1].
 
-        ``d`` is the distance over the surface to each landmark: ``q > 0`` where the vertex is
-        closer to ``closer_to``. Distances run along mesh edges from the corners of the
-        triangle each landmark sits on, so they follow the mesh's own openings (a mouth
-        slit, an eyelid gap). Vertices reached from neither landmark (another part) get -1.
+        ``d`` is the distance over the surface (along mesh edges): ``q > 0`` where the vertex
+        is closer to ``closer_to``, measured from the triangles the two landmarks sit on.
+        When the landmarks face each other across an opening of the mesh (a mouth slit, an
+        eyelid gap: see :meth:`opening_margins`), the same ratio measured from the opening's
+        two margins, ``qm``, leads: ``q = qm + (1 - |qm|) q_landmarks``. A margin's vertices
+        are then wholly on their side (``qm = ±1``) wherever the landmarks sit on the lips; at
+        the corners (``qm = 0``) and away from the opening, where the margins tell the sides
+        apart less and less, the landmarks' broad field takes over. Vertices reached from
+        neither side (another part) get -1.
         """
         key = (closer_to, than)
         if key not in self._sides:
-            src = [self._source_vertices(closer_to), self._source_vertices(than)]
-            d = dijkstra(self._edge_graph, directed=False, indices=np.concatenate(src),
-                         min_only=False)
-            na = len(src[0])
-            da, db = d[:na].min(axis=0), d[na:].min(axis=0)
-            with np.errstate(invalid="ignore", divide="ignore"):
-                q = (db - da) / (db + da)
-            q[~np.isfinite(da)] = -1.0
-            q[np.isfinite(da) & ~np.isfinite(db)] = 1.0
-            q[(da == 0) & (db == 0)] = 0.0
-            self._sides[key] = np.clip(np.nan_to_num(q, nan=0.0), -1.0, 1.0)
+            q = self._side_from([self._source_vertices(closer_to), self._source_vertices(than)])
+            margins = self.opening_margins(closer_to, than)
+            if margins is not None:
+                qm = self._side_from([self._middle(m) for m in margins])
+                q = qm + (1.0 - np.abs(qm)) * q
+            self._sides[key] = q
         return self._sides[key]
+
+    def _middle(self, margin: np.ndarray) -> np.ndarray:
+        """The vertices of a margin farther than CORNER_SHARE of the slit from its corners.
+
+        Measured from the middle part, a margin's side still rises from half-way at a corner
+        over a short stretch, instead of switching at the corner's own triangles (which tore
+        the triangles at Suzanne's mouth corners and at the base's eye corners).
+        """
+        v = self.mesh.vertices
+        ends = v[[margin[0], margin[-1]]]
+        reach = CORNER_SHARE * float(np.linalg.norm(ends[0] - ends[1]))
+        far = np.linalg.norm(v[margin][:, None, :] - ends[None], axis=2).min(axis=1) >= reach
+        return margin[far] if far.any() else margin[len(margin) // 2: len(margin) // 2 + 1]
+
+    def _side_from(self, sources) -> np.ndarray:
+        da, db = (dijkstra(self._edge_graph, directed=False, indices=s, min_only=True)
+                  for s in sources)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            q = (db - da) / (db + da)
+        q[~np.isfinite(da)] = -1.0
+        q[np.isfinite(da) & ~np.isfinite(db)] = 1.0
+        q[(da == 0) & (db == 0)] = 0.0
+        return np.clip(np.nan_to_num(q, nan=0.0), -1.0, 1.0)
+
+    def opening_margins(self, closer_to: str, than: str) -> tuple[np.ndarray, np.ndarray] | None:
+        """The margins ``(closer_to's, than's)`` of the opening between two landmarks, or None.
+
+        The opening is the boundary loop nearest the landmarks' midpoint, within their distance
+        apart, when it lies between them: the way over the surface from one to the other is
+        at least DETOUR times the straight distance, since it goes round the opening's corner
+        (``ls``/``li`` across the mouth, ``ps``/``pi`` across an eye; never a closed mouth or
+        the rim of a mask beside them).
+        It is split at its corners (:func:`app.deform.features.slit_margins`); the margin that
+        is nearer ``closer_to`` over the surface, on average, is its side. Decided this way,
+        a lower lip whose ``li`` sits far down a chin behind a deep crease (Suzanne's) is
+        still wholly the lower lip.
+        """
+        key = ("margins", closer_to, than)
+        if key not in self._sides:
+            self._sides[key] = self._find_margins(closer_to, than)
+        return self._sides[key]
+
+    def _find_margins(self, closer_to: str, than: str):
+        pa, pb = self.point(closer_to), self.point(than)
+        mid, sep = 0.5 * (pa + pb), float(np.linalg.norm(pa - pb))
+        v = self.mesh.vertices
+        best = None
+        for loop in self._boundary_loops:
+            d = float(np.linalg.norm(v[loop] - mid, axis=1).min())
+            if d <= sep and (best is None or d < best[0]):
+                best = (d, loop)
+        if best is None:
+            return None
+        src_a, src_b = self._source_vertices(closer_to), self._source_vertices(than)
+        d = dijkstra(self._edge_graph, directed=False, indices=np.concatenate([src_a, src_b]),
+                     min_only=False)
+        d = np.nan_to_num(d, posinf=np.nan)
+        to_a, to_b = d[:len(src_a)].min(axis=0), d[len(src_a):].min(axis=0)
+        if not np.nanmin(to_a[src_b]) >= DETOUR * sep:
+            return None  # the surface runs straight from one to the other: nothing between
+        arcs = slit_margins(v, self.mesh.faces, best[1])
+        if arcs is None or min(len(a) for a in arcs) < 3:
+            return None
+        gap = to_b - to_a  # > 0: nearer closer_to
+        score = [float(np.nan_to_num(np.nanmean(gap[a[1:-1]]))) for a in arcs]
+        if score[0] == score[1]:
+            return None
+        return (arcs[0], arcs[1]) if score[0] > score[1] else (arcs[1], arcs[0])
+
+    @cached_property
+    def _boundary_loops(self) -> list[np.ndarray]:
+        return boundary_loops(self.mesh.faces)
 
     def _source_vertices(self, code: str) -> np.ndarray:
         sp = self.landmarks[code] if code in self.landmarks else None

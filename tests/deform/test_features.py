@@ -7,6 +7,7 @@ from app.deform.features import (
     edges,
     line_hits,
     plane_section_points,
+    slit_margins,
     thin_vertices,
     vertex_normals,
 )
@@ -106,3 +107,40 @@ def test_thin_plate_on_a_dense_mesh_with_subsampled_partners():
     plate = np.abs(v[:, 2]) > 0.09
     assert flags[plate].mean() > 0.8  # all but the vertices at the rim, whose normals turn
     assert flags[plate].mean() >= 0.98 * full[plate].mean()
+
+
+def slit_sheet(n: int = 20, slit: tuple[int, int] = (6, 14)):
+    """A flat n x n grid in [0, 1]^2 (z = 0) cut open along the middle row between columns
+    ``slit``: the faces below the cut use copies of its inner vertices. Returns the vertices,
+    faces, the two corner ids and the upper and lower inner ids of the cut."""
+    xs = np.linspace(0.0, 1.0, n + 1)
+    v = np.array([(x, y, 0.0) for y in xs for x in xs])
+    idx = lambda i, j: j * (n + 1) + i  # noqa: E731  column i, row j
+    mid = n // 2
+    inner = [idx(i, mid) for i in range(slit[0] + 1, slit[1])]
+    copy = {k: len(v) + t for t, k in enumerate(inner)}
+    v = np.vstack([v, v[inner]])
+    faces = []
+    for j in range(n):
+        for i in range(n):
+            a, b, c, d = idx(i, j), idx(i + 1, j), idx(i, j + 1), idx(i + 1, j + 1)
+            if j == mid - 1:  # the row of faces below the cut
+                c, d = copy.get(c, c), copy.get(d, d)
+            faces.extend([(a, b, d), (a, d, c)])
+    corners = (idx(slit[0], mid), idx(slit[1], mid))
+    return v, np.asarray(faces), corners, np.asarray(inner), np.asarray(list(copy.values()))
+
+
+def test_slit_margins_split_an_opening_at_its_corners():
+    v, f, corners, upper, lower = slit_sheet()
+    loops = boundary_loops(f)
+    slit = min(loops, key=len)
+    assert len(slit) == 2 + len(upper) + len(lower)
+    a, b = slit_margins(v, f, slit)
+    for arc in (a, b):  # both run from one corner to the other, each corner on both
+        assert {int(arc[0]), int(arc[-1])} == set(corners)
+        np.testing.assert_allclose(np.linalg.norm(np.diff(v[arc], axis=0), axis=1), 0.05)
+    assert {frozenset(a[1:-1].tolist()), frozenset(b[1:-1].tolist())} == {
+        frozenset(upper.tolist()), frozenset(lower.tolist())}
+    # vertices that are not one cycle of open edges are not split
+    assert slit_margins(v, f, np.concatenate([slit, [0]])) is None

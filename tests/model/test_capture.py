@@ -316,8 +316,9 @@ def test_mouth_zones_are_written_in_the_mouths_measures(ict):
         errors.append({r.measure: abs(r.error) / r.tolerance for r in clone.residuals
                        if r.role == "reached" and not r.refused})
     local_err, plain_err = errors
-    # the tilt of the corner-to-corner line is what a half smile does: 5.4 -> 0.8 tolerances
-    assert local_err["lip_line_tilt"] < 1.5 and plain_err["lip_line_tilt"] > 3.0, errors
+    # the tilt of the corner-to-corner line is what a half smile does: 0.8 -> 0.5 tolerances
+    # (5.4 -> 0.8 while Suzanne's lower lip was only half on the lower side of her mouth)
+    assert local_err["lip_line_tilt"] < min(1.0, plain_err["lip_line_tilt"]), errors
     within = [sum(e <= 1.0 for e in err.values()) for err in errors]
     assert within[0] > within[1], errors
 

@@ -1,0 +1,53 @@
+"""Which side of an opening a vertex is on (the surface restriction of lips and lids)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from app.model.mesh import TriMesh
+from app.model.rules import Restriction
+
+from ..conftest import make_character
+from ..deform.test_features import slit_sheet
+
+
+def _sheet_character(li_y: float, ls_y: float = 0.53):
+    v, f, corners, upper, lower = slit_sheet()
+    mesh = TriMesh(v, f, "sheet")
+    pts = {"ls": np.array([0.5, ls_y, 0.0]), "li": np.array([0.5, li_y, 0.0])}
+    return make_character(mesh, pts, "sheet"), corners, upper, lower
+
+
+def test_a_lower_lip_is_wholly_lower_wherever_li_sits():
+    """li far down the chin, ls just above the slit (Suzanne's landmarks): measured from the
+    landmarks alone, the lower margin is nearer ls than li. Measured from the margins
+    it is wholly the lower side, and at the corners and far away the landmarks' field is
+    kept."""
+    char, corners, upper, lower = _sheet_character(li_y=0.12)
+    landmarks_only = char._side_from([char._source_vertices("li"), char._source_vertices("ls")])
+    middle = lambda ids: ids[len(ids) // 4: -(len(ids) // 4)]  # noqa: E731
+    assert landmarks_only[middle(lower)].max() < 0.0  # the case mended: the wrong side
+    q = char.surface_side("li", "ls")
+    assert q[middle(lower)].min() > 0.3 and q[lower].max() == 1.0
+    assert q[middle(upper)].max() < -0.3 and q[upper].min() == -1.0
+    # a corner is as far from both margins: there the landmarks decide, as before
+    np.testing.assert_allclose(q[list(corners)], landmarks_only[list(corners)])
+    far = np.linalg.norm(char.mesh.vertices - [0.5, 0.0, 0.0], axis=1) < 0.06
+    assert np.all(q[far] > 0.5)
+    # the restriction built on it: a softness of 0.3 moves the whole middle of the lower lip
+    res = Restriction("surface", ("li", "ls"), softness=0.3)
+    w = char.restriction_weight(res, char.mesh.vertices, {},
+                                vertex_ids=np.arange(char.mesh.n_vertices))
+    assert w[middle(lower)].min() == 1.0 and w[middle(upper)].max() == 0.0
+    assert w[corners[0]] < 1.0
+
+
+def test_without_an_opening_between_them_the_landmarks_decide():
+    """A landmark pair with no opening between them (both below the slit, the straight way
+    between them over the surface) keeps the distances from the landmarks themselves; the
+    slit beside them and the sheet's rim are not taken for their opening."""
+    char, *_ = _sheet_character(li_y=0.05, ls_y=0.3)
+    assert char.opening_margins("li", "ls") is None
+    np.testing.assert_array_equal(
+        char.surface_side("li", "ls"),
+        char._side_from([char._source_vertices("li"), char._source_vertices("ls")]))
