@@ -26,6 +26,23 @@ from app.model.library import Library  # noqa: E402
 SKIN = (0.86, 0.72, 0.62)
 INSIDE = (0.22, 0.08, 0.08)
 BACKGROUND = (0.13, 0.12, 0.13)
+LIP_LINE = (0.30, 0.17, 0.15)
+# The openings whose margins are drawn: where closed lips (lids) meet, a real render is dark
+# (the mouth's inside, ambient occlusion); a plain shaded surface shows no line there.
+OPENING_PAIRS = (("li", "ls"), ("pi_r", "ps_r"), ("pi_l", "ps_l"))
+
+
+def opening_lines(char: Character) -> np.ndarray:
+    """VTK line cells ``[2, a, b, 2, ...]`` along the margins of the character's mouth and eye
+    openings (:meth:`Character.opening_margins`); empty when it has none."""
+    cells = []
+    for a, b in OPENING_PAIRS:
+        if not (char.has(a) and char.has(b)):
+            continue
+        margins = char.opening_margins(a, b)
+        for m in margins or ():
+            cells.extend(np.column_stack([np.full(len(m) - 1, 2), m[:-1], m[1:]]))
+    return np.asarray(cells, dtype=np.int64).ravel()
 
 
 def _polydata(vertices: np.ndarray, faces: np.ndarray) -> pv.PolyData:
@@ -133,6 +150,13 @@ class Renderer:
         # inside of a mouth, so an opening reads as an opening.
         self.plotter.add_mesh(self.poly, color=SKIN, smooth_shading=True, specular=0.15,
                               name="face", backface_params={"color": INSIDE})
+        lines = opening_lines(char)
+        self.lines = None
+        if len(lines):
+            self.lines = pv.PolyData(np.asarray(char.mesh.vertices, dtype=np.float64),
+                                     lines=lines)
+            self.plotter.add_mesh(self.lines, color=LIP_LINE, line_width=max(1.5, size / 160),
+                                  lighting=False, name="openings")
         self.plotter.camera_position = face_camera(char, view, region=region)
         self.plotter.camera.view_angle = 30.0
         if region == "face":
@@ -147,6 +171,8 @@ class Renderer:
         normals = self.poly.compute_normals(auto_orient_normals=False, consistent_normals=False,
                                             split_vertices=False).point_data["Normals"]
         self.poly.point_data["Normals"] = normals
+        if self.lines is not None:
+            self.lines.points = self.poly.points
         self.plotter.render()
         return self.plotter.screenshot(return_img=True)
 

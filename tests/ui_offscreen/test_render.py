@@ -161,3 +161,42 @@ def test_a_captured_residual_is_added_to_the_sheet_only_when_given(base, small_l
     assert main(args + ["--residuals", str(npz)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no residual for any expression of the library" in err[0]
+
+
+def test_closed_lips_meet_at_a_drawn_line_that_follows_the_expression():
+    """The cat's mouth is a closed cut: shaded alone its lips meet without a line. The
+    renderer draws the margins of its mouth and eye openings, and the line moves with them."""
+    from app.jobs import load_character
+    from app.resources import MODELS
+    from app.ui.render import Renderer, opening_lines
+
+    cat = load_character(MODELS / "cat_head.obj")
+    cells = opening_lines(cat).reshape(-1, 3)
+    assert np.all(cells[:, 0] == 2)
+    drawn = set(cells[:, 1:].ravel().tolist())
+    for a, b in (("li", "ls"), ("pi_r", "ps_r"), ("pi_l", "ps_l")):
+        for margin in cat.opening_margins(a, b):
+            assert set(margin.tolist()) <= drawn
+    # a sheet with no opening (a closed grid) draws nothing
+    grid = TriMesh(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0.]]),
+                   np.array([[0, 1, 3], [0, 3, 2]]), "grid")
+    assert len(opening_lines(make_character(grid, {"li": np.array([0.5, 0.2, 0]),
+                                                   "ls": np.array([0.5, 0.8, 0])}, "g"))) == 0
+
+    r = Renderer(cat, 160, region="mouth")
+    try:
+        plain = r.image(cat.mesh.vertices)
+        r.plotter.actors["openings"].SetVisibility(False)
+        r.plotter.render()
+        hidden = r.plotter.screenshot(return_img=True)
+        r.plotter.actors["openings"].SetVisibility(True)
+        moved = cat.mesh.vertices.copy()
+        lower = cat.opening_margins("li", "ls")[0][1:-1]
+        moved[lower] -= 0.08 * cat.frame.scale * cat.frame.axis("y")
+        opened = r.image(moved)
+    finally:
+        r.close()
+    line = np.abs(plain.astype(float) - hidden).sum(axis=2) > 30
+    assert line.mean() > 0.002  # the line is seen in the neutral close-up
+    np.testing.assert_allclose(r.lines.points, moved)  # and it follows the vertices
+    assert (np.abs(opened.astype(float) - plain).sum(axis=2) > 30).mean() > 0.01
