@@ -46,6 +46,7 @@ from app.ui.panels.measures import MeasuresPanel
 from app.ui.panels.residuals import ResidualsPanel
 from app.ui.panels.rules import RuleEditor
 from app.ui.preview_state import Preview
+from app.ui.render import OPENING_PAIRS, opening_lines
 from app.ui.viewport import MeasureGlyph, ModelView, PickResult, ZoneGlyph
 from app.ui.viewport.overlays import (
     SIDE_COLOURS,
@@ -110,6 +111,7 @@ class MainWindow(QMainWindow):
         self._shut_down = False
         self._thumbnails = None
         self._shown_meshes: dict[str, object] = {}
+        self._openings: dict[int, tuple] = {}  # entry id -> (key, line cells)
         self._frames: dict[str, tuple] = {}
         self.setWindowTitle(APP_NAME)
         self.setDockNestingEnabled(True)
@@ -567,8 +569,24 @@ class MainWindow(QMainWindow):
             sel = selected  # on the other model too: where the landmark is there
             v.set_landmarks(codes, pts, cols, sel, codes if labels else None, nrm,
                             self._proposal_glyphs(entry, v))
+            v.set_opening_lines(self._opening_lines(entry))
             if render:
                 v.render()
+
+    def _opening_lines(self, entry: ModelEntry) -> np.ndarray:
+        """The margins of the entry's mouth and eye openings, found again only when the mesh
+        or the landmarks that decide them (lips' and lids' triangles) change."""
+        key = (id(entry.mesh),) + tuple(
+            (c, entry.landmarks[c].triangle) if c in entry.landmarks else (c, None)
+            for pair in OPENING_PAIRS for c in pair)
+        cached = self._openings.get(id(entry))
+        if cached is None or cached[0] != key:
+            try:
+                cells = opening_lines(self.doc.character(entry))
+            except InputError:  # e.g. a frame landmark missing: no lines yet
+                cells = np.zeros(0, dtype=np.int64)
+            cached = self._openings[id(entry)] = (key, cells)
+        return cached[1]
 
     def _proposal_glyphs(self, entry: ModelEntry, view: ModelView) -> ProposalGlyphs | None:
         """The entry's proposed landmarks as drawn (riding the preview like the others)."""

@@ -129,3 +129,22 @@ def test_labels_follow_the_toggle(window):
     win.landmarks.labels.setChecked(True)
     win.flush()
     assert labelled() and win.act_labels.isChecked()
+
+
+def test_lips_and_lids_are_outlined_and_the_outline_rides_the_surface(window_factory):
+    """The bundled base face has real mouth and eye openings: the viewport draws their
+    margins, on the surface's own points, so a preview moves the outline with the lips."""
+    from app.ui.document import default_project
+    from app.ui.render import opening_lines
+
+    win = window_factory(default_project())
+    view = win.base_view
+    assert "openings" in view.plotter.actors
+    lines = view.plotter.actors["openings"].GetMapper().GetInput()
+    cells = opening_lines(win.doc.character(win.doc.base))
+    assert lines.GetNumberOfLines() == len(cells) // 3 > 0
+    assert lines.GetPoints() is view._poly.GetPoints()  # shared: previews move it too
+    # refreshing the markers (as every landmark edit does) keeps the outline it has
+    before = view.plotter.actors["openings"]
+    win.refresh_markers()
+    assert view.plotter.actors["openings"] is before

@@ -42,6 +42,7 @@ from app.ui.viewport import overlays
 from app.ui.viewport.picking import PickResult, SurfacePicker
 
 SKIN = (0.86, 0.72, 0.62)
+LIP_LINE = (0.30, 0.17, 0.15)  # where closed lips and lids meet, as in the sheets
 CLICK_SLOP = 4  # pixels a click may move and still be a click, not a camera drag
 MARKER_HIT = 9  # pixels around a marker's centre that grab it
 RING_OUTER, RING_INNER = 1.2, 0.7  # a proposal's ring, in confirmed-marker radii
@@ -339,6 +340,7 @@ class ModelView(QWidget):
         self.size = 1.0
         self.scale = 1.0
         self._closed = False
+        self._lines_key = None
 
     # -- surface -------------------------------------------------------------------------------
     def set_mesh(self, vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray) -> None:
@@ -363,6 +365,24 @@ class ModelView(QWidget):
         self._picker.set_surface(actor, poly)
         self.size = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0))) or 1.0
         self.scale = 0.15 * self.size
+
+    def set_opening_lines(self, cells: np.ndarray) -> None:
+        """Draw the margins of the mouth and eye openings (:func:`app.ui.render.opening_lines`:
+        VTK line cells over the mesh's vertex ids) as a thin dark line. The lines share the
+        surface's points, so they ride every preview like the surface does."""
+        key = (id(self._poly), id(cells))
+        if key == self._lines_key:
+            return
+        self._lines_key = key
+        if self._poly is None or len(cells) == 0:
+            self.plotter.remove_actor("openings", render=False)
+            return
+        lines = pv.PolyData()
+        lines.SetPoints(self._poly.GetPoints())
+        lines.lines = np.asarray(cells, dtype=np.int64)
+        self.plotter.add_mesh(lines, color=LIP_LINE, line_width=2.0, lighting=False,
+                              name="openings", reset_camera=False, pickable=False,
+                              render=False)
 
     def set_scale(self, length: float) -> None:
         """The face's natural length (its inter-ocular distance): markers and arrows are
