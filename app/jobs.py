@@ -18,6 +18,7 @@ from app.io.atomic import atomic_write_text
 from app.io.meshes import read_mesh, write_glb, write_obj, write_ply
 from app.model.character import Character
 from app.model.cloning import CloneResult, apply_expression, clone_expression
+from app.model.kept_residuals import ResidualStore
 from app.model.landmarks import load_landmarks
 from app.model.library import Library, load_library
 from app.resources import DEFAULT_LIBRARY, landmarks_beside
@@ -61,9 +62,10 @@ def clone_to_target(library: Library, target: Character, names: list[str] | None
                     total: int | None = None, residuals=None) -> TargetResult:
     """Clone the named expressions (default: all) onto ``target``.
 
-    ``residuals``: ``(base landmarks, fields)`` from :func:`app.model.capture.load_residuals`;
-    an expression with a field gets its per-vertex residual added after the zones (not rules:
-    off unless asked for, and flagged in the result).
+    ``residuals``: ``(base landmarks, fields)`` from :func:`app.model.capture.load_residuals`
+    (fields by expression name), or a project's
+    :class:`app.model.kept_residuals.ResidualStore` (by zones); an expression with a residual
+    gets it added after the zones (not rules: off unless asked for, and flagged in the result).
     """
     exprs = [library.expression(n) for n in names] if names else list(library.expressions)
     total = total if total is not None else len(exprs)
@@ -73,10 +75,14 @@ def clone_to_target(library: Library, target: Character, names: list[str] | None
                 is False:
             raise Cancelled()
         clone = clone_expression(e, library, target)
-        if residuals is not None and e.name in residuals[1]:
+        extra = None
+        if isinstance(residuals, ResidualStore):
+            extra = residuals.displacement(e, target)
+        elif residuals is not None and e.name in residuals[1]:
             from app.model.capture import transfer_residual
 
             extra = transfer_residual(residuals[1][e.name], residuals[0], target)
+        if extra is not None:
             clone = replace(clone, vertices=clone.vertices + extra, residual=True)
         clones.append(clone)
     return TargetResult(target, clones)

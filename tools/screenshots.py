@@ -17,8 +17,8 @@ Usage (needs an X display; ``make screenshots`` runs it under Xvfb)::
    spheres, "proposed 0.82" in the list, the clone checklist (from picks if MediaPipe is not
    installed).
 6. ``capture_import.png`` -- *Import expressions from blendshapes…* on the ICT-FaceKit
-   fixture (``tests/data/blendshapes``, its own base): the captured expressions in the
-   library with their quality, and the report dialog (painted over the window's grab, since
+   fixture (``tests/data/blendshapes``, its own base, residuals kept): the captured
+   expressions in the library with their quality, and the report dialog (painted over the window's grab, since
    ``grab()`` holds the window only). ``--only capture_import`` makes just this one.
 
 The window uses a throw-away settings file, so the layout is the default one.
@@ -78,7 +78,9 @@ def capture_import_shot(app, win, path: Path) -> None:
     targets = [t for t in win.doc.project.targets if t.name == "lee_perry_smith"]
     win.doc.set_project(Project(base, targets, win.doc.library, None, 0))
     settle(app, win, 0.5)
-    job = win.library.import_blendshapes(glb)
+    from app.model.capture import CaptureOptions
+
+    job = win.library.import_blendshapes(glb, CaptureOptions(residual=True))
     while not job.done:
         app.processEvents()
         time.sleep(0.02)

@@ -181,7 +181,7 @@ def _boundary_cycle(faces, loop: np.ndarray) -> np.ndarray | None:
     if len(a) != len(loop) or len(loop) < 3:
         return None
     nbrs: dict[int, list[int]] = {}
-    for u, v in zip(a.tolist(), b.tolist()):
+    for u, v in zip(a.tolist(), b.tolist(), strict=True):
         nbrs.setdefault(u, []).append(v)
         nbrs.setdefault(v, []).append(u)
     if any(len(x) != 2 for x in nbrs.values()):

@@ -996,10 +996,12 @@ def library_residuals(base: Character, library: Library, examples
     fields = {n: residual_field(base, ex, apply_expression(library.expression(n), base, library))
               for n, ex in examples if n in names}
     codes = list(base.landmarks)
-    return dict(zip(codes, _frame_landmarks(base, codes), strict=True)), fields
+    return dict(zip(codes, frame_landmarks(base, codes), strict=True)), fields
 
 
-def _frame_landmarks(char: Character, codes) -> np.ndarray:
+def frame_landmarks(char: Character, codes) -> np.ndarray:
+    """The landmarks ``codes`` of ``char`` in its face frame, in inter-ocular distances (the
+    space residual fields live in), ``(k, 3)``."""
     fr = char.frame
     return fr.to_frame(np.array([char.point(c) for c in codes]) - fr.origin) / fr.scale
 
@@ -1026,7 +1028,7 @@ def transfer_residual(field: ResidualField, base_landmarks: dict, target: Charac
     if len(codes) < 8:
         raise InputError(f"{target.name}: the residual needs at least 8 of the base's "
                          "landmarks placed on the target")
-    src = _frame_landmarks(target, codes)
+    src = frame_landmarks(target, codes)
     dst = np.array([base_landmarks[c] for c in codes])
     fr = target.frame
     q = fr.to_frame(target.mesh.vertices - fr.origin) / fr.scale
@@ -1054,7 +1056,7 @@ def save_residuals(path, base: Character, fields: dict[str, ResidualField]) -> N
 
     codes = list(base.landmarks)
     arrays = {"format": np.array(RESIDUAL_FORMAT), "landmark_codes": np.array(codes),
-              "landmark_points": _frame_landmarks(base, codes)}
+              "landmark_points": frame_landmarks(base, codes)}
     for i, (name, f) in enumerate(fields.items()):
         arrays[f"name_{i}"] = np.array(name)
         arrays[f"points_{i}"] = f.points

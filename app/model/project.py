@@ -20,6 +20,7 @@ from pathlib import Path
 from app.errors import DocumentError, InputError
 from app.model.assist import SOURCES, Proposal
 from app.model.character import Character
+from app.model.kept_residuals import ResidualStore
 from app.model.landmarks import (
     LANDMARKS_FORMAT,
     LANDMARKS_VERSION,
@@ -57,6 +58,8 @@ PROJECT_SCHEMA = {
         "targets": {"type": "array", "items": _model_entry},
         "library": {"type": "object"},
         "current_target": {"type": "integer", "minimum": 0},
+        "residuals": {"type": "object", "additionalProperties": False, "required": ["file"],
+                      "properties": {"file": {"type": "string", "minLength": 1}}},
     },
 }
 
@@ -99,6 +102,7 @@ class Project:
     library: Library = field(default_factory=Library)
     path: Path | None = None
     current_target: int = 0
+    residuals: ResidualStore = field(default_factory=ResidualStore)
 
     def to_dict(self, path: Path | None = None) -> dict:
         """The document; mesh paths are written relative to ``path`` (the project file)."""
@@ -112,9 +116,19 @@ class Project:
                 out["proposals"] = proposals_to_dict(e.proposals, e.landmarks.catalog)
             return out
 
-        return {"format": PROJECT_FORMAT, "version": PROJECT_VERSION,
-                "base": entry(self.base), "targets": [entry(t) for t in self.targets],
-                "library": self.library.to_dict(), "current_target": self.current_target}
+        doc = {"format": PROJECT_FORMAT, "version": PROJECT_VERSION,
+               "base": entry(self.base), "targets": [entry(t) for t in self.targets],
+               "library": self.library.to_dict(), "current_target": self.current_target}
+        if self.residuals.names(self.library):
+            doc["residuals"] = {"file": residuals_file(path or self.path
+                                                       or where / "project.json").name}
+        return doc
+
+
+def residuals_file(project_path: Path) -> Path:
+    """Where a project keeps its captured per-vertex residuals: ``<project>.residuals.npz``."""
+    p = Path(project_path)
+    return p.with_name(p.stem + ".residuals.npz")
 
 
 def proposals_to_dict(proposals: dict[str, Proposal], catalog) -> dict:
@@ -197,7 +211,13 @@ def project_from_dict(doc, source: str, where: Path, read_mesh, catalog=None,
     base = entry(doc["base"], "$.base")
     targets = [entry(t, f"$.targets[{i}]") for i, t in enumerate(doc["targets"])]
     current = min(int(doc.get("current_target", 0)), max(len(targets) - 1, 0))
-    return Project(base, targets, lib, None, current)
+    residuals = ResidualStore()
+    if "residuals" in doc:
+        try:
+            residuals = ResidualStore.load(where / doc["residuals"]["file"])
+        except InputError as exc:
+            raise DocumentError(source, "$.residuals.file", str(exc)) from None
+    return Project(base, targets, lib, None, current, residuals)
 
 
 def load_project(path, read_mesh=None, relocated: dict | None = None) -> Project:
@@ -215,10 +235,18 @@ def project_to_json(project: Project, path: Path | None = None) -> str:
     return json.dumps(project.to_dict(path), indent=1, allow_nan=False) + "\n"
 
 
-def save_project(path, project: Project) -> None:
-    """Write the project atomically and remember its path."""
-    from app.io.atomic import atomic_write_text
+def write_project(path, project: Project) -> None:
+    """Write the project file atomically, its residuals file (if it keeps any) first."""
+    from app.io.atomic import atomic_write_bytes, atomic_write_text
 
     p = Path(path)
+    data = project.residuals.to_bytes(project.library)
+    if data is not None:
+        atomic_write_bytes(residuals_file(p), data)
     atomic_write_text(p, project_to_json(project, p))
-    project.path = p
+
+
+def save_project(path, project: Project) -> None:
+    """Write the project (:func:`write_project`) and remember its path."""
+    write_project(path, project)
+    project.path = Path(path)

@@ -16,6 +16,9 @@ Decisions:
 - The quality figures are written into each captured expression's description (so they are
   saved with the project) and kept by the panel for as long as the expression's zones are the
   captured ones (see :func:`capture_key`).
+- With "keep the per-vertex residual" (off by default), each expression's residual goes into
+  the project's :class:`app.model.kept_residuals.ResidualStore`, tied to its zones rather
+  than to the undo stack (see that module): previews and exports add it only when asked.
 """
 
 from __future__ import annotations
@@ -55,6 +58,7 @@ from app.model.capture import (
     read_examples,
 )
 from app.model.character import Character
+from app.model.kept_residuals import landmarks_in_frame
 from app.model.library import Library
 from app.ui.panels.widgets import read_only_table
 
@@ -82,6 +86,7 @@ class CaptureOutcome:
     results: list[CaptureResult]
     origins: dict[str, str]  # expression -> the file (and morph target) it came from
     missing_landmarks: list[str]  # not placed on the base: their candidate zones were left out
+    landmarks: dict | None = None  # the base's landmarks (frame / iod), with kept residuals
 
 
 def example_origins(source: Path, names) -> dict[str, str]:
@@ -160,8 +165,9 @@ def run_capture(source, base: Character, measures: Library, options: CaptureOpti
         r.expression, description=describe(r.quality, origins[r.quality.expression])))
         for r in results]
     missing = sorted({c for r in candidate_rules() for c in base.missing(r.landmarks_used())})
+    landmarks = landmarks_in_frame(base) if options.residual else None
     return CaptureOutcome(source, base.name, base.mesh, base.mesh.n_vertices, base.frame.scale,
-                          options, results, origins, missing)
+                          options, results, origins, missing, landmarks)
 
 
 def describe(q: CaptureQuality, origin: str) -> str:
@@ -227,6 +233,13 @@ class ImportDialog(QDialog):
         form.addRow("At most zones per expression", self.max_zones)
         self.quick = QCheckBox("Quick fit (about ten times faster, a little less accurate)")
         form.addRow("", self.quick)
+        self.residual = QCheckBox("Also keep what the zones leave over, as a per-vertex residual")
+        self.residual.setToolTip(
+            "Not rules: an optional correction carried onto targets through the landmarks, "
+            "kept beside the project and added to previews and exports only when "
+            "'Add captured residuals' is on. It applies while the expression's zones are the "
+            "captured ones.")
+        form.addRow("", self.residual)
         lay.addLayout(form)
         self.problem = QLabel("")
         self.problem.setStyleSheet("color: #b00000;")
@@ -279,7 +292,7 @@ class ImportDialog(QDialog):
     def options(self) -> CaptureOptions:
         extra = QUICK if self.quick.isChecked() else {}
         return CaptureOptions(steps=self.steps.value(), max_zones=self.max_zones.value(),
-                              **extra)
+                              residual=self.residual.isChecked(), **extra)
 
 
 COLUMNS = ("expression", "added as", "zones", "share reproduced", "mean error (iod)",

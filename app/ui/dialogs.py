@@ -42,7 +42,8 @@ class ExportDialog(QDialog):
     """Choose targets, expressions, formats and a folder."""
 
     def __init__(self, targets: list[str], current: str | None, expressions: list[str],
-                 folder: str, parent: QWidget | None = None):
+                 folder: str, parent: QWidget | None = None, with_residuals: list[str] = (),
+                 residuals_on: bool = False):
         super().__init__(parent)
         self.setWindowTitle("Export clones")
         lay = QVBoxLayout(self)
@@ -65,6 +66,13 @@ class ExportDialog(QDialog):
         for b in (self.glb, self.obj, self.ply, self.library):
             bl.addWidget(b)
         lay.addWidget(box)
+        self.residuals = QCheckBox("Add the captured per-vertex residuals (not rules)")
+        self.residuals.setToolTip(
+            "Expressions with a residual kept by an import: "
+            + (", ".join(with_residuals) if with_residuals else "none"))
+        self.residuals.setEnabled(bool(with_residuals))
+        self.residuals.setChecked(bool(with_residuals) and residuals_on)
+        lay.addWidget(self.residuals)
         row = QHBoxLayout()
         row.addWidget(QLabel("Folder"))
         self.folder = QLineEdit(folder)
@@ -90,4 +98,5 @@ class ExportDialog(QDialog):
         return {"targets": checked(self.targets), "expressions": checked(self.expressions),
                 "glb": self.glb.isChecked(), "obj": self.obj.isChecked(),
                 "ply": self.ply.isChecked(), "library": self.library.isChecked(),
+                "residuals": self.residuals.isChecked(),
                 "folder": Path(self.folder.text().strip() or ".")}

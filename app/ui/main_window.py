@@ -1033,12 +1033,12 @@ class MainWindow(QMainWindow):
         if not self.is_modified():
             return False
         from app.io.atomic import atomic_write_text
-        from app.model.project import project_to_json
+        from app.model.project import write_project
 
         f = self.recovery_file()
         try:
             f.parent.mkdir(parents=True, exist_ok=True)
-            atomic_write_text(f, project_to_json(self.doc.project, f))
+            write_project(f, self.doc.project)
             meta = {"project_path": str(self.doc.project.path) if self.doc.project.path
                     else None, "time": time.strftime("%Y-%m-%d %H:%M:%S")}
             atomic_write_text(f.with_suffix(".meta.json"), json.dumps(meta) + "\n")
@@ -1136,17 +1136,20 @@ class MainWindow(QMainWindow):
         folder = self.settings.value("export_folder", str(Path.home() / "exports"))
         d = ExportDialog([t.name for t in self.doc.project.targets],
                          self.doc.target.name if self.doc.target else None,
-                         self.doc.library.expression_names(), str(folder), self)
+                         self.doc.library.expression_names(), str(folder), self,
+                         with_residuals=self.doc.project.residuals.names(self.doc.library),
+                         residuals_on=self.preview.with_residuals)
         if run_loop(d):
             c = d.choices()
             self.settings.setValue("export_folder", str(c["folder"]))
             self.export(c["targets"], c["expressions"], c["folder"], glb=c["glb"], obj=c["obj"],
-                        ply=c["ply"], library=c["library"])
+                        ply=c["ply"], library=c["library"], residuals=c["residuals"])
 
     def export(self, targets: list[str], expressions: list[str], folder: Path,
                glb: bool = True, obj: bool = False, ply: bool = False,
-               library: bool = True) -> Job | None:
-        """Clone and write the chosen targets × expressions, in a worker thread."""
+               library: bool = True, residuals: bool = False) -> Job | None:
+        """Clone and write the chosen targets × expressions, in a worker thread; with
+        ``residuals``, the project's kept per-vertex residuals are added (not rules)."""
         from app.errors import MeshError
         from app.jobs import clone_to_target, export_target
         from app.model.library import save_library
@@ -1157,6 +1160,7 @@ class MainWindow(QMainWindow):
         if not chars or not (names or library):
             return None
         folder = Path(folder)
+        store = self.doc.project.residuals if residuals else None
 
         def work(progress):
             written = []
@@ -1170,7 +1174,7 @@ class MainWindow(QMainWindow):
                     break
                 try:
                     res = clone_to_target(lib, char, names, progress, offset=i * len(names),
-                                          total=total)
+                                          total=total, residuals=store)
                 except InputError as exc:
                     raise InputError(f"{char.name}: {exc}") from None
                 try:

@@ -41,6 +41,7 @@ class Preview(QObject):
         super().__init__(parent)
         self.doc = doc
         self.weights: dict[str, float] = {}
+        self.with_residuals = False  # add the project's kept residuals (not rules)
         self._mixers: dict[int, tuple[object, MorphMixer]] = {}
         self._bakes: dict[int, OrderedDict] = {}
         self._baked_key: dict[tuple[int, str], tuple] = {}
@@ -66,6 +67,11 @@ class Preview(QObject):
     def set_weights(self, weights: dict[str, float]) -> None:
         self.weights = {k: float(v) for k, v in weights.items()}
         self.weights_changed.emit()
+        self._refresh_all()
+
+    def set_with_residuals(self, on: bool) -> None:
+        """Add (or stop adding) the per-vertex residuals the project keeps to the previews."""
+        self.with_residuals = bool(on)
         self._refresh_all()
 
     def solo(self, name: str | None, w: float = 1.0) -> None:
@@ -115,16 +121,29 @@ class Preview(QObject):
         """The full-intensity shape of ``name`` on ``entry`` (its clone on a target, if any)."""
         is_base = entry is self.doc.base
         clone = None if is_base else self.clone_of(entry, name)
-        if clone is not None:
-            return clone.vertices
         expr = self.doc.library.expression(name)
-        return apply_expression(expr, self.doc.character(entry), self.doc.library)
+        char = self.doc.character(entry)
+        verts = clone.vertices if clone is not None else apply_expression(expr, char,
+                                                                          self.doc.library)
+        return self._with_residual(verts, expr, char)
+
+    def _with_residual(self, verts: np.ndarray, expr, char) -> np.ndarray:
+        if not self.with_residuals:
+            return verts
+        extra = self.doc.project.residuals.displacement(expr, char)
+        return verts if extra is None else verts + extra
+
+    def _adds_residual(self, name: str) -> bool:
+        return self.with_residuals and self.doc.project.residuals.of(
+            self.doc.library.expression(name)) is not None
 
     def source(self, entry: ModelEntry, name: str) -> str:
-        """How ``name`` is shown on ``entry``: "rules" or "clone"."""
+        """How ``name`` is shown on ``entry``: "rules" or "clone", with " + residual" when a
+        kept residual is added."""
+        plus = " + residual" if self._adds_residual(name) else ""
         if entry is self.doc.base or self.clone_of(entry, name) is None:
-            return "rules"
-        return "clone"
+            return "rules" + plus
+        return "clone" + plus
 
     def ensure(self, entry: ModelEntry, names, wait: bool = False) -> None:
         """Bake ``names`` on ``entry`` where the bake is missing or stale.
@@ -187,8 +206,13 @@ class Preview(QObject):
         expr = lib.expression(name)
         char = self.doc.character(entry)
 
+        store = self.doc.project.residuals if self.with_residuals else None
+
         def work():
             verts = clone.vertices if clone is not None else apply_expression(expr, char, lib)
+            if store is not None:
+                extra = store.displacement(expr, char)
+                verts = verts if extra is None else verts + extra
             return mixer.displacements(verts, name)
 
         if self._executor is None:

@@ -268,3 +268,70 @@ def test_import_dialog_refuses_what_it_cannot_read(qtbot, tmp_path):
     assert d.options() == CaptureOptions()
     d.steps.setValue(6)
     assert d.options().steps == 6
+
+
+def test_a_kept_residual_is_previewed_exported_and_saved_only_when_asked(win, qtbot, ict,
+                                                                          tmp_path):
+    """With 'keep the residual', the import keeps what the zones leave over. The preview adds
+    it only with 'Add captured residuals' on (the base then shows the example itself), a
+    rename keeps it, a rule edit ends it, the project saves it beside its file, and the
+    export adds it when asked."""
+    import dataclasses
+
+    from app.model.project import load_project, residuals_file, save_project
+
+    doc, lib, preview = win.doc, win.library, win.preview
+    assert not lib.residuals.isEnabled()  # nothing kept yet
+    job = finish(qtbot, lib.import_blendshapes(ICT_GLB, dataclasses.replace(FAST,
+                                                                            residual=True)))
+    assert job.outcome == "ok", job.error
+    store = doc.project.residuals
+    assert store.names(doc.library) == ["blink 2", "jawOpen", "smile_L", "browsUp"]
+    assert lib.residuals.isEnabled() and not lib.residuals.isChecked()
+    assert "residual kept" in lib.row("jawOpen").state.text()
+
+    neutral, targets = ict
+    zones_only = preview.expression_vertices(doc.base, "jawOpen")
+    assert preview.source(doc.base, "jawOpen") == "rules"
+    lib.residuals.setChecked(True)
+    assert preview.with_residuals and "+ residual" in lib.row("jawOpen").state.text()
+    assert preview.source(doc.base, "jawOpen") == "rules + residual"
+    completed = preview.expression_vertices(doc.base, "jawOpen")
+    iod = doc.character(doc.base).frame.scale
+    gap_zones = np.abs(zones_only - targets["jawOpen"]).max() / iod
+    gap_completed = np.abs(completed - targets["jawOpen"]).max() / iod
+    assert gap_completed < 0.2 * gap_zones  # zones + residual is (nearly) the example
+    assert preview.source(doc.base, "smile") == "rules"  # not captured: nothing added
+
+    doc.rename_expression("jawOpen", "jaw open captured")
+    assert preview.source(doc.base, "jaw open captured") == "rules + residual"
+    e = doc.library.expression("smile_L")
+    doc.edit_library(edits.replace_expression(doc.library, e.name,
+                                              type(e)(e.name, e.zones[:-1], e.steps)),
+                     "drop a zone")
+    assert preview.source(doc.base, "smile_L") == "rules"  # its zones are no longer captured
+    doc.stack.undo()
+    assert preview.source(doc.base, "smile_L") == "rules + residual"
+
+    path = tmp_path / "proj" / "faces.json"
+    path.parent.mkdir()
+    save_project(path, doc.project)
+    assert residuals_file(path).exists()
+    back = load_project(path)
+    assert back.residuals.names(back.library) == ["blink 2", "jaw open captured", "smile_L",
+                                                  "browsUp"]
+    got = back.residuals.of(back.library.expression("browsUp")).field
+    want = store.of(doc.library.expression("browsUp")).field
+    np.testing.assert_array_equal(got.points, want.points)
+    np.testing.assert_array_equal(got.vectors, want.vectors)
+
+    # the export adds it only when asked: a target that is the base itself
+    doc.add_target(ModelEntry("copy", ICT_GLB, doc.base.mesh, doc.base.landmarks.copy()))
+    for on in (False, True):
+        job = win.export(["copy"], ["browsUp"], tmp_path / f"out_{on}", glb=False, obj=True,
+                         library=False, residuals=on)
+        finish(qtbot, job)
+        assert job.outcome == "ok", job.error
+    plain = read_mesh(tmp_path / "out_False" / "copy_browsUp.obj").vertices
+    added = read_mesh(tmp_path / "out_True" / "copy_browsUp.obj").vertices
+    assert np.abs(added - targets["browsUp"]).max() < np.abs(plain - targets["browsUp"]).max()

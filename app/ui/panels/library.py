@@ -123,6 +123,14 @@ class LibraryPanel(QWidget):
                                "several with their sliders")
         self.follow.setChecked(True)
         lay.addWidget(self.follow)
+        self.residuals = QCheckBox("Add captured residuals (not rules)")
+        self.residuals.setToolTip(
+            "Adds to the previews the per-vertex residual an import kept for an expression "
+            "(what its zones leave over of the example), carried through the landmarks. Not "
+            "rules; off by default. An expression whose zones were edited since has none.")
+        self.residuals.toggled.connect(self.preview.set_with_residuals)
+        self.residuals.toggled.connect(lambda _on: self._update_states())
+        lay.addWidget(self.residuals)
         self.list = QListWidget()
         self.list.setIconSize(QSize(THUMB, THUMB))
         self.list.setSpacing(1)
@@ -304,6 +312,8 @@ class LibraryPanel(QWidget):
 
     def _update_states(self) -> None:
         target = self.doc.target
+        kept = set(self.doc.project.residuals.names(self.doc.library))
+        self.residuals.setEnabled(bool(kept) or self.residuals.isChecked())
         for name, row in self._rows.items():
             parts = [self.record_state(name)]
             problem = self.preview.problem(self.doc.base, name)
@@ -318,6 +328,8 @@ class LibraryPanel(QWidget):
             quality = self.capture_quality(name)
             if quality is not None:
                 parts.append(capture_import.short_quality(quality))
+            if name in kept:
+                parts.append("+ residual" if self.residuals.isChecked() else "residual kept")
             text = " · ".join(parts)
             row.state.setText(text)
             tip = problem or text
@@ -506,6 +518,10 @@ class LibraryPanel(QWidget):
                         "captured; nothing was added. Import again on the new base.")
             return
         exprs = [r.expression for r in outcome.results]
+        if outcome.landmarks is not None:  # tied to the zones, so undo needs nothing here
+            for r in outcome.results:
+                if r.residual is not None:
+                    self.doc.project.residuals.add(r.expression, r.residual, outcome.landmarks)
         try:
             given = self.doc.add_expressions(
                 exprs, f"Import {len(exprs)} expression{'s' if len(exprs) != 1 else ''} from "
