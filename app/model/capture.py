@@ -48,6 +48,9 @@ SIDES = {"r": -1.0, "l": 1.0}  # sign of the face frame's x towards the subject'
 # in the face frame (iod units). Anthropometric estimates; the fit adapts the zones around them.
 EYE_CENTRE_OFFSET = (0.0, 0.03, -0.12)
 JAW_HINGE_OFFSET = (0.0, -0.05, 0.08)
+# The axis a whole lid turns about: behind the middle of the eye opening (the default
+# library's blink).
+LID_PIVOT_OFFSET = (0.0, 0.0, -0.16)
 # Restrictions blend the two sides where they meet away from the opening (no crease across
 # the cheeks), see Restriction.softness.
 LIP_SOFTNESS = 0.3
@@ -137,6 +140,13 @@ def candidate_rules() -> list[ZoneRule]:
                              ("out", _mid(f"pi_{s}", f"ex_{s}"))):
             add(_rule(f"lid_lower_{name}_{s}_arc", centre, 0.12, lid, restriction=ll, arc=eye))
             add(_rule(f"lid_lower_{name}_{s}", centre, 0.12, lid, restriction=ll))
+        # the whole lid turning over the eye, as the default library's blink does (written in
+        # the eye's width, see FEATURE_UNITS)
+        hinge = (_mid(f"ps_{s}", f"pi_{s}", LID_PIVOT_OFFSET), (1.0, 0.0, 0.0))
+        add(_rule(f"eyelid_upper_{s}_arc", _lm(f"ps_{s}"), 0.3, (1.0, 0.7, 0.8),
+                  restriction=ul, arc=hinge))
+        add(_rule(f"eyelid_lower_{s}_arc", _lm(f"pi_{s}"), 0.24, (1.0, 0.7, 0.8),
+                  restriction=ll, arc=hinge))
         add(_rule(f"eye_inner_{s}", _lm(f"en_{s}"), 0.1))
         add(_rule(f"eye_outer_{s}", _lm(f"ex_{s}"), 0.12))
         add(_rule(f"orbit_upper_{s}", _lm(f"os_{s}"), 0.18, (1.0, 0.7, 1.0), restriction=ul))
@@ -679,6 +689,7 @@ FEATURE_UNITS = (
     (("lip_", "mouth_corner", "philtrum"), "mouth_width"),
     (("jaw_side", "jaw_arc", "jaw_lower", "chin"), "lower_face_height"),
     (("brow_",), "brow_height_{s}"),
+    (("eyelid_",), "eye_width_{s}"),
 )
 
 
