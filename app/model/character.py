@@ -115,10 +115,10 @@ class Character:
         """
         key = (closer_to, than)
         if key not in self._sides:
-            q = self._side_from([self._source_vertices(closer_to), self._source_vertices(than)])
+            q = self._side_from(self._distance_to(closer_to), self._distance_to(than))
             margins = self.opening_margins(closer_to, than)
             if margins is not None:
-                qm = self._side_from([self._middle(m) for m in margins])
+                qm = self._side_from(*(self._distance_from(self._middle(m)) for m in margins))
                 q = qm + (1.0 - np.abs(qm)) * q
             self._sides[key] = q
         return self._sides[key]
@@ -136,9 +136,19 @@ class Character:
         far = np.linalg.norm(v[margin][:, None, :] - ends[None], axis=2).min(axis=1) >= reach
         return margin[far] if far.any() else margin[len(margin) // 2: len(margin) // 2 + 1]
 
-    def _side_from(self, sources) -> np.ndarray:
-        da, db = (dijkstra(self._edge_graph, directed=False, indices=s, min_only=True)
-                  for s in sources)
+    def _distance_from(self, vertices) -> np.ndarray:
+        """Distance over the surface (along mesh edges) from the nearest of ``vertices``."""
+        return dijkstra(self._edge_graph, directed=False, indices=vertices, min_only=True)
+
+    def _distance_to(self, code: str) -> np.ndarray:
+        """:meth:`_distance_from` the triangle landmark ``code`` sits on (cached)."""
+        key = ("distance", code)
+        if key not in self._sides:
+            self._sides[key] = self._distance_from(self._source_vertices(code))
+        return self._sides[key]
+
+    @staticmethod
+    def _side_from(da: np.ndarray, db: np.ndarray) -> np.ndarray:
         with np.errstate(invalid="ignore", divide="ignore"):
             q = (db - da) / (db + da)
         q[~np.isfinite(da)] = -1.0
@@ -175,12 +185,9 @@ class Character:
                 best = (d, loop)
         if best is None:
             return None
-        src_a, src_b = self._source_vertices(closer_to), self._source_vertices(than)
-        d = dijkstra(self._edge_graph, directed=False, indices=np.concatenate([src_a, src_b]),
-                     min_only=False)
-        d = np.nan_to_num(d, posinf=np.nan)
-        to_a, to_b = d[:len(src_a)].min(axis=0), d[len(src_a):].min(axis=0)
-        if not np.nanmin(to_a[src_b]) >= DETOUR * sep:
+        to_a, to_b = (np.where(np.isfinite(d), d, np.nan)
+                      for d in (self._distance_to(closer_to), self._distance_to(than)))
+        if not np.nanmin(to_a[self._source_vertices(than)]) >= DETOUR * sep:
             return None  # the surface runs straight from one to the other: nothing between
         arcs = slit_margins(v, self.mesh.faces, best[1])
         if arcs is None or min(len(a) for a in arcs) < 3:

@@ -80,7 +80,7 @@ class Document(QObject):
         char = Character(entry.mesh, entry.landmarks.copy(), entry.name)
         if cached is not None and cached[1].mesh is entry.mesh:
             # what depends on the mesh alone survives a landmark edit
-            for key in ("geodesics", "_edge_graph"):
+            for key in ("geodesics", "_edge_graph", "_boundary_loops"):
                 if key in cached[1].__dict__:
                     char.__dict__[key] = cached[1].__dict__[key]
         self._chars[id(entry)] = (v, char)

@@ -24,7 +24,7 @@ def test_a_lower_lip_is_wholly_lower_wherever_li_sits():
     it is wholly the lower side, and at the corners and far away the landmarks' field is
     kept."""
     char, corners, upper, lower = _sheet_character(li_y=0.12)
-    landmarks_only = char._side_from([char._source_vertices("li"), char._source_vertices("ls")])
+    landmarks_only = char._side_from(char._distance_to("li"), char._distance_to("ls"))
     middle = lambda ids: ids[len(ids) // 4: -(len(ids) // 4)]  # noqa: E731
     assert landmarks_only[middle(lower)].max() < 0.0  # the case mended: the wrong side
     q = char.surface_side("li", "ls")
@@ -50,4 +50,4 @@ def test_without_an_opening_between_them_the_landmarks_decide():
     assert char.opening_margins("li", "ls") is None
     np.testing.assert_array_equal(
         char.surface_side("li", "ls"),
-        char._side_from([char._source_vertices("li"), char._source_vertices("ls")]))
+        char._side_from(char._distance_to("li"), char._distance_to("ls")))
