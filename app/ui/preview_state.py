@@ -28,6 +28,12 @@ BAKE_CACHE = 64  # bakes kept per model (LRU), enough to undo through a session 
 ASYNC_BAKE_MIN = 40_000  # vertices from which a bake runs in a worker thread
 
 
+def _plus_residual(verts: np.ndarray, store, expr, char) -> np.ndarray:
+    """``verts`` with the kept residual of ``expr`` on ``char`` added (``store`` None: off)."""
+    extra = None if store is None else store.displacement(expr, char)
+    return verts if extra is None else verts + extra
+
+
 class Preview(QObject):
     """The preview weights and the baked shapes of the base and the current target."""
 
@@ -125,13 +131,11 @@ class Preview(QObject):
         char = self.doc.character(entry)
         verts = clone.vertices if clone is not None else apply_expression(expr, char,
                                                                           self.doc.library)
-        return self._with_residual(verts, expr, char)
+        return _plus_residual(verts, self._store(), expr, char)
 
-    def _with_residual(self, verts: np.ndarray, expr, char) -> np.ndarray:
-        if not self.with_residuals:
-            return verts
-        extra = self.doc.project.residuals.displacement(expr, char)
-        return verts if extra is None else verts + extra
+    def _store(self):
+        """The project's kept residuals when the preview adds them, else None."""
+        return self.doc.project.residuals if self.with_residuals else None
 
     def _adds_residual(self, name: str) -> bool:
         return self.with_residuals and self.doc.project.residuals.of(
@@ -206,14 +210,11 @@ class Preview(QObject):
         expr = lib.expression(name)
         char = self.doc.character(entry)
 
-        store = self.doc.project.residuals if self.with_residuals else None
+        store = self._store()
 
         def work():
             verts = clone.vertices if clone is not None else apply_expression(expr, char, lib)
-            if store is not None:
-                extra = store.displacement(expr, char)
-                verts = verts if extra is None else verts + extra
-            return mixer.displacements(verts, name)
+            return mixer.displacements(_plus_residual(verts, store, expr, char), name)
 
         if self._executor is None:
             self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="bake")
