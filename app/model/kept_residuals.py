@@ -25,6 +25,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -128,6 +129,6 @@ class ResidualStore:
                     items[str(z[f"key_{i}"])] = KeptResidual(field, lms)
         except FileNotFoundError:
             raise InputError(f"{p}: residuals file not found") from None
-        except (OSError, ValueError, KeyError) as exc:
+        except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
             raise InputError(f"{p}: cannot read the residuals: {exc}") from None
         return cls(items)

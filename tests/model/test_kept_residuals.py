@@ -72,3 +72,7 @@ def test_the_project_saves_and_reads_its_residuals_beside_it(small_library, base
     np.savez(residuals_file(path), format=np.array("something else"))
     with pytest.raises(InputError, match="not a residuals file"):
         load_project(path)
+    good = proj.residuals.to_bytes(small_library)
+    residuals_file(path).write_bytes(good[: len(good) // 2])  # a save cut short elsewhere
+    with pytest.raises(InputError, match="cannot read the residuals"):
+        load_project(path)
