@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import os
 import time
+import zipfile
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
@@ -1091,6 +1092,6 @@ def load_residuals(path) -> tuple[dict, dict[str, ResidualField]]:
                 fields[str(z[f"name_{i}"])] = ResidualField(z[f"points_{i}"],
                                                              z[f"vectors_{i}"])
                 i += 1
-    except (OSError, KeyError, ValueError) as exc:
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:
         raise InputError(f"{path}: cannot read the residual file ({exc})") from None
     return lms, fields

@@ -374,3 +374,13 @@ def test_clone_adds_a_captured_residual_only_when_asked(tmp_path, capsys, ict):
     assert code == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "nothing_here" in err
+
+    # a residual file cut short (a copy that did not finish) is one line naming it
+    data = npz.read_bytes()
+    cut = tmp_path / "cut.residuals.npz"
+    cut.write_bytes(data[: len(data) // 2])
+    code = main(["clone", "--library", str(lib_path), "--mesh", str(ICT_GLB), "--landmarks",
+                 str(ICT_LANDMARKS), "--out", str(tmp_path / "y"), "--residuals", str(cut)])
+    assert code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "cut.residuals.npz" in err and "cannot read" in err
