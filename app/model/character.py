@@ -169,9 +169,13 @@ class Character:
         a lower lip whose ``li`` sits far down a chin behind a deep crease (Suzanne's) is
         still wholly the lower lip.
         """
-        key = ("margins", closer_to, than)
+        key, other = ("margins", closer_to, than), ("margins", than, closer_to)
         if key not in self._sides:
-            self._sides[key] = self._find_margins(closer_to, than)
+            if other in self._sides:  # the same opening seen from the other side
+                found = self._sides[other]
+                self._sides[key] = None if found is None else found[::-1]
+            else:
+                self._sides[key] = self._find_margins(closer_to, than)
         return self._sides[key]
 
     def _find_margins(self, closer_to: str, than: str):

@@ -38,11 +38,11 @@ from vtkmodules.vtkRenderingCore import (
 )
 from vtkmodules.vtkRenderingLabel import vtkLabelPlacementMapper, vtkPointSetToLabelHierarchy
 
+from app.ui.render import LIP_LINE  # where closed lips and lids meet, as in the sheets
 from app.ui.viewport import overlays
 from app.ui.viewport.picking import PickResult, SurfacePicker
 
 SKIN = (0.86, 0.72, 0.62)
-LIP_LINE = (0.30, 0.17, 0.15)  # where closed lips and lids meet, as in the sheets
 CLICK_SLOP = 4  # pixels a click may move and still be a click, not a camera drag
 MARKER_HIT = 9  # pixels around a marker's centre that grab it
 RING_OUTER, RING_INNER = 1.2, 0.7  # a proposal's ring, in confirmed-marker radii
