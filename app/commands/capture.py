@@ -51,6 +51,10 @@ def register(subparsers, common) -> None:
                    help="also keep what the zones leave over as a per-vertex residual, "
                         "written beside the library as <out>.residuals.npz (not a rule; "
                         "off by default)")
+    p.add_argument("--symmetry", choices=("auto", "on", "off"), default="auto",
+                   help="tie left and right zones as mirror images: 'auto' (default) for the "
+                        "examples that are their own mirror image on a symmetric base, 'on' "
+                        "for all, 'off' for none")
     p.set_defaults(func=cmd_capture)
 
 
@@ -120,7 +124,7 @@ def cmd_capture(args) -> int:
         if len(v) != base.mesh.n_vertices:
             raise InputError(f"example {n!r} has {len(v)} vertices but the base "
                              f"{base.mesh.n_vertices}: examples must share the base's topology")
-    opts = dict(steps=args.steps, residual=args.residual)
+    opts = dict(steps=args.steps, residual=args.residual, symmetry=args.symmetry)
     if args.max_zones is not None:
         opts["max_zones"] = args.max_zones
     options = CaptureOptions(**opts)
@@ -177,7 +181,9 @@ def report_document(base, lib, results, options, out) -> dict:
                     "mean_share": float(np.mean(shares)) if shares else None,
                     "min_share": float(np.min(shares)) if shares else None,
                     "seconds": float(sum(r.quality.seconds for r in results))},
-        "expressions": [dict(r.quality.to_dict(), refused_measures=sorted(r.refused))
+        "symmetry": options.symmetry,
+        "expressions": [dict(r.quality.to_dict(), refused_measures=sorted(r.refused),
+                             symmetric=r.symmetric)
                         for r in results],
     }
 
@@ -185,12 +191,12 @@ def report_document(base, lib, results, options, out) -> dict:
 def format_table(results, iod: float) -> str:
     """The per-expression table printed by the command (and pasted into the docs)."""
     lines = [f"{'expression':<16} {'zones':>5} {'share':>6} {'mean err':>9} {'max err':>8} "
-             f"{'time':>6}",
+             f"{'time':>6}  symmetric",
              f"{'':<16} {'':>5} {'':>6} {'(iod)':>9} {'(iod)':>8} {'(s)':>6}"]
     for r in results:
         q = r.quality
         lines.append(f"{q.expression:<16} {q.zones:>5d} {q.share:>6.3f} {q.mean_error:>9.4f} "
-                     f"{q.max_error:>8.4f} {q.seconds:>6.1f}")
+                     f"{q.max_error:>8.4f} {q.seconds:>6.1f}  {'yes' if r.symmetric else 'no'}")
     if results:
         shares = [r.quality.share for r in results]
         lines.append(f"{'mean':<16} {'':>5} {np.mean(shares):>6.3f}   (lowest "

@@ -90,6 +90,8 @@ class ZoneSet:
     is_arc : (Z,) bool
     pivot, axis : (Z, 3) float
         Arc rotation axis through ``pivot`` (unit ``axis``); ignored for line zones.
+    pivot_fixed : (Z,) bool, optional
+        Arcs whose pivot :func:`fit_zones` keeps where the template puts it (default none).
     """
 
     centre: np.ndarray
@@ -99,6 +101,7 @@ class ZoneSet:
     is_arc: np.ndarray
     pivot: np.ndarray
     axis: np.ndarray
+    pivot_fixed: np.ndarray | None = None
     pivot_basis: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self):
@@ -124,6 +127,11 @@ class ZoneSet:
             if (n < 1e-12).any():
                 raise ValueError("every arc zone needs a non-zero axis")
         object.__setattr__(self, "is_arc", arc)
+        fixed = (np.zeros(z, dtype=bool) if self.pivot_fixed is None
+                 else np.asarray(self.pivot_fixed, dtype=bool))
+        if fixed.shape != (z,):
+            raise ValueError(f"ZoneSet.pivot_fixed must have shape {(z,)}, got {fixed.shape}")
+        object.__setattr__(self, "pivot_fixed", fixed)
         object.__setattr__(self, "falloff", np.asarray(self.falloff, dtype=np.int64))
         ax = np.asarray(self.axis, dtype=np.float64).copy()
         nrm = np.linalg.norm(ax, axis=1)
@@ -162,12 +170,12 @@ class ZoneSet:
         """The zones of several sets, in order."""
         return ZoneSet(*(np.concatenate([getattr(z, f) for z in sets])
                          for f in ("centre", "radius", "shape", "falloff", "is_arc", "pivot",
-                                   "axis")))
+                                   "axis", "pivot_fixed")))
 
     def subset(self, idx) -> ZoneSet:
         idx = np.asarray(idx, dtype=np.int64)
         return ZoneSet(self.centre[idx], self.radius[idx], self.shape[idx], self.falloff[idx],
-                       self.is_arc[idx], self.pivot[idx], self.axis[idx])
+                       self.is_arc[idx], self.pivot[idx], self.axis[idx], self.pivot_fixed[idx])
 
     def zones(self, params: np.ndarray) -> list[Zone]:
         """Ordinary :class:`~app.deform.warp.Zone` objects for parameters ``(Z, 7)``."""
@@ -206,6 +214,152 @@ def _check_params(params, n_zones: int) -> np.ndarray:
     if not np.isfinite(p).all():
         raise ValueError("zone parameters are not finite")
     return p
+
+
+def mirror_map(zs: ZoneSet, i: int, j: int, mirror: np.ndarray) -> np.ndarray:
+    """The ``(7, 7)`` map taking zone ``i``'s parameters to those of its mirror image ``j``.
+
+    ``mirror`` reflects vectors (``I - 2 n n^T`` for the symmetry plane's normal ``n``).
+    Translations and centre offsets are reflected, the radius scale is kept; an arc's angle
+    keeps its sign when ``j``'s axis is the reflection of ``i``'s turned round (a reflection
+    reverses the sense of a rotation: ``M R(a, t) M = R(M a, -t)``), and its pivot shift is
+    reflected into ``j``'s own pivot basis.
+    """
+    m = np.asarray(mirror, dtype=np.float64)
+    out = np.zeros((PARAM_SLOTS, PARAM_SLOTS))
+    out[RHO, RHO] = 1.0
+    out[OFF, OFF] = m
+    if zs.is_arc[i] != zs.is_arc[j]:
+        raise ValueError("a line zone cannot mirror an arc zone")
+    if zs.is_arc[i]:
+        out[ANGLE, ANGLE] = -np.sign(float(zs.axis[j] @ (m @ zs.axis[i])))
+        out[1:3, 1:3] = zs.pivot_basis[j] @ m @ zs.pivot_basis[i].T
+    else:
+        out[T, T] = m
+    return out
+
+
+@dataclass(frozen=True)
+class Symmetry:
+    """Left/right ties of a candidate set, for examples that are their own mirror image.
+
+    ``partner[j]`` is the candidate that is ``j``'s mirror image, ``j`` itself for a zone on
+    the midline (its motion must be its own mirror image), ``-1`` for none (``j`` is fitted
+    freely); ``mirror`` reflects vectors. Tied zones share their parameters through
+    :func:`mirror_map`, so the fit has half the unknowns and its result is symmetric.
+    """
+
+    partner: np.ndarray
+    mirror: np.ndarray
+
+    def __post_init__(self):
+        p = np.asarray(self.partner, dtype=np.int64)
+        n = len(p)
+        if ((p < -1) | (p >= n)).any():
+            raise ValueError("Symmetry.partner holds an index outside the candidates")
+        paired = p >= 0
+        if (p[p[paired]] != np.flatnonzero(paired)).any():
+            raise ValueError("Symmetry.partner must be mutual")
+        object.__setattr__(self, "partner", p)
+        object.__setattr__(self, "mirror", np.asarray(self.mirror, dtype=np.float64))
+
+    def extended(self, local_partner) -> Symmetry:
+        """With ``len(local_partner)`` more candidates appended (their partners indexed
+        among themselves, ``-1`` for none)."""
+        lp = np.asarray(local_partner, dtype=np.int64)
+        extra = np.where(lp >= 0, lp + len(self.partner), -1)
+        return Symmetry(np.concatenate([self.partner, extra]), self.mirror)
+
+    def tie(self, zs: ZoneSet, idx) -> tuple[np.ndarray, np.ndarray]:
+        """``(partner, maps)`` within the subset ``idx`` of the candidates ``zs``, for
+        :func:`fit_zones`: ``partner[k]`` indexes ``idx`` (``-1`` when the mirror image is not
+        in the subset) and ``maps[k]`` takes the partner's parameters to ``k``'s."""
+        idx = np.asarray(idx, dtype=np.int64)
+        where = {int(c): k for k, c in enumerate(idx)}
+        partner = np.full(len(idx), -1, dtype=np.int64)
+        maps = np.broadcast_to(np.eye(PARAM_SLOTS), (len(idx), PARAM_SLOTS, PARAM_SLOTS)).copy()
+        for k, c in enumerate(idx):
+            q = int(self.partner[c])
+            if q >= 0 and q in where:
+                partner[k] = where[q]
+                maps[k] = mirror_map(zs, q, int(c), self.mirror)
+        return partner, maps
+
+    def closure(self, idx) -> np.ndarray:
+        """``idx`` followed by the partners it lacks (in order)."""
+        out = [int(c) for c in idx]
+        have = set(out)
+        for c in list(out):
+            q = int(self.partner[c])
+            if q >= 0 and q not in have:
+                out.append(q)
+                have.add(q)
+        return np.array(out, dtype=np.int64)
+
+    def groups(self, idx) -> list[list[int]]:
+        """Positions in ``idx`` grouped with their mirror partners (pairs or singles)."""
+        where = {int(c): k for k, c in enumerate(idx)}
+        seen, out = set(), []
+        for k, c in enumerate(idx):
+            if k in seen:
+                continue
+            g = [k]
+            q = int(self.partner[c])
+            if q >= 0 and q != c and q in where:
+                g.append(where[q])
+            seen.update(g)
+            out.append(g)
+        return out
+
+
+def symmetric_params(params: np.ndarray, partner: np.ndarray, maps: np.ndarray) -> np.ndarray:
+    """The nearest parameters that satisfy the ties ``(partner, maps)`` of :meth:`Symmetry.tie`:
+    each pair gets the mean of its two (one mirrored), a midline zone its symmetric part."""
+    p = np.array(params, dtype=np.float64)
+    for j, i in enumerate(partner):
+        if i < 0:
+            continue
+        if i == j:
+            p[j] = 0.5 * (p[j] + maps[j] @ p[j])
+        elif i < j:
+            # maps[i] takes j to i, maps[j] takes i to j (a mirror is its own inverse)
+            p[i] = 0.5 * (p[i] + maps[i] @ p[j])
+            p[j] = maps[j] @ p[i]
+    return p
+
+
+def _tie_basis(free: np.ndarray, partner: np.ndarray, maps: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """``T (n_free, n_tied)`` with ``v = T u`` for the free parameters ``v`` of tied zones,
+    and per column of ``T`` the free parameter it stands for (for its bounds)."""
+    n_zones = free.shape[0]
+    col = np.full(free.shape, -1, dtype=np.int64)
+    col[free] = np.arange(int(free.sum()))
+    columns, rep = [], []
+    for z in range(n_zones):
+        slots = np.flatnonzero(free[z])
+        p = int(partner[z])
+        if p >= 0 and p < z:
+            continue  # carried by its partner's columns
+        if p == z:  # midline: the +1 eigenvectors of its own mirror map
+            m = maps[z][np.ix_(slots, slots)]
+            ev, vec = np.linalg.eigh(0.5 * (m + m.T))
+            for k in np.flatnonzero(ev > 0.5):
+                c = np.zeros(len(col[free]))
+                c[col[z, slots]] = vec[:, k]
+                columns.append(c)
+                rep.append(col[z, slots[int(np.argmax(np.abs(vec[:, k])))]])
+            continue
+        for s in slots:
+            c = np.zeros(len(col[free]))
+            c[col[z, s]] = 1.0
+            if p > z:
+                ps = np.flatnonzero(free[p])
+                c[col[p, ps]] = maps[p][ps, s]
+            columns.append(c)
+            rep.append(col[z, s])
+    t = np.array(columns).T.reshape(len(col[free]), len(columns))
+    return t, np.array(rep, dtype=np.int64)
 
 
 @dataclass
@@ -727,7 +881,7 @@ class FitResult:
 def fit_zones(points, targets, zs: ZoneSet, steps: int, params0=None, weights=None,
               point_weights=None, options: FitOptions | None = None,
               progress: Callable[[int], bool | None] | None = None,
-              executor=None, workers: int = 2) -> FitResult:
+              executor=None, workers: int = 2, tie=None) -> FitResult:
     """Refine zone parameters so that the warp of ``points`` reaches ``targets``.
 
     Minimises ``sum_p pw_p^2 |warp(x_p) - target_p|^2`` plus a small pull of radius scales,
@@ -751,6 +905,11 @@ def fit_zones(points, targets, zs: ZoneSet, steps: int, params0=None, weights=No
     executor : concurrent.futures.Executor, optional
         To warp ``workers`` chunks of the points at once (the warp of a point does not
         depend on the others'; numpy releases the GIL in its loops).
+    tie : (partner (Z,), maps (Z, 7, 7)), optional
+        Mirror ties (:meth:`Symmetry.tie`): zone ``j`` with ``partner[j] = i >= 0`` has the
+        parameters ``maps[j] @ params[i]`` (``i == j``: its own mirror image); the fit runs
+        on the shared parameters and the start is made symmetric
+        (:func:`symmetric_params`).
     """
     opt = options or FitOptions()
     x = check_points(points)
@@ -775,7 +934,7 @@ def fit_zones(points, targets, zs: ZoneSet, steps: int, params0=None, weights=No
     if opt.fit_centre:
         free[:, 4:7] = True
     if opt.fit_pivot:
-        free[zs.is_arc, 1:3] = True
+        free[zs.is_arc & ~zs.pivot_fixed, 1:3] = True
     rel = zs.centre - zs.pivot
     arm = np.linalg.norm(rel - (rel * zs.axis).sum(1, keepdims=True) * zs.axis, axis=1)
     arm = np.maximum(arm, zs.radius)
@@ -876,17 +1035,38 @@ def fit_zones(points, targets, zs: ZoneSet, steps: int, params0=None, weights=No
         a[np.diag_indices_from(a)] += reg_full**2
         return a, g + reg_full**2 * v
 
-    v0 = p0[free]
+    v0, v_lo, v_hi = p0[free], lo[free], hi[free]
+    solve_fun, solve_jac, solve_normal = fun, jac, normal
+    tmat = None
+    if tie is not None and (np.asarray(tie[0]) >= 0).any():
+        p0 = np.clip(symmetric_params(p0, *tie), lo, hi)
+        tmat, rep = _tie_basis(free, *tie)
+        v_lo, v_hi = lo[free][rep], hi[free][rep]
+        v0 = np.clip(np.linalg.lstsq(tmat, p0[free], rcond=None)[0], v_lo, v_hi)
+        tsp = sparse.csr_matrix(tmat)
+
+        def solve_fun(u):
+            return fun(tmat @ u)
+
+        def solve_jac(u):
+            return jac(tmat @ u) @ tsp
+
+        def solve_normal(u):
+            a, g = normal(tmat @ u)
+            return tmat.T @ a @ tmat, tmat.T @ g
+
     try:
         if opt.solver == "least_squares":
-            sol = least_squares(fun, v0, jac=jac, bounds=(lo[free], hi[free]), method="trf",
-                                tr_solver="lsmr", tr_options={"maxiter": 30}, x_scale="jac",
-                                max_nfev=opt.max_iterations, ftol=opt.tolerance, xtol=1e-8,
-                                gtol=1e-8)
+            sol = least_squares(solve_fun, v0, jac=solve_jac, bounds=(v_lo, v_hi),
+                                method="trf", tr_solver="lsmr", tr_options={"maxiter": 30},
+                                x_scale="jac", max_nfev=opt.max_iterations,
+                                ftol=opt.tolerance, xtol=1e-8, gtol=1e-8)
             v, message = sol.x, str(sol.message)
         else:
-            v, message = _levenberg_marquardt(fun, normal, v0, lo[free], hi[free],
+            v, message = _levenberg_marquardt(solve_fun, solve_normal, v0, v_lo, v_hi,
                                               opt.max_iterations, opt.tolerance, count)
+        if tmat is not None:
+            v = tmat @ v
     except _Stop as stop:
         v, message = stop.v, "stopped"
     y = forward(v) if message != "stopped" else warp_jacobian(
@@ -915,7 +1095,7 @@ def fit_expression(points, displacement, candidates: ZoneSet, steps: int, weight
                    options: FitOptions | None = None,
                    progress: Callable[[int, int], bool | None] | None = None,
                    propose: Callable | None = None, executor=None,
-                   workers: int = 2) -> ExpressionFit:
+                   workers: int = 2, symmetry: Symmetry | None = None) -> ExpressionFit:
     """Choose zones among candidates and fit them to one example, in rounds.
 
     Round 0 picks up to ``first_round`` zones for the displacement with the linearised model
@@ -952,6 +1132,11 @@ def fit_expression(points, displacement, candidates: ZoneSet, steps: int, weight
         ``chosen`` indexes the pool (``candidates`` first, then the proposals in order).
     executor, workers : optional
         Passed to :func:`fit_zones` (parallel chunks of points).
+    symmetry : Symmetry, optional
+        For an example that is its own mirror image: a chosen zone brings its mirror partner
+        along, tied zones share their parameters (:meth:`Symmetry.tie`), and pairs are
+        dropped together, so the result is symmetric. ``propose`` may then return a third
+        item, the partners of its proposals among themselves (``-1`` for none).
     """
     opt = options or FitOptions()
     x_all = check_points(points)
@@ -1003,11 +1188,14 @@ def fit_expression(points, displacement, candidates: ZoneSet, steps: int, weight
 
         res = fit_zones(xx, tt, candidates.subset(idx), n_steps, p0, sub_weights(idx, full), ww,
                         replace(opt, max_iterations=budget), progress=tick,
-                        executor=executor, workers=workers)
+                        executor=executor, workers=workers, tie=tie_of(idx))
         used += res.evaluations
         if res.message == "stopped":
             raise FitStopped()
         return res.params, res.warped
+
+    def tie_of(idx):
+        return None if symmetry is None else symmetry.tie(candidates, idx)
 
     def share_of(y, full=False):
         tt, ww, tot = (x_all + d_all, pw_all, total_all) if full else (target, pw, total)
@@ -1020,10 +1208,13 @@ def fit_expression(points, displacement, candidates: ZoneSet, steps: int, weight
     last = 0.0
 
     def add_proposals():
-        nonlocal candidates, w_full
-        extra, extra_w = propose(view, target - y)
+        nonlocal candidates, w_full, symmetry
+        extra, extra_w, *rest = propose(view, target - y)
         if extra is None or not len(extra):
             return False
+        if symmetry is not None:
+            symmetry = symmetry.extended(rest[0] if rest and rest[0] is not None
+                                         else np.full(len(extra), -1))
         candidates = ZoneSet.concat([candidates, extra])
         w_full = np.vstack([w_full, np.ones((len(extra), len(x_all))) if extra_w is None
                             else np.asarray(extra_w, np.float64)])
@@ -1048,8 +1239,17 @@ def fit_expression(points, displacement, candidates: ZoneSet, steps: int, weight
         if not len(sel.chosen):
             break
         before = (chosen, params, y)
-        chosen = np.concatenate([chosen, free_c[sel.chosen]])
-        new = _damped_start(x, target, candidates.subset(chosen), params, sel.params, round_steps,
+        picked, start = free_c[sel.chosen], sel.params
+        if symmetry is not None:  # bring the mirror partners along, started mirrored
+            picked, start, n_own = _with_partners(symmetry, picked, start, chosen,
+                                                  max_zones - len(chosen))
+            partner, maps = symmetry.tie(candidates, picked)
+            for k in range(n_own, len(picked)):
+                if partner[k] >= 0:
+                    start[k] = maps[k] @ start[partner[k]]
+            start = symmetric_params(start, partner, maps)
+        chosen = np.concatenate([chosen, picked])
+        new = _damped_start(x, target, candidates.subset(chosen), params, start, round_steps,
                             sub_weights(chosen), pw)
         used += 2
         params = np.vstack([params, new])
@@ -1088,22 +1288,25 @@ def fit_expression(points, displacement, candidates: ZoneSet, steps: int, weight
         gram += 1e-9 * max(float(np.trace(gram)) / len(gram), 1e-300) * np.eye(len(gram))
         inv = np.linalg.inv(gram)
         cols = np.cumsum(np.r_[0, motion.sum(1)])
-        cost = np.empty(len(chosen))
-        for j in range(len(chosen)):
-            c = slice(cols[j], cols[j + 1])
-            th = params[j][motion[j]]
-            cost[j] = th @ np.linalg.solve(inv[c, c], th)
+        # mirror partners are dropped together (the cost of forcing both to 0)
+        groups = ([[j] for j in range(len(chosen))] if symmetry is None
+                  else symmetry.groups(chosen))
+        cost = np.empty(len(groups))
+        for g, members in enumerate(groups):
+            c = np.concatenate([np.arange(cols[j], cols[j + 1]) for j in members])
+            th = np.concatenate([params[j][motion[j]] for j in members])
+            cost[g] = th @ np.linalg.solve(inv[np.ix_(c, c)], th)
         tot = total_all if full else total
         now = 1.0 - share_of(y, full)
         loss_ok = max(min_share, (1.0 - now) - good)
         allowed = ((now + loss_ok) ** 2 - now**2) * tot**2
         keep = np.ones(len(chosen), dtype=bool)
         spent = 0.0
-        for j in np.argsort(cost):
-            if spent + cost[j] > allowed or keep.sum() <= 1:
+        for g in np.argsort(cost):
+            if spent + cost[g] > allowed or keep.sum() <= len(groups[g]):
                 break
-            keep[j] = False
-            spent += cost[j]
+            keep[groups[g]] = False
+            spent += cost[g]
         if not keep.all():
             before = (chosen, params, y, share_of(y, full))
             chosen, params = chosen[keep], params[keep]
@@ -1116,6 +1319,28 @@ def fit_expression(points, displacement, candidates: ZoneSet, steps: int, weight
     elif full and len(chosen) == 0:
         y = x_all.copy()
     return ExpressionFit(chosen, params, share_of(y, full), used, rounds)
+
+
+def _with_partners(symmetry: Symmetry, picked: np.ndarray, start: np.ndarray,
+                   chosen: np.ndarray, room: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """The picked candidates with their mirror partners appended (their starts 0, to be
+    mirrored), pair by pair in the order picked while they fit in ``room`` zones (the
+    first pick always); also how many of them were picked (the rest are partners)."""
+    keep, extra, have = [], [], set(int(c) for c in chosen)
+    for k, c in enumerate(picked):
+        c = int(c)
+        if c in have:
+            continue
+        q = int(symmetry.partner[c])
+        group = [c] if q < 0 or q == c or q in have or q in picked[:k] else [c, q]
+        if keep and len(keep) + len(extra) + len(group) > room:
+            break
+        keep.append(k)
+        have.update(group)
+        extra += group[1:]
+    out = np.array([int(picked[k]) for k in keep] + extra, dtype=np.int64)
+    pad = np.zeros((len(extra), PARAM_SLOTS))
+    return out, np.vstack([start[keep], pad]), len(keep)
 
 
 def _damped_start(x, target, zs: ZoneSet, params, new, steps, weights, pw) -> np.ndarray:

@@ -54,6 +54,13 @@ JAW_HINGE_OFFSET = (0.0, -0.05, 0.08)
 LID_PIVOT_OFFSET = (0.0, 0.0, -0.16)
 # Restrictions blend the two sides where they meet away from the opening (no crease across
 # the cheeks), see Restriction.softness.
+# An example whose displacement differs from its own mirror image by less than this share
+# (on a base that is its own mirror image) is captured symmetric (CaptureOptions.symmetry).
+SYMMETRIC_WITHIN = 0.15
+# The base is its own mirror image when this share of the vertices the candidates reach
+# have a vertex within MIRROR_VERTEX_TOLERANCE iod of their reflection.
+MIRROR_VERTEX_SHARE = 0.9
+MIRROR_VERTEX_TOLERANCE = 0.01
 LIP_SOFTNESS = 0.3
 LID_SOFTNESS = 0.2
 
@@ -133,10 +140,9 @@ def candidate_rules() -> list[ZoneRule]:
         eye = (eye_centre(s), (1.0, 0.0, 0.0))
         ul, ll = upper_lid(s), lower_lid(s)
         lid = (1.0, 0.8, 1.0)
-        for name, centre in (("mid", _lm(f"ps_{s}")), ("in", _mid(f"ps_{s}", f"en_{s}")),
-                             ("out", _mid(f"ps_{s}", f"ex_{s}"))):
-            add(_rule(f"lid_upper_{name}_{s}_arc", centre, 0.13, lid, restriction=ul, arc=eye))
-            add(_rule(f"lid_upper_{name}_{s}", centre, 0.13, lid, restriction=ul))
+        # The upper lid has no small zones of its own: it turns over the eye as a whole
+        # (the arc below). Small zones along it fitted a sculpt's lid a little closer, but
+        # on a face with another eyeball they moved the lid into the ball or creased it.
         for name, centre in (("mid", _lm(f"pi_{s}")), ("in", _mid(f"pi_{s}", f"en_{s}")),
                              ("out", _mid(f"pi_{s}", f"ex_{s}"))):
             add(_rule(f"lid_lower_{name}_{s}_arc", centre, 0.12, lid, restriction=ll, arc=eye))
@@ -234,6 +240,9 @@ def candidate_rules() -> list[ZoneRule]:
 # ------------------------------------------------------------------------------------------
 
 
+SYMMETRY_MODES = ("auto", "on", "off")
+
+
 @dataclass(frozen=True)
 class CaptureOptions:
     """How a capture fits.
@@ -267,6 +276,11 @@ class CaptureOptions:
     residual : bool
         Also keep what the zones leave over as a per-vertex :class:`ResidualField` (off by
         default; not a rule: it lives beside the library, see :func:`save_residuals`).
+    symmetry : str
+        ``"auto"``: an example that is its own mirror image (within
+        :data:`SYMMETRIC_WITHIN`, on a base that is one too) is captured with left and right
+        zones tied as mirror images, so the expression is symmetric and its clone keeps both
+        sides alike; ``"on"``: always tie; ``"off"``: fit each zone freely.
     seed : int
         Of the vertex sample (captures are reproducible).
     feature_units : bool
@@ -288,6 +302,7 @@ class CaptureOptions:
     coarse_steps: int | None = None
     motion_penalty: float = 0.15
     residual: bool = False
+    symmetry: str = "auto"
     seed: int = 0
     feature_units: bool = True
 
@@ -298,6 +313,9 @@ class CaptureOptions:
             raise InputError(f"max_zones must be >= 1, got {self.max_zones!r}")
         if self.sample < 50:
             raise InputError(f"sample must be >= 50 vertices, got {self.sample!r}")
+        if self.symmetry not in SYMMETRY_MODES:
+            raise InputError(f"symmetry must be one of {', '.join(SYMMETRY_MODES)}, got "
+                             f"{self.symmetry!r}")
 
 
 @dataclass(frozen=True)
@@ -336,6 +354,7 @@ class CaptureResult:
     timings: dict = field(default_factory=dict)  # seconds per phase
     rounds: list = field(default_factory=list)  # the fit's rounds (zones, sample share)
     residual: ResidualField | None = None  # with CaptureOptions.residual only
+    symmetric: bool = False  # fitted with left and right zones tied as mirror images
 
 
 # ------------------------------------------------------------------------------------------
@@ -414,7 +433,8 @@ class CaptureSetup:
                              "place at least the eye, nose and mouth landmarks")
         self.skipped = [r.id for r in rules if base.missing(r.landmarks_used())]
         zones = [base.build_zone(r, self.values) for r in self.rules]
-        self.zoneset = fit.ZoneSet.from_zones(zones)
+        self.zoneset = replace(fit.ZoneSet.from_zones(zones), pivot_fixed=np.array(
+            [r.motion == "arc" and r.id.startswith(FIXED_PIVOTS) for r in self.rules], bool))
         self._restriction_cache: dict = {}
         verts = base.mesh.vertices
         # Vertices any candidate can reach (with the largest radius the fit allows).
@@ -424,6 +444,8 @@ class CaptureSetup:
         for h in hits:
             roi[h] = True
         self.reach = roi
+        self.partner = candidate_partners(base, self.rules, self.zoneset, self.values)
+        self._mirror: tuple | None = None
         # Per-base work the recording of every expression needs: the measures' surface
         # polylines (cached on the character).
         for m in library.measures:
@@ -441,6 +463,47 @@ class CaptureSetup:
                 res, verts, self.values, vertex_ids=np.arange(len(verts)))
         return self._restriction_cache[key]
 
+    def mirror(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """The reflection of vectors in the base's symmetry plane ``(3, 3)`` and, per vertex,
+        the vertex at its reflection (``-1`` where there is none within
+        :data:`MIRROR_VERTEX_TOLERANCE` iod); the map is ``None`` when the base is not its
+        own mirror image over the region the candidates reach (computed once)."""
+        if self._mirror is None:
+            from app.model.assist import mirror_plane
+
+            base = self.base
+            try:
+                plane = mirror_plane(base.mesh, base.landmarks)
+                normal = plane.normal
+                verts = base.mesh.vertices
+                dist, near = base.mesh.kdtree.query(plane.reflect(verts))
+                ok = dist <= MIRROR_VERTEX_TOLERANCE * self.iod
+                vmap = np.where(ok, near, -1)
+                if ok[self.reach].mean() < MIRROR_VERTEX_SHARE:
+                    vmap = None
+            except InputError:
+                normal, vmap = base.frame.axis("x"), None
+            self._mirror = (np.eye(3) - 2.0 * np.outer(normal, normal), vmap)
+        return self._mirror
+
+    def asymmetry(self, displacement: np.ndarray) -> float:
+        """How far a displacement field is from its own mirror image: ``|d - M d'| / |d|``
+        over the vertices that have a mirror vertex (``d'`` the displacement there);
+        ``inf`` on a base that is not its own mirror image."""
+        m, vmap = self.mirror()
+        if vmap is None:
+            return float("inf")
+        ok = vmap >= 0
+        d = displacement[ok]
+        total = float(np.linalg.norm(d))
+        if total == 0:
+            return 0.0
+        return float(np.linalg.norm(d - displacement[vmap[ok]] @ m.T)) / total
+
+    def symmetry(self) -> fit.Symmetry:
+        """The candidates' mirror ties (:func:`candidate_partners`)."""
+        return fit.Symmetry(self.partner, self.mirror()[0])
+
     def weights(self, idx: np.ndarray, sample: np.ndarray) -> np.ndarray:
         """Restriction weights ``(len(idx), P)`` of candidates ``idx`` on sample vertices."""
         out = np.ones((len(idx), len(sample)))
@@ -449,6 +512,48 @@ class CaptureSetup:
             if w is not None:
                 out[i] = w[sample]
         return out
+
+
+def candidate_partners(base: Character, rules: list[ZoneRule], zoneset: fit.ZoneSet,
+                       values) -> np.ndarray:
+    """Per candidate, the candidate that is its mirror image on the base, itself when it
+    sits on the midline (its mirrored centre within ``MIRROR_MATCH`` of its radius of its
+    own), ``-1`` for none: the pairing the clone uses (:func:`app.model.cloning.mirror_partners`,
+    by where the zones act and how they move), so a tied capture clones tied."""
+    from types import SimpleNamespace
+
+    from app.model.cloning import (MIRROR_MATCH, _catalog_of, mirror_partners,
+                                   mirrored_centres)
+
+    holder = SimpleNamespace(zones=tuple(rules))
+    mirrored = mirrored_centres(holder, base, values)
+    pairs = mirror_partners(holder, zoneset.centre, zoneset.radius, mirrored,
+                            _catalog_of(base))
+    out = np.array([-1 if p is None else p for p in pairs], dtype=np.int64)
+    for i in np.flatnonzero(out < 0):
+        at = mirrored[i]
+        if (np.isfinite(at).all() and np.linalg.norm(at - zoneset.centre[i])
+                < MIRROR_MATCH * zoneset.radius[i]):
+            out[i] = i
+    return out
+
+
+def mirror_ref(ref: PointRef, catalog) -> PointRef:
+    """A point reference's mirror image: landmarks swapped for their partners, the face
+    frame ``x`` of its offset negated."""
+    from app.model.cloning import mirror_code
+
+    return PointRef(tuple(mirror_code(c, catalog) for c in ref.landmarks),
+                    (-ref.offset[0], ref.offset[1], ref.offset[2]), ref.offset_unit)
+
+
+def mirror_restriction(res: Restriction | None, catalog) -> Restriction | None:
+    from app.model.cloning import mirror_code
+
+    if res is None:
+        return None
+    return replace(res, landmarks=tuple(mirror_code(c, catalog) for c in res.landmarks),
+                   centre=None if res.centre is None else mirror_ref(res.centre, catalog))
 
 
 def sample_vertices(displacement: np.ndarray, region: np.ndarray, count: int,
@@ -531,8 +636,11 @@ def capture_expression(setup: CaptureSetup, name: str, example: np.ndarray,
 
     if tick(0, budget) is False:
         raise CaptureCancelled()
+    symmetric = opt.symmetry == "on" or (
+        opt.symmetry == "auto" and setup.asymmetry(disp) <= SYMMETRIC_WITHIN)
     pool = list(setup.rules)
-    proposer = _Proposer(setup, sample, pw, pool) if opt.extra_zones else None
+    proposer = (_Proposer(setup, sample, pw, pool, mirrored=symmetric) if opt.extra_zones
+                else None)
     workers = max(1, min(4, os.cpu_count() or 1))
     try:
         with _SingleThreadBlas(), ThreadPoolExecutor(
@@ -546,7 +654,7 @@ def capture_expression(setup: CaptureSetup, name: str, example: np.ndarray,
                 options=fit.FitOptions(fit_radius=opt.fit_radius, fit_centre=opt.fit_centre,
                                        reg_motion=opt.motion_penalty),
                 progress=tick, propose=proposer, executor=threads if workers > 1 else None,
-                workers=workers)
+                workers=workers, symmetry=setup.symmetry() if symmetric else None)
     except fit.FitStopped:
         raise CaptureCancelled() from None
     chosen, params = res.chosen, res.params
@@ -569,7 +677,8 @@ def capture_expression(setup: CaptureSetup, name: str, example: np.ndarray,
     quality = CaptureQuality(name, q.mean_error, q.max_error, q.mean_error_moving, q.share,
                              q.displacement, q.moving, len(rules), sum(timings.values()))
     field_ = residual_field(base, ex, verts) if opt.residual else None
-    return CaptureResult(expr, quality, verts, rec.refused, timings, res.rounds, field_)
+    return CaptureResult(expr, quality, verts, rec.refused, timings, res.rounds, field_,
+                         symmetric)
 
 
 class _Proposer:
@@ -585,9 +694,10 @@ class _Proposer:
     RADII = (0.09, 0.18)
 
     def __init__(self, setup: CaptureSetup, sample: np.ndarray, pw: np.ndarray,
-                 pool: list[ZoneRule]):
+                 pool: list[ZoneRule], mirrored: bool = False):
         from scipy.spatial import cKDTree
 
+        self.mirrored = mirrored
         self.setup = setup
         self.sample = sample
         self.pw = pw
@@ -624,7 +734,9 @@ class _Proposer:
         energy = np.zeros(len(self.x))
         energy[view] = (residual**2).sum(1) * self.pw[view] ** 2
         dens = self.near @ energy
-        rules = []
+        rules: list[ZoneRule] = []
+        partner: list[int] = []
+        catalog = setup.base.landmarks.catalog
         for _ in range(self.PEAKS):
             i = int(np.argmax(dens))
             if dens[i] <= 0:
@@ -639,11 +751,23 @@ class _Proposer:
             code = self.codes[k]
             offset = tuple(_round(v, 4) for v in setup.base.frame.to_frame(c - self.lm[k]) / iod)
             res = self._restriction_for(int(self.sample[i]))
+            ref = PointRef((code,), offset)
+            mref = mirror_ref(ref, catalog) if self.mirrored else None
+            mc = None if mref is None else setup.base.resolve_point(mref, setup.values)
+            own = mc is not None and np.linalg.norm(mc - c) < 0.05 * iod
             for r in self.RADII:
-                rules.append(_rule(f"extra_{code}", PointRef((code,), offset), r,
-                                   restriction=res))
+                rules.append(_rule(f"extra_{code}", ref, r, restriction=res))
+                partner.append(-1 if mc is None else len(rules) - 1 if own else len(rules))
+                if mc is not None and not own:
+                    rules.append(_rule(f"extra_{mref.landmarks[0]}", mref, r,
+                                       restriction=mirror_restriction(res, catalog)))
+                    partner.append(len(rules) - 2)
+            if mc is not None and not own:  # its mirror image is proposed with it
+                self.done.append(mc)
+                for j in self.tree.query_ball_point(mc, 0.18 * iod):
+                    dens[j] = 0.0
         if not rules:
-            return None, None
+            return None, None, None
         zones = [setup.base.build_zone(r, setup.values) for r in rules]
         w = np.ones((len(rules), len(self.sample)))
         for i, r in enumerate(rules):
@@ -651,7 +775,8 @@ class _Proposer:
             if rw is not None:
                 w[i] = rw[self.sample]
         self.pool.extend(rules)
-        return fit.ZoneSet.from_zones(zones), w
+        return (fit.ZoneSet.from_zones(zones), w,
+                np.array(partner, dtype=np.int64) if self.mirrored else None)
 
 
 def sparse_identity(n: int):
@@ -700,6 +825,12 @@ FEATURE_UNITS = (
 #: 91, the cat 95 -> 103; freeing the lips' and cheeks' zones too reached more, 187-192 on the
 #: scan, but bent Suzanne's smile to one side).
 FREE_DIRECTIONS = ("mouth_corner",)
+
+# Arcs whose pivot the fit keeps where the candidate puts it: the whole lid turns about the
+# default library's blink axis. A pivot fitted to the base's own eyeball does not carry to
+# another face's (Suzanne's lids then closed round her protruding eyeballs instead of over
+# them); the designed one closes every bundled character's eyes.
+FIXED_PIVOTS = ("eyelid_",)
 
 
 def feature_unit(zone_id: str) -> str | None:

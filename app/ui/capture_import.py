@@ -240,6 +240,13 @@ class ImportDialog(QDialog):
             "'Add captured residuals' is on. It applies while the expression's zones are the "
             "captured ones.")
         form.addRow("", self.residual)
+        self.symmetric = QCheckBox("Capture symmetric examples with mirror-image zones")
+        self.symmetric.setChecked(CaptureOptions().symmetry == "auto")
+        self.symmetric.setToolTip(
+            "An example that is its own mirror image (on a symmetric base) is fitted with "
+            "left and right zones tied, so the expression stays symmetric to edit and on "
+            "every character it is cloned to. Off: every zone is fitted on its own.")
+        form.addRow("", self.symmetric)
         lay.addLayout(form)
         self.problem = QLabel("")
         self.problem.setStyleSheet("color: #b00000;")
@@ -292,11 +299,13 @@ class ImportDialog(QDialog):
     def options(self) -> CaptureOptions:
         extra = QUICK if self.quick.isChecked() else {}
         return CaptureOptions(steps=self.steps.value(), max_zones=self.max_zones.value(),
-                              residual=self.residual.isChecked(), **extra)
+                              residual=self.residual.isChecked(),
+                              symmetry="auto" if self.symmetric.isChecked() else "off",
+                              **extra)
 
 
 COLUMNS = ("expression", "added as", "zones", "share reproduced", "mean error (iod)",
-           "max error (iod)", "time (s)")
+           "max error (iod)", "time (s)", "mirror-image zones")
 
 
 class CaptureReportDialog(QDialog):
@@ -331,7 +340,7 @@ class CaptureReportDialog(QDialog):
             q = r.quality
             cells = (q.expression, given.get(q.expression, q.expression), f"{q.zones}",
                      f"{q.share:.1%}", f"{q.mean_error:.4f}", f"{q.max_error:.4f}",
-                     f"{q.seconds:.1f}")
+                     f"{q.seconds:.1f}", "yes" if r.symmetric else "no")
             for j, text in enumerate(cells):
                 item = QTableWidgetItem(text)
                 if j >= 2:
@@ -346,6 +355,10 @@ class CaptureReportDialog(QDialog):
                                     "before using it")
                 if j == 0:
                     item.setToolTip(outcome.origins.get(q.expression, q.expression))
+                if j == len(COLUMNS) - 1:
+                    item.setToolTip("Left and right zones fitted as mirror images (the "
+                                    "example is its own mirror image)" if r.symmetric else
+                                    "Every zone fitted on its own")
                 t.setItem(i, j, item)
         hh = t.horizontalHeader()
         hh.setSectionResizeMode(QHeaderView.ResizeMode.ResizeToContents)

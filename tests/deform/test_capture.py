@@ -233,3 +233,121 @@ def test_quality_measures():
         cap.quality(x0, ex, ex, unit=0.0)
     with pytest.raises(ValueError):
         cap.quality(x0, ex[:3], ex)
+
+
+# ------------------------------------------------------------------------------------------
+# Mirror ties
+# ------------------------------------------------------------------------------------------
+
+
+def _reflection(n):
+    n = np.asarray(n, float) / np.linalg.norm(n)
+    return np.eye(3) - 2.0 * np.outer(n, n)
+
+
+def _mirrored_set(zs: cap.ZoneSet, m: np.ndarray, flip_axes: np.ndarray) -> cap.ZoneSet:
+    """The mirror image of every zone (plane through the origin); arc axes reflected, and
+    turned round where ``flip_axes``."""
+    axis = zs.axis @ m.T * np.where(flip_axes, -1.0, 1.0)[:, None]
+    return cap.ZoneSet(zs.centre @ m.T, zs.radius, zs.shape @ m, zs.falloff, zs.is_arc,
+                       zs.pivot @ m.T, np.where(zs.is_arc[:, None], axis, zs.axis))
+
+
+@pytest.mark.parametrize("flip", [False, True])
+def test_mirror_map_gives_the_mirror_image_of_the_warp(flip):
+    """Warping the reflected points with the reflected zones and the mapped parameters is the
+    reflection of the warp, for lines and arcs (either sense of the axis), radius scales,
+    centre offsets and pivot shifts: what a tie assumes."""
+    rng = np.random.default_rng(3)
+    x, zs, p, w = random_zones(rng)
+    m = _reflection(rng.normal(size=3))
+    mz = _mirrored_set(zs, m, np.full(len(zs), flip))
+    both = cap.ZoneSet.concat([zs, mz])
+    n = len(zs)
+    q = np.array([cap.mirror_map(both, i, n + i, m) @ p[i] for i in range(n)])
+    y, _ = cap.warp_jacobian(x, zs, p, 5)
+    ym, _ = cap.warp_jacobian(x @ m.T, mz, q, 5)
+    np.testing.assert_allclose(ym, y @ m.T, atol=1e-10)
+    # a reflection is its own inverse
+    for i in range(n):
+        back = cap.mirror_map(both, n + i, i, m) @ cap.mirror_map(both, i, n + i, m)
+        np.testing.assert_allclose(back, np.eye(cap.PARAM_SLOTS), atol=1e-12)
+
+
+def symmetric_points(n=16, extent=2.0):
+    g = np.linspace(-extent, extent, n)
+    xx, yy = np.meshgrid(g, g)
+    return np.c_[xx.ravel(), yy.ravel(), 0.3 * np.cos(xx.ravel())]
+
+
+def grid_symmetry(cands: cap.ZoneSet) -> cap.Symmetry:
+    """Partners of :func:`candidate_grid` under x -> -x (the arc sits on the midline)."""
+    partner = np.arange(len(cands))
+    for k in range(len(cands) - 1):
+        ia, rest = divmod(k, 8)
+        partner[k] = (3 - ia) * 8 + rest
+    return cap.Symmetry(partner, _reflection([1.0, 0.0, 0.0]))
+
+
+def test_symmetry_checks_and_closure():
+    cands = candidate_grid()
+    sym = grid_symmetry(cands)
+    assert sym.closure([0, 1]).tolist() == [0, 1, 24, 25]
+    assert sym.groups(np.array([0, 24, len(cands) - 1])) == [[0, 1], [2]]
+    with pytest.raises(ValueError, match="mutual"):
+        cap.Symmetry(np.r_[1, 2, 0], np.eye(3))
+    with pytest.raises(ValueError, match="outside"):
+        cap.Symmetry(np.r_[0, 5], np.eye(3))
+
+
+def test_tied_fit_is_the_mirror_image_of_itself():
+    """A symmetric example made by a zone pair and a midline arc: the tied fit chooses
+    partners together and its parameters are exact mirror images; the midline arc keeps
+    its symmetric motion."""
+    x = symmetric_points()
+    cands = candidate_grid()
+    sym = grid_symmetry(cands)
+    i, j, arc = 5, sym.partner[5], len(cands) - 1
+    m = sym.mirror
+    truth = np.zeros((3, cap.PARAM_SLOTS))
+    truth[0, :3] = [0.15, 0.2, 0.1]
+    truth[1] = cap.mirror_map(cands, i, j, m) @ truth[0]
+    truth[2, cap.ANGLE] = 0.2
+    y, _ = cap.warp_jacobian(x, cands.subset([i, j, arc]), truth, 6)
+    res = cap.fit_expression(x, y - x, cands, 6, max_zones=10, evaluations=80,
+                             symmetry=sym)
+    chosen = res.chosen.tolist()
+    assert res.share > 0.97
+    for k, c in enumerate(chosen):
+        partner = int(sym.partner[c])
+        assert partner in chosen  # pairs come together
+        if partner != c:
+            np.testing.assert_allclose(
+                res.params[chosen.index(partner)],
+                cap.mirror_map(cands, c, partner, m) @ res.params[k], atol=1e-9)
+        elif not cands.is_arc[c]:
+            assert abs(res.params[k, 0]) < 1e-9 and abs(res.params[k, 4]) < 1e-9
+    # so the warp is its own mirror image
+    zs = cands.subset(res.chosen)
+    yw, _ = cap.warp_jacobian(x, zs, res.params, 6)
+    mirror_of = np.array([np.argmin(np.linalg.norm(x - p @ m.T, axis=1)) for p in x])
+    np.testing.assert_allclose(yw[mirror_of], yw @ m.T, atol=1e-8)
+
+
+def test_tie_holds_in_fit_zones_from_a_lopsided_start():
+    x = symmetric_points()
+    cands = candidate_grid()
+    sym = grid_symmetry(cands)
+    idx = [5, int(sym.partner[5])]
+    zs = cands.subset(idx)
+    truth = np.zeros((2, cap.PARAM_SLOTS))
+    truth[0, :3] = [0.1, 0.25, 0.0]
+    truth[1] = cap.mirror_map(cands, idx[0], idx[1], sym.mirror) @ truth[0]
+    y, _ = cap.warp_jacobian(x, zs, truth, 4)
+    start = np.zeros((2, cap.PARAM_SLOTS))
+    start[0, :3] = [0.3, 0.0, 0.0]  # one side only
+    tie = sym.tie(cands, idx)
+    res = cap.fit_zones(x, y, zs, 4, start, options=cap.FitOptions(max_iterations=40),
+                        tie=tie)
+    assert res.share > 0.99
+    np.testing.assert_allclose(res.params[1], tie[1][1] @ res.params[0], atol=1e-9)

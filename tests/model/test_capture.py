@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from app.cli import main
+from app.errors import InputError
 from app.io.meshes import read_glb_targets, write_glb, write_obj
 from app.model.capture import (
     CaptureCancelled,
@@ -219,6 +220,18 @@ def test_command_line_capture(tmp_path, capsys):
     q = report["expressions"][0]
     assert q["expression"] == "smile_L" and q["share"] > 0.85
     assert {"mean_error_iod", "max_error_iod", "zones", "seconds"} <= set(q)
+    # a one-sided smile is not tied unless asked
+    assert report["symmetry"] == "auto" and q["symmetric"] is False
+    code = main(["capture", "--examples", str(ICT_GLB), "--landmarks", str(ICT_LANDMARKS),
+                 "--out", str(out), "--expression", "smile_L", "--max-zones", "8",
+                 "--symmetry", "on"])
+    assert code == 0
+    table = capsys.readouterr().out
+    assert "symmetric" in table and "smile_L" in table
+    row = next(line for line in table.splitlines() if line.startswith("smile_L"))
+    assert row.split()[-1] == "yes"
+    report = json.loads(out.with_name("captured.report.json").read_text())
+    assert report["symmetry"] == "on" and report["expressions"][0]["symmetric"] is True
 
 
 def test_command_line_errors_are_one_line(tmp_path, capsys):
@@ -384,3 +397,70 @@ def test_clone_adds_a_captured_residual_only_when_asked(tmp_path, capsys, ict):
     assert code == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "cut.residuals.npz" in err and "cannot read" in err
+
+
+def _twin(rule, rules, catalog):
+    """The rule of ``rules`` at ``rule``'s mirror image (centre and pivot mirrored, same
+    radius and motion), or None."""
+    from app.model.capture import mirror_ref
+
+    want = mirror_ref(rule.centre, catalog)
+    for other in rules:
+        c = other.centre
+        if (c.landmarks != want.landmarks and c.landmarks != want.landmarks[::-1]) \
+                or other.motion != rule.motion:
+            continue
+        if np.abs(np.subtract(c.offset, want.offset)).max() > 0.01:
+            continue
+        if abs(other.radius.factor / rule.radius.factor - 1.0) > 0.02:
+            continue
+        if rule.motion == "arc":
+            if abs(other.angle_deg - rule.angle_deg) > 0.02 * abs(rule.angle_deg) + 1e-3:
+                continue
+        elif (abs(other.amount.factor - rule.amount.factor) > 0.02 * rule.amount.factor + 1e-6
+              or abs(other.direction.vector[0] + rule.direction.vector[0]) > 0.01
+              or np.abs(np.subtract(other.direction.vector[1:],
+                                    rule.direction.vector[1:])).max() > 0.01):
+            continue
+        return other
+    return None
+
+
+def test_symmetric_examples_are_captured_with_mirror_image_zones(ict):
+    """The blink is its own mirror image: every captured zone has its twin at the mirror
+    image, so both eyes close alike (on the base and on a clone); smile_L is one-sided and
+    is fitted freely, and 'off' / 'on' override the choice."""
+    base, targets = ict
+    from app.jobs import load_default_or
+
+    library = load_default_or(None)
+    setup = CaptureSetup(base, library)
+    neutral = base.mesh.vertices
+    assert setup.asymmetry(targets["blink"] - neutral) < 0.1
+    assert setup.asymmetry(targets["smile_L"] - neutral) > 0.5
+    res = capture_expression(setup, "blink", targets["blink"])
+    assert res.symmetric
+    rules = res.expression.zones
+    catalog = base.landmarks.catalog
+    lonely = [r.id for r in rules if _twin(r, rules, catalog) is None]
+    assert not lonely, lonely
+    p = res.expression.proportions
+    assert abs(p["eye_opening_r"] - p["eye_opening_l"]) < 0.01
+    # the clone keeps both eyes alike
+    from app.model.cloning import measure_mirrors
+
+    target = _bundled_base()
+    lib = library_from_dict({**library.to_dict(), "expressions": [res.expression.to_dict()]})
+    clone = clone_expression(lib.expression("blink"), lib, target)
+    got = {r.measure: r.achieved for r in clone.residuals}
+    assert "eye_opening_r" in measure_mirrors(lib)
+    assert abs(got["eye_opening_r"] - got["eye_opening_l"]) < 0.02
+    one_sided = capture_expression(setup, "smile_L", targets["smile_L"],
+                                   CaptureOptions(iterations=30))
+    assert not one_sided.symmetric
+    assert not capture_expression(setup, "blink", targets["blink"],
+                                  CaptureOptions(symmetry="off", iterations=20)).symmetric
+    assert capture_expression(setup, "smile_L", targets["smile_L"],
+                              CaptureOptions(symmetry="on", iterations=20)).symmetric
+    with pytest.raises(InputError, match="symmetry"):
+        CaptureOptions(symmetry="both")

@@ -78,6 +78,8 @@ def test_glb_import_adds_every_expression_as_one_undo_step(win, qtbot, ict):
     rows = report.rows()
     assert [r[0] for r in rows] == ["blink", "jawOpen", "smile_L", "browsUp"]
     assert [r[1] for r in rows] == ["blink 2", "jawOpen", "smile_L", "browsUp"]
+    # the blink is its own mirror image and fitted so; the one-sided smile is not
+    assert [r[-1] for r in rows] == ["yes", "yes", "no", "yes"]
     neutral, targets = ict
     char = doc.character(doc.base)
     iod = char.frame.scale
@@ -268,6 +270,9 @@ def test_import_dialog_refuses_what_it_cannot_read(qtbot, tmp_path):
     assert d.options() == CaptureOptions()
     d.steps.setValue(6)
     assert d.options().steps == 6
+    assert d.symmetric.isChecked() and d.options().symmetry == "auto"
+    d.symmetric.setChecked(False)
+    assert d.options().symmetry == "off"
 
 
 def test_a_kept_residual_is_previewed_exported_and_saved_only_when_asked(win, qtbot, ict,
