@@ -1243,6 +1243,8 @@ def fit_expression(points, displacement, candidates: ZoneSet, steps: int, weight
         if symmetry is not None:  # bring the mirror partners along, started mirrored
             picked, start, n_own = _with_partners(symmetry, picked, start, chosen,
                                                   max_zones - len(chosen))
+            if not len(picked):  # only pairs were left, and one zone of room
+                break
             partner, maps = symmetry.tie(candidates, picked)
             for k in range(n_own, len(picked)):
                 if partner[k] >= 0:
@@ -1324,8 +1326,8 @@ def fit_expression(points, displacement, candidates: ZoneSet, steps: int, weight
 def _with_partners(symmetry: Symmetry, picked: np.ndarray, start: np.ndarray,
                    chosen: np.ndarray, room: int) -> tuple[np.ndarray, np.ndarray, int]:
     """The picked candidates with their mirror partners appended (their starts 0, to be
-    mirrored), pair by pair in the order picked while they fit in ``room`` zones (the
-    first pick always); also how many of them were picked (the rest are partners)."""
+    mirrored), pair by pair in the order picked as long as they fit in ``room`` zones; also
+    how many of them were picked (the rest are partners)."""
     keep, extra, have = [], [], set(int(c) for c in chosen)
     for k, c in enumerate(picked):
         c = int(c)
@@ -1333,8 +1335,8 @@ def _with_partners(symmetry: Symmetry, picked: np.ndarray, start: np.ndarray,
             continue
         q = int(symmetry.partner[c])
         group = [c] if q < 0 or q == c or q in have or q in picked[:k] else [c, q]
-        if keep and len(keep) + len(extra) + len(group) > room:
-            break
+        if len(keep) + len(extra) + len(group) > room:
+            continue
         keep.append(k)
         have.update(group)
         extra += group[1:]

@@ -318,6 +318,12 @@ def test_tied_fit_is_the_mirror_image_of_itself():
                              symmetry=sym)
     chosen = res.chosen.tolist()
     assert res.share > 0.97
+    assert len(chosen) <= 10
+    # partners come along only while they fit in the room left
+    small = cap.fit_expression(x, y - x, cands, 6, max_zones=3, evaluations=40,
+                               symmetry=sym)
+    assert len(small.chosen) <= 3
+    assert all(int(sym.partner[c]) in small.chosen for c in small.chosen)
     for k, c in enumerate(chosen):
         partner = int(sym.partner[c])
         assert partner in chosen  # pairs come together
