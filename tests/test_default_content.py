@@ -143,3 +143,22 @@ def test_jaw_open_drops_the_whole_lower_lip_of_every_target(library, target):
 def test_every_target_has_open_eyes_to_blink(target, side):
     """A blink must have something to close: no shipped target has its eyes shut."""
     assert _lid_gap(target, target.mesh.vertices, side) > 0.04, target.name
+
+
+@pytest.fixture(scope="module")
+def ict_library():
+    return load_library(RESOURCES / "blendshapes" / "ict_captured_library.json")
+
+
+def test_captured_ict_blink_closes_both_eyes_of_every_target(ict_library, target):
+    """The bundled capture of a real blink closes every character's eyes, both alike, without
+    the lids crossing (Suzanne's stayed half open, the left more than the right, while the
+    sides were fitted one by one and the upper lid by small zones)."""
+    v = clone_expression(ict_library.expression("blink"), ict_library, target).vertices
+    share = {}
+    for side in "rl":
+        closed = _lid_gap(target, v, side)
+        assert closed >= -0.005, f"{target.name}: lids crossed ({closed:.4f} iod)"
+        share[side] = closed / _lid_gap(target, target.mesh.vertices, side)
+    assert max(share.values()) <= 0.12, (target.name, share)
+    assert abs(share["r"] - share["l"]) <= 0.05, (target.name, share)
