@@ -305,7 +305,7 @@ class ImportDialog(QDialog):
 
 
 COLUMNS = ("expression", "added as", "zones", "share reproduced", "mean error (iod)",
-           "max error (iod)", "time (s)", "mirror-image zones")
+           "max error (iod)", "time (s)", "symmetric")
 
 
 class CaptureReportDialog(QDialog):
@@ -377,7 +377,7 @@ class CaptureReportDialog(QDialog):
         bb.rejected.connect(self.close)
         bb.accepted.connect(self.close)
         lay.addWidget(bb)
-        self.resize(720, min(560, 190 + 30 * len(res)))
+        self.resize(780, min(560, 190 + 30 * len(res)))
 
     def rows(self) -> list[list[str]]:
         """The table's text, row by row (for tests and copying)."""
