@@ -18,8 +18,9 @@ Usage (needs an X display; ``make screenshots`` runs it under Xvfb)::
    installed).
 6. ``capture_import.png`` -- *Import expressions from blendshapes…* on the ICT-FaceKit
    fixture (``tests/data/blendshapes``, its own base, residuals kept): the captured
-   expressions in the library with their quality, and the report dialog (painted over the window's grab, since
-   ``grab()`` holds the window only). ``--only capture_import`` makes just this one.
+   expressions in the library with their quality, and the report dialog (painted over the
+   window's grab, since ``grab()`` holds the window only). ``--only capture_import``
+   makes just this one.
 
 The window uses a throw-away settings file, so the layout is the default one.
 """

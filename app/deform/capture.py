@@ -285,17 +285,6 @@ class Symmetry:
                 maps[k] = mirror_map(zs, q, int(c), self.mirror)
         return partner, maps
 
-    def closure(self, idx) -> np.ndarray:
-        """``idx`` followed by the partners it lacks (in order)."""
-        out = [int(c) for c in idx]
-        have = set(out)
-        for c in list(out):
-            q = int(self.partner[c])
-            if q >= 0 and q not in have:
-                out.append(q)
-                have.add(q)
-        return np.array(out, dtype=np.int64)
-
     def groups(self, idx) -> list[list[int]]:
         """Positions in ``idx`` grouped with their mirror partners (pairs or singles)."""
         where = {int(c): k for k, c in enumerate(idx)}
@@ -332,9 +321,9 @@ def _tie_basis(free: np.ndarray, partner: np.ndarray, maps: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray]:
     """``T (n_free, n_tied)`` with ``v = T u`` for the free parameters ``v`` of tied zones,
     and per column of ``T`` the free parameter it stands for (for its bounds)."""
-    n_zones = free.shape[0]
+    n_zones, n_free = free.shape[0], int(free.sum())
     col = np.full(free.shape, -1, dtype=np.int64)
-    col[free] = np.arange(int(free.sum()))
+    col[free] = np.arange(n_free)
     columns, rep = [], []
     for z in range(n_zones):
         slots = np.flatnonzero(free[z])
@@ -345,20 +334,20 @@ def _tie_basis(free: np.ndarray, partner: np.ndarray, maps: np.ndarray
             m = maps[z][np.ix_(slots, slots)]
             ev, vec = np.linalg.eigh(0.5 * (m + m.T))
             for k in np.flatnonzero(ev > 0.5):
-                c = np.zeros(len(col[free]))
+                c = np.zeros(n_free)
                 c[col[z, slots]] = vec[:, k]
                 columns.append(c)
                 rep.append(col[z, slots[int(np.argmax(np.abs(vec[:, k])))]])
             continue
         for s in slots:
-            c = np.zeros(len(col[free]))
+            c = np.zeros(n_free)
             c[col[z, s]] = 1.0
             if p > z:
                 ps = np.flatnonzero(free[p])
                 c[col[p, ps]] = maps[p][ps, s]
             columns.append(c)
             rep.append(col[z, s])
-    t = np.array(columns).T.reshape(len(col[free]), len(columns))
+    t = np.array(columns).T.reshape(n_free, len(columns))
     return t, np.array(rep, dtype=np.int64)
 
 

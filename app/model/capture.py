@@ -32,13 +32,24 @@ from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
 from app.deform import capture as fit
 from app.errors import InputError
 from app.model.character import Character
-from app.model.cloning import NeutralValues, apply_expression, record_expression
+from app.model.cloning import (
+    MIRROR_MATCH,
+    NeutralValues,
+    _catalog_of,
+    apply_expression,
+    mirror_code,
+    mirror_partners,
+    mirror_ref,
+    mirrored_centres,
+    record_expression,
+)
 from app.model.library import Library
 from app.model.rules import Direction, Expression, PointRef, Restriction, Scaled, ZoneRule
 
@@ -52,8 +63,6 @@ JAW_HINGE_OFFSET = (0.0, -0.05, 0.08)
 # The axis a whole lid turns about: behind the middle of the eye opening (the default
 # library's blink).
 LID_PIVOT_OFFSET = (0.0, 0.0, -0.16)
-# Restrictions blend the two sides where they meet away from the opening (no crease across
-# the cheeks), see Restriction.softness.
 # An example whose displacement differs from its own mirror image by less than this share
 # (on a base that is its own mirror image) is captured symmetric (CaptureOptions.symmetry).
 SYMMETRIC_WITHIN = 0.15
@@ -61,6 +70,8 @@ SYMMETRIC_WITHIN = 0.15
 # have a vertex within MIRROR_VERTEX_TOLERANCE iod of their reflection.
 MIRROR_VERTEX_SHARE = 0.9
 MIRROR_VERTEX_TOLERANCE = 0.01
+# Restrictions blend the two sides where they meet away from the opening (no crease across
+# the cheeks), see Restriction.softness.
 LIP_SOFTNESS = 0.3
 LID_SOFTNESS = 0.2
 
@@ -520,11 +531,6 @@ def candidate_partners(base: Character, rules: list[ZoneRule], zoneset: fit.Zone
     sits on the midline (its mirrored centre within ``MIRROR_MATCH`` of its radius of its
     own), ``-1`` for none: the pairing the clone uses (:func:`app.model.cloning.mirror_partners`,
     by where the zones act and how they move), so a tied capture clones tied."""
-    from types import SimpleNamespace
-
-    from app.model.cloning import (MIRROR_MATCH, _catalog_of, mirror_partners,
-                                   mirrored_centres)
-
     holder = SimpleNamespace(zones=tuple(rules))
     mirrored = mirrored_centres(holder, base, values)
     pairs = mirror_partners(holder, zoneset.centre, zoneset.radius, mirrored,
@@ -538,18 +544,8 @@ def candidate_partners(base: Character, rules: list[ZoneRule], zoneset: fit.Zone
     return out
 
 
-def mirror_ref(ref: PointRef, catalog) -> PointRef:
-    """A point reference's mirror image: landmarks swapped for their partners, the face
-    frame ``x`` of its offset negated."""
-    from app.model.cloning import mirror_code
-
-    return PointRef(tuple(mirror_code(c, catalog) for c in ref.landmarks),
-                    (-ref.offset[0], ref.offset[1], ref.offset[2]), ref.offset_unit)
-
-
 def mirror_restriction(res: Restriction | None, catalog) -> Restriction | None:
-    from app.model.cloning import mirror_code
-
+    """A restriction's mirror image (its landmarks and centre mirrored, :func:`mirror_ref`)."""
     if res is None:
         return None
     return replace(res, landmarks=tuple(mirror_code(c, catalog) for c in res.landmarks),

@@ -196,6 +196,13 @@ def mirror_code(code: str, catalog) -> str:
     return partner or code
 
 
+def mirror_ref(ref: PointRef, catalog) -> PointRef:
+    """A point reference's mirror image: landmarks swapped for their partners
+    (:func:`mirror_code`), the face-frame ``x`` of its offset negated."""
+    return PointRef(tuple(mirror_code(c, catalog) for c in ref.landmarks),
+                    (-ref.offset[0], ref.offset[1], ref.offset[2]), ref.offset_unit)
+
+
 def measure_mirrors(library: Library, catalog=None) -> dict[str, str]:
     """Measure name -> the name of its mirror image, for measures with a distinct partner.
 
@@ -630,11 +637,8 @@ def mirrored_centres(expr: Expression, target: Character, values: dict) -> np.nd
     catalog = _catalog_of(target)
     out = np.full((len(expr.zones), 3), np.nan)
     for i, rule in enumerate(expr.zones):
-        c = rule.centre
-        ref = PointRef(tuple(mirror_code(k, catalog) for k in c.landmarks),
-                       (-c.offset[0], c.offset[1], c.offset[2]), c.offset_unit)
         try:
-            out[i] = target.resolve_point(ref, values)
+            out[i] = target.resolve_point(mirror_ref(rule.centre, catalog), values)
         except (InputError, KeyError):
             pass
     return out

@@ -289,10 +289,12 @@ def grid_symmetry(cands: cap.ZoneSet) -> cap.Symmetry:
     return cap.Symmetry(partner, _reflection([1.0, 0.0, 0.0]))
 
 
-def test_symmetry_checks_and_closure():
+def test_symmetry_checks_and_partners():
     cands = candidate_grid()
     sym = grid_symmetry(cands)
-    assert sym.closure([0, 1]).tolist() == [0, 1, 24, 25]
+    picked, start, own = cap._with_partners(sym, np.array([0, 1]), np.ones((2, cap.PARAM_SLOTS)),
+                                            np.zeros(0, np.int64), 10)
+    assert picked.tolist() == [0, 1, 24, 25] and own == 2 and not start[2:].any()
     assert sym.groups(np.array([0, 24, len(cands) - 1])) == [[0, 1], [2]]
     with pytest.raises(ValueError, match="mutual"):
         cap.Symmetry(np.r_[1, 2, 0], np.eye(3))

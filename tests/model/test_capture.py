@@ -402,7 +402,7 @@ def test_clone_adds_a_captured_residual_only_when_asked(tmp_path, capsys, ict):
 def _twin(rule, rules, catalog):
     """The rule of ``rules`` at ``rule``'s mirror image (centre and pivot mirrored, same
     radius and motion), or None."""
-    from app.model.capture import mirror_ref
+    from app.model.cloning import mirror_ref
 
     want = mirror_ref(rule.centre, catalog)
     for other in rules:
