@@ -12,7 +12,7 @@ import math
 import sys
 from pathlib import Path
 
-from app.errors import InputError
+from app.core.errors import InputError
 
 EXIT_USAGE = 2
 EXIT_BUG = 1
@@ -29,7 +29,7 @@ def _progress_bar(total: int, desc: str, quiet: bool):
 
 def _targets(args) -> list:
     """(mesh, landmarks) pairs from the command line, or the bundled characters."""
-    from app.resources import default_target_meshes
+    from app.core.resources import default_target_meshes
 
     meshes = args.mesh or default_target_meshes()
     if not meshes:
@@ -205,11 +205,11 @@ def cmd_record(args) -> int:
 
 
 def cmd_render(args) -> int:
+    from app.core.resources import DEFAULT_BASE_MESH
     from app.jobs import load_character, load_default_or
-    from app.resources import DEFAULT_BASE_MESH
 
     try:
-        from app.ui.render import render_contact_sheet
+        from app.render.sheets import render_contact_sheet
     except ImportError as exc:  # VTK missing its system libraries
         raise InputError(f"off-screen rendering is not available: {exc}") from None
     library = load_default_or(args.library)

@@ -7,13 +7,14 @@ Nothing here prints; progress is reported through an optional callback
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
-from app.errors import InputError
+from app.core.errors import InputError
+from app.core.progress import Progress, report
+from app.core.resources import DEFAULT_LIBRARY, landmarks_beside
 from app.io.atomic import atomic_write_text
 from app.io.meshes import read_mesh, write_glb, write_obj, write_ply
 from app.model.character import Character
@@ -21,13 +22,6 @@ from app.model.cloning import CloneResult, apply_expression, clone_expression
 from app.model.kept_residuals import ResidualStore
 from app.model.landmarks import load_landmarks
 from app.model.library import Library, load_library
-from app.resources import DEFAULT_LIBRARY, landmarks_beside
-
-Progress = Callable[[int, int, str], bool | None]
-
-
-class Cancelled(Exception):
-    """The user cancelled a long job."""
 
 
 def load_character(mesh_path, landmarks_path=None, name: str | None = None) -> Character:
@@ -71,9 +65,7 @@ def clone_to_target(library: Library, target: Character, names: list[str] | None
     total = total if total is not None else len(exprs)
     clones = []
     for i, e in enumerate(exprs):
-        if progress is not None and progress(offset + i, total, f"{target.name}: {e.name}") \
-                is False:
-            raise Cancelled()
+        report(progress, offset + i, total, f"{target.name}: {e.name}")
         clone = clone_expression(e, library, target)
         extra = None
         if isinstance(residuals, ResidualStore):

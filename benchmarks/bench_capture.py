@@ -33,11 +33,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from app.core.mesh import TriMesh  # noqa: E402
 from app.io.meshes import read_glb_targets  # noqa: E402
 from app.model.capture import CaptureOptions, CaptureSetup, capture_expression  # noqa: E402
 from app.model.character import Character  # noqa: E402
 from app.model.landmarks import LandmarkSet, load_landmarks, project_to_surface  # noqa: E402
-from app.model.mesh import TriMesh  # noqa: E402
 
 FIXTURE = ROOT / "tests" / "data" / "blendshapes"
 TARGET_S = 5.0

@@ -47,8 +47,8 @@ sys.path.insert(0, str(ROOT))
 
 import scipy  # noqa: E402
 
+from app.core.mesh import TriMesh  # noqa: E402
 from app.deform.warp import Zone, warp  # noqa: E402
-from app.model.mesh import TriMesh  # noqa: E402
 
 STEPS = 20
 SIZES = (10_000, 100_000, 1_000_000)
@@ -428,13 +428,13 @@ def bench_size(n_target: int, paper: list[Zone], rep: list[Zone]) -> tuple[dict,
 def bench_solve(library_path: Path | None = None, models_dir: Path | None = None) -> dict:
     """Cloning solve time for every library expression on every bundled target.
 
-    Defaults: the bundled library and targets (``app.resources``). When no bundled target is
+    Defaults: the bundled library and targets (``app.core.resources``). When no bundled target is
     there, every landmarked mesh of the models folder is used (the base included), and the
     output says so.
     """
+    from app.core.resources import DEFAULT_LIBRARY, DEFAULT_TARGETS, MODELS, landmarks_beside
     from app.jobs import load_character
     from app.model.library import load_library
-    from app.resources import DEFAULT_LIBRARY, DEFAULT_TARGETS, MODELS, landmarks_beside
 
     library_path = Path(library_path or DEFAULT_LIBRARY)
     models = Path(models_dir or MODELS)

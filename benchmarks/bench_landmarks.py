@@ -43,10 +43,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from app.core.mesh import TriMesh  # noqa: E402
+from app.core.resources import MODELS  # noqa: E402
 from app.io.meshes import read_mesh  # noqa: E402
 from app.model.landmarks import LandmarkSet, load_landmarks, project_to_surface  # noqa: E402
-from app.model.mesh import TriMesh  # noqa: E402
-from app.resources import MODELS  # noqa: E402
 
 PICKS = {
     4: ("ex_r", "ex_l", "prn", "sto"),
@@ -104,7 +104,7 @@ def summary(err: dict[str, float], worst: int = 5) -> dict:
 
 def detection_accuracy(models, landmarker) -> dict:
     from app.detect.pipeline import detect
-    from app.ui.detect_render import DetectionRenderer
+    from app.render.detection import DetectionRenderer
 
     out = {}
     for name, (mesh, truth) in models.items():
@@ -181,7 +181,7 @@ def cold_detection() -> None:
     """In a fresh process (``--cold``): time imports, model load, set-up and detection."""
     t0 = time.perf_counter()
     from app.detect.pipeline import detect
-    from app.ui.detect_render import DetectionRenderer
+    from app.render.detection import DetectionRenderer
 
     t_import = time.perf_counter() - t0
     mesh, _ = big_mesh()
@@ -197,7 +197,7 @@ def detection_time() -> dict:
 
     from app.detect.landmarker import FaceLandmarker
     from app.detect.pipeline import detect
-    from app.ui.detect_render import DetectionRenderer
+    from app.render.detection import DetectionRenderer
 
     out = subprocess.run([sys.executable, __file__, "--cold"], capture_output=True, text=True,
                          check=True, cwd=ROOT)

@@ -43,8 +43,8 @@ sys.path.insert(0, str(ROOT))
 from PySide6.QtCore import QSettings  # noqa: E402
 from PySide6.QtWidgets import QApplication  # noqa: E402
 
+from app.core.mesh import TriMesh  # noqa: E402
 from app.model.landmarks import LandmarkSet, project_to_surface  # noqa: E402
-from app.model.mesh import TriMesh  # noqa: E402
 from app.model.project import ModelEntry, Project  # noqa: E402
 
 TARGET_MS = 10.0
@@ -67,9 +67,9 @@ def subdivide(mesh: TriMesh) -> TriMesh:
 
 
 def big_project(min_vertices: int = 100_000) -> tuple[Project, list[str]]:
+    from app.core.resources import DEFAULT_BASE_MESH, DEFAULT_LIBRARY, landmarks_beside
     from app.io.meshes import read_mesh
     from app.model.library import library_from_dict, load_library
-    from app.resources import DEFAULT_BASE_MESH, DEFAULT_LIBRARY, landmarks_beside
 
     if DEFAULT_BASE_MESH.exists() and DEFAULT_LIBRARY.exists():
         from app.model.landmarks import load_landmarks

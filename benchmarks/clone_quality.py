@@ -38,6 +38,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from app.core.resources import DEFAULT_LIBRARY, default_target_meshes  # noqa: E402
 from app.jobs import load_character  # noqa: E402
 from app.model import cloning  # noqa: E402
 from app.model.assist import mirror_plane  # noqa: E402
@@ -48,7 +49,6 @@ from app.model.cloning import (  # noqa: E402
     is_symmetric,
 )
 from app.model.library import load_library  # noqa: E402
-from app.resources import DEFAULT_LIBRARY, default_target_meshes  # noqa: E402
 
 OFF = {"SMOOTH_WEIGHT": 0.0, "MIRROR_WEIGHT": 0.0, "MIRROR_TIE": False, "ROBUST_SCALE": 0.0}
 VARIANTS = {

@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from app.core.mesh import TriMesh
 from app.model.catalog import default_catalog
 from app.model.character import Character
 from app.model.landmarks import LandmarkSet, project_to_surface
 from app.model.library import library_from_dict
-from app.model.mesh import TriMesh
 
 DATA = Path(__file__).resolve().parent / "data" / "meshes"
 

@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 from app.cli import main
+from app.core.mesh import TriMesh
 from app.io.meshes import read_glb_targets, read_mesh, write_obj
 from app.model.cloning import record_library
 from app.model.landmarks import save_landmarks
 from app.model.library import save_library
-from app.model.mesh import TriMesh
 
 from .conftest import DATA as MESHES
 from .conftest import (

@@ -10,10 +10,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from app.core.resources import DEFAULT_BASE_MESH, DEFAULT_LIBRARY, RESOURCES
 from app.jobs import load_character
 from app.model.cloning import apply_expression, clone_expression
 from app.model.library import load_library
-from app.resources import DEFAULT_BASE_MESH, DEFAULT_LIBRARY, RESOURCES
 
 MODELS = RESOURCES / "models"
 TARGETS = ("lee_perry_smith", "suzanne", "cat_head")

@@ -20,6 +20,7 @@ import trimesh
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from app.core.mesh import TriMesh  # noqa: E402
 from app.io.meshes import read_mesh, write_obj  # noqa: E402
 from app.model.landmarks import (  # noqa: E402
     LandmarkSet,
@@ -27,7 +28,6 @@ from app.model.landmarks import (  # noqa: E402
     project_to_surface,
     save_landmarks,
 )
-from app.model.mesh import TriMesh  # noqa: E402
 
 # MediaPipe Face Mesh contour ids (vertex i of the canonical model is landmark i).
 INNER_LIPS = (78, 191, 80, 81, 82, 13, 312, 311, 310, 415, 308,

@@ -20,11 +20,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from app.core.resources import DEFAULT_BASE_MESH, DEFAULT_LIBRARY  # noqa: E402
 from app.jobs import load_character  # noqa: E402
 from app.model.catalog import default_catalog  # noqa: E402
 from app.model.cloning import record_library  # noqa: E402
 from app.model.library import Library, library_from_dict, save_library  # noqa: E402
-from app.resources import DEFAULT_BASE_MESH, DEFAULT_LIBRARY  # noqa: E402
 
 SIDES = {"r": -1.0, "l": 1.0}  # sign of x towards the subject's side
 

@@ -50,7 +50,7 @@ def read_model(path: str):
 
 
 def _read_obj(path: str):
-    from app.model.mesh import TriMesh
+    from app.core.mesh import TriMesh
 
     vertices, faces = [], []
     with open(path, encoding="utf-8", errors="replace") as fh:
@@ -190,7 +190,7 @@ def render_panel(mesh, landmarks, catalog, axes, view, size, labels=True, title=
 
 
 def _font(px: int):
-    from app.ui.render import font
+    from app.render.sheets import font
 
     return font(px, bold=True)
 

@@ -26,7 +26,7 @@ def _preview(path: Path, opened) -> None:
     from PIL import Image
 
     from app.model.character import Character
-    from app.ui.render import Renderer
+    from app.render.sheets import Renderer
 
     images = []
     for mesh, lms, draw_paths in ((opened.closed_mesh, opened.closed_landmarks, True),

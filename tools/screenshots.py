@@ -126,8 +126,8 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return 2
     app = QApplication.instance() or QApplication(sys.argv[:1])
+    from app.core.resources import default_target_meshes
     from app.io.meshes import read_mesh
-    from app.resources import default_target_meshes
     from app.ui.document import default_project, entry_from_mesh
     from app.ui.main_window import MainWindow
 

@@ -16,6 +16,7 @@ import trimesh
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from app.core.mesh import TriMesh  # noqa: E402
 from app.io.meshes import read_mesh, write_obj  # noqa: E402
 from app.model.landmarks import (  # noqa: E402
     LandmarkSet,
@@ -23,7 +24,6 @@ from app.model.landmarks import (  # noqa: E402
     project_to_surface,
     save_landmarks,
 )
-from app.model.mesh import TriMesh  # noqa: E402
 
 
 def subdivide(mesh_path, landmarks_path, levels, out_mesh, out_landmarks) -> None:

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from app.errors import InputError
+from app.core.errors import InputError
 
 REPORT_FORMAT = "expression-cloning/capture-report"
 
@@ -60,10 +60,10 @@ def register(subparsers, common) -> None:
 
 def _load_base(args, neutral_from_examples):
     """The base character: --base with its landmarks, or the GLB's own neutral."""
+    from app.core.resources import landmarks_beside
     from app.jobs import load_character
     from app.model.character import Character
     from app.model.landmarks import load_landmarks
-    from app.resources import landmarks_beside
 
     if args.base:
         return load_character(args.base, args.landmarks)

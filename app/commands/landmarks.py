@@ -22,7 +22,7 @@ import json
 import sys
 from pathlib import Path
 
-from app.errors import InputError
+from app.core.errors import InputError
 
 HELP = "detect or propose a model's landmarks (MediaPipe on human faces, or from 4+ picks)"
 
@@ -49,9 +49,9 @@ def register(subparsers, common) -> None:
 
 def default_template():
     """The base face's landmarks if shipped, else the codes of MediaPipe's canonical face."""
+    from app.core.resources import DEFAULT_BASE_MESH, landmarks_beside
     from app.detect.mapping import default_table
     from app.model.landmarks import LandmarkSet, SurfacePoint, load_landmarks
-    from app.resources import DEFAULT_BASE_MESH, landmarks_beside
 
     path = landmarks_beside(DEFAULT_BASE_MESH)
     if path.exists():
@@ -127,7 +127,7 @@ def _detect(mesh):
     from app.detect.pipeline import detect
 
     try:
-        from app.ui.detect_render import DetectionRenderer
+        from app.render.detection import DetectionRenderer
     except ImportError as exc:  # VTK missing its system libraries
         raise InputError(f"off-screen rendering is not available: {exc}") from None
     with DetectionRenderer(mesh.vertices, mesh.faces) as renderer:

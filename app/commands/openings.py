@@ -34,9 +34,9 @@ def add_arguments(p) -> None:
 
 
 def run(args, quiet: bool = False):
+    from app.core.mesh import TriMesh
     from app.io.meshes import read_mesh, write_obj
     from app.model.landmarks import load_landmarks, save_landmarks
-    from app.model.mesh import TriMesh
     from app.model.openings import open_character
 
     mesh = read_mesh(args.mesh)

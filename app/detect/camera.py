@@ -1,6 +1,6 @@
 """A pinhole camera, as VTK sets one up, and the maths of going from pixels back to 3D.
 
-The off-screen renderer (:mod:`app.ui.detect_render`) is told a :class:`Camera` and hands back
+The off-screen renderer (:mod:`app.render.detection`) is told a :class:`Camera` and hands back
 an image; everything here is pure numpy so it can be tested without rendering.
 
 Pixel coordinates are continuous: ``u`` grows to the right from the left edge, ``v`` down from

@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from app.errors import InputError
-from app.resources import MODELS
+from app.core.errors import InputError
+from app.core.resources import MODELS
 
 MODEL_PATH = MODELS / "face_landmarker.task"
 #: Environment variables a GUI build of OpenCV sets on import and that Qt reads.

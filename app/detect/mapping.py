@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from app.errors import InputError
+from app.core.errors import InputError
 
 TABLE_PATH = Path(__file__).with_name("mediapipe_face.json")
 N_MESH_POINTS = 468
@@ -112,8 +112,8 @@ def default_table() -> MediaPipeTable:
 
 def _from_base_landmarks(doc: dict, path: Path | None = None) -> MediaPipeTable | None:
     """The table derived from landmarks placed on the canonical face (``None`` if unusable)."""
+    from app.core.resources import DEFAULT_BASE_MESH, landmarks_beside
     from app.model.landmarks import load_landmarks
-    from app.resources import DEFAULT_BASE_MESH, landmarks_beside
 
     path = landmarks_beside(DEFAULT_BASE_MESH) if path is None else Path(path)
     if not path.exists() or "faces" not in doc:
@@ -147,8 +147,8 @@ def build_table(canonical_vertices, canonical_faces, points: dict[str, np.ndarra
         Points farther than this from the canonical surface are left out (e.g. an ear
         landmark beyond the face mask).
     """
+    from app.core.mesh import TriMesh
     from app.model.landmarks import project_to_surface
-    from app.model.mesh import TriMesh
 
     v = np.asarray(canonical_vertices, dtype=np.float64)
     if v.shape != (N_MESH_POINTS, 3):

@@ -21,21 +21,19 @@ A failed gate means "not detected": nothing is proposed.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from app.core.errors import InputError
+from app.core.mesh import TriMesh
+from app.core.progress import Progress, report
 from app.deform.assist import GateResult, shape_gate
 from app.detect.backproject import backproject
 from app.detect.camera import Camera, rotate_image, unrotate_pixels
 from app.detect.mapping import EX_L, EX_R, N_MESH_POINTS, MediaPipeTable, default_table
-from app.errors import InputError
 from app.model.landmarks import SurfacePoint, project_to_surface
-from app.model.mesh import TriMesh
 from app.model.refine import OUTLINE_CODES as OUTLINE
-
-Progress = Callable[[int, int, str], bool | None]
 
 #: Shape gate (units: inter-ocular distances). A real face of another person than MediaPipe's
 #: canonical one stays well within these; calibrated in docs/landmarking/README.md.
@@ -66,10 +64,6 @@ CORE_CODES = ("ex_r", "ex_l", "en_r", "en_l", "prn", "ch_r", "ch_l", "gn")
 
 _AXES = [(0, 0, 1), (0, 0, -1), (0, 1, 0), (0, -1, 0), (1, 0, 0), (-1, 0, 0)]
 _DIAGONALS = [(sx, sy, sz) for sx in (1, -1) for sy in (1, -1) for sz in (1, -1)]
-
-
-class Cancelled(Exception):
-    """The progress callback asked to stop."""
 
 
 @dataclass
@@ -167,7 +161,7 @@ def detect(mesh: TriMesh, renderer, landmarker=None, progress: Progress | None =
     mesh : TriMesh
     renderer : object
         ``renderer.render(camera) -> (h, w, 3) uint8`` at the camera's image size, e.g.
-        :class:`app.ui.detect_render.DetectionRenderer`.
+        :class:`app.render.detection.DetectionRenderer`.
     landmarker : FaceLandmarker, optional
         Default: one is created with the bundled model (and closed again).
     progress : callable, optional
@@ -210,8 +204,7 @@ def detect(mesh: TriMesh, renderer, landmarker=None, progress: Progress | None =
 
 
 def _tick(progress, done, total, label):
-    if progress is not None and progress(done, total, label) is False:
-        raise Cancelled()
+    report(progress, done, total, label)
 
 
 def _detect(mesh, renderer, landmarker, progress, table, diagonals, t0, search_size,

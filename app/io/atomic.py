@@ -15,7 +15,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
 
-from app.errors import InputError
+from app.core.errors import InputError
 
 
 def _current_umask() -> int:

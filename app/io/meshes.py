@@ -1,7 +1,7 @@
 """Reading and writing triangle meshes.
 
 ``read_mesh`` turns OBJ, PLY, STL, OFF, legacy VTK, VTU, VTP, glTF and GLB files into a
-:class:`~app.model.mesh.TriMesh`: polygons are fan-triangulated, parts and cell blocks merged,
+:class:`~app.core.mesh.TriMesh`: polygons are fan-triangulated, parts and cell blocks merged,
 coordinates kept exactly as stored (no centring, no scaling). Vertex order is the file's for
 every format that has shared vertices, because landmarks refer to vertices by index. Only
 glTF/GLB (whose exporters split vertices per face) and STL (which has no shared vertices at
@@ -17,13 +17,13 @@ from pathlib import Path
 
 import numpy as np
 
-from app.errors import InputError, MeshError
+from app.core.errors import InputError, MeshError
+from app.core.mesh import TriMesh
 from app.io import _gltf
 from app.io._plainformats import read_obj, read_off, read_ply, read_stl
 from app.io._polygons import FormatProblem
 from app.io._vtkformats import read_vtk_legacy, read_vtp, read_vtu
 from app.io.atomic import atomic_write_bytes, atomic_write_text
-from app.model.mesh import TriMesh
 
 SUPPORTED_READ = (".obj", ".ply", ".stl", ".off", ".vtk", ".vtp", ".vtu", ".gltf", ".glb")
 """File extensions :func:`read_mesh` understands (lower case; matching ignores case)."""

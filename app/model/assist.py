@@ -21,6 +21,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from app.core.errors import InputError
+from app.core.mesh import TriMesh
 from app.deform.assist import (
     COPLANAR_TOLERANCE,
     Plane,
@@ -30,14 +32,12 @@ from app.deform.assist import (
     refine_mirror_plane,
     transfer_points,
 )
-from app.errors import InputError
 from app.model.landmarks import (
     LandmarkSet,
     SurfacePoint,
     closest_points_on_triangles,
     project_to_surface,
 )
-from app.model.mesh import TriMesh
 
 #: Where a proposal came from.
 SOURCES = ("picks", "detected", "mirrored", "midline")
@@ -199,8 +199,8 @@ def bundled_template() -> LandmarkSet | None:
     """The bundled base face's landmarks (the default template), or ``None`` if not shipped.
     Read once."""
     if "landmarks" not in _BUNDLED:
+        from app.core.resources import DEFAULT_BASE_MESH, landmarks_beside
         from app.model.landmarks import load_landmarks
-        from app.resources import DEFAULT_BASE_MESH, landmarks_beside
 
         try:
             _BUNDLED["landmarks"] = load_landmarks(landmarks_beside(DEFAULT_BASE_MESH))
@@ -219,8 +219,8 @@ def bundled_template_mesh(template: Mapping[str, SurfacePoint]) -> TriMesh | Non
            for c in known):
         return None
     if "mesh" not in _BUNDLED:
+        from app.core.resources import DEFAULT_BASE_MESH
         from app.io.meshes import read_mesh
-        from app.resources import DEFAULT_BASE_MESH
 
         try:
             _BUNDLED["mesh"] = read_mesh(DEFAULT_BASE_MESH)

@@ -19,7 +19,7 @@ For each example (the base's neutral mesh moved by a sculpted expression, same v
    (:class:`CaptureQuality`).
 
 The functions here take a progress callback ``progress(done, total, label)`` that may return
-``False`` to cancel (:class:`app.jobs.Cancelled` semantics: :class:`CaptureCancelled`), so the
+``False`` to cancel (:class:`app.core.progress.Cancelled`), so the
 application can run them in a worker thread.
 """
 
@@ -36,8 +36,9 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from app.core.errors import InputError
+from app.core.progress import Cancelled, Progress
 from app.deform import capture as fit
-from app.errors import InputError
 from app.model.character import Character
 from app.model.cloning import (
     MIRROR_MATCH,
@@ -52,8 +53,6 @@ from app.model.cloning import (
 )
 from app.model.library import Library
 from app.model.rules import Direction, Expression, PointRef, Restriction, Scaled, ZoneRule
-
-Progress = Callable[[int, int, str], bool | None]
 
 SIDES = {"r": -1.0, "l": 1.0}  # sign of the face frame's x towards the subject's side
 # The eyeball centre behind the eye fissure and the jaw hinge in front of the ears, as offsets
@@ -74,10 +73,6 @@ MIRROR_VERTEX_TOLERANCE = 0.01
 # the cheeks), see Restriction.softness.
 LIP_SOFTNESS = 0.3
 LID_SOFTNESS = 0.2
-
-
-class CaptureCancelled(Exception):
-    """The user cancelled a capture."""
 
 
 # ------------------------------------------------------------------------------------------
@@ -595,7 +590,7 @@ def capture_expression(setup: CaptureSetup, name: str, example: np.ndarray,
     example : (n, 3) float
         The example's vertex positions, in the base's vertex order.
     progress : callable, optional
-        ``progress(evaluations, budget)``; ``False`` cancels (:class:`CaptureCancelled`).
+        ``progress(evaluations, budget)``; ``False`` cancels (:class:`Cancelled`).
     """
     opt = options or CaptureOptions()
     t0 = time.perf_counter()
@@ -631,7 +626,7 @@ def capture_expression(setup: CaptureSetup, name: str, example: np.ndarray,
         return None
 
     if tick(0, budget) is False:
-        raise CaptureCancelled()
+        raise Cancelled()
     symmetric = opt.symmetry == "on" or (
         opt.symmetry == "auto" and setup.asymmetry(disp) <= SYMMETRIC_WITHIN)
     pool = list(setup.rules)
@@ -652,7 +647,7 @@ def capture_expression(setup: CaptureSetup, name: str, example: np.ndarray,
                 progress=tick, propose=proposer, executor=threads if workers > 1 else None,
                 workers=workers, symmetry=setup.symmetry() if symmetric else None)
     except fit.FitStopped:
-        raise CaptureCancelled() from None
+        raise Cancelled() from None
     chosen, params = res.chosen, res.params
     lap("fit")
     rules = [_to_rule(setup, pool[j], p) for j, p in zip(chosen, params, strict=True)]
@@ -920,7 +915,7 @@ def capture_library(base: Character, examples: list[tuple[str, np.ndarray]], lib
     examples' order), recorded on ``base``. This is the entry point for a worker thread:
     ``progress(done, total, label)`` is called often, with ``done`` and ``total`` in units of
     warp evaluations (``total`` = examples x the per-expression budget) and ``label`` the
-    expression being fitted; returning ``False`` cancels with :class:`CaptureCancelled`
+    expression being fitted; returning ``False`` cancels with :class:`Cancelled`
     before anything is returned, so there is nothing half-done to undo.
     """
     opt = options or CaptureOptions()
@@ -944,7 +939,7 @@ def capture_library(base: Character, examples: list[tuple[str, np.ndarray]], lib
             return progress(i * per + min(int(k), per), total, n)
 
         if progress is not None and progress(i * per, total, n) is False:
-            raise CaptureCancelled()
+            raise Cancelled()
         results.append(capture_expression(setup, n, verts, opt, inner))
     if progress is not None:
         progress(total, total, "done")

@@ -1,7 +1,7 @@
 """The landmark catalog: which landmarks exist, what they are called and who mirrors whom.
 
 The catalog is data (``resources/landmarks/catalog.json``), not code; this module loads and
-validates it. A catalog that is malformed is a :class:`~app.errors.DocumentError` naming the
+validates it. A catalog that is malformed is a :class:`~app.core.errors.DocumentError` naming the
 JSON path at fault, never a half-built :class:`Catalog`.
 """
 
@@ -16,7 +16,7 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
-from app.errors import DocumentError
+from app.core.errors import DocumentError
 from app.model.schema import read_json, validate
 
 CATALOG_FORMAT = "expression-cloning/landmark-catalog"

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from app.core.errors import InputError
 from app.deform.measures import (
     MeasureRefused,
     check_proportionable,
@@ -28,7 +29,6 @@ from app.deform.measures import (
 )
 from app.deform.solve import solve_parameters
 from app.deform.warp import ZoneArrays, warp, warp_dense
-from app.errors import InputError
 from app.model.character import Character, measure_value
 from app.model.library import Library
 from app.model.rules import Expression, MeasureDef, PointRef

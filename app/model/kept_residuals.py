@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from app.errors import InputError
+from app.core.errors import InputError
 from app.model.capture import ResidualField, frame_landmarks, transfer_residual
 from app.model.character import Character
 from app.model.library import Library

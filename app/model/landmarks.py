@@ -26,10 +26,10 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
-from app.errors import DocumentError, InputError
+from app.core.errors import DocumentError, InputError
+from app.core.mesh import TriMesh
 from app.io.atomic import atomic_write_text
 from app.model.catalog import Catalog, check_version, default_catalog, format_json_path
-from app.model.mesh import TriMesh
 from app.model.schema import read_json, validate
 
 LANDMARKS_FORMAT = "expression-cloning/landmarks"

@@ -12,7 +12,7 @@ import json
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from app.errors import DocumentError, InputError
+from app.core.errors import DocumentError, InputError
 from app.model.rules import Expression, MeasureDef
 from app.model.schema import LIBRARY_FORMAT, LIBRARY_SCHEMA, LIBRARY_VERSION, read_json, validate
 

@@ -25,8 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
+from app.core.errors import InputError
+from app.core.mesh import TriMesh
 from app.deform.cut import cut_along, groove_path, smooth_curve
-from app.errors import InputError
 from app.model.catalog import default_catalog
 from app.model.character import Character
 from app.model.cloning import apply_expression
@@ -37,7 +38,6 @@ from app.model.landmarks import (
     reproject,
 )
 from app.model.library import library_from_dict
-from app.model.mesh import TriMesh
 
 #: The landmarks each opening needs.
 NEEDS = {"eye": ("en_r", "ex_r", "ps_r", "pi_r", "en_l", "ex_l", "ps_l", "pi_l"),
@@ -249,7 +249,7 @@ def subdivide(mesh: TriMesh, landmarks, times: int) -> tuple[TriMesh, LandmarkSe
 
 def _open_eyes_doc(angle: float, lower: float) -> dict:
     """The default library's measures with one expression that opens both eyes."""
-    from app.resources import DEFAULT_LIBRARY
+    from app.core.resources import DEFAULT_LIBRARY
 
     doc = json.loads(Path(DEFAULT_LIBRARY).read_text())
     blink = {e["name"]: e for e in doc["expressions"]}

@@ -17,7 +17,8 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from app.errors import DocumentError, InputError
+from app.core.errors import DocumentError, InputError
+from app.core.mesh import TriMesh
 from app.model.assist import SOURCES, Proposal
 from app.model.character import Character
 from app.model.kept_residuals import ResidualStore
@@ -29,7 +30,6 @@ from app.model.landmarks import (
     landmarks_to_dict,
 )
 from app.model.library import Library, library_from_dict
-from app.model.mesh import TriMesh
 from app.model.schema import PROJECT_FORMAT, PROJECT_VERSION, read_json, validate
 
 _vec3 = {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}

@@ -54,6 +54,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from app.core.mesh import TriMesh
 from app.deform.assist import Similarity
 from app.deform.features import (
     boundary_loops,
@@ -65,7 +66,6 @@ from app.deform.features import (
     vertex_normals,
 )
 from app.deform.frame import FaceFrame, face_frame
-from app.model.mesh import TriMesh
 
 #: The landmarks on the outline of the face (ears, jaw angle, cheekbone width, hairline,
 #: temples), where neither a template's shape nor MediaPipe's face mesh is reliable.

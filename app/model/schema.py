@@ -11,7 +11,7 @@ from pathlib import Path
 
 import jsonschema
 
-from app.errors import DocumentError
+from app.core.errors import DocumentError
 
 LIBRARY_FORMAT = "expression-cloning/library"
 LIBRARY_VERSION = 1

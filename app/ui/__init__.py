@@ -14,5 +14,4 @@ Structure:
 - :mod:`app.ui.panels` -- landmarks, expression library, rule editor, measures, residuals.
 - :mod:`app.ui.viewport` -- everything that calls VTK/pyvista: the views, picking, overlays,
   thumbnails.
-- :mod:`app.ui.render` -- the off-screen contact sheet (also used for thumbnails).
 """

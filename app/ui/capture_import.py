@@ -46,10 +46,9 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from app.errors import InputError
-from app.jobs import Cancelled
+from app.core.errors import InputError
+from app.core.progress import Cancelled
 from app.model.capture import (
-    CaptureCancelled,
     CaptureOptions,
     CaptureQuality,
     CaptureResult,
@@ -132,8 +131,9 @@ def run_capture(source, base: Character, measures: Library, options: CaptureOpti
                 progress) -> CaptureOutcome:
     """Read the examples at ``source`` and capture them on ``base`` (a worker-thread job).
 
-    ``progress(done, total, label)`` returning ``False`` cancels (:class:`app.jobs.Cancelled`).
-    Errors a user can fix are :class:`~app.errors.InputError` s naming the file at fault.
+    ``progress(done, total, label)`` returning ``False`` cancels
+    (:class:`app.core.progress.Cancelled`).
+    Errors a user can fix are :class:`~app.core.errors.InputError` s naming the file at fault.
     """
     source = Path(source)
     try:  # a clear error for missing frame landmarks, before any work
@@ -157,10 +157,7 @@ def run_capture(source, base: Character, measures: Library, options: CaptureOpti
 
     if progress(0, 1, f"Preparing the candidate zones on {base.name}…") is False:
         raise Cancelled()
-    try:
-        _lib, results = capture_library(base, examples, measures, options, relay)
-    except CaptureCancelled:
-        raise Cancelled() from None
+    _lib, results = capture_library(base, examples, measures, options, relay)
     results = [replace(r, expression=replace(
         r.expression, description=describe(r.quality, origins[r.quality.expression])))
         for r in results]

@@ -18,14 +18,14 @@ from collections.abc import Callable
 
 from PySide6.QtCore import QObject, Qt, Signal
 
-from app.jobs import Cancelled
+from app.core.progress import Cancelled
 
 #: How often (seconds) a waiting worker checks whether it should stop.
 POLL = 0.05
 
 
 class GuiThreadRenderer(QObject):
-    """A :class:`app.ui.detect_render.DetectionRenderer` that lives on the GUI thread and
+    """A :class:`app.render.detection.DetectionRenderer` that lives on the GUI thread and
     renders for a worker (``render(camera)`` is called from the worker).
 
     Create it on the GUI thread; :meth:`close` it there once the job has finished.
@@ -35,7 +35,7 @@ class GuiThreadRenderer(QObject):
 
     def __init__(self, vertices, faces, parent: QObject | None = None):
         super().__init__(parent)
-        from app.ui.detect_render import DetectionRenderer
+        from app.render.detection import DetectionRenderer
 
         self._renderer = DetectionRenderer(vertices, faces)
         self._lock = threading.Lock()
@@ -87,10 +87,9 @@ class GuiThreadRenderer(QObject):
 def detection_work(mesh, renderer: GuiThreadRenderer) -> Callable:
     """A job ``fn(progress) -> Detection`` for :class:`app.ui.workers.Job`: detection of
     ``mesh``'s landmarks with renders from ``renderer``. Cancelling the job (or closing the
-    renderer) stops it with :class:`app.jobs.Cancelled`."""
+    renderer) stops it with :class:`app.core.progress.Cancelled`."""
 
     def work(progress):
-        from app.detect.pipeline import Cancelled as DetectionCancelled
         from app.detect.pipeline import detect
 
         last = [0, 1, "Detecting landmarks"]
@@ -100,9 +99,6 @@ def detection_work(mesh, renderer: GuiThreadRenderer) -> Callable:
             return progress(done, total, label)
 
         renderer.should_stop = lambda: progress(*last) is False
-        try:
-            return detect(mesh, renderer, progress=tick)
-        except DetectionCancelled:
-            raise Cancelled() from None
+        return detect(mesh, renderer, progress=tick)
 
     return work

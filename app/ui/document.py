@@ -19,7 +19,7 @@ from pathlib import Path
 from PySide6.QtCore import QObject, Signal
 from PySide6.QtGui import QUndoStack
 
-from app.errors import InputError
+from app.core.errors import InputError
 from app.model.assist import MIN_PICKS, Proposal, proposals_from_detection, propose_from_picks
 from app.model.catalog import default_catalog
 from app.model.character import Character
@@ -204,9 +204,11 @@ class Document(QObject):
         when it has at least as many landmarks as the bundled base face, else the bundled
         base face's (the template of ``python main.py landmarks``)."""
         if self._bundled_template is None:
-            from app.commands.landmarks import default_template
+            from app.model.assist import bundled_template
 
-            self._bundled_template = default_template()[0]
+            self._bundled_template = bundled_template()
+            if self._bundled_template is None:
+                raise InputError("the bundled base face's landmarks are missing")
         bundled = self._bundled_template
         base = self.project.base.landmarks
         if entry is not self.project.base and len(base) >= len(bundled):
@@ -375,8 +377,8 @@ class Document(QObject):
 def entry_from_mesh(mesh_path, mesh, landmarks: LandmarkSet | None = None,
                     name: str | None = None) -> ModelEntry:
     """A project entry for a mesh (with its landmarks if a landmark file sits beside it)."""
+    from app.core.resources import landmarks_beside
     from app.model.landmarks import load_landmarks
-    from app.resources import landmarks_beside
 
     p = Path(mesh_path)
     if landmarks is None:
@@ -387,9 +389,9 @@ def entry_from_mesh(mesh_path, mesh, landmarks: LandmarkSet | None = None,
 
 def default_project() -> Project:
     """The bundled default project: the base face, the default library, one target."""
+    from app.core.resources import DEFAULT_BASE_MESH, DEFAULT_LIBRARY, default_target_meshes
     from app.io.meshes import read_mesh
     from app.model.library import load_library
-    from app.resources import DEFAULT_BASE_MESH, DEFAULT_LIBRARY, default_target_meshes
 
     if not DEFAULT_BASE_MESH.exists():
         raise InputError(f"the bundled base face is missing: {DEFAULT_BASE_MESH}")

@@ -1,7 +1,7 @@
 """Library edits as pure functions: ``Library -> Library`` (no Qt).
 
-Each returns a new, validated library or raises :class:`~app.errors.InputError` (a
-:class:`~app.errors.DocumentError` with the JSON path and reason when the result would not
+Each returns a new, validated library or raises :class:`~app.core.errors.InputError` (a
+:class:`~app.core.errors.DocumentError` with the JSON path and reason when the result would not
 validate), so the editors can refuse a bad value inline and never push a broken library.
 """
 
@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 from dataclasses import replace
 
-from app.errors import InputError
+from app.core.errors import InputError
 from app.model.catalog import default_catalog
 from app.model.library import Library, library_from_dict
 from app.model.rules import Direction, Expression, MeasureDef, PointRef, Scaled, ZoneRule

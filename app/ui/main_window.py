@@ -32,10 +32,11 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from app.errors import InputError
+from app.core.errors import InputError
 from app.model.cloning import NeutralValues
 from app.model.landmarks import SurfacePoint
 from app.model.project import MissingMeshError, ModelEntry, Project, load_project, save_project
+from app.render.sheets import OPENING_PAIRS, opening_lines
 from app.ui import edits
 from app.ui.dialogs import ExportDialog
 from app.ui.document import Document, default_project, entry_from_mesh
@@ -46,7 +47,6 @@ from app.ui.panels.measures import MeasuresPanel
 from app.ui.panels.residuals import ResidualsPanel
 from app.ui.panels.rules import RuleEditor
 from app.ui.preview_state import Preview
-from app.ui.render import OPENING_PAIRS, opening_lines
 from app.ui.viewport import MeasureGlyph, ModelView, PickResult, ZoneGlyph
 from app.ui.viewport.overlays import (
     SIDE_COLOURS,
@@ -1150,7 +1150,7 @@ class MainWindow(QMainWindow):
                library: bool = True, residuals: bool = False) -> Job | None:
         """Clone and write the chosen targets × expressions, in a worker thread; with
         ``residuals``, the project's kept per-vertex residuals are added (not rules)."""
-        from app.errors import MeshError
+        from app.core.errors import MeshError
         from app.jobs import clone_to_target, export_target
         from app.model.library import save_library
 

@@ -18,7 +18,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 from PySide6.QtCore import QObject, Signal
 
-from app.errors import InputError
+from app.core.errors import InputError
 from app.model.cloning import CloneResult, apply_expression
 from app.model.project import ModelEntry
 from app.ui.document import Document

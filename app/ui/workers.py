@@ -2,7 +2,7 @@
 
 A job is a plain function ``fn(progress) -> result`` that calls
 ``progress(done, total, label)`` now and then; that call returns ``False`` once the user has
-pressed Cancel, and :func:`app.jobs` functions then raise :class:`app.jobs.Cancelled`. The
+pressed Cancel, and :func:`app.jobs` functions then raise :class:`app.core.progress.Cancelled`. The
 function runs in a ``QThread``; results and errors come back to the GUI thread through
 signals, so the window keeps repainting and answering while the job works. The job must not
 touch widgets or the document: give it immutable inputs (a library, a character snapshot).
@@ -17,7 +17,7 @@ from collections.abc import Callable
 from PySide6.QtCore import QObject, Qt, QThread, Signal, Slot
 from PySide6.QtWidgets import QProgressDialog, QWidget
 
-from app.jobs import Cancelled
+from app.core.progress import Cancelled
 
 
 class _Worker(QObject):

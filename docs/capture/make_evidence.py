@@ -31,6 +31,7 @@ ROOT = HERE.parents[1]
 sys.path.insert(0, str(ROOT))
 
 from app.commands.capture import report_document  # noqa: E402
+from app.core.resources import DEFAULT_BASE_MESH, default_target_meshes  # noqa: E402
 from app.io.atomic import atomic_write_text  # noqa: E402
 from app.jobs import load_character, load_default_or  # noqa: E402
 from app.model.capture import (  # noqa: E402
@@ -44,7 +45,6 @@ from app.model.capture import (  # noqa: E402
 )
 from app.model.cloning import apply_expression  # noqa: E402
 from app.model.library import load_library, save_library  # noqa: E402
-from app.resources import DEFAULT_BASE_MESH, default_target_meshes  # noqa: E402
 
 ICT_LANDMARKS = ROOT / "resources" / "blendshapes" / "ict_generic.landmarks.json"
 ICT_LIBRARY = ROOT / "resources" / "blendshapes" / "ict_captured_library.json"
@@ -121,7 +121,7 @@ def round_trip(lines: list[str]):
 
 
 def contact_sheet(base, lib, ict: Path):
-    from app.ui.render import render_contact_sheet
+    from app.render.sheets import render_contact_sheet
 
     targets = [load_character(m) for m in default_target_meshes()]
     names = lib.expression_names()

@@ -11,13 +11,13 @@ import pytest
 
 pytest.importorskip("mediapipe")
 
+from app.core.resources import MODELS  # noqa: E402
 from app.detect.landmarker import FaceLandmarker  # noqa: E402
 from app.detect.pipeline import DERIVED_CODES, detect  # noqa: E402
 from app.io.meshes import read_mesh  # noqa: E402
 from app.model.landmarks import load_landmarks  # noqa: E402
 from app.model.refine import OUTLINE_CODES  # noqa: E402
-from app.resources import MODELS  # noqa: E402
-from app.ui.detect_render import DetectionRenderer  # noqa: E402
+from app.render.detection import DetectionRenderer  # noqa: E402
 
 #: model -> limit on the mean error per landmark (iod)
 LIMITS = {"base_face": 0.031, "lee_perry_smith": 0.050}  # measured 0.028 / 0.048 (aim 0.05)

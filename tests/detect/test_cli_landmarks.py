@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from app.cli import main
+from app.core.mesh import TriMesh
 from app.io.meshes import write_obj
 from app.model.landmarks import LandmarkSet, load_landmarks, save_landmarks
-from app.model.mesh import TriMesh
 from tests.conftest import landmark_points, make_character, read_obj, similarity
 
 MESHES = Path(__file__).parents[1] / "data" / "meshes"

@@ -12,12 +12,13 @@ from scipy.spatial.transform import Rotation
 
 pytest.importorskip("mediapipe")
 
+from app.core.mesh import TriMesh  # noqa: E402
+from app.core.progress import Cancelled
 from app.detect.landmarker import FaceLandmarker  # noqa: E402
 from app.detect.mapping import default_table  # noqa: E402
-from app.detect.pipeline import Cancelled, detect  # noqa: E402
+from app.detect.pipeline import detect  # noqa: E402
 from app.io.meshes import read_mesh  # noqa: E402
-from app.model.mesh import TriMesh  # noqa: E402
-from app.ui.detect_render import DetectionRenderer  # noqa: E402
+from app.render.detection import DetectionRenderer  # noqa: E402
 
 MESHES = Path(__file__).parents[1] / "data" / "meshes"
 

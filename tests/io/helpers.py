@@ -9,7 +9,7 @@ import pytest
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from app.errors import MeshError
+from app.core.errors import MeshError
 from app.io.meshes import read_mesh
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "meshes"

@@ -2,10 +2,10 @@ import os
 
 import pytest
 
-from app.errors import InputError, MeshError
+from app.core.errors import InputError, MeshError
+from app.core.mesh import TriMesh
 from app.io import atomic, meshes
 from app.io.atomic import atomic_write_bytes, atomic_write_text, atomic_writer
-from app.model.mesh import TriMesh
 from tests.io.helpers import grid_mesh
 
 

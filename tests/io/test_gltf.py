@@ -8,9 +8,9 @@ import struct
 import numpy as np
 import pytest
 
-from app.errors import MeshError
+from app.core.errors import MeshError
+from app.core.mesh import TriMesh
 from app.io.meshes import read_glb_targets, read_mesh, write_glb
-from app.model.mesh import TriMesh
 from tests.io.helpers import DATA, components, expect_mesh_error, grid_mesh, triangle_set
 
 # ------------------------------------------------------------ independent GLB reading

@@ -5,9 +5,9 @@ import struct
 import numpy as np
 import pytest
 
-from app.errors import InputError, MeshError
+from app.core.errors import InputError, MeshError
+from app.core.mesh import TriMesh
 from app.io.meshes import SUPPORTED_READ, read_mesh, write_obj, write_ply
-from app.model.mesh import TriMesh
 from tests.io.helpers import (
     DATA,
     components,
@@ -466,25 +466,3 @@ def test_supported_read_lists_every_format():
         ".glb",
     }
     assert all(ext == ext.lower() and ext.startswith(".") for ext in SUPPORTED_READ)
-
-
-def test_io_layer_imports_no_gui_or_vtk():
-    # the import-linter contract checks this statically; this checks what really gets loaded
-    import subprocess
-    import sys
-
-    code = (
-        "import sys, app.io.meshes, app.io.atomic\n"
-        "from app.io.meshes import read_mesh\n"
-        "bad = [m for m in sys.modules if m.split('.')[0] in "
-        "('PySide6', 'vtk', 'vtkmodules', 'pyvista', 'pyvistaqt')]\n"
-        "print(','.join(bad))"
-    )
-    out = subprocess.run(
-        [sys.executable, "-c", code],
-        capture_output=True,
-        text=True,
-        check=True,
-        cwd=DATA.parents[2],
-    )
-    assert out.stdout.strip() == ""

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from app.errors import InputError
+from app.core.errors import InputError
+from app.core.mesh import TriMesh
 from app.model.assist import (
     Proposal,
     Review,
@@ -14,7 +15,6 @@ from app.model.assist import (
     snap_to_midline,
 )
 from app.model.landmarks import LandmarkSet, SurfacePoint, project_to_surface
-from app.model.mesh import TriMesh
 from tests.conftest import similarity
 
 FIVE = ["ex_r", "ex_l", "prn", "ch_r", "ch_l"]

@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 from app.cli import main
-from app.errors import InputError
+from app.core.errors import InputError
+from app.core.progress import Cancelled
 from app.io.meshes import read_glb_targets, write_glb, write_obj
 from app.model.capture import (
-    CaptureCancelled,
     CaptureOptions,
     CaptureSetup,
     candidate_rules,
@@ -106,8 +106,8 @@ _BUNDLED = {}
 
 
 def _bundled_base():
+    from app.core.resources import DEFAULT_BASE_MESH
     from app.jobs import load_character
-    from app.resources import DEFAULT_BASE_MESH
 
     if "base" not in _BUNDLED:
         _BUNDLED["base"] = load_character(DEFAULT_BASE_MESH)
@@ -199,7 +199,7 @@ def test_capture_library_progress_cancel_and_bad_input(base, small_library):
     assert all(t == calls[0][1] for _, t, _ in calls)
     assert [c[0] for c in calls] == sorted(c[0] for c in calls)
     assert lib.expression_names() == ["brow"] and lib.base_name == base.name
-    with pytest.raises(CaptureCancelled):
+    with pytest.raises(Cancelled):
         capture_library(base, [("brow", moved)], small_library,
                         progress=lambda d, t, label: False if d > 5 else None)
     with pytest.raises(Exception, match="vertices"):
@@ -298,9 +298,9 @@ def test_mouth_zones_are_written_in_the_mouths_measures(ict):
     clone widens the mouth closer to the stored proportion than with the zones in iod."""
     import dataclasses
 
+    from app.core.resources import MODELS
     from app.jobs import load_character, load_default_or
     from app.model.capture import feature_unit
-    from app.resources import MODELS
 
     base, targets = ict
     setup = CaptureSetup(base, load_default_or(None))

@@ -8,7 +8,7 @@ import json
 import jsonschema
 import pytest
 
-from app.errors import DocumentError
+from app.core.errors import DocumentError
 from app.model.catalog import (
     CATALOG_SCHEMA,
     DEFAULT_CATALOG_PATH,

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from app.core.errors import InputError
+from app.core.mesh import TriMesh
 from app.deform.measures import distance
-from app.errors import InputError
 from app.model.cloning import (
     NeutralValues,
     Probe,
@@ -15,7 +16,6 @@ from app.model.cloning import (
     record_expression,
     record_library,
 )
-from app.model.mesh import TriMesh
 
 from ..conftest import landmark_points, make_character, similarity
 

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
+from app.core.mesh import TriMesh
 from app.model import cloning
 from app.model.cloning import (
     NeutralValues,
@@ -23,7 +24,6 @@ from app.model.cloning import (
     target_asymmetry,
 )
 from app.model.library import load_library
-from app.model.mesh import TriMesh
 from app.model.rules import Expression, Scaled
 
 from ..conftest import landmark_points, make_character

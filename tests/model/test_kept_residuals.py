@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from app.errors import DocumentError, InputError
+from app.core.errors import DocumentError, InputError
 from app.model.capture import ResidualField
 from app.model.kept_residuals import ResidualStore, landmarks_in_frame, zones_key
 from app.model.project import ModelEntry, Project, load_project, residuals_file, save_project

@@ -10,7 +10,8 @@ import jsonschema
 import numpy as np
 import pytest
 
-from app.errors import DocumentError, InputError
+from app.core.errors import DocumentError, InputError
+from app.core.mesh import TriMesh
 from app.model.catalog import default_catalog
 from app.model.landmarks import (
     LANDMARKS_SCHEMA,
@@ -23,7 +24,6 @@ from app.model.landmarks import (
     reproject,
     save_landmarks,
 )
-from app.model.mesh import TriMesh
 
 
 def bumpy_grid(n=25, seed=0) -> TriMesh:

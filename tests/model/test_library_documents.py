@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from app.errors import DocumentError
+from app.core.errors import DocumentError
 from app.io.meshes import write_obj
 from app.model.catalog import default_catalog
 from app.model.library import library_from_dict, load_library, save_library

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from app.model.mesh import TriMesh
+from app.core.mesh import TriMesh
 from app.model.rules import Restriction
 
 from ..conftest import make_character

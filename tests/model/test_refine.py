@@ -6,12 +6,12 @@ import time
 import numpy as np
 import pytest
 
+from app.core.mesh import TriMesh
+from app.core.resources import MODELS
 from app.io.meshes import read_mesh
 from app.model.assist import bundled_template, bundled_template_mesh, propose_from_picks
 from app.model.landmarks import LandmarkSet, SurfacePoint, load_landmarks
-from app.model.mesh import TriMesh
 from app.model.refine import OUTLINE_CODES, template_offsets
-from app.resources import MODELS
 from tests.conftest import similarity
 
 PICKS = {

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from PySide6.QtCore import QSettings
 
+from app.core.mesh import TriMesh
 from app.io.meshes import read_mesh, write_obj
 from app.model.catalog import default_catalog
 from app.model.landmarks import LandmarkSet, project_to_surface
 from app.model.library import library_from_dict
-from app.model.mesh import TriMesh
 from app.model.project import ModelEntry, Project
 
 try:  # the shared fixtures moved to tests/conftest.py

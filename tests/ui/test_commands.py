@@ -207,7 +207,7 @@ def test_measure_edits(doc, preview, op):
 
 
 def test_deleting_a_measure_a_rule_uses_is_refused(doc):
-    from app.errors import DocumentError
+    from app.core.errors import DocumentError
 
     with pytest.raises(DocumentError) as err:
         edits.delete_measure(doc.library, "mouth_width")

@@ -8,8 +8,8 @@ import numpy as np
 from PySide6.QtCore import Qt, QTimer
 from PySide6.QtWidgets import QPushButton
 
+from app.core.progress import Cancelled
 from app.io.meshes import read_glb_targets, read_mesh
-from app.jobs import Cancelled
 from app.model.library import load_library
 from app.ui.workers import Job
 

@@ -134,8 +134,8 @@ def test_labels_follow_the_toggle(window):
 def test_lips_and_lids_are_outlined_and_the_outline_rides_the_surface(window_factory):
     """The bundled base face has real mouth and eye openings: the viewport draws their
     margins, on the surface's own points, so a preview moves the outline with the lips."""
+    from app.render.sheets import opening_lines
     from app.ui.document import default_project
-    from app.ui.render import opening_lines
 
     win = window_factory(default_project())
     view = win.base_view

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from app.core.mesh import TriMesh
 from app.model.cloning import record_library
-from app.model.mesh import TriMesh
-from app.ui.render import compose, expression_images, render_contact_sheet
+from app.render.sheets import compose, expression_images, render_contact_sheet
 
 from ..conftest import landmark_points, make_character, similarity
 
@@ -55,7 +55,7 @@ def test_expression_images_on_base_use_rules(base, small_library):
 
 
 def test_region_close_ups_frame_the_mouth_and_the_eyes(base, small_library):
-    from app.ui.render import face_camera
+    from app.render.sheets import face_camera
 
     pos, focus, _ = face_camera(base)
     distance = {"face": np.linalg.norm(np.subtract(pos, focus))}
@@ -82,7 +82,7 @@ def test_region_close_ups_frame_the_mouth_and_the_eyes(base, small_library):
 
 
 def test_region_close_up_names_the_model_lacking_its_landmarks(base, small_library, tmp_path):
-    from app.errors import InputError
+    from app.core.errors import InputError
     from app.model.landmarks import LandmarkSet
 
     bare = type(base)(base.mesh, LandmarkSet(points={c: base.landmarks[c] for c in
@@ -166,9 +166,9 @@ def test_a_captured_residual_is_added_to_the_sheet_only_when_given(base, small_l
 def test_closed_lips_meet_at_a_drawn_line_that_follows_the_expression():
     """The cat's mouth is a closed cut: shaded alone its lips meet without a line. The
     renderer draws the margins of its mouth and eye openings, and the line moves with them."""
+    from app.core.resources import MODELS
     from app.jobs import load_character
-    from app.resources import MODELS
-    from app.ui.render import Renderer, opening_lines
+    from app.render.sheets import Renderer, opening_lines
 
     cat = load_character(MODELS / "cat_head.obj")
     cells = opening_lines(cat).reshape(-1, 3)

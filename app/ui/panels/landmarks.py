@@ -38,7 +38,7 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from app.errors import InputError
+from app.core.errors import InputError
 from app.model.assist import checklist
 from app.model.project import ModelEntry
 from app.ui.document import Document

@@ -35,7 +35,7 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from app.errors import InputError
+from app.core.errors import InputError
 from app.model.capture import CaptureOptions, CaptureQuality
 from app.model.character import Character
 from app.model.cloning import apply_expression, record_expression, record_library

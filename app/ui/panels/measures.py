@@ -23,8 +23,8 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
+from app.core.errors import DocumentError, InputError
 from app.deform.measures import is_length
-from app.errors import DocumentError, InputError
 from app.model.cloning import NeutralValues, record_expression
 from app.model.rules import MeasureDef
 from app.ui import edits

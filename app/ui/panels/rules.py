@@ -27,7 +27,7 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from app.errors import DocumentError, InputError
+from app.core.errors import DocumentError, InputError
 from app.ui import edits
 from app.ui.document import Document
 from app.ui.panels.widgets import button_row, error_label, read_only_table

@@ -6,7 +6,7 @@ import numpy as np
 from PySide6.QtGui import QImage, QPixmap
 
 from app.model.character import Character
-from app.ui.render import Renderer, face_camera
+from app.render.sheets import Renderer, face_camera
 
 
 def to_pixmap(rgb: np.ndarray) -> QPixmap:

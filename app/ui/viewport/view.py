@@ -38,7 +38,7 @@ from vtkmodules.vtkRenderingCore import (
 )
 from vtkmodules.vtkRenderingLabel import vtkLabelPlacementMapper, vtkPointSetToLabelHierarchy
 
-from app.ui.render import LIP_LINE  # where closed lips and lids meet, as in the sheets
+from app.render.sheets import LIP_LINE  # where closed lips and lids meet, as in the sheets
 from app.ui.viewport import overlays
 from app.ui.viewport.picking import PickResult, SurfacePicker
 
@@ -367,7 +367,7 @@ class ModelView(QWidget):
         self.scale = 0.15 * self.size
 
     def set_opening_lines(self, cells: np.ndarray) -> None:
-        """Draw the margins of the mouth and eye openings (:func:`app.ui.render.opening_lines`:
+        """Draw the margins of the mouth and eye openings (:func:`app.render.sheets.opening_lines`:
         VTK line cells over the mesh's vertex ids) as a thin dark line. The lines share the
         surface's points, so they ride every preview like the surface does."""
         key = (id(self._poly), id(cells))

@@ -19,9 +19,9 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[2]
 sys.path.insert(0, str(ROOT))
 
+from app.core.mesh import TriMesh  # noqa: E402
 from app.io.meshes import read_mesh, write_glb  # noqa: E402
 from app.model import landmarks as lm  # noqa: E402
-from app.model.mesh import TriMesh  # noqa: E402
 
 EXPRESSIONS = ("blink", "jawOpen", "smile_L", "browsUp")
 

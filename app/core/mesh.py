@@ -8,7 +8,7 @@ from functools import cached_property
 import numpy as np
 from scipy.spatial import cKDTree
 
-from app.errors import MeshError
+from app.core.errors import MeshError
 
 
 @dataclass(eq=False)

@@ -18,7 +18,7 @@ if not os.environ.get("DISPLAY"):  # no X server: render through EGL, without X 
 import pyvista as pv  # noqa: E402
 from PIL import Image, ImageDraw, ImageFont  # noqa: E402
 
-from app.errors import InputError  # noqa: E402
+from app.core.errors import InputError  # noqa: E402
 from app.model.character import Character  # noqa: E402
 from app.model.cloning import apply_expression, clone_expression  # noqa: E402
 from app.model.library import Library  # noqa: E402

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 RESOURCES = ROOT / "resources"
 MODELS = RESOURCES / "models"
 DEFAULT_LIBRARY = RESOURCES / "library" / "default_library.json"
