@@ -334,7 +334,9 @@ def merge(parts: list[Part]) -> tuple[np.ndarray, np.ndarray, list[tuple[str, np
         for name, _ in part.targets:
             if name not in names:
                 names.append(name)
-    positions, faces, moved = [], [], {name: [] for name in names}
+    positions: list[np.ndarray] = []
+    faces: list[np.ndarray] = []
+    moved: dict[str, list[np.ndarray]] = {name: [] for name in names}
     base = 0
     for part in parts:
         own = dict(part.targets)

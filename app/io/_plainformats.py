@@ -406,7 +406,7 @@ class _PlyBinary:
                 raise _truncated(element)
             table = np.frombuffer(self.data, dtype=dtype, count=n, offset=self.pos)
             self.pos += n * dtype.itemsize
-            return {name: table[name] for name in dtype.names}, None
+            return {name: table[name] for name in dtype.names or ()}, None
         if len(element.props) == 1 and n > 0:
             fast = self._uniform_lists(element)
             if fast is not None:
@@ -434,7 +434,7 @@ class _PlyBinary:
 
     def _lists(self, element: _PlyElement, list_name: str | None):
         e, data, pos = self.endian, self.data, self.pos
-        codes = []
+        codes: list[tuple[struct.Struct, str | None, str]] = []
         for prop in element.props:
             if len(prop) == 2:
                 codes.append((struct.Struct(e + _STRUCT_CODES[prop[1]]), None, prop[0]))

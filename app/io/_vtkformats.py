@@ -80,7 +80,7 @@ class _AsciiCursor:
     def skip_metadata(self) -> None:
         # METADATA holds INFORMATION/COMPONENT_NAMES entries; skip to the next section.
         self.pos += 1
-        while self.peek() is not None and self.peek().upper() not in _LEGACY_SECTIONS:
+        while (word := self.peek()) is not None and word.upper() not in _LEGACY_SECTIONS:
             self.pos += 1
 
 
@@ -195,6 +195,7 @@ def read_vtk_legacy(data: bytes) -> tuple[np.ndarray, np.ndarray]:
     if not data.startswith(b"# vtk DataFile"):
         raise FormatProblem("not a legacy VTK file (no '# vtk DataFile Version' line)")
     (_, _, encoding), pos = _split_header(data)
+    cur: _AsciiCursor | _BinaryCursor
     if encoding.upper() == "ASCII":
         cur = _AsciiCursor(data[pos:])
     elif encoding.upper() == "BINARY":
@@ -377,6 +378,8 @@ class _XmlArrays:
 
     def _from_raw(self, offset: int, what: str) -> bytes:
         data = self.appended
+        if data is None:
+            raise FormatProblem(f"{what}: no appended data")
         h = self.header.itemsize
         n_header = self._header_length(data[offset : offset + h], what)
         header = self._ints(data[offset : offset + n_header * h], n_header, what)
@@ -541,13 +544,13 @@ def read_vtu(data: bytes, path: str) -> tuple[np.ndarray, np.ndarray, list[str]]
         points = np.column_stack([points, np.zeros(len(points))])
     faces, other = [], []
     for block in mesh.cells:
-        data = np.asarray(block.data, dtype=np.int64)
+        cells = np.asarray(block.data, dtype=np.int64)
         if block.type not in _MESHIO_SURFACE:
             other.append(block.type)
             continue
         if block.type == "pixel":
-            data = data[:, [0, 1, 3, 2]]
-        k = data.shape[1]
-        offsets = np.arange(0, data.size + 1, k, dtype=np.int64)
-        faces.append(triangulate_polygons(data.reshape(-1), offsets))
+            cells = cells[:, [0, 1, 3, 2]]
+        k = cells.shape[1]
+        offsets = np.arange(0, cells.size + 1, k, dtype=np.int64)
+        faces.append(triangulate_polygons(cells.reshape(-1), offsets))
     return points, np.concatenate(faces) if faces else _EMPTY_FACES, other

@@ -13,7 +13,7 @@ import stat
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 from app.core.errors import InputError
 
@@ -63,7 +63,7 @@ def atomic_writer(path: str | os.PathLike, *, text: bool = False) -> Iterator[IO
     except OSError as err:
         raise InputError(_oserror_message(target, err)) from err
     tmp = Path(tmp_name)
-    handle = None
+    handle: IO[Any] | None = None
     try:
         # mkstemp makes the file 0600; give the result the mode a plain open() would have
         # (or keep the mode of the file being replaced).
@@ -77,10 +77,10 @@ def atomic_writer(path: str | os.PathLike, *, text: bool = False) -> Iterator[IO
             handle = open(fd, "w", encoding="utf-8", newline="\n")
         else:
             handle = open(fd, "wb")
-        with handle:
-            yield handle
-            handle.flush()
-            os.fsync(handle.fileno())
+        with handle as out:
+            yield out
+            out.flush()
+            os.fsync(out.fileno())
         os.replace(tmp, target)
     except BaseException as err:
         if handle is None:  # the fd is not owned by a file object yet

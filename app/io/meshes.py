@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -84,7 +85,7 @@ def _file_bytes(path: Path) -> bytes:
     return data
 
 
-def _parse(path: str | os.PathLike, parse) -> tuple[Path, object]:
+def _parse(path: str | os.PathLike, parse) -> tuple[Path, Any]:
     """Open ``path``, run ``parse(data, path)`` and turn every failure into a one-line
     ``MeshError`` naming the file."""
     path = Path(path)
