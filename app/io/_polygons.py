@@ -29,6 +29,16 @@ def _check_sizes(sizes: np.ndarray, what: str) -> None:
         raise FormatProblem(f"{what} {i} has {int(sizes[i])} vertices, at least 3 are needed")
 
 
+def _cells(connectivity, offsets, what: str):
+    """The flat arrays as int64, and for each triangle to make its cell and its rank in it."""
+    connectivity = np.asarray(connectivity, dtype=np.int64)
+    offsets = np.asarray(offsets, dtype=np.int64)
+    sizes = np.diff(offsets)
+    _check_sizes(sizes, what)
+    cell, rank = _corner_indices(sizes)
+    return connectivity, offsets, cell, rank
+
+
 def triangulate_polygons(
     connectivity: np.ndarray, offsets: np.ndarray, what: str = "polygon"
 ) -> np.ndarray:
@@ -54,13 +64,7 @@ def triangulate_polygons(
     FormatProblem
         If a polygon has fewer than 3 vertices.
     """
-    connectivity = np.asarray(connectivity, dtype=np.int64)
-    offsets = np.asarray(offsets, dtype=np.int64)
-    sizes = np.diff(offsets)
-    if len(sizes) == 0:
-        return np.empty((0, 3), dtype=np.int64)
-    _check_sizes(sizes, what)
-    cell, rank = _corner_indices(sizes)
+    connectivity, offsets, cell, rank = _cells(connectivity, offsets, what)
     start = offsets[:-1][cell]
     return np.stack(
         [connectivity[start], connectivity[start + rank + 1], connectivity[start + rank + 2]],
@@ -87,13 +91,7 @@ def triangulate_strips(
         Every odd triangle of a strip has its first two corners swapped so all triangles keep
         the strip's orientation; degenerate triangles (used as strip restarts) are dropped.
     """
-    connectivity = np.asarray(connectivity, dtype=np.int64)
-    offsets = np.asarray(offsets, dtype=np.int64)
-    sizes = np.diff(offsets)
-    if len(sizes) == 0:
-        return np.empty((0, 3), dtype=np.int64)
-    _check_sizes(sizes, what)
-    cell, rank = _corner_indices(sizes)
+    connectivity, offsets, cell, rank = _cells(connectivity, offsets, what)
     start = offsets[:-1][cell] + rank
     a, b, c = connectivity[start], connectivity[start + 1], connectivity[start + 2]
     odd = (rank % 2) == 1

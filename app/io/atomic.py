@@ -124,19 +124,6 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` to ``path`` atomically, UTF-8 encoded with ``\\n`` line endings.
-
-    Parameters
-    ----------
-    path : str or path-like
-        The target file; parent directories are created.
-    text : str
-        The complete new content.
-
-    Raises
-    ------
-    InputError
-        On any OS error (message names ``path``); the old file, if any, is unchanged.
-    """
+    """:func:`atomic_write_bytes` for ``text``, UTF-8 encoded with ``\\n`` line endings."""
     with atomic_writer(path, text=True) as handle:
         handle.write(text)

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from app.core.errors import DocumentError
-from app.model.schema import read_json, validate
+from app.model.schema import document_schema, read_json, validate
 
 CATALOG_FORMAT = "expression-cloning/landmark-catalog"
 CATALOG_VERSION = 1
@@ -33,14 +33,8 @@ REGIONS = ("forehead", "brow", "eye", "nose", "mouth", "chin", "cheek", "jaw", "
 # The suffix is what a user sees, so it has to agree with the side the data claims.
 _SUFFIX_SIDE = {"_r": "right", "_l": "left"}
 
-CATALOG_SCHEMA: dict[str, Any] = {
-    "$schema": "https://json-schema.org/draft/2020-12/schema",
-    "type": "object",
-    "required": ["format", "version", "landmarks"],
-    "additionalProperties": False,
-    "properties": {
-        "format": {"const": CATALOG_FORMAT},
-        "version": {"const": CATALOG_VERSION},
+CATALOG_SCHEMA: dict[str, Any] = document_schema(
+    CATALOG_FORMAT, CATALOG_VERSION, required=["landmarks"], properties={
         "landmarks": {
             "type": "array",
             "minItems": 1,
@@ -59,7 +53,7 @@ CATALOG_SCHEMA: dict[str, Any] = {
             },
         },
     },
-}
+)
 
 _IDENTIFIER = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 

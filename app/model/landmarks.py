@@ -30,7 +30,7 @@ from app.core.errors import DocumentError, InputError
 from app.core.mesh import TriMesh
 from app.io.atomic import atomic_write_text
 from app.model.catalog import Catalog, check_version, default_catalog, format_json_path
-from app.model.schema import read_json, validate
+from app.model.schema import document_schema, read_json, validate
 
 LANDMARKS_FORMAT = "expression-cloning/landmarks"
 LANDMARKS_VERSION = 1
@@ -52,20 +52,14 @@ _SURFACE_POINT_SCHEMA: dict[str, Any] = {
     "dependentRequired": {"triangle": ["barycentric"], "barycentric": ["triangle"]},
 }
 
-LANDMARKS_SCHEMA: dict[str, Any] = {
-    "$schema": "https://json-schema.org/draft/2020-12/schema",
-    "type": "object",
-    "required": ["format", "version", "landmarks"],
-    "additionalProperties": False,
-    "properties": {
-        "format": {"const": LANDMARKS_FORMAT},
-        "version": {"const": LANDMARKS_VERSION},
+LANDMARKS_SCHEMA: dict[str, Any] = document_schema(
+    LANDMARKS_FORMAT, LANDMARKS_VERSION, required=["landmarks"], properties={
         "mesh": {"type": "string"},
         # Codes are checked against the catalog afterwards, so that an unknown one is reported
         # at $.landmarks.<code> rather than as a schema failure on the whole object.
         "landmarks": {"type": "object", "additionalProperties": _SURFACE_POINT_SCHEMA},
     },
-}
+)
 
 
 def _frozen(values, shape: tuple[int, ...], what: str) -> np.ndarray:

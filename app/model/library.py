@@ -119,18 +119,19 @@ def _check_refs(doc: dict, source: str, catalog) -> None:
         if "offset_unit" in ref:
             need_measure(ref["offset_unit"], path + ".offset_unit")
 
-    seen_expr = set()
+    def once(seen: set, value: str, path: str, what: str):
+        if value in seen:
+            raise DocumentError(source, path, f"duplicate {what} {value!r}")
+        seen.add(value)
+
+    seen_expr: set[str] = set()
     for i, e in enumerate(doc["expressions"]):
         p = f"$.expressions[{i}]"
-        if e["name"] in seen_expr:
-            raise DocumentError(source, p + ".name", f"duplicate expression name {e['name']!r}")
-        seen_expr.add(e["name"])
-        ids = set()
+        once(seen_expr, e["name"], p + ".name", "expression name")
+        ids: set[str] = set()
         for k, z in enumerate(e["zones"]):
             zp = f"{p}.zones[{k}]"
-            if z["id"] in ids:
-                raise DocumentError(source, zp + ".id", f"duplicate zone id {z['id']!r}")
-            ids.add(z["id"])
+            once(ids, z["id"], zp + ".id", "zone id")
             check_point(z["centre"], zp + ".centre")
             need_measure(z["radius"].get("measure", "iod"), zp + ".radius.measure")
             mo = z["motion"]

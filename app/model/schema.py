@@ -18,6 +18,18 @@ LIBRARY_VERSION = 1
 PROJECT_FORMAT = "expression-cloning/project"
 PROJECT_VERSION = 1
 
+def document_schema(fmt: str, version: int, properties: dict, required=()) -> dict:
+    """The schema of a document of format ``fmt`` at exactly ``version``: an object with
+    ``format``, ``version`` and ``properties``, nothing else, ``required`` among them."""
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "type": "object",
+        "required": ["format", "version", *required],
+        "additionalProperties": False,
+        "properties": {"format": {"const": fmt}, "version": {"const": version}, **properties},
+    }
+
+
 _num = {"type": "number"}
 _pos = {"type": "number", "exclusiveMinimum": 0}
 _vec3 = {"type": "array", "items": _num, "minItems": 3, "maxItems": 3}
