@@ -1,14 +1,22 @@
-"""A triangle mesh as plain arrays, with the expensive derived structures cached on it."""
+"""A triangle mesh as plain arrays, with the expensive derived structures cached on it.
+
+Every structure that depends on the mesh alone is a ``functools.cached_property`` computed by
+:mod:`app.deform.geometry` (built on first use, then kept): treat ``vertices`` and ``faces`` as
+read-only once anything has been asked, and make a new mesh (:meth:`TriMesh.with_vertices`)
+for other positions. Caches that depend on a parameter as well (a thickness, a template) belong
+to the module that needs them, keyed by the mesh (a ``weakref.WeakKeyDictionary``).
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from app.core.errors import MeshError
+from app.deform import geometry
 
 
 @dataclass(eq=False)
@@ -26,7 +34,6 @@ class TriMesh:
     vertices: np.ndarray
     faces: np.ndarray
     name: str = "mesh"
-    _cache: dict = field(default_factory=dict, repr=False)
 
     def __post_init__(self):
         v = np.asarray(self.vertices, dtype=np.float64)
@@ -58,26 +65,50 @@ class TriMesh:
     @cached_property
     def vertex_faces(self) -> tuple[np.ndarray, np.ndarray]:
         """The triangles around each vertex, as CSR arrays ``(indptr, faces)``: those of vertex
-        ``i`` are ``faces[indptr[i]:indptr[i + 1]]``. Built once."""
-        corner_vertex = self.faces.ravel()
-        order = np.argsort(corner_vertex, kind="stable")
-        indptr = np.zeros(self.n_vertices + 1, dtype=np.int64)
-        np.cumsum(np.bincount(corner_vertex, minlength=self.n_vertices), out=indptr[1:])
-        return indptr, order // 3
+        ``i`` are ``faces[indptr[i]:indptr[i + 1]]`` (:func:`app.deform.geometry.vertex_faces`).
+        """
+        return geometry.vertex_faces(self.faces, self.n_vertices)
 
     def faces_around(self, vertices) -> np.ndarray:
         """The triangles around ``vertices`` (indices), concatenated in their order; a triangle
         around several of them comes once per vertex."""
-        indptr, faces = self.vertex_faces
-        v = np.asarray(vertices, dtype=np.int64).ravel()
-        counts = indptr[v + 1] - indptr[v]
-        start = np.repeat(indptr[v] - np.cumsum(counts) + counts, counts)
-        return faces[np.arange(int(counts.sum())) + start]
+        return geometry.faces_around(self.vertex_faces, vertices)
 
     @cached_property
     def longest_edge(self) -> float:
-        tri = self.vertices[self.faces]
-        return float(np.max(np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2), initial=0.0))
+        return geometry.longest_edge(self.vertices, self.faces)
+
+    @cached_property
+    def vertex_normals(self) -> np.ndarray:
+        """(n, 3) float: unit area-weighted vertex normals, zero on a vertex on no face."""
+        return geometry.vertex_normals(self.vertices, self.faces)
+
+    @cached_property
+    def face_normals(self) -> np.ndarray:
+        """(m, 3) float: unit triangle normals, zero on a degenerate triangle."""
+        return geometry.face_normals(self.vertices, self.faces)
+
+    @cached_property
+    def edges(self) -> np.ndarray:
+        """(e, 2) int: the unique undirected edges (:func:`app.deform.geometry.edges`)."""
+        return geometry.edges(self.faces)
+
+    @cached_property
+    def triangle_edges(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:func:`app.deform.geometry.triangle_edges` (for ray tests)."""
+        return geometry.triangle_edges(self.vertices, self.faces)
+
+    @cached_property
+    def boundary_loops(self) -> list[np.ndarray]:
+        """The openings, largest first (:func:`app.deform.geometry.boundary_loops`)."""
+        return geometry.boundary_loops(self.faces)
+
+    @cached_property
+    def surface_index(self) -> geometry.SurfaceIndex:
+        """What closest-point queries need (:func:`app.deform.geometry.closest_points`),
+        sharing :attr:`kdtree`, :attr:`vertex_faces` and :attr:`longest_edge`."""
+        return geometry.surface_index(self.vertices, self.faces, self.kdtree, self.vertex_faces,
+                                      self.longest_edge)
 
     @cached_property
     def warp_index(self):

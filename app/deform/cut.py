@@ -15,8 +15,8 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 
-from app.deform.features import edges as _edges
-from app.deform.features import vertex_normals
+from app.deform.geometry import edges as _edges
+from app.deform.geometry import vertex_normals
 
 
 def relief(vertices: np.ndarray, faces: np.ndarray, rings: int = 2) -> np.ndarray:

@@ -1,20 +1,17 @@
 """Surface features that landmark definitions refer to: rays, sections, openings, thin parts.
 
-Pure functions over vertex and face arrays (numpy/scipy only); :mod:`app.model.refine` builds
-the landmark rules on them (tragion at the ear, zygion at the widest point, the eyelid margins
-on an eye opening, nasion and glabella on the midline profile, ...).
+Pure functions over vertex and face arrays (numpy/scipy only); :mod:`app.model.landmark_rules`
+builds the landmark rules on them (tragion at the ear, zygion at the widest point, the eyelid
+margins on an eye opening, nasion and glabella on the midline profile, ...). The mesh's own
+structures (normals, edges, boundary loops) are in :mod:`app.deform.geometry`.
 
-- :func:`vertex_normals` -- area-weighted vertex normals.
 - :func:`line_hits` -- every crossing of a straight line with the surface (Moller-Trumbore,
   all triangles at once).
 - :func:`plane_section_points` -- points of the curve where a plane cuts the surface.
-- :func:`boundary_loops` -- the open edges of a mesh grouped into connected loops (an eye
-  opening, a mouth opening, the rim of a mask).
 - :func:`slit_margins` -- an opening's boundary cut into its two margins (upper and lower
   lip, upper and lower lid) at its two farthest-apart points, the corners.
 - :func:`thin_vertices` -- vertices whose surface has the opposite side within a given
   thickness (an ear, a lip, an eyelid), found from the normals of near vertices.
-- :func:`edges` -- the unique undirected edges.
 """
 
 from __future__ import annotations
@@ -22,45 +19,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-
-def _edge_keys(faces) -> tuple[np.ndarray, int]:
-    """Each triangle side as one integer ``low * n + high``, and ``n``."""
-    f = np.asarray(faces, dtype=np.int64)
-    n = int(f.max()) + 1 if f.size else 1
-    e = np.vstack([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-    return e.min(axis=1) * n + e.max(axis=1), n
-
-
-def edges(faces) -> np.ndarray:
-    """The unique undirected edges ``(e, 2)`` (lower index first) of a triangle list."""
-    keys, n = _edge_keys(faces)
-    k = np.unique(keys)
-    return np.stack([k // n, k % n], axis=1)
-
-
-def vertex_normals(vertices, faces) -> np.ndarray:
-    """Unit vertex normals, the area-weighted mean of the incident face normals.
-
-    A vertex on no face (or only on degenerate ones) gets the zero vector.
-    """
-    v = np.asarray(vertices, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64)
-    t = v[f]
-    fn = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
-    vn = np.zeros_like(v)
-    for k in range(3):
-        np.add.at(vn, f[:, k], fn)
-    length = np.linalg.norm(vn, axis=1, keepdims=True)
-    return np.divide(vn, length, out=np.zeros_like(vn), where=length > 0)
-
-
-def triangle_edges(vertices, faces) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(a, e1, e2)``: each triangle's first corner and its two edges from it, the part of
-    :func:`line_hits` that depends on the mesh only (worth keeping for many lines)."""
-    v = np.asarray(vertices, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64)
-    a = v[f[:, 0]]
-    return a, v[f[:, 1]] - a, v[f[:, 2]] - a
+from app.deform.geometry import boundary_cycle, edges, triangle_edges
 
 
 def line_hits(vertices, faces, origin, direction, edges_of=None
@@ -142,61 +101,6 @@ def plane_section_points(vertices, faces, normal, offset, tolerance: float = 1e-
     return np.vstack([points, v[on & used]])
 
 
-def boundary_loops(faces) -> list[np.ndarray]:
-    """The mesh's open edges (used by one triangle only), grouped into connected loops.
-
-    Returns
-    -------
-    list of (k,) int
-        Vertex indices of each connected group of boundary edges (an opening), largest first.
-        A non-manifold tangle of boundary edges stays one group.
-    """
-    keys, n = _edge_keys(faces)
-    uniq, count = np.unique(keys, return_counts=True)
-    single = uniq[count == 1]
-    if len(single) == 0:
-        return []
-    open_edges = np.stack([single // n, single % n], axis=1)
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    ids, inverse = np.unique(open_edges, return_inverse=True)
-    inverse = inverse.reshape(-1, 2)
-    graph = coo_matrix((np.ones(len(inverse)), (inverse[:, 0], inverse[:, 1])),
-                       shape=(len(ids), len(ids)))
-    n, label = connected_components(graph, directed=False)
-    loops = [ids[label == k] for k in range(n)]
-    return sorted(loops, key=len, reverse=True)
-
-
-def _boundary_cycle(faces, loop: np.ndarray) -> np.ndarray | None:
-    """The vertices of one boundary loop in the order its open edges join them, or ``None``
-    when the loop is not a single simple cycle (a non-manifold tangle)."""
-    keys, n = _edge_keys(faces)
-    uniq, count = np.unique(keys, return_counts=True)
-    single = uniq[count == 1]
-    a, b = single // n, single % n
-    inside = np.isin(a, loop) & np.isin(b, loop)
-    a, b = a[inside], b[inside]
-    if len(a) != len(loop) or len(loop) < 3:
-        return None
-    nbrs: dict[int, list[int]] = {}
-    for u, v in zip(a.tolist(), b.tolist(), strict=True):
-        nbrs.setdefault(u, []).append(v)
-        nbrs.setdefault(v, []).append(u)
-    if any(len(x) != 2 for x in nbrs.values()):
-        return None
-    order = [int(loop[0])]
-    prev, cur = -1, int(loop[0])
-    for _ in range(len(loop) - 1):
-        nxt = nbrs[cur][0] if nbrs[cur][0] != prev else nbrs[cur][1]
-        prev, cur = cur, nxt
-        order.append(cur)
-    if len(set(order)) != len(loop):
-        return None
-    return np.asarray(order, dtype=np.int64)
-
-
 def slit_margins(vertices, faces, loop) -> tuple[np.ndarray, np.ndarray] | None:
     """The two margins of an opening: its boundary loop split at the corners.
 
@@ -205,7 +109,7 @@ def slit_margins(vertices, faces, loop) -> tuple[np.ndarray, np.ndarray] | None:
     not a simple cycle.
     """
     v = np.asarray(vertices, dtype=np.float64)
-    cycle = _boundary_cycle(faces, np.asarray(loop, dtype=np.int64))
+    cycle = boundary_cycle(faces, np.asarray(loop, dtype=np.int64))
     if cycle is None:
         return None
     p = v[cycle]

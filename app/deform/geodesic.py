@@ -16,6 +16,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
 from app.deform._checks import as_points, as_vec3
+from app.deform.geometry import edges
 
 
 def _check_point(p, name: str) -> np.ndarray:
@@ -102,8 +103,7 @@ class GeodesicPaths:
     @cached_property
     def _edge_graph(self) -> sp.csr_matrix:
         """Symmetric (n, n) matrix of edge lengths."""
-        e = np.concatenate([self.faces[:, [0, 1]], self.faces[:, [1, 2]], self.faces[:, [2, 0]]])
-        e = np.unique(np.sort(e, axis=1), axis=0)
+        e = edges(self.faces)
         length = np.linalg.norm(self.vertices[e[:, 0]] - self.vertices[e[:, 1]], axis=1)
         # A zero-length edge would vanish from a sparse matrix and disconnect the graph.
         length = np.maximum(length, np.finfo(float).tiny)

@@ -32,7 +32,7 @@ from app.deform.assist import GateResult, shape_gate
 from app.detect.backproject import backproject
 from app.detect.camera import Camera, rotate_image, unrotate_pixels
 from app.detect.mapping import EX_L, EX_R, N_MESH_POINTS, MediaPipeTable, default_table
-from app.model.landmarks import SurfacePoint, project_to_surface
+from app.model.landmarks import SurfacePoint, project_to_surface, snap_to_surface
 from app.model.refine import OUTLINE_CODES as OUTLINE
 
 #: Shape gate (units: inter-ocular distances). A real face of another person than MediaPipe's
@@ -302,7 +302,7 @@ def _detect(mesh, renderer, landmarker, progress, table, diagonals, t0, search_s
     keep = [i for i in range(len(codes)) if found[i]]
     sps = project_to_surface(mesh, mean[keep]) if keep else []
     front = -views[0].camera.forward
-    normals = _face_normals(mesh)
+    normals = mesh.face_normals
     points, confidence = {}, {}
     for i, sp in zip(keep, sps, strict=True):
         facing = abs(float(normals[sp.triangle] @ front))
@@ -367,7 +367,6 @@ def _derive(mesh: TriMesh, points: dict, confidence: dict, margin: float
 def _trichion(mesh: TriMesh, points: dict) -> None:
     """Move a derived ``tr`` to the forehead-height norm above the nasion, a human's
     (:func:`app.model.refine.trichion_by_norm`): the template's is on its mask's top border."""
-    from app.model.assist import snap_to_surface
     from app.model.refine import frame_of, trichion_by_norm
 
     frame = frame_of({c: np.asarray(sp.point, dtype=np.float64) for c, sp in points.items()})
@@ -382,7 +381,7 @@ def _onto_openings(mesh: TriMesh, points: dict, template, detected) -> tuple[str
     """Move the ``detected`` eye corners and lid margins onto the mesh's eye openings, where
     it has them (the opening rule of :mod:`app.model.refine`, in the landmarks' own face
     frame); returns the codes moved."""
-    from app.model.assist import bundled_template_mesh, snap_to_surface
+    from app.model.assist import bundled_template_mesh
     from app.model.refine import RULES, frame_of, refine_landmarks, template_offsets
 
     pos = {c: np.asarray(sp.point, dtype=np.float64) for c, sp in points.items()}
@@ -400,14 +399,3 @@ def _onto_openings(mesh: TriMesh, points: dict, template, detected) -> tuple[str
                      if moved else [], strict=True):
         points[c] = sp
     return tuple(c for c in moved)
-
-
-def _face_normals(mesh: TriMesh) -> np.ndarray:
-    cached = mesh._cache.get("detect.face_normals")
-    if cached is None:
-        t = mesh.vertices[mesh.faces]
-        n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
-        length = np.linalg.norm(n, axis=1, keepdims=True)
-        cached = n / np.where(length > 0, length, 1.0)
-        mesh._cache["detect.face_normals"] = cached
-    return cached

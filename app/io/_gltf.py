@@ -18,6 +18,7 @@ from urllib.parse import unquote
 
 import numpy as np
 
+from app.deform.geometry import vertex_normals
 from app.io._polygons import FormatProblem, triangulate_polygons, triangulate_strips, weld_exact
 
 _COMPONENTS = {5120: "i1", 5121: "u1", 5122: "i2", 5123: "u2", 5125: "u4", 5126: "f4"}
@@ -357,25 +358,6 @@ def merge(parts: list[Part]) -> tuple[np.ndarray, np.ndarray, list[tuple[str, np
 # ---------------------------------------------------------------------------------- writing
 
 
-def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Area-weighted unit vertex normals, (n, 3); (0, 0, 1) where undefined.
-
-    Summing the unnormalised face cross products weights each face by its area. glTF requires
-    unit normals, so isolated vertices get an arbitrary unit vector.
-    """
-    corners = vertices[faces]
-    face_normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
-    sums = np.zeros_like(vertices)
-    for k in range(3):
-        for axis in range(3):
-            sums[:, axis] += np.bincount(faces[:, k], face_normals[:, axis], len(vertices))
-    length = np.linalg.norm(sums, axis=1)
-    out = np.tile([0.0, 0.0, 1.0], (len(vertices), 1))
-    ok = length > 0
-    out[ok] = sums[ok] / length[ok, None]
-    return out
-
-
 def build_glb(
     vertices: np.ndarray, faces: np.ndarray, targets: list[tuple[str, np.ndarray]], name: str
 ) -> bytes:
@@ -408,7 +390,8 @@ def build_glb(
 
     position = add(neutral32, g.FLOAT, g.VEC3, g.ARRAY_BUFFER, bounds=True)
     normal = add(
-        vertex_normals(vertices, faces).astype(np.float32),
+        # glTF requires unit normals: a vertex on no face gets an arbitrary unit vector
+        vertex_normals(vertices, faces, fallback=(0.0, 0.0, 1.0)).astype(np.float32),
         g.FLOAT,
         g.VEC3,
         g.ARRAY_BUFFER,

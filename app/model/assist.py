@@ -35,8 +35,8 @@ from app.deform.assist import (
 from app.model.landmarks import (
     LandmarkSet,
     SurfacePoint,
-    closest_points_on_triangles,
     project_to_surface,
+    snap_to_surface,
 )
 
 #: Where a proposal came from.
@@ -66,49 +66,6 @@ class Proposal:
 
 
 # --- proposals from picks --------------------------------------------------------------------
-
-#: Nearest vertices whose triangles are searched by :func:`snap_to_surface`.
-SNAP_NEIGHBOURS = 24
-
-
-def snap_to_surface(mesh: TriMesh, points: np.ndarray) -> list[SurfacePoint]:
-    """Closest surface points, searched among the triangles around the nearest vertices.
-
-    :func:`app.model.landmarks.project_to_surface` is exact but searches a ball as wide as the
-    mesh's longest edge, which on a scan with a few long edges (a cut neck) costs hundreds of
-    milliseconds for a landmark set. A proposal is reviewed by the artist anyway, so this
-    searches the triangles of the :data:`SNAP_NEIGHBOURS` nearest vertices only: the same
-    answer except where a triangle far larger than its neighbours is the closest.
-    """
-    q = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    if len(q) == 0:
-        return []
-    k = min(SNAP_NEIGHBOURS, mesh.n_vertices)
-    _, near = mesh.kdtree.query(q, k=k)
-    near = np.asarray(near).reshape(len(q), k)
-    # Every (query, triangle around one of its nearest vertices) pair once, tested together.
-    indptr, _ = mesh.vertex_faces
-    counts = (indptr[near + 1] - indptr[near]).sum(axis=1)
-    pair_q = np.repeat(np.arange(len(q)), counts)
-    m = len(mesh.faces)
-    key = np.unique(pair_q * m + mesh.faces_around(near.ravel()))
-    qid, tid = key // m, key % m
-    c = mesh.vertices[mesh.faces[tid]]
-    bary = closest_points_on_triangles(q[qid], c[:, 0], c[:, 1], c[:, 2])
-    pts = np.einsum("kc,kcx->kx", bary, c)
-    dist2 = np.sum((pts - q[qid]) ** 2, axis=1)
-    order = np.lexsort((tid, dist2, qid))  # per query the nearest, ties to the lowest index
-    first = order[np.flatnonzero(np.r_[True, np.diff(qid[order]) != 0])]
-    best = dict(zip(qid[first].tolist(), first.tolist(), strict=True))
-    out = []
-    for i in range(len(q)):
-        j = best.get(i)
-        if j is None:  # only stray vertices nearby: fall back to the exact search
-            out.extend(project_to_surface(mesh, q[i:i + 1]))
-        else:
-            out.append(SurfacePoint(pts[j], int(tid[j]), bary[j]))
-    return out
-
 
 def propose_from_picks(mesh: TriMesh, picks: Mapping[str, SurfacePoint],
                        template: Mapping[str, SurfacePoint],

@@ -15,7 +15,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from app.core.errors import InputError
 from app.core.mesh import TriMesh
-from app.deform.features import boundary_loops, slit_margins
+from app.deform.features import slit_margins
 from app.deform.frame import DegenerateFrameError, FaceFrame, face_frame
 from app.deform.geodesic import GeodesicPaths
 from app.deform.warp import Zone, falloff_weight
@@ -92,9 +92,7 @@ class Character:
 
     @cached_property
     def _edge_graph(self):
-        f = self.mesh.faces
-        e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-        e = np.unique(np.sort(e, axis=1), axis=0)
+        e = self.mesh.edges
         w = np.linalg.norm(self.mesh.vertices[e[:, 0]] - self.mesh.vertices[e[:, 1]], axis=1)
         n = self.mesh.n_vertices
         w = np.maximum(w, 1e-300)  # csgraph drops explicit zeros; keep coincident vertices linked
@@ -204,7 +202,7 @@ class Character:
 
     @cached_property
     def _boundary_loops(self) -> list[np.ndarray]:
-        return boundary_loops(self.mesh.faces)
+        return self.mesh.boundary_loops
 
     def _source_vertices(self, code: str) -> np.ndarray:
         sp = self.landmarks[code] if code in self.landmarks else None

@@ -24,10 +24,14 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from app.core.errors import DocumentError, InputError
 from app.core.mesh import TriMesh
+from app.deform.geometry import (
+    SNAP_NEIGHBOURS,
+    closest_points,
+    snap_points,
+)
 from app.io.atomic import atomic_write_text
 from app.model.catalog import Catalog, check_version, default_catalog, format_json_path
 from app.model.schema import read_json, validate
@@ -270,115 +274,6 @@ class LandmarkSet(Mapping[str, SurfacePoint]):
 # --- closest point on the surface -------------------------------------------------------------
 
 
-def _surface_index(mesh: TriMesh) -> dict[str, Any]:
-    """Structures for closest-point queries, built once per mesh and cached on it."""
-    cache = mesh._cache
-    index = cache.get("landmarks.surface_index")
-    if index is not None:
-        return index
-    faces = mesh.faces
-    used = np.unique(faces)
-    # The mesh's own KD-tree serves when every vertex is on a face; a stray vertex must not be
-    # taken for the nearest surface point.
-    if len(used) == mesh.n_vertices:
-        tree, tree_to_vertex = mesh.kdtree, None
-    else:
-        tree, tree_to_vertex = cKDTree(mesh.vertices[used]), used
-    indptr, corner_faces = mesh.vertex_faces  # vertex -> incident faces as CSR arrays
-    max_edge = mesh.longest_edge
-    index = {
-        "tree": tree,
-        "tree_to_vertex": tree_to_vertex,
-        "indptr": indptr,
-        "corner_faces": corner_faces,
-        "max_edge": max_edge,
-    }
-    cache["landmarks.surface_index"] = index
-    return index
-
-
-def closest_points_on_triangles(
-    p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray
-) -> np.ndarray:
-    """Barycentric coordinates of the closest point of each triangle to each query point.
-
-    Vectorised form of the region test in Ericson, *Real-Time Collision Detection*, 5.1.5:
-    the closest point is a vertex, a point on an edge or an interior point, decided from the
-    signs of a few dot products. Degenerate triangles get a vertex or edge answer.
-
-    Parameters
-    ----------
-    p, a, b, c : (n, 3) float
-        Query points and the corners of the triangle paired with each.
-
-    Returns
-    -------
-    (n, 3) float
-        Weights of ``a``, ``b``, ``c``; non-negative, summing to 1.
-    """
-    ab, ac = b - a, c - a
-    ap, bp, cp = p - a, p - b, p - c
-    d1 = np.einsum("ij,ij->i", ab, ap)
-    d2 = np.einsum("ij,ij->i", ac, ap)
-    d3 = np.einsum("ij,ij->i", ab, bp)
-    d4 = np.einsum("ij,ij->i", ac, bp)
-    d5 = np.einsum("ij,ij->i", ab, cp)
-    d6 = np.einsum("ij,ij->i", ac, cp)
-    va = d3 * d6 - d5 * d4
-    vb = d5 * d2 - d1 * d6
-    vc = d1 * d4 - d3 * d2
-
-    def ratio(num, den):
-        # Only read where the region test picked this case, which keeps den > 0 there.
-        return num / np.where(den == 0, 1.0, den)
-
-    n = len(p)
-    bary = np.empty((n, 3))
-    # Interior first, then overwrite with the regions Ericson tests earlier, so that the
-    # earliest matching test wins just as in his sequence of early returns.
-    denom = va + vb + vc
-    v, w = ratio(vb, denom), ratio(vc, denom)
-    bary[:] = np.column_stack([1.0 - v - w, v, w])
-    cases = [
-        # edge bc
-        (
-            (va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0),
-            lambda m: _edge(m, ratio((d4 - d3)[m], (d4 - d3)[m] + (d5 - d6)[m]), 1, 2),
-        ),
-        # edge ac
-        ((vb <= 0) & (d2 >= 0) & (d6 <= 0), lambda m: _edge(m, ratio(d2[m], d2[m] - d6[m]), 0, 2)),
-        # vertex c
-        ((d6 >= 0) & (d5 <= d6), lambda m: _corner(m, 2)),
-        # edge ab
-        ((vc <= 0) & (d1 >= 0) & (d3 <= 0), lambda m: _edge(m, ratio(d1[m], d1[m] - d3[m]), 0, 1)),
-        # vertex b
-        ((d3 >= 0) & (d4 <= d3), lambda m: _corner(m, 1)),
-        # vertex a
-        ((d1 <= 0) & (d2 <= 0), lambda m: _corner(m, 0)),
-    ]
-    for mask, weights in cases:
-        if mask.any():
-            bary[mask] = weights(mask)
-    # Rounding can leave -1e-17 or a sum of 1 - 1e-16; clean it so stored values validate.
-    np.clip(bary, 0.0, 1.0, out=bary)
-    bary /= bary.sum(axis=1, keepdims=True)
-    return bary
-
-
-def _corner(mask: np.ndarray, k: int) -> np.ndarray:
-    out = np.zeros((int(mask.sum()), 3))
-    out[:, k] = 1.0
-    return out
-
-
-def _edge(mask: np.ndarray, t: np.ndarray, i: int, j: int) -> np.ndarray:
-    """Weights of the point ``(1 - t) * corner_i + t * corner_j``."""
-    out = np.zeros((int(mask.sum()), 3))
-    out[:, i] = 1.0 - t
-    out[:, j] = t
-    return out
-
-
 def _evaluate(vertices: np.ndarray, faces: np.ndarray, tri: np.ndarray, bary: np.ndarray):
     """Points from triangles and barycentric weights: ``(k,) int, (k, 3) -> (k, 3)``."""
     corners = vertices[faces[tri]]  # (k, 3 corners, 3 coords)
@@ -388,10 +283,8 @@ def _evaluate(vertices: np.ndarray, faces: np.ndarray, tri: np.ndarray, bary: np
 def project_to_surface(mesh: TriMesh, points: np.ndarray) -> list[SurfacePoint]:
     """The exact closest point on the triangle surface to each query point.
 
-    Candidate triangles come from the mesh's KD-tree: if the nearest vertex is at distance
-    ``d``, the closest surface point is no farther, so its triangle has a vertex within
-    ``d + L`` (``L`` the longest edge) and only faces around those vertices are tested. The
-    answer is exact, not an approximation by vertices.
+    :func:`app.deform.geometry.closest_points` on the mesh's cached
+    :attr:`~app.core.mesh.TriMesh.surface_index`: exact, not an approximation by vertices.
 
     Parameters
     ----------
@@ -418,37 +311,26 @@ def project_to_surface(mesh: TriMesh, points: np.ndarray) -> list[SurfacePoint]:
     if len(q) == 0:
         return []
 
-    index = _surface_index(mesh)
-    nearest, _ = index["tree"].query(q)
-    radius = nearest + index["max_edge"]
-    radius = radius * (1 + 1e-9) + 1e-12  # rounding must not lose the triangle at the limit
-    near = index["tree"].query_ball_point(q, radius)
+    closest, tri, bary = closest_points(mesh.vertices, mesh.faces, q, mesh.surface_index)
+    return [SurfacePoint(p, int(t), w) for p, t, w in zip(closest, tri, bary, strict=True)]
 
-    # Flatten (query, vertex) pairs, expand each vertex to its faces through the CSR arrays,
-    # and keep each (query, face) pair once.
-    counts = np.fromiter((len(v) for v in near), dtype=np.int64, count=len(q))
-    flat_q = np.repeat(np.arange(len(q)), counts)
-    flat_v = np.concatenate([np.asarray(v, dtype=np.int64) for v in near])
-    if index["tree_to_vertex"] is not None:
-        flat_v = index["tree_to_vertex"][flat_v]
-    indptr, corner_faces = index["indptr"], index["corner_faces"]
-    n_faces_at = indptr[flat_v + 1] - indptr[flat_v]
-    pair_q = np.repeat(flat_q, n_faces_at)
-    offsets = np.arange(len(pair_q)) - np.repeat(np.cumsum(n_faces_at) - n_faces_at, n_faces_at)
-    pair_t = corner_faces[np.repeat(indptr[flat_v], n_faces_at) + offsets]
-    m = len(mesh.faces)
-    key = np.unique(pair_q * m + pair_t)
-    qid, tid = key // m, key % m
 
-    corners = mesh.vertices[mesh.faces[tid]]
-    bary = closest_points_on_triangles(q[qid], corners[:, 0], corners[:, 1], corners[:, 2])
-    closest = np.einsum("kc,kcx->kx", bary, corners)
-    dist2 = np.sum((closest - q[qid]) ** 2, axis=1)
-    # Per query, the smallest distance, ties to the lowest triangle index.
-    order = np.lexsort((tid, dist2, qid))
-    first = order[np.flatnonzero(np.r_[True, np.diff(qid[order]) != 0])]
+def snap_to_surface(mesh: TriMesh, points: np.ndarray) -> list[SurfacePoint]:
+    """Closest surface points, searched among the triangles around the nearest vertices.
 
-    return [SurfacePoint(closest[j], int(tid[j]), bary[j]) for j in first]
+    :func:`project_to_surface` is exact but searches a ball as wide as the mesh's longest edge,
+    which on a scan with a few long edges (a cut neck) costs hundreds of milliseconds for a
+    landmark set. A proposal is reviewed by the artist anyway, so this searches the triangles
+    of the :data:`SNAP_NEIGHBOURS` nearest vertices only
+    (:func:`app.deform.geometry.snap_points`): the same answer except where a triangle far
+    larger than its neighbours is the closest.
+    """
+    q = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(q) == 0:
+        return []
+    closest, tri, bary = snap_points(mesh.vertices, mesh.faces, q, mesh.surface_index,
+                                     SNAP_NEIGHBOURS)
+    return [SurfacePoint(p, int(t), w) for p, t, w in zip(closest, tri, bary, strict=True)]
 
 
 def reproject(mesh: TriMesh, landmarks: LandmarkSet) -> LandmarkSet:

@@ -28,6 +28,7 @@ import numpy as np
 from app.core.errors import InputError
 from app.core.mesh import TriMesh
 from app.deform.cut import cut_along, groove_path, smooth_curve
+from app.deform.geometry import boundary_edges
 from app.model.catalog import default_catalog
 from app.model.character import Character
 from app.model.cloning import apply_expression
@@ -142,9 +143,8 @@ def _smooth_border(vertices: np.ndarray, faces: np.ndarray, allowed: np.ndarray,
 
 
 def _border_edges(faces: np.ndarray) -> set:
-    e = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
-    edges, count = np.unique(e, axis=0, return_counts=True)
-    return {tuple(x) for x in edges[count == 1].tolist()}
+    """The open edges as a set of ``(low, high)`` (membership tests per triangle side)."""
+    return {tuple(x) for x in boundary_edges(faces).tolist()}
 
 
 def _pocket_regions(char: Character, which) -> list[tuple[float, float, np.ndarray, float]]:

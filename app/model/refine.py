@@ -49,6 +49,7 @@ The constants are in inter-ocular distances (iod); they were set on the shipped 
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -56,16 +57,9 @@ import numpy as np
 
 from app.core.mesh import TriMesh
 from app.deform.assist import Similarity
-from app.deform.features import (
-    boundary_loops,
-    edges,
-    line_hits,
-    plane_section_points,
-    thin_vertices,
-    triangle_edges,
-    vertex_normals,
-)
+from app.deform.features import line_hits, plane_section_points, thin_vertices
 from app.deform.frame import FaceFrame, face_frame
+from app.deform.geometry import snap_points
 
 #: The landmarks on the outline of the face (ears, jaw angle, cheekbone width, hairline,
 #: temples), where neither a template's shape nor MediaPipe's face mesh is reliable.
@@ -161,37 +155,32 @@ def carried_frame(template: FaceFrame, sim: Similarity,
     return FaceFrame(origin, np.stack([x, y, np.cross(x, y)]), scale)
 
 
+#: Per mesh, per thickness (to 1 %): which vertices are known, and whether each is thin.
+_THIN: weakref.WeakKeyDictionary[TriMesh, dict] = weakref.WeakKeyDictionary()
+#: Per template mesh, per landmark set: :func:`template_offsets`.
+_OFFSETS: weakref.WeakKeyDictionary[TriMesh, dict] = weakref.WeakKeyDictionary()
+
+
 class _Surface:
-    """A mesh with the derived data the rules need, cached on the mesh."""
+    """A mesh with the derived data the rules need (the mesh-only parts cached on the mesh)."""
 
     def __init__(self, mesh: TriMesh):
         self.mesh = mesh
-        cache = mesh._cache
-        if "refine.normals" not in cache:
-            cache["refine.normals"] = vertex_normals(mesh.vertices, mesh.faces)
-        self.normals = cache["refine.normals"]
-        if "refine.edges" not in cache:
-            cache["refine.edges"] = edges(mesh.faces)
-        self.edges = cache["refine.edges"]
+        self.normals = mesh.vertex_normals
+        self.edges = mesh.edges
 
     @property
     def triangle_edges(self):
-        cache = self.mesh._cache
-        if "refine.triangle_edges" not in cache:
-            cache["refine.triangle_edges"] = triangle_edges(self.mesh.vertices, self.mesh.faces)
-        return cache["refine.triangle_edges"]
+        return self.mesh.triangle_edges
 
     @property
     def loops(self) -> list[np.ndarray]:
-        cache = self.mesh._cache
-        if "refine.loops" not in cache:
-            cache["refine.loops"] = boundary_loops(self.mesh.faces)
-        return cache["refine.loops"]
+        return self.mesh.boundary_loops
 
     def thin(self, idx: np.ndarray, thickness: float) -> np.ndarray:
         """:func:`thin_vertices` of ``idx``, cached per mesh for the thickness (to 1 %)."""
-        key = ("refine.thin", round(float(np.log(thickness)) / np.log(1.01)))
-        cache = self.mesh._cache
+        key = round(float(np.log(thickness)) / np.log(1.01))
+        cache = _THIN.setdefault(self.mesh, {})
         if key not in cache:
             cache[key] = (np.zeros(self.mesh.n_vertices, dtype=bool),
                           np.zeros(self.mesh.n_vertices, dtype=bool))
@@ -205,9 +194,9 @@ class _Surface:
         return np.asarray(self.mesh.kdtree.query_ball_point(point, radius), dtype=np.int64)
 
     def nearest_on_surface(self, point) -> np.ndarray:
-        from app.model.assist import snap_to_surface
-
-        return snap_to_surface(self.mesh, np.asarray(point, float)[None])[0].point
+        mesh = self.mesh
+        return snap_points(mesh.vertices, mesh.faces, np.asarray(point, float)[None],
+                           mesh.surface_index)[0][0]
 
 
 # --- the rules --------------------------------------------------------------------------------
@@ -457,10 +446,9 @@ def template_offsets(template_mesh: TriMesh, template: Mapping[str, np.ndarray]
     frame = frame_of(template)
     if frame is None:
         return {}
-    key = ("refine.offsets",
-           tuple(sorted((c, tuple(np.round(np.asarray(p, float), 12))) for c, p in
-                        template.items())))
-    cache = template_mesh._cache
+    key = tuple(sorted((c, tuple(np.round(np.asarray(p, float), 12))) for c, p in
+                       template.items()))
+    cache = _OFFSETS.setdefault(template_mesh, {})
     if key in cache:
         return cache[key]
     local = {c: frame.point_to_frame(p) / frame.scale for c, p in template.items()}

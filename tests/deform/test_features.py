@@ -2,15 +2,8 @@
 
 import numpy as np
 
-from app.deform.features import (
-    boundary_loops,
-    edges,
-    line_hits,
-    plane_section_points,
-    slit_margins,
-    thin_vertices,
-    vertex_normals,
-)
+from app.deform.features import line_hits, plane_section_points, slit_margins, thin_vertices
+from app.deform.geometry import boundary_loops, edges, vertex_normals
 
 
 def _box(size=(1.0, 1.0, 1.0), n=6):

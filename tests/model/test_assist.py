@@ -179,7 +179,7 @@ def test_checklist_names_what_each_expression_lacks(base, small_library):
 
 
 def test_snap_to_surface_agrees_with_the_exact_projection(base):
-    from app.model.assist import snap_to_surface
+    from app.model.landmarks import snap_to_surface
 
     rng = np.random.default_rng(4)
     pts = base.mesh.vertices[rng.integers(0, base.mesh.n_vertices, 60)]
@@ -192,7 +192,7 @@ def test_snap_to_surface_agrees_with_the_exact_projection(base):
 
 
 def test_snap_to_surface_near_only_stray_vertices_falls_back_to_the_exact_search(base):
-    from app.model.assist import SNAP_NEIGHBOURS, snap_to_surface
+    from app.model.landmarks import SNAP_NEIGHBOURS, snap_to_surface
 
     # A cloud of vertices on no face far above the mesh: the nearest vertices of a query
     # there have no triangles, and the exact search answers.

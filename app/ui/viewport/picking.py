@@ -15,7 +15,7 @@ import numpy as np
 from vtkmodules.vtkCommonDataModel import vtkStaticCellLocator
 from vtkmodules.vtkRenderingCore import vtkCellPicker
 
-from app.model.landmarks import closest_points_on_triangles
+from app.deform.geometry import closest_points_on_triangles
 
 
 @dataclass(frozen=True, eq=False)
