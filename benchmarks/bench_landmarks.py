@@ -128,7 +128,7 @@ def detection_accuracy(models, landmarker) -> dict:
 
 
 def proposal_accuracy(template: LandmarkSet, targets) -> dict:
-    from app.model.assist import propose_from_picks
+    from app.model.proposals import propose_from_picks
 
     out = {}
     for name, (mesh, truth) in targets.items():
@@ -240,8 +240,8 @@ def main() -> int:
     results = {"template": "base_face" if base else "mediapipe_canonical (tests/data)"}
     # The first proposal of a process also reads the bundled base mesh and runs the rules on it
     # once (detection's derived codes would do it otherwise): timed before anything else.
-    from app.model.assist import bundled_template_mesh
-    from app.model.refine import template_offsets
+    from app.model.landmark_rules import template_offsets
+    from app.model.proposals import bundled_template_mesh
 
     t0 = time.perf_counter()
     tmesh = bundled_template_mesh(template)

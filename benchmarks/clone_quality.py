@@ -41,7 +41,6 @@ sys.path.insert(0, str(ROOT))
 from app.core.resources import DEFAULT_LIBRARY, default_target_meshes  # noqa: E402
 from app.jobs import load_character  # noqa: E402
 from app.model import cloning  # noqa: E402
-from app.model.assist import mirror_plane  # noqa: E402
 from app.model.cloning import (  # noqa: E402
     SCALE_BOUNDS,
     _Solve,
@@ -49,6 +48,7 @@ from app.model.cloning import (  # noqa: E402
     is_symmetric,
 )
 from app.model.library import load_library  # noqa: E402
+from app.model.proposals import mirror_plane  # noqa: E402
 
 OFF = {"SMOOTH_WEIGHT": 0.0, "MIRROR_WEIGHT": 0.0, "MIRROR_TIE": False, "ROBUST_SCALE": 0.0}
 VARIANTS = {

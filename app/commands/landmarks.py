@@ -9,7 +9,7 @@
    :mod:`app.detect.pipeline`). A face that fails the gates is reported "not detected".
 3. With 4 or more picks, every landmark still missing is proposed from the picks and a
    template (the base face's landmarks by default), with the geometric rules of
-   :mod:`app.model.refine` when the template's mesh is known (``--template-mesh``, or the
+   :mod:`app.model.landmark_rules` when the template's mesh is known (``--template-mesh``, or the
    bundled base face's).
 
 Every landmark written is reported with where it came from and its confidence. The output is
@@ -65,8 +65,8 @@ def default_template():
 
 def run(args) -> int:
     from app.io.meshes import read_mesh
-    from app.model.assist import Review, proposals_from_detection, propose_from_picks
     from app.model.landmarks import LandmarkSet, load_landmarks, save_landmarks
+    from app.model.proposals import Review, proposals_from_detection, propose_from_picks
 
     if not 0.0 <= args.min_confidence <= 1.0:
         raise InputError(f"--min-confidence must be between 0 and 1, got {args.min_confidence}")

@@ -28,12 +28,12 @@ import numpy as np
 from app.core.errors import InputError
 from app.core.mesh import TriMesh
 from app.core.progress import Progress, report
-from app.deform.assist import GateResult, shape_gate
+from app.deform.landmark_fit import GateResult, shape_gate
 from app.detect.backproject import backproject
 from app.detect.camera import Camera, rotate_image, unrotate_pixels
 from app.detect.mapping import EX_L, EX_R, N_MESH_POINTS, MediaPipeTable, default_table
+from app.model.landmark_rules import OUTLINE_CODES as OUTLINE
 from app.model.landmarks import SurfacePoint, project_to_surface, snap_to_surface
-from app.model.refine import OUTLINE_CODES as OUTLINE
 
 #: Shape gate (units: inter-ocular distances). A real face of another person than MediaPipe's
 #: canonical one stays well within these; calibrated in docs/landmarking/README.md.
@@ -53,7 +53,7 @@ GOOD_ENOUGH = 0.07
 OUTLINE_CODES = frozenset(OUTLINE)
 OUTLINE_FACTOR = 0.4
 #: Codes that ``detect(derive=True)`` places from the other detected landmarks (a proposal from
-#: them as picks, with the geometric rules of app.model.refine) instead of MediaPipe's: the
+#: them as picks, with the geometric rules of app.model.landmark_rules) instead of MediaPipe's: the
 #: outline, and nasion and glabella, which MediaPipe puts low on a textureless render. Codes
 #: MediaPipe's rays miss (through an opened eye) are derived too.
 DERIVED_CODES = OUTLINE_CODES | {"n", "g"}
@@ -174,7 +174,7 @@ def detect(mesh: TriMesh, renderer, landmarker=None, progress: Progress | None =
         Image sizes (pixels) of the view search and of the refined frontal views.
     derive : bool
         Place :data:`DERIVED_CODES` (and codes MediaPipe missed) from the other detected
-        landmarks, as :func:`app.model.assist.propose_from_picks` does from picks, with the
+        landmarks, as :func:`app.model.proposals.propose_from_picks` does from picks, with the
         bundled base face as the template (default). ``False`` keeps MediaPipe's.
 
     Returns
@@ -330,7 +330,7 @@ def _derive(mesh: TriMesh, points: dict, confidence: dict, margin: float
     """Replace, in place, :data:`DERIVED_CODES` (and add codes MediaPipe missed) by a proposal
     from the other detected landmarks, and move the detected eye corners onto the mesh's eye
     openings; returns the codes derived and the detected codes moved."""
-    from app.model.assist import bundled_template, propose_from_picks
+    from app.model.proposals import bundled_template, propose_from_picks
 
     template = bundled_template()
     if template is None:
@@ -366,8 +366,9 @@ def _derive(mesh: TriMesh, points: dict, confidence: dict, margin: float
 
 def _trichion(mesh: TriMesh, points: dict) -> None:
     """Move a derived ``tr`` to the forehead-height norm above the nasion, a human's
-    (:func:`app.model.refine.trichion_by_norm`): the template's is on its mask's top border."""
-    from app.model.refine import frame_of, trichion_by_norm
+    (:func:`app.model.landmark_rules.trichion_by_norm`): the template's is on its mask's top
+    border."""
+    from app.model.landmark_rules import frame_of, trichion_by_norm
 
     frame = frame_of({c: np.asarray(sp.point, dtype=np.float64) for c, sp in points.items()})
     if frame is None or "n" not in points:
@@ -379,10 +380,10 @@ def _trichion(mesh: TriMesh, points: dict) -> None:
 
 def _onto_openings(mesh: TriMesh, points: dict, template, detected) -> tuple[str, ...]:
     """Move the ``detected`` eye corners and lid margins onto the mesh's eye openings, where
-    it has them (the opening rule of :mod:`app.model.refine`, in the landmarks' own face
-    frame); returns the codes moved."""
-    from app.model.assist import bundled_template_mesh
-    from app.model.refine import RULES, frame_of, refine_landmarks, template_offsets
+    it has them (the opening rule of :mod:`app.model.landmark_rules`, in the landmarks' own
+    face frame); returns the codes moved."""
+    from app.model.landmark_rules import RULES, frame_of, refine_landmarks, template_offsets
+    from app.model.proposals import bundled_template_mesh
 
     pos = {c: np.asarray(sp.point, dtype=np.float64) for c, sp in points.items()}
     frame = frame_of(pos)

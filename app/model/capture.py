@@ -475,7 +475,7 @@ class CaptureSetup:
         :data:`MIRROR_VERTEX_TOLERANCE` iod); the map is ``None`` when the base is not its
         own mirror image over the region the candidates reach (computed once)."""
         if self._mirror is None:
-            from app.model.assist import mirror_plane
+            from app.model.proposals import mirror_plane
 
             base = self.base
             try:

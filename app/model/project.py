@@ -3,7 +3,7 @@
 The project file references meshes (paths relative to the project file, so a project folder
 can be moved) and holds the landmarks and the library itself, so one file is the whole
 authoring state. That includes the landmark proposals still awaiting review
-(:class:`app.model.assist.Proposal`: detected, carried from picks or mirrored, with a
+(:class:`app.model.proposals.Proposal`: detected, carried from picks or mirrored, with a
 confidence), kept apart from the confirmed landmarks and never used for cloning; an entry
 without proposals writes none, so such files are unchanged. A mesh that cannot be found is
 reported as :class:`MissingMeshError`, naming the entry, so the application can ask the user
@@ -19,7 +19,6 @@ from pathlib import Path
 
 from app.core.errors import DocumentError, InputError
 from app.core.mesh import TriMesh
-from app.model.assist import SOURCES, Proposal
 from app.model.character import Character
 from app.model.kept_residuals import ResidualStore
 from app.model.landmarks import (
@@ -30,6 +29,7 @@ from app.model.landmarks import (
     landmarks_to_dict,
 )
 from app.model.library import Library, library_from_dict
+from app.model.proposals import SOURCES, Proposal
 from app.model.schema import PROJECT_FORMAT, PROJECT_VERSION, read_json, validate
 
 _vec3 = {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}

@@ -20,12 +20,12 @@ from PySide6.QtCore import QObject, Signal
 from PySide6.QtGui import QUndoStack
 
 from app.core.errors import InputError
-from app.model.assist import MIN_PICKS, Proposal, proposals_from_detection, propose_from_picks
 from app.model.catalog import default_catalog
 from app.model.character import Character
 from app.model.landmarks import LandmarkSet, SurfacePoint
 from app.model.library import Library
 from app.model.project import ModelEntry, Project
+from app.model.proposals import MIN_PICKS, Proposal, proposals_from_detection, propose_from_picks
 from app.ui import commands, edits
 
 
@@ -174,9 +174,9 @@ class Document(QObject):
                                                                                  {code: None})))
 
     def mirror_plane(self, entry: ModelEntry):
-        """The face's bilateral symmetry plane (:func:`app.model.assist.mirror_plane`: from the
+        """The face's bilateral symmetry plane (:func:`app.model.proposals.mirror_plane`: from the
         landmark pairs and the midline, refined on the surface)."""
-        from app.model.assist import mirror_plane
+        from app.model.proposals import mirror_plane
 
         return mirror_plane(entry.mesh, entry.landmarks)
 
@@ -184,7 +184,7 @@ class Document(QObject):
         """Copy every landmark of ``from_side`` ("right"/"left") onto its partner, reflected
         across the symmetry plane and snapped onto the surface (partners already placed are
         overwritten); one undo step. Returns the number of landmarks written."""
-        from app.model.assist import mirror_landmarks
+        from app.model.proposals import mirror_landmarks
 
         plane = self.mirror_plane(entry)
         proposals = mirror_landmarks(entry.mesh, entry.landmarks, plane, side=from_side,
@@ -204,7 +204,7 @@ class Document(QObject):
         when it has at least as many landmarks as the bundled base face, else the bundled
         base face's (the template of ``python main.py landmarks``)."""
         if self._bundled_template is None:
-            from app.model.assist import bundled_template
+            from app.model.proposals import bundled_template
 
             self._bundled_template = bundled_template()
             if self._bundled_template is None:

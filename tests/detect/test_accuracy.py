@@ -15,8 +15,8 @@ from app.core.resources import MODELS  # noqa: E402
 from app.detect.landmarker import FaceLandmarker  # noqa: E402
 from app.detect.pipeline import DERIVED_CODES, detect  # noqa: E402
 from app.io.meshes import read_mesh  # noqa: E402
+from app.model.landmark_rules import OUTLINE_CODES  # noqa: E402
 from app.model.landmarks import load_landmarks  # noqa: E402
-from app.model.refine import OUTLINE_CODES  # noqa: E402
 from app.render.detection import DetectionRenderer  # noqa: E402
 
 #: model -> limit on the mean error per landmark (iod)

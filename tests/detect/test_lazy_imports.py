@@ -24,7 +24,7 @@ def loaded_after(imports: str) -> list[str]:
 
 
 def test_detection_and_proposals_load_no_mediapipe_opencv_or_vtk():
-    assert loaded_after("app.detect.pipeline, app.detect.landmarker, app.model.assist") == []
+    assert loaded_after("app.detect.pipeline, app.detect.landmarker, app.model.proposals") == []
 
 
 def test_the_check_sees_a_loaded_module():

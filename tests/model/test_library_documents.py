@@ -153,8 +153,8 @@ def test_project_reports_embedded_faults_at_project_path(tmp_path, base, small_l
 
 def test_project_keeps_proposals_apart_from_confirmed_landmarks(tmp_path, base, small_library,
                                                                 face_mesh):
-    from app.model.assist import Proposal, propose_from_picks
     from app.model.landmarks import LandmarkSet
+    from app.model.proposals import Proposal, propose_from_picks
 
     write_obj(tmp_path / "face.obj", face_mesh)
     picks = LandmarkSet(points={c: base.landmarks[c]

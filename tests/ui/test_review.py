@@ -10,8 +10,8 @@ from PySide6.QtTest import QTest
 
 from app.core.resources import MODELS
 from app.io.meshes import read_mesh
-from app.model.assist import propose_from_picks
 from app.model.project import load_project, save_project
+from app.model.proposals import propose_from_picks
 from app.ui.document import entry_from_mesh
 from app.ui.viewport.overlays import confidence_colour
 from tests.ui.test_commands import assert_same

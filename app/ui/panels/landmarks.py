@@ -39,8 +39,8 @@ from PySide6.QtWidgets import (
 )
 
 from app.core.errors import InputError
-from app.model.assist import checklist
 from app.model.project import ModelEntry
+from app.model.proposals import checklist
 from app.ui.document import Document
 from app.ui.panels.widgets import ERROR_STYLE, button_row
 from app.ui.viewport.overlays import PROPOSAL_RAMP, confidence_colour

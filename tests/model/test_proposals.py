@@ -5,7 +5,8 @@ import pytest
 
 from app.core.errors import InputError
 from app.core.mesh import TriMesh
-from app.model.assist import (
+from app.model.landmarks import LandmarkSet, SurfacePoint, project_to_surface
+from app.model.proposals import (
     Proposal,
     Review,
     checklist,
@@ -14,7 +15,6 @@ from app.model.assist import (
     propose_from_picks,
     snap_to_midline,
 )
-from app.model.landmarks import LandmarkSet, SurfacePoint, project_to_surface
 from tests.conftest import similarity
 
 FIVE = ["ex_r", "ex_l", "prn", "ch_r", "ch_l"]

@@ -9,9 +9,9 @@ import pytest
 from app.core.mesh import TriMesh
 from app.core.resources import MODELS
 from app.io.meshes import read_mesh
-from app.model.assist import bundled_template, bundled_template_mesh, propose_from_picks
+from app.model.landmark_rules import OUTLINE_CODES, template_offsets
 from app.model.landmarks import LandmarkSet, SurfacePoint, load_landmarks
-from app.model.refine import OUTLINE_CODES, template_offsets
+from app.model.proposals import bundled_template, bundled_template_mesh, propose_from_picks
 from tests.conftest import similarity
 
 PICKS = {
@@ -162,7 +162,7 @@ def test_proposals_stay_fast(models, template):
 
 
 def test_trichion_by_norm_on_the_scan_and_on_a_mask(models):
-    from app.model.refine import FOREHEAD_HEIGHT, frame_of, trichion_by_norm
+    from app.model.landmark_rules import FOREHEAD_HEIGHT, frame_of, trichion_by_norm
 
     for stem, limit in (("lee_perry_smith", 0.1), ("base_face", 0.01)):
         mesh, truth = models[stem]
@@ -198,7 +198,7 @@ def _profile_strip(xs, zs):
 
 def test_from_the_front_moves_far_points_along_the_depth_axis():
     from app.deform.frame import FaceFrame
-    from app.model.refine import FRONTAL_GAP, from_the_front
+    from app.model.landmark_rules import FRONTAL_GAP, from_the_front
 
     def on_slope(q, slope):  # closest point of the line z = -slope * x (x, z in the plane y)
         d = np.array([1.0, 0.0, -slope]) / np.hypot(1.0, slope)
@@ -226,7 +226,7 @@ def test_from_the_front_moves_far_points_along_the_depth_axis():
 
 
 def test_the_frontal_projection_puts_the_cats_brow_ends_back(models):
-    import app.model.refine as refine
+    import app.model.landmark_rules as refine
 
     mesh, truth = models["cat_head"]
     template = bundled_template()

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from app.deform.assist import (
+from app.deform.landmark_fit import (
     Plane,
     Similarity,
     coplanarity,

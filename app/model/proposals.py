@@ -6,7 +6,8 @@ wrap each step in one undoable command (store the old and the new :class:`Review
 - :func:`propose_from_picks` -- from 4 or more picked landmarks (any species), every other
   landmark of a template (the base face by default) carried over by a similarity fit and a
   thin-plate spline, projected onto the target surface and, for the landmarks with a
-  geometric definition, moved by the rules of :mod:`app.model.refine`; each with a confidence.
+  geometric definition, moved by the rules of :mod:`app.model.landmark_rules`; each with a
+  confidence.
 - :func:`detect` (in :mod:`app.detect.pipeline`) -- automatic detection on human-like faces;
   :func:`proposals_from_detection` turns its result into proposals.
 - :func:`mirror_plane`, :func:`mirror_landmarks`, :func:`snap_to_midline` -- symmetry.
@@ -23,14 +24,23 @@ import numpy as np
 
 from app.core.errors import InputError
 from app.core.mesh import TriMesh
-from app.deform.assist import (
+from app.deform.landmark_fit import (
     COPLANAR_TOLERANCE,
     Plane,
     coplanarity,
     mirror_plane_from_landmarks,
     plane_section_closest,
     refine_mirror_plane,
+    similarity_fit,
     transfer_points,
+)
+from app.model.landmark_rules import (
+    RULES,
+    carried_frame,
+    frame_of,
+    from_the_front,
+    refine_landmarks,
+    template_offsets,
 )
 from app.model.landmarks import (
     LandmarkSet,
@@ -75,11 +85,12 @@ def propose_from_picks(mesh: TriMesh, picks: Mapping[str, SurfacePoint],
     """Propose landmarks on ``mesh`` from a few picked ones and a landmarked template.
 
     The template's landmarks are carried onto the target by a similarity fit of the picks
-    followed by a thin-plate spline through them (:func:`app.deform.assist.transfer_points`)
-    and projected onto the target surface (closest point); then, with ``refine``, the
-    landmarks with a geometric definition are moved by :func:`app.model.refine.refine_landmarks`
-    (outline depth from the head's width, zygion at the widest point, tragion at the ear's root,
-    eyelid margins on an eye opening, glabella and nasion on the midline profile).
+    followed by a thin-plate spline through them
+    (:func:`app.deform.landmark_fit.transfer_points`) and projected onto the target surface
+    (closest point); then, with ``refine``, the landmarks with a geometric definition are moved
+    by :func:`app.model.landmark_rules.refine_landmarks` (outline depth from the head's width,
+    zygion at the widest point, tragion at the ear's root, eyelid margins on an eye opening,
+    glabella and nasion on the midline profile).
 
     Parameters
     ----------
@@ -95,7 +106,8 @@ def propose_from_picks(mesh: TriMesh, picks: Mapping[str, SurfacePoint],
     template_mesh : TriMesh, optional
         The template's mesh. The rules are also applied on the template, each landmark keeps
         the template's offset from its rule's answer, and a rule that does not describe the
-        template's own landmark is not used for it (:func:`app.model.refine.template_offsets`):
+        template's own landmark is not used for it
+        (:func:`app.model.landmark_rules.template_offsets`):
         so the template onto itself, or onto a rotated, scaled copy, is reproduced exactly.
         Default: the bundled base face's mesh when ``template`` is its landmark set
         (:func:`bundled_template_mesh`); for any other template without a mesh the rules are
@@ -109,7 +121,7 @@ def propose_from_picks(mesh: TriMesh, picks: Mapping[str, SurfacePoint],
         In template order. Confidence falls with the distance to the nearest pick (in units of
         the picks' spread) and with the gap between the carried point and the surface; a
         landmark a rule placed has it scaled by the rule's factor
-        (:data:`app.model.refine.RULE_CONFIDENCE`: low for the outline, whose place on a
+        (:data:`app.model.landmark_rules.RULE_CONFIDENCE`: low for the outline, whose place on a
         non-human head is partly a matter of definition).
 
     Raises
@@ -188,16 +200,6 @@ def bundled_template_mesh(template: Mapping[str, SurfacePoint]) -> TriMesh | Non
 
 def _refined(mesh, template, template_mesh, shared, src, dst, wanted, carried, sps, conf):
     """:func:`propose_from_picks`' geometric rules (unchanged when the template has no frame)."""
-    from app.deform.assist import similarity_fit
-    from app.model.refine import (
-        RULES,
-        carried_frame,
-        frame_of,
-        from_the_front,
-        refine_landmarks,
-        template_offsets,
-    )
-
     tpoints = {c: np.asarray(template[c].point, dtype=np.float64) for c in template}
     tframe = frame_of(tpoints)
     if tframe is None:

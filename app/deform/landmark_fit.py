@@ -1,7 +1,7 @@
 """Maths of assisted landmarking: similarity fits, smooth warps, mirror planes, shape gates.
 
 Pure functions over numpy arrays (no mesh objects, no files): the model layer
-(:mod:`app.model.assist`) and the detector (:mod:`app.detect`) build on them.
+(:mod:`app.model.proposals`) and the detector (:mod:`app.detect`) build on them.
 
 - :func:`similarity_fit` -- the scaled rotation + translation (Umeyama 1991) that maps one point
   set onto another in the least-squares sense; never a reflection.

@@ -1,6 +1,6 @@
 """Geometric refinement of proposed landmarks: the rules that place a landmark by its definition.
 
-A landmark carried from a template by a smooth map (:func:`app.deform.assist.transfer_points`)
+A landmark carried from a template by a smooth map (:func:`app.deform.landmark_fit.transfer_points`)
 lands where the template's shape says; on another species the definition of many landmarks
 is geometric, and the target's own surface says better. After the transfer,
 :func:`refine_landmarks` applies these rules, each in a neighbourhood of the carried estimate:
@@ -45,6 +45,9 @@ it and is not used for that code.
 
 The constants are in inter-ocular distances (iod); they were set on the shipped models
 (docs/landmarking/README.md gives the figures with and without the rules).
+
+:mod:`app.model.proposals` builds on these rules; they import nothing from it (closest points
+come from :mod:`app.deform.geometry`).
 """
 
 from __future__ import annotations
@@ -56,10 +59,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from app.core.mesh import TriMesh
-from app.deform.assist import Similarity
 from app.deform.features import line_hits, plane_section_points, thin_vertices
 from app.deform.frame import FaceFrame, face_frame
 from app.deform.geometry import snap_points
+from app.deform.landmark_fit import Similarity
 
 #: The landmarks on the outline of the face (ears, jaw angle, cheekbone width, hairline,
 #: temples), where neither a template's shape nor MediaPipe's face mesh is reliable.
