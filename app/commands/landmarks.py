@@ -51,11 +51,12 @@ def default_template():
     """The base face's landmarks if shipped, else the codes of MediaPipe's canonical face."""
     from app.core.resources import DEFAULT_BASE_MESH, landmarks_beside
     from app.detect.mapping import default_table
-    from app.model.landmarks import LandmarkSet, SurfacePoint, load_landmarks
+    from app.model.landmarks import LandmarkSet, SurfacePoint
+    from app.model.proposals import bundled_template
 
-    path = landmarks_beside(DEFAULT_BASE_MESH)
-    if path.exists():
-        return load_landmarks(path), str(path)
+    bundled = bundled_template()
+    if bundled is not None:
+        return bundled, str(landmarks_beside(DEFAULT_BASE_MESH))
     table = default_table()
     pts = table.combine(table.canonical)
     return (LandmarkSet(points={c: SurfacePoint(p) for c, p in zip(table.codes, pts,

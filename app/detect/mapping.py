@@ -111,16 +111,24 @@ def default_table() -> MediaPipeTable:
 
 
 def _from_base_landmarks(doc: dict, path: Path | None = None) -> MediaPipeTable | None:
-    """The table derived from landmarks placed on the canonical face (``None`` if unusable)."""
+    """The table derived from landmarks placed on the canonical face (``None`` if unusable):
+    the bundled base face's (:func:`app.model.proposals.bundled_template`), or those in the
+    landmarks file ``path``."""
     from app.core.resources import DEFAULT_BASE_MESH, landmarks_beside
     from app.model.landmarks import load_landmarks
+    from app.model.proposals import bundled_template
 
-    path = landmarks_beside(DEFAULT_BASE_MESH) if path is None else Path(path)
-    if not path.exists() or "faces" not in doc:
+    if "faces" not in doc:
         return None
-    try:
-        lms = load_landmarks(path)
-    except InputError:
+    if path is None:
+        path, lms = landmarks_beside(DEFAULT_BASE_MESH), bundled_template()
+    else:
+        path = Path(path)
+        try:
+            lms = load_landmarks(path) if path.exists() else None
+        except InputError:
+            lms = None
+    if lms is None:
         return None
     canonical = np.asarray(doc["canonical"], dtype=np.float64)
     iod = float(np.linalg.norm(canonical[EX_R] - canonical[EX_L]))

@@ -165,8 +165,9 @@ _BUNDLED: dict = {}
 
 
 def bundled_template() -> LandmarkSet | None:
-    """The bundled base face's landmarks (the default template), or ``None`` if not shipped.
-    Read once."""
+    """The bundled base face's landmarks (the default template), or ``None`` if not shipped
+    or unreadable. Read once; the one loader of them (proposals, the detector's MediaPipe
+    table, the command line's default template)."""
     if "landmarks" not in _BUNDLED:
         from app.core.resources import DEFAULT_BASE_MESH, landmarks_beside
         from app.model.landmarks import load_landmarks
