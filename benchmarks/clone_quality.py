@@ -39,6 +39,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from app.core.resources import DEFAULT_LIBRARY, default_target_meshes  # noqa: E402
+from app.deform.geometry import face_normals  # noqa: E402
 from app.jobs import load_character  # noqa: E402
 from app.model import cloning  # noqa: E402
 from app.model.cloning import (  # noqa: E402
@@ -65,14 +66,10 @@ LIBRARIES = {"default": DEFAULT_LIBRARY,
              "ict": ROOT / "resources" / "blendshapes" / "ict_captured_library.json"}
 
 
-def face_normals(v, f):
-    return np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-
-
 def folds(char, verts) -> int:
     """Triangles whose normal turns by more than 90 degrees (non-degenerate ones)."""
-    n0 = face_normals(char.mesh.vertices, char.mesh.faces)
-    n1 = face_normals(verts, char.mesh.faces)
+    n0 = face_normals(char.mesh.vertices, char.mesh.faces, unit=False)
+    n1 = face_normals(verts, char.mesh.faces, unit=False)
     area = np.linalg.norm(n0, axis=1)
     ok = area > 1e-9 * np.median(area)
     return int(((n0 * n1).sum(axis=1)[ok] < 0).sum())

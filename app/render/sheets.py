@@ -19,6 +19,7 @@ import pyvista as pv  # noqa: E402
 from PIL import Image, ImageDraw, ImageFont  # noqa: E402
 
 from app.core.errors import InputError  # noqa: E402
+from app.deform.geometry import face_normals  # noqa: E402
 from app.model.character import Character  # noqa: E402
 from app.model.cloning import apply_expression, clone_expression  # noqa: E402
 from app.model.library import Library  # noqa: E402
@@ -58,9 +59,8 @@ def _face_normal(char: Character) -> np.ndarray:
     below, where its mouth expressions show."""
     fr = char.frame
     v, f = char.mesh.vertices, char.mesh.faces
-    tri = v[f]
-    normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # area-weighted
-    centres = tri.mean(axis=1)
+    normals = face_normals(v, f, unit=False)  # area-weighted
+    centres = v[f].mean(axis=1)
     centre, radius = fr.origin, 0.9 * fr.scale
     if "sto" in char.landmarks:
         mouth = char.point("sto")
