@@ -6,7 +6,8 @@ wrap each step in one undoable command (store the old and the new :class:`Review
 - :func:`propose_from_picks` -- from 4 or more picked landmarks (any species), every other
   landmark of a template (the base face by default) carried over by a similarity fit and a
   thin-plate spline, projected onto the target surface and, for the landmarks with a
-  geometric definition, moved by the rules of :mod:`app.model.refine`; each with a confidence.
+  geometric definition, moved by the rules of :mod:`app.model.landmark_rules`; each with a
+  confidence.
 - :func:`detect` (in :mod:`app.detect.pipeline`) -- automatic detection on human-like faces;
   :func:`proposals_from_detection` turns its result into proposals.
 - :func:`mirror_plane`, :func:`mirror_landmarks`, :func:`snap_to_midline` -- symmetry.
@@ -23,20 +24,29 @@ import numpy as np
 
 from app.core.errors import InputError
 from app.core.mesh import TriMesh
-from app.deform.assist import (
+from app.deform.landmark_fit import (
     COPLANAR_TOLERANCE,
     Plane,
     coplanarity,
     mirror_plane_from_landmarks,
     plane_section_closest,
     refine_mirror_plane,
+    similarity_fit,
     transfer_points,
+)
+from app.model.landmark_rules import (
+    RULES,
+    carried_frame,
+    frame_of,
+    from_the_front,
+    refine_landmarks,
+    template_offsets,
 )
 from app.model.landmarks import (
     LandmarkSet,
     SurfacePoint,
-    closest_points_on_triangles,
     project_to_surface,
+    snap_to_surface,
 )
 
 #: Where a proposal came from.
@@ -67,49 +77,6 @@ class Proposal:
 
 # --- proposals from picks --------------------------------------------------------------------
 
-#: Nearest vertices whose triangles are searched by :func:`snap_to_surface`.
-SNAP_NEIGHBOURS = 24
-
-
-def snap_to_surface(mesh: TriMesh, points: np.ndarray) -> list[SurfacePoint]:
-    """Closest surface points, searched among the triangles around the nearest vertices.
-
-    :func:`app.model.landmarks.project_to_surface` is exact but searches a ball as wide as the
-    mesh's longest edge, which on a scan with a few long edges (a cut neck) costs hundreds of
-    milliseconds for a landmark set. A proposal is reviewed by the artist anyway, so this
-    searches the triangles of the :data:`SNAP_NEIGHBOURS` nearest vertices only: the same
-    answer except where a triangle far larger than its neighbours is the closest.
-    """
-    q = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    if len(q) == 0:
-        return []
-    k = min(SNAP_NEIGHBOURS, mesh.n_vertices)
-    _, near = mesh.kdtree.query(q, k=k)
-    near = np.asarray(near).reshape(len(q), k)
-    # Every (query, triangle around one of its nearest vertices) pair once, tested together.
-    indptr, _ = mesh.vertex_faces
-    counts = (indptr[near + 1] - indptr[near]).sum(axis=1)
-    pair_q = np.repeat(np.arange(len(q)), counts)
-    m = len(mesh.faces)
-    key = np.unique(pair_q * m + mesh.faces_around(near.ravel()))
-    qid, tid = key // m, key % m
-    c = mesh.vertices[mesh.faces[tid]]
-    bary = closest_points_on_triangles(q[qid], c[:, 0], c[:, 1], c[:, 2])
-    pts = np.einsum("kc,kcx->kx", bary, c)
-    dist2 = np.sum((pts - q[qid]) ** 2, axis=1)
-    order = np.lexsort((tid, dist2, qid))  # per query the nearest, ties to the lowest index
-    first = order[np.flatnonzero(np.r_[True, np.diff(qid[order]) != 0])]
-    best = dict(zip(qid[first].tolist(), first.tolist(), strict=True))
-    out = []
-    for i in range(len(q)):
-        j = best.get(i)
-        if j is None:  # only stray vertices nearby: fall back to the exact search
-            out.extend(project_to_surface(mesh, q[i:i + 1]))
-        else:
-            out.append(SurfacePoint(pts[j], int(tid[j]), bary[j]))
-    return out
-
-
 def propose_from_picks(mesh: TriMesh, picks: Mapping[str, SurfacePoint],
                        template: Mapping[str, SurfacePoint],
                        codes: Iterable[str] | None = None,
@@ -118,11 +85,12 @@ def propose_from_picks(mesh: TriMesh, picks: Mapping[str, SurfacePoint],
     """Propose landmarks on ``mesh`` from a few picked ones and a landmarked template.
 
     The template's landmarks are carried onto the target by a similarity fit of the picks
-    followed by a thin-plate spline through them (:func:`app.deform.assist.transfer_points`)
-    and projected onto the target surface (closest point); then, with ``refine``, the
-    landmarks with a geometric definition are moved by :func:`app.model.refine.refine_landmarks`
-    (outline depth from the head's width, zygion at the widest point, tragion at the ear's root,
-    eyelid margins on an eye opening, glabella and nasion on the midline profile).
+    followed by a thin-plate spline through them
+    (:func:`app.deform.landmark_fit.transfer_points`) and projected onto the target surface
+    (closest point); then, with ``refine``, the landmarks with a geometric definition are moved
+    by :func:`app.model.landmark_rules.refine_landmarks` (outline depth from the head's width,
+    zygion at the widest point, tragion at the ear's root, eyelid margins on an eye opening,
+    glabella and nasion on the midline profile).
 
     Parameters
     ----------
@@ -138,7 +106,8 @@ def propose_from_picks(mesh: TriMesh, picks: Mapping[str, SurfacePoint],
     template_mesh : TriMesh, optional
         The template's mesh. The rules are also applied on the template, each landmark keeps
         the template's offset from its rule's answer, and a rule that does not describe the
-        template's own landmark is not used for it (:func:`app.model.refine.template_offsets`):
+        template's own landmark is not used for it
+        (:func:`app.model.landmark_rules.template_offsets`):
         so the template onto itself, or onto a rotated, scaled copy, is reproduced exactly.
         Default: the bundled base face's mesh when ``template`` is its landmark set
         (:func:`bundled_template_mesh`); for any other template without a mesh the rules are
@@ -152,7 +121,7 @@ def propose_from_picks(mesh: TriMesh, picks: Mapping[str, SurfacePoint],
         In template order. Confidence falls with the distance to the nearest pick (in units of
         the picks' spread) and with the gap between the carried point and the surface; a
         landmark a rule placed has it scaled by the rule's factor
-        (:data:`app.model.refine.RULE_CONFIDENCE`: low for the outline, whose place on a
+        (:data:`app.model.landmark_rules.RULE_CONFIDENCE`: low for the outline, whose place on a
         non-human head is partly a matter of definition).
 
     Raises
@@ -196,8 +165,9 @@ _BUNDLED: dict = {}
 
 
 def bundled_template() -> LandmarkSet | None:
-    """The bundled base face's landmarks (the default template), or ``None`` if not shipped.
-    Read once."""
+    """The bundled base face's landmarks (the default template), or ``None`` if not shipped
+    or unreadable. Read once; the one loader of them (proposals, the detector's MediaPipe
+    table, the command line's default template)."""
     if "landmarks" not in _BUNDLED:
         from app.core.resources import DEFAULT_BASE_MESH, landmarks_beside
         from app.model.landmarks import load_landmarks
@@ -231,16 +201,6 @@ def bundled_template_mesh(template: Mapping[str, SurfacePoint]) -> TriMesh | Non
 
 def _refined(mesh, template, template_mesh, shared, src, dst, wanted, carried, sps, conf):
     """:func:`propose_from_picks`' geometric rules (unchanged when the template has no frame)."""
-    from app.deform.assist import similarity_fit
-    from app.model.refine import (
-        RULES,
-        carried_frame,
-        frame_of,
-        from_the_front,
-        refine_landmarks,
-        template_offsets,
-    )
-
     tpoints = {c: np.asarray(template[c].point, dtype=np.float64) for c in template}
     tframe = frame_of(tpoints)
     if tframe is None:
