@@ -12,6 +12,8 @@ import math
 
 import numpy as np
 
+from app.deform import falloff
+
 try:
     import numba
 except ImportError:  # pragma: no cover - numba is a pinned dependency
@@ -27,6 +29,10 @@ def _jit_inline(fn):
     return numba.njit(cache=True, nogil=True, inline="always")(fn) if numba is not None else fn
 
 
+# The falloff formula of :mod:`app.deform.falloff`, compiled into the loops.
+_weight_of_t = _jit_inline(falloff.weight_of_t)
+
+
 @_jit_inline
 def _zone_weight(m, kind, dx, dy, dz):
     """Falloff weight of the offset ``(dx, dy, dz)`` from a zone centre (0 outside)."""
@@ -36,12 +42,7 @@ def _zone_weight(m, kind, dx, dy, dz):
     s2 = q0 * q0 + q1 * q1 + q2 * q2
     if s2 >= 1.0:
         return 0.0
-    t = 1.0 - math.sqrt(s2)
-    if kind == 0:
-        return t
-    if kind == 1:
-        return t * t * (3.0 - 2.0 * t)
-    return t ** 4 * (4.0 * (1.0 - t) + 1.0)
+    return _weight_of_t(kind, 1.0 - math.sqrt(s2))
 
 
 @_jit_inline

@@ -30,8 +30,8 @@ from scipy.spatial import cKDTree
 
 from app.deform import _kernel
 from app.deform._checks import as_points, as_vec3
+from app.deform.falloff import FALLOFF_CODES, FALLOFFS, falloff_weight
 
-FALLOFFS = ("linear", "smoothstep", "wendland")
 MOTIONS = ("line", "arc")
 
 # Below this many points a brute-force distance test is cheaper than a KD-tree.
@@ -176,21 +176,6 @@ def _rotate(points: np.ndarray, pivot: np.ndarray, axis: np.ndarray,
     axis = np.broadcast_to(axis, r.shape)
     dot = np.einsum("ij,ij->i", r, axis)[:, None]
     return pivot + r * cos + np.cross(axis, r) * sin + axis * dot * (1.0 - cos)
-
-
-def falloff_weight(kind: str, s: np.ndarray) -> np.ndarray:
-    """Falloff of the normalised distance ``s`` (0 at the centre, 1 at the boundary).
-
-    Returns 0 for ``s >= 1``.
-    """
-    t = np.clip(1.0 - s, 0.0, 1.0)
-    if kind == "linear":
-        return t
-    if kind == "smoothstep":
-        return t * t * (3.0 - 2.0 * t)
-    if kind == "wendland":
-        return t**4 * (4.0 * (1.0 - t) + 1.0)
-    raise ValueError(f"unknown falloff {kind!r}; expected one of {FALLOFFS}")
 
 
 def check_points(points, what: str = "points") -> np.ndarray:
@@ -359,7 +344,6 @@ def _candidates(zones: Sequence[Zone], margin: float, points: np.ndarray,
     return out
 
 
-FALLOFF_CODES = {name: i for i, name in enumerate(FALLOFFS)}
 # First culling margin, in units of the largest single zone's motion bound: points rarely
 # travel farther (overlapping zones add up); when they do, the run is redone (exact either way).
 _MARGIN_FACTOR = 1.0
