@@ -8,8 +8,8 @@ For each example (the base's neutral mesh moved by a sculpted expression, same v
    from them: midpoints and face-frame offsets; lids and lips restricted to their own side of
    the mesh's opening; lids and jaw with arc motions about the eyeball centre and the jaw
    hinge) are evaluated on the base;
-3. :func:`app.deform.capture.select_zones` picks a small set of them and their initial motions
-   from the linearised model, and :func:`app.deform.capture.fit_zones` refines motions, radii
+3. :func:`app.deform.fit.select_zones` picks a small set of them and their initial motions
+   from the linearised model, and :func:`app.deform.fit.fit_zones` refines motions, radii
    and centres on the true warp at the playback step count;
 4. the zones become ordinary :class:`~app.model.rules.ZoneRule` s (centres as landmark points
    with offsets, radii and amounts as ``factor x iod``, directions in the face frame) of an
@@ -38,7 +38,7 @@ import numpy as np
 
 from app.core.errors import InputError
 from app.core.progress import Cancelled, Progress
-from app.deform import capture as fit
+from app.deform import fit
 from app.model.character import Character
 from app.model.cloning import (
     MIRROR_MATCH,
@@ -272,7 +272,7 @@ class CaptureOptions:
         leaves the most displacement (as offsets from the nearest landmark).
     coarse, polish : float
         Choose zones on this fraction of the sample, then fit all of them on the whole sample
-        with this share of the budget (see :func:`app.deform.capture.fit_expression`).
+        with this share of the budget (see :func:`app.deform.fit.fit_expression`).
     coarse_steps : int or None
         Step count while choosing zones (default: half of ``steps``, at least 2); the final
         fit, and so the expression, is always at ``steps``.

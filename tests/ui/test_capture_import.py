@@ -11,7 +11,7 @@ import pytest
 from PySide6.QtCore import Qt, QTimer
 from PySide6.QtWidgets import QApplication, QDialogButtonBox, QPushButton
 
-from app.deform import capture as fit
+from app.deform import fit
 from app.io.meshes import read_glb_targets, read_mesh, write_obj
 from app.model.capture import CaptureOptions
 from app.model.catalog import default_catalog
