@@ -17,9 +17,9 @@ from app.core.progress import Progress, report
 from app.core.resources import DEFAULT_LIBRARY, landmarks_beside
 from app.io.atomic import atomic_write_text
 from app.io.meshes import read_mesh, write_glb, write_obj, write_ply
+from app.model.capture.residuals import Residuals
 from app.model.character import Character
 from app.model.cloning import CloneResult, apply_expression, clone_expression
-from app.model.kept_residuals import ResidualStore
 from app.model.landmarks import load_landmarks
 from app.model.library import Library, load_library
 
@@ -53,13 +53,14 @@ class TargetResult:
 
 def clone_to_target(library: Library, target: Character, names: list[str] | None = None,
                     progress: Progress | None = None, offset: int = 0,
-                    total: int | None = None, residuals=None) -> TargetResult:
+                    total: int | None = None,
+                    residuals: Residuals | None = None) -> TargetResult:
     """Clone the named expressions (default: all) onto ``target``.
 
-    ``residuals``: ``(base landmarks, fields)`` from :func:`app.model.capture.load_residuals`
-    (fields by expression name), or a project's
-    :class:`app.model.kept_residuals.ResidualStore` (by zones); an expression with a residual
-    gets it added after the zones (not rules: off unless asked for, and flagged in the result).
+    ``residuals``: a capture's file (:func:`app.model.capture.load_residuals`, by expression
+    name) or a project's :class:`app.model.capture.ResidualStore` (by zones); an expression
+    with a residual gets it added after the zones (not rules: off unless asked for, and
+    flagged in the result).
     """
     exprs = [library.expression(n) for n in names] if names else list(library.expressions)
     total = total if total is not None else len(exprs)
@@ -67,13 +68,7 @@ def clone_to_target(library: Library, target: Character, names: list[str] | None
     for i, e in enumerate(exprs):
         report(progress, offset + i, total, f"{target.name}: {e.name}")
         clone = clone_expression(e, library, target)
-        extra = None
-        if isinstance(residuals, ResidualStore):
-            extra = residuals.displacement(e, target)
-        elif residuals is not None and e.name in residuals[1]:
-            from app.model.capture import transfer_residual
-
-            extra = transfer_residual(residuals[1][e.name], residuals[0], target)
+        extra = None if residuals is None else residuals.displacement(e, target)
         if extra is not None:
             clone = replace(clone, vertices=clone.vertices + extra, residual=True)
         clones.append(clone)

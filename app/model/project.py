@@ -20,8 +20,8 @@ from pathlib import Path
 from app.core.errors import DocumentError, InputError
 from app.core.mesh import TriMesh
 from app.model.assist import SOURCES, Proposal
+from app.model.capture.residuals import ResidualStore
 from app.model.character import Character
-from app.model.kept_residuals import ResidualStore
 from app.model.landmarks import (
     LANDMARKS_FORMAT,
     LANDMARKS_VERSION,

@@ -17,7 +17,7 @@ Decisions:
   saved with the project) and kept by the panel for as long as the expression's zones are the
   captured ones (see :func:`capture_key`).
 - With "keep the per-vertex residual" (off by default), each expression's residual goes into
-  the project's :class:`app.model.kept_residuals.ResidualStore`, tied to its zones rather
+  the project's :class:`app.model.capture.ResidualStore`, tied to its zones rather
   than to the undo stack (see that module): previews and exports add it only when asked.
 """
 
@@ -54,10 +54,10 @@ from app.model.capture import (
     CaptureResult,
     candidate_rules,
     capture_library,
+    landmarks_in_frame,
     read_examples,
 )
 from app.model.character import Character
-from app.model.kept_residuals import landmarks_in_frame
 from app.model.library import Library
 from app.ui.panels.widgets import read_only_table
 

@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 
 from app.core.errors import DocumentError, InputError
-from app.model.capture import ResidualField
-from app.model.kept_residuals import ResidualStore, landmarks_in_frame, zones_key
+from app.model.capture import ResidualField, ResidualStore, landmarks_in_frame, zones_key
 from app.model.project import ModelEntry, Project, load_project, residuals_file, save_project
 
 from ..conftest import DATA, read_obj
