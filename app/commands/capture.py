@@ -81,24 +81,16 @@ def _load_base(args, neutral_from_examples):
                      if examples.is_dir() else examples.stem)
 
 
-def _check_neutral(base, neutral) -> None:
-    """An examples file's own neutral must be the base (same vertices, same order)."""
-    if neutral is None:
-        return
-    if neutral.n_vertices != base.mesh.n_vertices:
-        raise InputError(f"the examples' neutral has {neutral.n_vertices} vertices but the base "
-                         f"{base.mesh.n_vertices}: they must be the same mesh")
-    gap = float(np.abs(neutral.vertices - base.mesh.vertices).max())
-    if gap > 1e-4 * base.frame.scale:
-        raise InputError(f"the examples' neutral differs from the base (by up to {gap:.3g}); "
-                         "give the matching --base")
-
-
 def cmd_capture(args) -> int:
     from tqdm import tqdm
 
     from app.jobs import load_default_or
-    from app.model.capture import CaptureOptions, capture_library, read_examples
+    from app.model.capture import (
+        CaptureOptions,
+        capture_library,
+        check_examples,
+        read_examples,
+    )
     from app.model.library import load_library, save_library
 
     if args.steps < 1:
@@ -118,12 +110,9 @@ def cmd_capture(args) -> int:
                              f"has: {', '.join(sorted(known))})")
         examples = [(n, v) for n, v in examples if n in set(args.expression)]
     base = _load_base(args, neutral if not args.base else None)
-    if args.base:
-        _check_neutral(base, neutral)
-    for n, v in examples:
-        if len(v) != base.mesh.n_vertices:
-            raise InputError(f"example {n!r} has {len(v)} vertices but the base "
-                             f"{base.mesh.n_vertices}: examples must share the base's topology")
+    # every example, and with --base the examples' own neutral, must be of the base's mesh
+    # (without --base the base is that neutral)
+    check_examples(base, args.examples, neutral if args.base else None, examples)
     opts = dict(steps=args.steps, residual=args.residual, symmetry=args.symmetry)
     if args.max_zones is not None:
         opts["max_zones"] = args.max_zones

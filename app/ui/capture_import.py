@@ -54,6 +54,8 @@ from app.model.capture import (
     CaptureResult,
     candidate_rules,
     capture_library,
+    check_examples,
+    example_origins,
     landmarks_in_frame,
     read_examples,
 )
@@ -86,45 +88,6 @@ class CaptureOutcome:
     origins: dict[str, str]  # expression -> the file (and morph target) it came from
     missing_landmarks: list[str]  # not placed on the base: their candidate zones were left out
     landmarks: dict | None = None  # the base's landmarks (frame / iod), with kept residuals
-
-
-def example_origins(source: Path, names) -> dict[str, str]:
-    """Where each example comes from, for messages: ``smile.obj`` in a folder, or
-    ``faces.glb, morph target 'smile'``."""
-    from app.io.meshes import SUPPORTED_READ
-
-    if source.is_dir():
-        files = {f.stem: f.name for f in sorted(source.iterdir())
-                 if f.is_file() and f.suffix.lower() in SUPPORTED_READ}
-        return {n: files.get(n, n) for n in names}
-    return {n: f"{source.name}, morph target {n!r}" for n in names}
-
-
-def check_examples(base: Character, source: Path, neutral, examples, origins) -> None:
-    """Refuse examples that are not shapes of ``base`` (vertex count; the file's own neutral,
-    when it has one, must be the base), naming the file at fault."""
-    n = base.mesh.n_vertices
-    if neutral is not None:
-        where = source.name
-        if source.is_dir():
-            where = next((f.name for f in sorted(source.iterdir())
-                          if f.is_file() and f.stem.lower() == "neutral"), "neutral")
-        if neutral.n_vertices != n:
-            raise InputError(f"{where}: the neutral mesh has {neutral.n_vertices} vertices but "
-                             f"the base {base.name!r} has {n}: the blendshapes must be of the "
-                             "base's mesh (same vertices, same order)")
-        import numpy as np
-
-        gap = float(np.abs(neutral.vertices - base.mesh.vertices).max())
-        if gap > 1e-4 * base.frame.scale:
-            raise InputError(f"{where}: the neutral mesh differs from the base {base.name!r} "
-                             f"(vertices up to {gap:.3g} apart): these are blendshapes of "
-                             "another mesh")
-    for name, verts in examples:
-        if len(verts) != n:
-            raise InputError(f"{origins.get(name, name)}: {len(verts)} vertices but the base "
-                             f"{base.name!r} has {n}: every example must have the base's "
-                             "vertices, in the same order")
 
 
 def run_capture(source, base: Character, measures: Library, options: CaptureOptions,

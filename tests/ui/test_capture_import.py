@@ -13,7 +13,7 @@ from PySide6.QtWidgets import QApplication, QDialogButtonBox, QPushButton
 
 from app.deform import fit
 from app.io.meshes import read_glb_targets, read_mesh, write_obj
-from app.model.capture import CaptureOptions
+from app.model.capture import CaptureOptions, check_examples, example_origins
 from app.model.catalog import default_catalog
 from app.model.character import Character
 from app.model.cloning import apply_expression
@@ -246,13 +246,13 @@ def test_a_neutral_that_is_not_the_base_is_refused(ict):
     lms = load_landmarks(ICT_LANDMARKS, mesh=mesh)
     base = Character(mesh, lms, "ict_face")
     examples = [("blink", targets["blink"])]
-    origins = capture_import.example_origins(ICT_GLB, ["blink"])
-    capture_import.check_examples(base, ICT_GLB, neutral, examples, origins)  # the same mesh
+    origins = example_origins(ICT_GLB, ["blink"])
+    check_examples(base, ICT_GLB, neutral, examples, origins)  # the same mesh
     moved = neutral.with_vertices(neutral.vertices * 1.01)
     with pytest.raises(ValueError, match="ict_face.glb: the neutral mesh differs"):
-        capture_import.check_examples(base, ICT_GLB, moved, examples, origins)
+        check_examples(base, ICT_GLB, moved, examples, origins)
     with pytest.raises(ValueError, match=r"morph target 'blink': 10 vertices"):
-        capture_import.check_examples(base, ICT_GLB, None, [("blink", targets["blink"][:10])],
+        check_examples(base, ICT_GLB, None, [("blink", targets["blink"][:10])],
                                       origins)
 
 

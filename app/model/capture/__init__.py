@@ -48,7 +48,7 @@ from app.model.capture.candidates import (
 )
 from app.model.capture.diagnostics import opening_gap, opening_loop
 from app.model.capture.driver import capture_expression, capture_library
-from app.model.capture.examples import read_examples
+from app.model.capture.examples import check_examples, example_origins, read_examples
 from app.model.capture.options import SYMMETRIC_WITHIN, SYMMETRY_MODES, CaptureOptions
 from app.model.capture.proposals import mirror_restriction
 from app.model.capture.residuals import (
@@ -93,7 +93,7 @@ __all__ = [
     "CaptureOptions", "CaptureQuality", "CaptureResiduals", "CaptureResult", "CaptureSetup",
     "KeptResidual", "ResidualField", "ResidualStore", "Residuals",
     "candidate_partners", "candidate_rules", "capture_expression", "capture_library",
-    "eye_centre", "feature_unit", "frame_landmarks",
+    "check_examples", "example_origins", "eye_centre", "feature_unit", "frame_landmarks",
     "in_feature_units", "jaw_hinge", "landmarks_in_frame", "library_residuals",
     "load_residuals", "lower_lid", "lower_lip", "mirror_restriction", "opening_gap",
     "opening_loop", "read_examples", "read_residuals", "residual_field", "residuals_to_bytes",
