@@ -15,10 +15,11 @@ from scipy.sparse.csgraph import dijkstra
 
 from app.core.errors import InputError
 from app.core.mesh import TriMesh
+from app.deform.falloff import falloff_weight
 from app.deform.features import boundary_loops, slit_margins
 from app.deform.frame import DegenerateFrameError, FaceFrame, face_frame
 from app.deform.geodesic import GeodesicPaths
-from app.deform.warp import Zone, falloff_weight
+from app.deform.warp import Zone
 from app.model.rules import Direction, Expression, MeasureDef, PointRef, Restriction, ZoneRule
 
 # Landmarks the face frame is built from; "sn" may be replaced by "gn".
