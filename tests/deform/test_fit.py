@@ -1,4 +1,4 @@
-"""Fitting zones to example deformations (app.deform.capture).
+"""Fitting zones to example deformations (app.deform.fit).
 
 The kernel with derivatives is checked against the method's operator (``app.deform.warp.warp``,
 itself tested against the paper's Figure 6 loop) and against finite differences of it; the
@@ -10,7 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from app.deform import capture as cap
+from app.deform import fit as cap
+from app.deform.fit.driver import _with_partners
 from app.deform.warp import Zone, warp
 
 
@@ -292,7 +293,7 @@ def grid_symmetry(cands: cap.ZoneSet) -> cap.Symmetry:
 def test_symmetry_checks_and_partners():
     cands = candidate_grid()
     sym = grid_symmetry(cands)
-    picked, start, own = cap._with_partners(sym, np.array([0, 1]), np.ones((2, cap.PARAM_SLOTS)),
+    picked, start, own = _with_partners(sym, np.array([0, 1]), np.ones((2, cap.PARAM_SLOTS)),
                                             np.zeros(0, np.int64), 10)
     assert picked.tolist() == [0, 1, 24, 25] and own == 2 and not start[2:].any()
     assert sym.groups(np.array([0, 24, len(cands) - 1])) == [[0, 1], [2]]
