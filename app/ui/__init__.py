@@ -6,10 +6,11 @@ Structure:
   toolbar, docks, projects, import/export, autosave; ``run()`` is what ``python main.py``
   starts.
 - :mod:`app.ui.document` -- the controller: the open project and the one ``QUndoStack``;
-  views call its methods, which push the commands of :mod:`app.ui.commands`.
+  views call its methods, which push the commands of :mod:`app.ui.undo`.
 - :mod:`app.ui.edits` -- library edits as pure functions that validate their result.
-- :mod:`app.ui.preview` / :mod:`app.ui.preview_state` -- expressions baked into morph targets
-  and blended into the viewports' own buffers (a slider costs a few ms on 100k vertices).
+- :mod:`app.ui.morphs` / :mod:`app.ui.preview` -- expressions baked into morph targets
+  (``MorphMixer``) and blended (``Preview``) into the viewports' own buffers (a slider costs a
+  few ms on 100k vertices).
 - :mod:`app.ui.workers` -- long jobs in a ``QThread`` with a cancellable progress dialog.
 - :mod:`app.ui.panels` -- landmarks, expression library, rule editor, measures, residuals.
 - :mod:`app.ui.viewport` -- everything that calls VTK/pyvista: the views, picking, overlays,

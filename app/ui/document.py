@@ -1,7 +1,7 @@
 """The open project and the one undo stack: the controller between views and model.
 
 Views and panels read the project from here and subscribe to its signals; they change it
-only by calling the methods below, which push a command (:mod:`app.ui.commands`) on
+only by calling the methods below, which push a command (:mod:`app.ui.undo`) on
 :attr:`Document.stack`. The commands call back the ``_apply_*`` mutators, which change the
 model and emit the signals, so redo, undo and the first do all take the same path.
 
@@ -26,7 +26,7 @@ from app.model.character import Character
 from app.model.landmarks import LandmarkSet, SurfacePoint
 from app.model.library import Library
 from app.model.project import ModelEntry, Project
-from app.ui import commands, edits
+from app.ui import edits, undo
 
 
 class Document(QObject):
@@ -152,7 +152,7 @@ class Document(QObject):
         text = ""
         if code in entry.proposals:
             text = f"Place {code} on {entry.name} (was proposed)"
-        self.stack.push(commands.SetLandmark(self, entry, code, sp, text=text,
+        self.stack.push(undo.SetLandmark(self, entry, code, sp, text=text,
                                              proposals=self._proposals_after(entry, {code: sp})))
 
     def begin_drag(self) -> int:
@@ -163,13 +163,13 @@ class Document(QObject):
         """One move of a drag; all moves of one ``drag_id`` merge into one undo step.
         Dragging a proposed landmark confirms it where it is dropped."""
         verb = "Move" if code in entry.landmarks or code not in entry.proposals else "Confirm"
-        self.stack.push(commands.SetLandmark(self, entry, code, sp, text=f"{verb} {code} on "
+        self.stack.push(undo.SetLandmark(self, entry, code, sp, text=f"{verb} {code} on "
                                              f"{entry.name}", drag_id=drag_id,
                                              proposals=self._proposals_after(entry, {code: sp})))
 
     def delete_landmark(self, entry: ModelEntry, code: str) -> None:
         if code in entry.landmarks:
-            self.stack.push(commands.SetLandmark(self, entry, code, None,
+            self.stack.push(undo.SetLandmark(self, entry, code, None,
                                                  proposals=self._proposals_after(entry,
                                                                                  {code: None})))
 
@@ -193,7 +193,7 @@ class Document(QObject):
             return 0
         other = "left" if from_side == "right" else "right"
         changes = {code: prop.point for code, prop in proposals.items()}
-        self.stack.push(commands.SetReview(
+        self.stack.push(undo.SetReview(
             self, entry, f"Mirror {from_side} landmarks to the {other} on {entry.name}",
             changes, self._proposals_after(entry, changes)))
         return len(proposals)
@@ -289,7 +289,7 @@ class Document(QObject):
         merged = {**entry.proposals, **new}
         if not new or merged == entry.proposals:
             return 0
-        self.stack.push(commands.SetReview(self, entry, text, None, merged))
+        self.stack.push(undo.SetReview(self, entry, text, None, merged))
         return len(new)
 
     def accept_proposals(self, entry: ModelEntry, codes) -> int:
@@ -303,7 +303,7 @@ class Document(QObject):
             after = {c: p for c, p in entry.proposals.items() if c not in changes}
         text = (f"Accept {codes[0]} on {entry.name}" if len(codes) == 1
                 else f"Accept {len(codes)} proposed landmarks on {entry.name}")
-        self.stack.push(commands.SetReview(self, entry, text, changes, after))
+        self.stack.push(undo.SetReview(self, entry, text, changes, after))
         return len(codes)
 
     def accept_all(self, entry: ModelEntry) -> int:
@@ -317,7 +317,7 @@ class Document(QObject):
         props = {c: p for c, p in entry.proposals.items() if c not in codes}
         text = (f"Reject {codes[0]} on {entry.name}" if len(codes) == 1
                 else f"Reject {len(codes)} proposed landmarks on {entry.name}")
-        self.stack.push(commands.SetReview(self, entry, text, None, props))
+        self.stack.push(undo.SetReview(self, entry, text, None, props))
         return len(codes)
 
     def reject_all(self, entry: ModelEntry) -> int:
@@ -328,16 +328,16 @@ class Document(QObject):
         """Push a library change (``new`` must already be validated)."""
         if new == self.project.library:
             return
-        self.stack.push(commands.SetLibrary(self, new, text, hint, undo_hint, merge_key))
+        self.stack.push(undo.SetLibrary(self, new, text, hint, undo_hint, merge_key))
 
     def add_target(self, entry: ModelEntry) -> None:
-        self.stack.push(commands.AddTarget(self, entry))
+        self.stack.push(undo.AddTarget(self, entry))
 
     def remove_target(self, index: int) -> None:
-        self.stack.push(commands.RemoveTarget(self, index))
+        self.stack.push(undo.RemoveTarget(self, index))
 
     def replace_base(self, entry: ModelEntry) -> None:
-        self.stack.push(commands.ReplaceBase(self, entry))
+        self.stack.push(undo.ReplaceBase(self, entry))
 
     # -- library operations (each one command) -----------------------------------------------
     def add_expression(self) -> str:

@@ -46,7 +46,7 @@ from app.ui.panels.library import LibraryPanel
 from app.ui.panels.measures import MeasuresPanel
 from app.ui.panels.residuals import ResidualsPanel
 from app.ui.panels.rules import RuleEditor
-from app.ui.preview_state import Preview
+from app.ui.preview import Preview
 from app.ui.viewport import MeasureGlyph, ModelView, PickResult, ZoneGlyph
 from app.ui.viewport.overlays import (
     SIDE_COLOURS,

@@ -1,157 +1,317 @@
-"""Baked expression previews blended like morph targets (plain numpy, no Qt, no VTK).
+"""What the viewports preview: the mix of expressions, baked per model.
 
-Evaluating an expression's zones on a large mesh takes tens of milliseconds or more, which
-is too slow for a slider. So each expression is *baked* once into a displacement field
-``d_i = expression_i - neutral`` (with its vertex normals), and the preview is the blend
-``neutral + sum_i w_i * d_i``, written into a caller's buffer. That is a few multiply-adds
-per vertex, so a slider stays smooth on a 100k-vertex mesh. It is the same linear blend a
-game engine applies to the GLB morph targets the application exports.
-
-Normals are blended the same way and renormalised, so the renderer does not have to
-recompute them for every frame.
+For each shown model (the base and the current target) the expressions with a non-zero
+weight are baked once into morph targets (:class:`app.ui.morphs.MorphMixer`): on the base
+by applying their rules, on a target from its clone (the solved zones) when one has been
+computed for the current rules and landmarks, otherwise by applying the rules as they are.
+A bake is keyed on everything it depends on (landmarks version, the expression's and the
+measures' documents), so an edit re-bakes only what it changed, and undo finds the old bake
+again, bit for bit.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import json
+from collections import OrderedDict
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
+from PySide6.QtCore import QObject, Signal
+
+from app.core.errors import InputError
+from app.model.cloning import CloneResult, apply_expression
+from app.model.project import ModelEntry
+from app.ui.document import Document
+from app.ui.morphs import MorphMixer
+
+BAKE_CACHE = 64  # bakes kept per model (LRU), enough to undo through a session of edits
+ASYNC_BAKE_MIN = 40_000  # vertices from which a bake runs in a worker thread
 
 
-def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Area-weighted unit vertex normals.
-
-    Parameters
-    ----------
-    vertices : (n, 3) float
-    faces : (m, 3) int
-
-    Returns
-    -------
-    (n, 3) float64
-        Unit normals; a vertex that touches no (non-degenerate) face gets ``(0, 0, 1)``.
-    """
-    v = np.asarray(vertices, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64)
-    if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
-        raise ValueError(f"expected (n, 3) vertices and (m, 3) faces, got {v.shape}, {f.shape}")
-    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])  # length = 2 * area
-    out = np.empty_like(v)
-    n = len(v)
-    for k in range(3):  # bincount is much faster than np.add.at
-        out[:, k] = (np.bincount(f[:, 0], fn[:, k], n) + np.bincount(f[:, 1], fn[:, k], n)
-                     + np.bincount(f[:, 2], fn[:, k], n))
-    norm = np.linalg.norm(out, axis=1)
-    bad = norm < 1e-300
-    out[bad] = (0.0, 0.0, 1.0)
-    norm[bad] = 1.0
-    out /= norm[:, None]
-    return out
+def _plus_residual(verts: np.ndarray, store, expr, char) -> np.ndarray:
+    """``verts`` with the kept residual of ``expr`` on ``char`` added (``store`` None: off)."""
+    extra = None if store is None else store.displacement(expr, char)
+    return verts if extra is None else verts + extra
 
 
-class MorphMixer:
-    """The neutral shape of one mesh and its baked expression displacements.
+class Preview(QObject):
+    """The preview weights and the baked shapes of the base and the current target."""
 
-    Parameters
-    ----------
-    neutral : (n, 3) float
-        Neutral vertex positions.
-    faces : (m, 3) int
-        Triangles, used for the normals.
-    """
+    changed = Signal(object)  # entry whose displayed shape must be refreshed
+    _bake_done = Signal(object)  # from the worker thread: (entry, name, key, future)
+    _call_done = Signal(object)  # from the worker thread: (callback, future)
+    weights_changed = Signal()
+    clones_changed = Signal()
 
-    def __init__(self, neutral: np.ndarray, faces: np.ndarray):
-        self.neutral = np.array(neutral, dtype=np.float64)
-        if self.neutral.ndim != 2 or self.neutral.shape[1] != 3:
-            raise ValueError(f"neutral must be (n, 3), got {self.neutral.shape}")
-        self.faces = np.asarray(faces, dtype=np.int64)
-        self.neutral_normals = vertex_normals(self.neutral, self.faces)
-        self._delta: dict[str, np.ndarray] = {}
-        self._ndelta: dict[str, np.ndarray] = {}
-        self._tmp = np.empty_like(self.neutral)
+    def __init__(self, doc: Document, parent: QObject | None = None):
+        super().__init__(parent)
+        self.doc = doc
+        self.weights: dict[str, float] = {}
+        self.with_residuals = False  # add the project's kept residuals (not rules)
+        self._mixers: dict[int, tuple[object, MorphMixer]] = {}
+        self._bakes: dict[int, OrderedDict] = {}
+        self._baked_key: dict[tuple[int, str], tuple] = {}
+        self._clones: dict[tuple[int, str], tuple[tuple, CloneResult]] = {}
+        self.problems: dict[tuple[int, str], str] = {}
+        self.async_min_vertices = ASYNC_BAKE_MIN
+        self._pending: dict[tuple[int, str], tuple] = {}
+        self._executor: ThreadPoolExecutor | None = None
+        self._bake_done.connect(self._finish_bake)
+        self._call_done.connect(self._finish_call)
+        doc.landmarks_changed.connect(lambda entry, _code: self._invalidate(entry))
+        doc.library_changed.connect(self._library_changed)
+        doc.models_changed.connect(self._models_changed)
+        doc.project_replaced.connect(self._reset)
+        doc.current_target_changed.connect(lambda: self._invalidate(self.doc.target))
 
-    @property
-    def n_vertices(self) -> int:
-        return len(self.neutral)
+    # -- weights ------------------------------------------------------------------------------
+    def set_weight(self, name: str, w: float) -> None:
+        self.weights[name] = float(w)
+        self.weights_changed.emit()
+        self._refresh_all()
 
-    def names(self) -> list[str]:
-        return list(self._delta)
+    def set_weights(self, weights: dict[str, float]) -> None:
+        self.weights = {k: float(v) for k, v in weights.items()}
+        self.weights_changed.emit()
+        self._refresh_all()
 
-    def __contains__(self, name: str) -> bool:
-        return name in self._delta
+    def set_with_residuals(self, on: bool) -> None:
+        """Add (or stop adding) the per-vertex residuals the project keeps to the previews."""
+        self.with_residuals = bool(on)
+        self._refresh_all()
 
-    def displacements(self, vertices: np.ndarray, name: str = "shape"):
-        """``(d, dn)``: the displacement of a shape and of its unit normals, ``(n, 3)`` each.
+    def solo(self, name: str | None, w: float = 1.0) -> None:
+        """Show only ``name`` (at ``w``), or nothing."""
+        self.set_weights({name: w} if name else {})
 
-        Stores nothing, so it may run in a worker thread.
+    def active(self) -> list[tuple[str, float]]:
+        names = set(self.doc.library.expression_names())
+        return [(n, w) for n, w in self.weights.items() if w != 0.0 and n in names]
+
+    # -- keys ---------------------------------------------------------------------------------
+    def _key(self, entry: ModelEntry, name: str) -> tuple:
+        lib = self.doc.library
+        expr = lib.expression(name)
+        measures = json.dumps([m.to_dict() for m in lib.measures], sort_keys=True)
+        return (self.doc.version(entry), json.dumps(expr.to_dict(), sort_keys=True), measures)
+
+    def clone_key(self, entry: ModelEntry, name: str) -> tuple:
+        return self._key(entry, name)
+
+    def clone_of(self, entry: ModelEntry, name: str) -> CloneResult | None:
+        """The stored clone of ``name`` on ``entry`` if it is still current."""
+        got = self._clones.get((id(entry), name))
+        if got is None:
+            return None
+        try:
+            return got[1] if got[0] == self._key(entry, name) else None
+        except InputError:
+            return None
+
+    def store_clone(self, entry: ModelEntry, key: tuple, result: CloneResult) -> None:
+        self._clones[(id(entry), result.expression)] = (key, result)
+        self.clones_changed.emit()
+        self._refresh(entry)
+
+    # -- bakes --------------------------------------------------------------------------------
+    def mixer(self, entry: ModelEntry) -> MorphMixer:
+        got = self._mixers.get(id(entry))
+        if got is None or got[0] is not entry.mesh:
+            m = MorphMixer(entry.mesh.vertices, entry.mesh.faces)
+            self._mixers[id(entry)] = (entry.mesh, m)
+            self._bakes[id(entry)] = OrderedDict()
+            return m
+        return got[1]
+
+    def expression_vertices(self, entry: ModelEntry, name: str) -> np.ndarray:
+        """The full-intensity shape of ``name`` on ``entry`` (its clone on a target, if any)."""
+        is_base = entry is self.doc.base
+        clone = None if is_base else self.clone_of(entry, name)
+        expr = self.doc.library.expression(name)
+        char = self.doc.character(entry)
+        verts = clone.vertices if clone is not None else apply_expression(expr, char,
+                                                                          self.doc.library)
+        return _plus_residual(verts, self._store(), expr, char)
+
+    def _store(self):
+        """The project's kept residuals when the preview adds them, else None."""
+        return self.doc.project.residuals if self.with_residuals else None
+
+    def _adds_residual(self, name: str) -> bool:
+        return self.with_residuals and self.doc.project.residuals.of(
+            self.doc.library.expression(name)) is not None
+
+    def source(self, entry: ModelEntry, name: str) -> str:
+        """How ``name`` is shown on ``entry``: "rules" or "clone", with " + residual" when a
+        kept residual is added."""
+        plus = " + residual" if self._adds_residual(name) else ""
+        if entry is self.doc.base or self.clone_of(entry, name) is None:
+            return "rules" + plus
+        return "clone" + plus
+
+    def ensure(self, entry: ModelEntry, names, wait: bool = False) -> None:
+        """Bake ``names`` on ``entry`` where the bake is missing or stale.
+
+        On a mesh of :attr:`async_min_vertices` or more (unless ``wait``), a bake that is not
+        in the cache is computed in a worker thread: the preview keeps showing the previous
+        bake meanwhile and :attr:`changed` is emitted when the new one is in.
         """
-        v = np.asarray(vertices, dtype=np.float64)
-        if v.shape != self.neutral.shape:
-            raise ValueError(f"morph target {name!r} has shape {v.shape}, the neutral "
-                             f"{self.neutral.shape}")
-        if not np.isfinite(v).all():
-            raise ValueError(f"morph target {name!r} is not finite")
-        return v - self.neutral, vertex_normals(v, self.faces) - self.neutral_normals
+        mixer = self.mixer(entry)
+        cache = self._bakes[id(entry)]
+        for name in names:
+            pkey = (id(entry), name)
+            try:
+                key = (*self._key(entry, name), self.source(entry, name))
+            except InputError as exc:
+                self.problems[pkey] = str(exc)
+                mixer.forget(name)
+                continue
+            if self._baked_key.get(pkey) == key and name in mixer:
+                continue
+            if key in cache:
+                cache.move_to_end(key)
+                mixer.store(name, *cache[key])
+                self.problems.pop(pkey, None)
+                self._baked_key[pkey] = key
+                continue
+            if not wait and entry.mesh.n_vertices >= self.async_min_vertices:
+                if self._pending.get(pkey) != key:
+                    self._submit(entry, name, key)
+                continue
+            try:
+                disp = mixer.displacements(self.expression_vertices(entry, name), name)
+            except (InputError, ValueError) as exc:
+                self._failed(entry, name, str(exc))
+                continue
+            self._put(entry, name, key, disp)
 
-    def store(self, name: str, delta: np.ndarray, normal_delta: np.ndarray) -> None:
-        """Keep precomputed displacements (from :meth:`displacements`) as target ``name``."""
-        self._delta[name] = delta
-        self._ndelta[name] = normal_delta
+    def _put(self, entry: ModelEntry, name: str, key: tuple, disp) -> None:
+        cache = self._bakes[id(entry)]
+        cache[key] = disp
+        while len(cache) > BAKE_CACHE:
+            cache.popitem(last=False)
+        self.mixer(entry).store(name, *disp)
+        self.problems.pop((id(entry), name), None)
+        self._baked_key[(id(entry), name)] = key
 
-    def stored(self, name: str) -> tuple[np.ndarray, np.ndarray]:
-        return self._delta[name], self._ndelta[name]
+    def _failed(self, entry: ModelEntry, name: str, message: str) -> None:
+        self.problems[(id(entry), name)] = message
+        self.mixer(entry).forget(name)
+        self._baked_key.pop((id(entry), name), None)
 
-    def bake(self, name: str, vertices: np.ndarray) -> None:
-        """Store ``vertices`` (the expression at full intensity) as morph target ``name``."""
-        self.store(name, *self.displacements(vertices, name))
+    # -- baking in a worker thread ------------------------------------------------------------
+    def _submit(self, entry: ModelEntry, name: str, key: tuple) -> None:
+        """Compute one bake off the GUI thread, from immutable inputs gathered here."""
+        pkey = (id(entry), name)
+        self._pending[pkey] = key
+        mixer = self.mixer(entry)
+        clone = None if entry is self.doc.base else self.clone_of(entry, name)
+        lib = self.doc.library
+        expr = lib.expression(name)
+        char = self.doc.character(entry)
 
-    def displacement(self, name: str) -> np.ndarray:
-        """The baked displacement ``(n, 3)`` of ``name`` (read-only view)."""
-        d = self._delta[name].view()
-        d.flags.writeable = False
-        return d
+        store = self._store()
 
-    def forget(self, name: str | None = None) -> None:
-        """Drop one baked target (or all)."""
-        if name is None:
-            self._delta.clear()
-            self._ndelta.clear()
+        def work():
+            verts = clone.vertices if clone is not None else apply_expression(expr, char, lib)
+            return mixer.displacements(_plus_residual(verts, store, expr, char), name)
+
+        if self._executor is None:
+            self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="bake")
+        future = self._executor.submit(work)
+        future.add_done_callback(lambda f: self._bake_done.emit((entry, name, key, f)))
+
+    def _finish_bake(self, item) -> None:
+        entry, name, key, future = item
+        pkey = (id(entry), name)
+        if self._pending.get(pkey) != key or future.cancelled():
+            return  # superseded by a newer edit (or shut down)
+        del self._pending[pkey]
+        if not any(e is entry for e in self.doc.entries()):
+            return
+        exc = future.exception()
+        if exc is None:
+            self._put(entry, name, key, future.result())
+        elif isinstance(exc, InputError | ValueError):
+            self._failed(entry, name, str(exc))
         else:
-            self._delta.pop(name, None)
-            self._ndelta.pop(name, None)
+            self._failed(entry, name, f"internal error ({type(exc).__name__}: {exc})")
+        self.changed.emit(entry)
 
-    def active(self, weights: Mapping[str, float]) -> list[tuple[str, float]]:
-        """The baked targets with a non-zero weight, in a fixed order."""
-        return [(n, float(w)) for n, w in weights.items() if w != 0.0 and n in self._delta]
+    def run_async(self, fn, done) -> None:
+        """Run ``fn()`` in the bake worker; ``done(result_or_exception)`` on the GUI thread."""
+        if self._executor is None:
+            self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="bake")
+        future = self._executor.submit(fn)
+        future.add_done_callback(lambda f: self._call_done.emit((done, f)))
 
-    def blend(self, weights: Mapping[str, float], out: np.ndarray | None = None,
-              normals_out: np.ndarray | None = None):
-        """``neutral + sum w_i d_i`` (and the blended unit normals).
+    def _finish_call(self, item) -> None:
+        done, future = item
+        if future.cancelled() or self._executor is None:
+            return
+        exc = future.exception()
+        done(exc if exc is not None else future.result())
 
-        Parameters
-        ----------
-        weights : mapping of name to float
-            Targets that are not baked, or have weight 0, are skipped.
-        out, normals_out : (n, 3) float64, optional
-            Buffers to write into (e.g. the renderer's own arrays), so no array is allocated.
+    def busy(self, entry: ModelEntry | None = None, name: str | None = None) -> bool:
+        """Is a bake being computed (for ``entry`` / ``name``, or at all)?"""
+        return any((entry is None or k[0] == id(entry)) and (name is None or k[1] == name)
+                   for k in self._pending)
 
-        Returns
-        -------
-        (vertices, normals) : two (n, 3) float64 arrays (``out`` / ``normals_out`` if given)
-        """
-        out = np.empty_like(self.neutral) if out is None else out
-        nout = np.empty_like(self.neutral) if normals_out is None else normals_out
-        active = self.active(weights)
-        np.copyto(out, self.neutral)
-        np.copyto(nout, self.neutral_normals)
-        tmp = self._tmp
-        for name, w in active:
-            np.multiply(self._delta[name], w, out=tmp)
-            out += tmp
-            np.multiply(self._ndelta[name], w, out=tmp)
-            nout += tmp
-        if active:
-            norm = np.sqrt(np.einsum("ij,ij->i", nout, nout))
-            np.maximum(norm, 1e-12, out=norm)
-            nout /= norm[:, None]
-        return out, nout
+    def close(self) -> None:
+        """Stop the bake worker (the window is closing)."""
+        self._pending.clear()
+        if self._executor is not None:
+            self._executor.shutdown(wait=True, cancel_futures=True)
+            self._executor = None
+
+    def blend_into(self, entry: ModelEntry, points: np.ndarray, normals: np.ndarray):
+        """Write the current mix for ``entry`` into the given buffers."""
+        active = self.active()
+        self.ensure(entry, [n for n, _ in active])
+        return self.mixer(entry).blend(dict(active), out=points, normals_out=normals)
+
+    def problem(self, entry: ModelEntry, name: str) -> str | None:
+        return self.problems.get((id(entry), name))
+
+    # -- invalidation -------------------------------------------------------------------------
+    def _refresh(self, entry: ModelEntry | None) -> None:
+        if entry is not None:
+            self.changed.emit(entry)
+
+    def _refresh_all(self) -> None:
+        self._refresh(self.doc.base)
+        self._refresh(self.doc.target)
+
+    def _invalidate(self, entry: ModelEntry | None) -> None:
+        self._refresh(entry)
+
+    def _library_changed(self, _hint) -> None:
+        names = set(self.doc.library.expression_names())
+        renamed = _hint.get("renamed") if isinstance(_hint, dict) else None
+        if renamed and renamed[0] in self.weights:
+            self.weights[renamed[1]] = self.weights.pop(renamed[0])
+        # weights of expressions that are gone are kept: undoing a delete brings them back
+        for _, m in self._mixers.values():
+            for n in m.names():
+                if n not in names:
+                    m.forget(n)
+        self.weights_changed.emit()
+        self._refresh_all()
+
+    def _models_changed(self) -> None:
+        live = {id(e) for e in self.doc.entries()}
+        for k in [k for k in self._mixers if k not in live]:
+            del self._mixers[k]
+            self._bakes.pop(k, None)
+        self._refresh_all()
+
+    def _reset(self) -> None:
+        self.weights.clear()
+        self._mixers.clear()
+        self._bakes.clear()
+        self._baked_key.clear()
+        self._pending.clear()
+        self._clones.clear()
+        self.problems.clear()
+        self.weights_changed.emit()
+        self.clones_changed.emit()

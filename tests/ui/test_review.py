@@ -14,7 +14,7 @@ from app.model.assist import propose_from_picks
 from app.model.project import load_project, save_project
 from app.ui.document import entry_from_mesh
 from app.ui.viewport.overlays import confidence_colour
-from tests.ui.test_commands import assert_same
+from tests.ui.test_undo import assert_same
 
 KEEP = ("ex_r", "ex_l", "prn", "ch_r", "ch_l", "gn")
 

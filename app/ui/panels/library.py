@@ -42,7 +42,7 @@ from app.model.cloning import apply_expression, record_expression, record_librar
 from app.ui import capture_import
 from app.ui.document import Document
 from app.ui.modal import run_loop
-from app.ui.preview_state import Preview
+from app.ui.preview import Preview
 from app.ui.workers import Job
 
 THUMB = 76

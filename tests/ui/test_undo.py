@@ -9,7 +9,7 @@ from app.io.meshes import read_mesh
 from app.model.landmarks import SurfacePoint, project_to_surface
 from app.ui import edits
 from app.ui.document import Document, entry_from_mesh
-from app.ui.preview_state import Preview
+from app.ui.preview import Preview
 from tests.ui.conftest import DATA
 
 
