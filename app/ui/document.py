@@ -2,8 +2,8 @@
 
 Views and panels read the project from here and subscribe to its signals; they change it
 only by calling the methods below, which push a command (:mod:`app.ui.undo`) on
-:attr:`Document.stack`. The commands call back the ``_apply_*`` mutators, which change the
-model and emit the signals, so redo, undo and the first do all take the same path.
+:attr:`Document.stack`. The commands call back the ``apply_*`` mutators, which change
+the model and emit the signals, so redo, undo and the first do all take the same path.
 
 Landmark review: each entry holds its confirmed landmarks and the proposals awaiting the
 artist (:attr:`app.model.project.ModelEntry.proposals`). Proposing (detection, picks) only
@@ -96,11 +96,9 @@ class Document(QObject):
         self.project_replaced.emit()
         self.stack.setClean()
 
-    # -- mutators: called by commands only ----------------------------------------------------
-    def _apply_landmark(self, entry: ModelEntry, code: str, sp: SurfacePoint | None) -> None:
-        self._apply_review(entry, {code: sp}, None)
-
-    def _apply_review(self, entry: ModelEntry, landmarks: dict, proposals: dict | None) -> None:
+    # -- mutators: called by the undo commands only (views call the operations below) --------
+    def apply_review(self, entry: ModelEntry, landmarks: dict, proposals: dict | None
+                     ) -> None:
         """Set landmarks (code -> point, ``None`` removes) and, unless ``None``, replace the
         entry's proposals; then tell the views once."""
         for code, sp in landmarks.items():
@@ -119,25 +117,25 @@ class Document(QObject):
         if changed_props:
             self.proposals_changed.emit(entry)
 
-    def _apply_library(self, lib: Library, hint: dict) -> None:
+    def apply_library(self, lib: Library, hint: dict) -> None:
         self.project.library = lib
         self.library_changed.emit(dict(hint))
 
-    def _insert_target(self, index: int, entry: ModelEntry) -> None:
+    def apply_insert_target(self, index: int, entry: ModelEntry) -> None:
         self.project.targets.insert(index, entry)
         self.models_changed.emit()
 
-    def _remove_target(self, index: int) -> None:
+    def apply_remove_target(self, index: int) -> None:
         del self.project.targets[index]
         n = len(self.project.targets)
         self.project.current_target = max(0, min(self.project.current_target, n - 1))
         self.models_changed.emit()
 
-    def _apply_base(self, entry: ModelEntry) -> None:
+    def apply_base(self, entry: ModelEntry) -> None:
         self.project.base = entry
         self.models_changed.emit()
 
-    def _set_current(self, index: int) -> None:
+    def apply_current_target(self, index: int) -> None:
         self.project.current_target = max(0, min(index, max(len(self.project.targets) - 1, 0)))
         self.current_target_changed.emit()
 
@@ -145,7 +143,7 @@ class Document(QObject):
     def set_current_target(self, index: int) -> None:
         """Show another target (navigation, not an edit)."""
         if index != self.project.current_target:
-            self._set_current(index)
+            self.apply_current_target(index)
 
     def place_landmark(self, entry: ModelEntry, code: str, sp: SurfacePoint) -> None:
         """Place (or move) a landmark: it is confirmed there, its proposal (if any) goes."""

@@ -230,9 +230,9 @@ class MainWindow(QMainWindow):
         self.act_delete_lm = self._action("&Delete landmark", self.landmarks.delete_selected,
                                           K.Delete)
         self.act_mirror_rl = self._action("Mirror landmarks right → left",
-                                          lambda: self.landmarks._mirror("right"))
+                                          lambda: self.landmarks.mirror("right"))
         self.act_mirror_lr = self._action("Mirror landmarks left → right",
-                                          lambda: self.landmarks._mirror("left"))
+                                          lambda: self.landmarks.mirror("left"))
         self.act_link = self._action("&Link cameras", self._link_toggled, "Ctrl+L",
                                      "Turn both views together (in each face's own frame)",
                                      checkable=True, checked=True)
@@ -1260,7 +1260,7 @@ class MainWindow(QMainWindow):
                 pass
         self._autosave.stop()
         self._refresh_timer.stop()
-        self.library._thumb_timer.stop()
+        self.library.stop_thumbnails()
         for job in list(self.jobs):
             job.cancel()
             job.thread.quit()

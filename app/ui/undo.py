@@ -3,7 +3,7 @@
 A command stores just the change: the old and the new value of what it edits (surface
 points, libraries and model entries are immutable or replaced whole, so keeping references is
 cheap and exact). ``redo()`` sets the new value and ``undo()`` the old one through the
-document's mutators, so running ``redo()`` twice is harmless. Only
+document's ``apply_*`` mutators, so running ``redo()`` twice is harmless. Only
 :class:`app.ui.document.Document` creates and pushes them.
 
 Landmark commands may also carry the entry's proposals (old and new dicts): confirming a
@@ -52,10 +52,10 @@ class SetLandmark(QUndoCommand):
         super().__init__(text)
 
     def redo(self):
-        self.doc._apply_review(self.entry, {self.code: self.new}, self.new_proposals)
+        self.doc.apply_review(self.entry, {self.code: self.new}, self.new_proposals)
 
     def undo(self):
-        self.doc._apply_review(self.entry, {self.code: self.old}, self.old_proposals)
+        self.doc.apply_review(self.entry, {self.code: self.old}, self.old_proposals)
 
     def id(self) -> int:
         return LANDMARK_ID if self.drag_id is not None else -1
@@ -92,10 +92,10 @@ class SetReview(QUndoCommand):
         self.old_proposals = None if proposals is None else dict(entry.proposals)
 
     def redo(self):
-        self.doc._apply_review(self.entry, self.new, self.new_proposals)
+        self.doc.apply_review(self.entry, self.new, self.new_proposals)
 
     def undo(self):
-        self.doc._apply_review(self.entry, self.old, self.old_proposals)
+        self.doc.apply_review(self.entry, self.old, self.old_proposals)
 
 
 class SetLibrary(QUndoCommand):
@@ -113,10 +113,10 @@ class SetLibrary(QUndoCommand):
         self.merge_key = merge_key
 
     def redo(self):
-        self.doc._apply_library(self.new, self.hint)
+        self.doc.apply_library(self.new, self.hint)
 
     def undo(self):
-        self.doc._apply_library(self.old, self.undo_hint)
+        self.doc.apply_library(self.old, self.undo_hint)
 
     def id(self) -> int:
         return LIBRARY_ID if self.merge_key else -1
@@ -141,12 +141,12 @@ class AddTarget(QUndoCommand):
         self.old_current = doc.project.current_target
 
     def redo(self):
-        self.doc._insert_target(self.index, self.entry)
-        self.doc._set_current(self.index)
+        self.doc.apply_insert_target(self.index, self.entry)
+        self.doc.apply_current_target(self.index)
 
     def undo(self):
-        self.doc._remove_target(self.index)
-        self.doc._set_current(self.old_current)
+        self.doc.apply_remove_target(self.index)
+        self.doc.apply_current_target(self.old_current)
 
 
 class RemoveTarget(QUndoCommand):
@@ -160,12 +160,13 @@ class RemoveTarget(QUndoCommand):
         super().__init__(f"Remove target {self.entry.name}")
 
     def redo(self):
-        self.doc._remove_target(self.index)
-        self.doc._set_current(min(self.old_current, max(len(self.doc.project.targets) - 1, 0)))
+        self.doc.apply_remove_target(self.index)
+        n = len(self.doc.project.targets)
+        self.doc.apply_current_target(min(self.old_current, max(n - 1, 0)))
 
     def undo(self):
-        self.doc._insert_target(self.index, self.entry)
-        self.doc._set_current(self.old_current)
+        self.doc.apply_insert_target(self.index, self.entry)
+        self.doc.apply_current_target(self.old_current)
 
 
 class ReplaceBase(QUndoCommand):
@@ -178,7 +179,7 @@ class ReplaceBase(QUndoCommand):
         self.new = entry
 
     def redo(self):
-        self.doc._apply_base(self.new)
+        self.doc.apply_base(self.new)
 
     def undo(self):
-        self.doc._apply_base(self.old)
+        self.doc.apply_base(self.old)

@@ -35,6 +35,13 @@ class _Worker(QObject):
         self.progressed.emit(int(done), int(total), str(label))
         return not self._cancel.is_set()
 
+    def cancel(self) -> None:
+        """Ask the job to stop (thread-safe: it stops at its next progress report)."""
+        self._cancel.set()
+
+    def is_cancelled(self) -> bool:
+        return self._cancel.is_set()
+
     @Slot()
     def run(self):
         try:
@@ -86,13 +93,13 @@ class Job(QObject):
         self.thread.start()
 
     def cancel(self) -> None:
-        self.worker._cancel.set()
+        self.worker.cancel()
         if self.dialog is not None:
             self.dialog.setLabelText("Cancelling…")
 
     def _progress(self, done: int, total: int, label: str) -> None:
         d = self.dialog
-        if d is None or self.done or self.worker._cancel.is_set():
+        if d is None or self.done or self.worker.is_cancelled():
             return
         if label:
             d.setLabelText(label)

@@ -131,8 +131,8 @@ class LandmarkPanel(QWidget):
         row, (self.next_button, self.delete_button, self.mirror_rl, self.mirror_lr) = \
             button_row(("Next unplaced", self.select_next_unplaced),
                        ("Delete", self.delete_selected),
-                       ("Mirror R→L", lambda: self._mirror("right")),
-                       ("Mirror L→R", lambda: self._mirror("left")))
+                       ("Mirror R→L", lambda: self.mirror("right")),
+                       ("Mirror L→R", lambda: self.mirror("left")))
         self.next_button.setToolTip("Select the next landmark that is not confirmed (N)")
         self.delete_button.setToolTip("Remove the selected landmark from the model (a proposed "
                                       "one is rejected)")
@@ -379,7 +379,9 @@ class LandmarkPanel(QWidget):
         elif code in self.entry.proposals:
             self.doc.reject_proposals(self.entry, [code])
 
-    def _mirror(self, side: str) -> None:
+    def mirror(self, side: str) -> None:
+        """Mirror the shown model's ``side`` ("right"/"left") landmarks onto the other side
+        (one undo step); a problem is said in the panel."""
         if self.entry is None:
             return
         try:

@@ -405,6 +405,10 @@ class LibraryPanel(QWidget):
     def thumbnails_pending(self) -> bool:
         return bool(self._thumb_queue) or self._thumb_busy
 
+    def stop_thumbnails(self) -> None:
+        """Render no more thumbnails (the window is shutting down)."""
+        self._thumb_timer.stop()
+
     # -- operations ---------------------------------------------------------------------------
     def _try(self, fn, *args):
         try:
