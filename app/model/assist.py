@@ -496,6 +496,35 @@ class Review:
         props = {c: p for c, p in self.proposals.items() if c != code}
         return Review(conf, props)
 
+    def with_landmarks(self, changes: Mapping[str, SurfacePoint | None]) -> Review:
+        """Confirm several landmarks where given (``None`` removes one); codes confirmed
+        afterwards lose their proposal (placing, dragging, mirroring, accepting)."""
+        conf = self.confirmed.copy()
+        for c, sp in changes.items():
+            if sp is None:
+                if c in conf:
+                    conf.remove(c)
+            else:
+                conf.set(c, sp)
+        return Review(conf, {c: p for c, p in self.proposals.items() if c not in conf})
+
+    def carried_codes(self) -> list[str]:
+        """The proposed codes carried from picks (source ``"picks"``)."""
+        return [c for c, p in self.proposals.items() if p.source == "picks"]
+
+    def carried_again(self, mesh: TriMesh, template: Mapping[str, SurfacePoint]) -> Review:
+        """The proposals carried from picks carried again from the confirmed landmarks (after
+        the confirmed set changed, see :func:`propose_from_picks`); kept as they were when the
+        confirmed landmarks no longer allow it (too few, coplanar)."""
+        again = self.carried_codes()
+        if not again:
+            return self
+        try:
+            carried = propose_from_picks(mesh, self.confirmed, template, codes=again)
+        except InputError:
+            return self
+        return replace(self, proposals={**self.proposals, **carried})
+
     def combined(self) -> LandmarkSet:
         """Confirmed plus proposed landmarks, as one set (e.g. to preview a clone)."""
         out = self.confirmed.copy()

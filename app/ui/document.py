@@ -10,6 +10,8 @@ artist (:attr:`app.model.project.ModelEntry.proposals`). Proposing (detection, p
 ever changes proposals; accepting, rejecting, placing or dragging a proposed landmark are
 commands like any other edit. Whenever the confirmed set changes, the proposals that were
 carried from picks are carried again from the new set (about 10 ms), in the same step.
+What each review step does to the landmarks and proposals is decided by the model's
+:class:`app.model.assist.Review`; the document only names the step and pushes it.
 """
 
 from __future__ import annotations
@@ -20,7 +22,13 @@ from PySide6.QtCore import QObject, Signal
 from PySide6.QtGui import QUndoStack
 
 from app.core.errors import InputError
-from app.model.assist import MIN_PICKS, Proposal, proposals_from_detection, propose_from_picks
+from app.model.assist import (
+    MIN_PICKS,
+    Proposal,
+    Review,
+    proposals_from_detection,
+    propose_from_picks,
+)
 from app.model.catalog import default_catalog
 from app.model.character import Character
 from app.model.landmarks import LandmarkSet, SurfacePoint
@@ -148,10 +156,10 @@ class Document(QObject):
     def place_landmark(self, entry: ModelEntry, code: str, sp: SurfacePoint) -> None:
         """Place (or move) a landmark: it is confirmed there, its proposal (if any) goes."""
         text = ""
-        if code in entry.proposals:
+        if self.review(entry).is_proposed(code):
             text = f"Place {code} on {entry.name} (was proposed)"
         self.stack.push(undo.SetLandmark(self, entry, code, sp, text=text,
-                                             proposals=self._proposals_after(entry, {code: sp})))
+                                         proposals=self._proposals_after(entry, {code: sp})))
 
     def begin_drag(self) -> int:
         self._drag += 1
@@ -160,16 +168,17 @@ class Document(QObject):
     def drag_landmark(self, entry: ModelEntry, code: str, sp: SurfacePoint, drag_id: int):
         """One move of a drag; all moves of one ``drag_id`` merge into one undo step.
         Dragging a proposed landmark confirms it where it is dropped."""
-        verb = "Move" if code in entry.landmarks or code not in entry.proposals else "Confirm"
+        review = self.review(entry)
+        verb = "Confirm" if review.is_proposed(code) and not review.is_confirmed(code) else "Move"
         self.stack.push(undo.SetLandmark(self, entry, code, sp, text=f"{verb} {code} on "
-                                             f"{entry.name}", drag_id=drag_id,
-                                             proposals=self._proposals_after(entry, {code: sp})))
+                                         f"{entry.name}", drag_id=drag_id,
+                                         proposals=self._proposals_after(entry, {code: sp})))
 
     def delete_landmark(self, entry: ModelEntry, code: str) -> None:
         if code in entry.landmarks:
             self.stack.push(undo.SetLandmark(self, entry, code, None,
-                                                 proposals=self._proposals_after(entry,
-                                                                                 {code: None})))
+                                             proposals=self._proposals_after(entry,
+                                                                             {code: None})))
 
     def mirror_plane(self, entry: ModelEntry):
         """The face's bilateral symmetry plane (:func:`app.model.assist.mirror_plane`: from the
@@ -238,28 +247,29 @@ class Document(QObject):
         self._propose_check = (key, why)
         return why
 
+    def review(self, entry: ModelEntry) -> Review:
+        """The entry's confirmed landmarks and proposals, as the model's :class:`Review`."""
+        return Review(entry.landmarks, entry.proposals)
+
+    def _carried_again(self, entry: ModelEntry, review: Review) -> Review:
+        """``review`` with its proposals carried from picks carried again from its confirmed
+        landmarks (the template is only looked up when there are some)."""
+        if not review.carried_codes():
+            return review
+        try:
+            template = self.template_for(entry)
+        except InputError:  # no template: keep them as they were
+            return review
+        return review.carried_again(entry.mesh, template)
+
     def _proposals_after(self, entry: ModelEntry, changes: dict) -> dict | None:
         """The entry's proposals once ``changes`` (code -> point or ``None``) are applied:
         confirmed codes lose their proposal, and proposals carried from picks are carried
         again from the new confirmed set. ``None`` when nothing would change."""
         if not entry.proposals:
             return None
-        confirmed = entry.landmarks.copy()
-        for code, sp in changes.items():
-            if sp is None:
-                if code in confirmed:
-                    confirmed.remove(code)
-            else:
-                confirmed.set(code, sp)
-        props = {c: p for c, p in entry.proposals.items() if c not in confirmed}
-        again = [c for c, p in props.items() if p.source == "picks"]
-        if again:
-            try:
-                props.update(propose_from_picks(entry.mesh, confirmed, self.template_for(entry),
-                                                codes=again))
-            except InputError:
-                pass  # too few or coplanar picks now: keep them as they were
-        return None if props == entry.proposals else props
+        after = self._carried_again(entry, self.review(entry).with_landmarks(changes))
+        return None if after.proposals == entry.proposals else after.proposals
 
     def propose_from_picks(self, entry: ModelEntry) -> int:
         """Propose every landmark not confirmed, carried from the template through the
@@ -283,25 +293,24 @@ class Document(QObject):
     def add_proposals(self, entry: ModelEntry, proposals: dict[str, Proposal], text: str) -> int:
         """Add proposals, replacing earlier ones of the same codes, never over a confirmed
         landmark; one undo step (none when nothing changes). Returns how many were added."""
-        new = {c: p for c, p in proposals.items() if c not in entry.landmarks}
-        merged = {**entry.proposals, **new}
-        if not new or merged == entry.proposals:
+        review = self.review(entry)
+        after = review.with_proposals(proposals)
+        if after.proposals == entry.proposals:
             return 0
-        self.stack.push(undo.SetReview(self, entry, text, None, merged))
-        return len(new)
+        self.stack.push(undo.SetReview(self, entry, text, None, after.proposals))
+        return sum(not review.is_confirmed(c) for c in proposals)
 
     def accept_proposals(self, entry: ModelEntry, codes) -> int:
         """Confirm the given proposals where they are; one undo step."""
-        codes = [c for c in codes if c in entry.proposals]
+        review = self.review(entry)
+        codes = [c for c in codes if review.is_proposed(c)]
         if not codes:
             return 0
-        changes = {c: entry.proposals[c].point for c in codes}
-        after = self._proposals_after(entry, changes)
-        if after is None:  # cannot happen (the accepted codes leave), but stay exact
-            after = {c: p for c, p in entry.proposals.items() if c not in changes}
+        changes = {c: review.point(c) for c in codes}
+        after = self._carried_again(entry, review.accept(changes))
         text = (f"Accept {codes[0]} on {entry.name}" if len(codes) == 1
                 else f"Accept {len(codes)} proposed landmarks on {entry.name}")
-        self.stack.push(undo.SetReview(self, entry, text, changes, after))
+        self.stack.push(undo.SetReview(self, entry, text, changes, after.proposals))
         return len(codes)
 
     def accept_all(self, entry: ModelEntry) -> int:
@@ -309,13 +318,13 @@ class Document(QObject):
 
     def reject_proposals(self, entry: ModelEntry, codes) -> int:
         """Drop the given proposals; one undo step."""
-        codes = [c for c in codes if c in entry.proposals]
+        review = self.review(entry)
+        codes = [c for c in codes if review.is_proposed(c)]
         if not codes:
             return 0
-        props = {c: p for c, p in entry.proposals.items() if c not in codes}
         text = (f"Reject {codes[0]} on {entry.name}" if len(codes) == 1
                 else f"Reject {len(codes)} proposed landmarks on {entry.name}")
-        self.stack.push(undo.SetReview(self, entry, text, None, props))
+        self.stack.push(undo.SetReview(self, entry, text, None, review.reject(codes).proposals))
         return len(codes)
 
     def reject_all(self, entry: ModelEntry) -> int:

@@ -162,6 +162,23 @@ def test_review_accept_reject_place_and_immutability(base):
         review.accept(["tr"])
 
 
+def test_review_with_landmarks_and_carrying_again(base):
+    confirmed = LandmarkSet(points={c: base.landmarks[c] for c in FIVE})
+    review = Review(confirmed).with_proposals({
+        "sn": _proposal("sn", base, 0.9),
+        "gn": Proposal("gn", base.landmarks["gn"], 0.3, "detected")})
+    assert review.carried_codes() == ["sn"]
+    moved = review.with_landmarks({"sn": base.landmarks["prn"], "ch_l": None})
+    assert moved.confirmed["sn"] == base.landmarks["prn"] and "ch_l" not in moved.confirmed
+    assert set(moved.proposals) == {"gn"} and set(review.proposals) == {"sn", "gn"}
+    again = review.carried_again(base.mesh, base.landmarks)
+    assert again.proposals["gn"] is review.proposals["gn"]  # only those carried from picks
+    assert again.proposals["sn"] != review.proposals["sn"]
+    assert again.proposals["sn"].source == "picks"
+    few = Review(LandmarkSet(points={"ex_r": base.landmarks["ex_r"]}), review.proposals)
+    assert few.carried_again(base.mesh, base.landmarks) is few  # too few picks: kept
+
+
 def test_checklist_names_what_each_expression_lacks(base, small_library):
     lms = base.landmarks.copy()
     lms.remove("sci_r")
