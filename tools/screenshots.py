@@ -160,7 +160,7 @@ def main(argv=None) -> int:
     for code in ("ch_l", "ls", "li", "sto", "cph_l", "pg"):
         if code in target.landmarks:
             win.doc.delete_landmark(target, code)
-    win._view_activated(win.target_view)
+    win.activate_view(win.target_view)
     win.landmarks_dock.raise_()
     win.landmarks.select_next_unplaced()
     lib.select("")
@@ -171,7 +171,7 @@ def main(argv=None) -> int:
 
     # 2. rule editing: an expression's zones, the preview following
     choose_target(win, "lee_perry_smith")
-    win._view_activated(win.base_view)
+    win.activate_view(win.base_view)
     expr = "surprise" if "surprise" in names else names[0]
     lib.select(expr)
     win.rules_dock.raise_()
@@ -215,7 +215,7 @@ def main(argv=None) -> int:
             entry.landmarks.remove(code)
     win.doc.add_target(entry)
     settle(app, win)
-    win._view_activated(win.target_view)
+    win.activate_view(win.target_view)
     win.landmarks_dock.raise_()
     try:
         import mediapipe  # noqa: F401
@@ -240,7 +240,7 @@ def main(argv=None) -> int:
     capture_import_shot(app, win, args.out / "capture_import.png")
 
     win.doc.stack.setClean()
-    win._dirty_without_undo = False
+    win.files.dirty_without_undo = False
     win.close()
     return 0
 

@@ -63,7 +63,7 @@ def settings(tmp_path) -> QSettings:
 def _discard_and_shut(w) -> None:
     """Teardown: no save prompt, plotters closed before the window goes."""
     w.doc.stack.setClean()
-    w._dirty_without_undo = False
+    w.files.dirty_without_undo = False
     w.shutdown()
 
 

@@ -47,9 +47,9 @@ def test_export_error_names_the_file_and_cause(window, qtbot, tmp_path):
     job = win.export(["moved"], ["smile"], blocker, glb=True, library=False)
     qtbot.waitUntil(lambda: job.done, timeout=60000)
     assert job.outcome == "error"
-    text = win._last_error.text()
+    text = win.last_error.text()
     assert "not_a_folder" in text
-    win._last_error.close()
+    win.last_error.close()
 
 
 def test_export_without_recorded_proportions_says_so(window, qtbot, tmp_path):
@@ -57,8 +57,8 @@ def test_export_without_recorded_proportions_says_so(window, qtbot, tmp_path):
     job = win.export(["moved"], ["smile"], tmp_path / "o", glb=True, library=False)
     qtbot.waitUntil(lambda: job.done, timeout=60000)
     assert job.outcome == "error"
-    assert "record" in win._last_error.text() and "smile" in win._last_error.text()
-    win._last_error.close()
+    assert "record" in win.last_error.text() and "smile" in win.last_error.text()
+    win.last_error.close()
 
 
 def test_a_long_job_can_be_cancelled_and_never_freezes_the_window(window, qtbot):

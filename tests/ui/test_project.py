@@ -88,8 +88,8 @@ def test_a_broken_project_file_is_an_error_dialog(window, tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text('{"format": "expression-cloning/project", "version": 1}')
     assert not win.load(bad)
-    assert "bad.json" in win._last_error.text()
-    win._last_error.close()
+    assert "bad.json" in win.last_error.text()
+    win.last_error.close()
 
 
 def test_autosave_is_offered_at_the_next_start(window_factory, project, tmp_path):
@@ -141,8 +141,8 @@ def test_import_error_names_the_file(window, qtbot, tmp_path):
     job = win.import_target_path(bad)
     qtbot.waitUntil(lambda: job.done, timeout=20000)
     assert job.outcome == "error"
-    assert "broken.obj" in win._last_error.text()
-    win._last_error.close()
+    assert "broken.obj" in win.last_error.text()
+    win.last_error.close()
 
 
 def test_layout_is_saved_and_restored(window_factory, project):

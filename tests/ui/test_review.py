@@ -68,7 +68,7 @@ def round_trip(doc, do) -> tuple[dict, dict]:
 def suzanne_window(window_factory, project):
     project.targets = [shipped("suzanne")]
     win = window_factory(project)
-    win._view_activated(win.target_view)
+    win.activate_view(win.target_view)
     win.flush()
     return win
 
@@ -129,7 +129,7 @@ def test_propose_from_picks_lists_and_draws_proposals_and_keeps_the_confirmed(
 def test_propose_needs_four_confirmed_landmarks_not_in_one_plane(window_factory, project):
     project.targets = [shipped("suzanne", keep=("ex_r", "ex_l", "ch_r"))]
     win = window_factory(project)
-    win._view_activated(win.target_view)
+    win.activate_view(win.target_view)
     panel = win.landmarks
     assert not panel.propose_button.isEnabled()
     assert "at least 4" in panel.propose_button.toolTip()
@@ -304,14 +304,14 @@ def test_detection_says_not_detected_on_suzanne_and_proposes_on_the_base_face(
     project.targets = [shipped("suzanne"), shipped("base_face", keep=KEEP, as_name="face")]
     win = window_factory(project)
     panel = win.landmarks
-    win._view_activated(win.target_view)
+    win.activate_view(win.target_view)
     suz = win.doc.target
     assert _detect(win, qtbot) == 0  # nothing to undo: nothing proposed
     assert "not detected" in panel.message.text().lower()
     assert not suz.proposals and sorted(suz.landmarks) == sorted(KEEP)
 
     win.doc.set_current_target(1)
-    win._view_activated(win.target_view)
+    win.activate_view(win.target_view)
     face = win.doc.target
     assert panel.entry is face
     before = confirmed_points(face)
@@ -340,7 +340,7 @@ def test_detection_can_be_cancelled_and_stops_with_the_window(window_factory, pr
 
     project.targets = [shipped("base_face", keep=KEEP, as_name="face")]
     win = window_factory(project)
-    win._view_activated(win.target_view)
+    win.activate_view(win.target_view)
     panel, face = win.landmarks, win.doc.target
     job = panel.detect()
     assert panel.detect() is None  # one at a time
