@@ -2,9 +2,12 @@
 
 Structure:
 
-- :mod:`app.ui.main_window` -- the window: two viewports (base, current target), menus,
-  toolbar, docks, projects, import/export, autosave; ``run()`` is what ``python main.py``
-  starts.
+- :mod:`app.ui.main_window` -- the window, a composition of the parts in
+  :mod:`app.ui.window` (layout and docks, actions and menus, the models in the views and their
+  cameras, the scene's redraws and overlays, jobs, project files with autosave and recovery,
+  clone and export); ``run()`` is what ``python main.py`` starts.
+- :mod:`app.ui.scene` -- the overlays' geometry (markers riding the preview, zones, measures)
+  and the cameras' poses, plain numpy on model objects, no Qt.
 - :mod:`app.ui.document` -- the controller: the open project and the one ``QUndoStack``;
   views call its methods, which push the commands of :mod:`app.ui.undo`.
 - :mod:`app.ui.edits` -- library edits as pure functions that validate their result.
