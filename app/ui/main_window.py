@@ -101,7 +101,7 @@ class MainWindow(QMainWindow):
         self.landmarks.entry_chosen.connect(views.entry_chosen)
         self.landmarks.labels_toggled.connect(scene.labels_toggled)
         self.target_box.activated.connect(self.doc.set_current_target)
-        for view in views.views():
+        for view in views.all_views():
             view.surface_clicked.connect(lambda hit, v=view: views.surface_clicked(v, hit))
             view.marker_pressed.connect(lambda code, v=view: views.marker_pressed(v, code))
             view.marker_dragged.connect(lambda code, hit, v=view: views.marker_dragged(v, code,

@@ -64,11 +64,11 @@ class SceneController(QObject):
                           markers: bool = False) -> None:
         what = [w for w, on in (("zones", zones), ("measures", measures),
                                 ("markers", markers)) if on]
-        self.mark(self.win.views.views(), *what)
+        self.mark(self.win.views.all_views(), *what)
 
     def _flush_refresh(self) -> None:
         dirty, self._dirty = self._dirty, {}
-        for view in self.win.views.views():
+        for view in self.win.views.all_views():
             what = dirty.get(id(view))
             entry = self.win.views.entry_of(view)
             if not what or entry is None or not view.has_mesh():
@@ -93,7 +93,7 @@ class SceneController(QObject):
         self._timer.stop()
 
     def refresh_all(self) -> None:
-        self.mark(self.win.views.views(), "shape", "markers", "zones", "measures")
+        self.mark(self.win.views.all_views(), "shape", "markers", "zones", "measures")
 
     def refresh_overlays(self) -> None:
         self.schedule_overlays()
@@ -134,7 +134,7 @@ class SceneController(QObject):
                                     verts, normals)
 
     def refresh_markers(self, view: ModelView | None = None, render: bool = True) -> None:
-        views = [view] if view is not None else list(self.win.views.views())
+        views = [view] if view is not None else list(self.win.views.all_views())
         selected = self.win.landmarks.selected()
         labels = self.win.landmarks.labels.isChecked()
         for v in views:

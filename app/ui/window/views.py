@@ -24,7 +24,8 @@ class ViewController(QObject):
         self._syncing = False  # a camera moved by the link must not move the other back
         self._shown_meshes: dict[str, object] = {}
 
-    def views(self) -> tuple[ModelView, ModelView]:
+    def all_views(self) -> tuple[ModelView, ModelView]:
+        """The base's view and the current target's."""
         return self.win.base_view, self.win.target_view
 
     def entry_of(self, view: ModelView) -> ModelEntry | None:
@@ -92,7 +93,7 @@ class ViewController(QObject):
         self.mark_active()
 
     def mark_active(self) -> None:
-        for view in self.views():
+        for view in self.all_views():
             active = self.entry_of(view) is self.active_entry
             view.header.setStyleSheet("background: #cfe3ff;" if active else "")
 
@@ -115,7 +116,7 @@ class ViewController(QObject):
             self.activate_view(self.win.base_view if index == 0 else self.win.target_view)
 
     def tool_toggled(self, on: bool) -> None:
-        for view in self.views():
+        for view in self.all_views():
             view.landmark_tool = on
 
     # -- picking --------------------------------------------------------------------------
@@ -166,7 +167,7 @@ class ViewController(QObject):
             self._syncing = False
 
     def reset_cameras(self) -> None:
-        for view in self.views():
+        for view in self.all_views():
             entry = self.entry_of(view)
             if entry is not None:
                 self.place_camera(view, entry)
