@@ -1,15 +1,17 @@
 """The open project and the one undo stack: the controller between views and model.
 
 Views and panels read the project from here and subscribe to its signals; they change it
-only by calling the methods below, which push a command (:mod:`app.ui.commands`) on
-:attr:`Document.stack`. The commands call back the ``_apply_*`` mutators, which change the
-model and emit the signals, so redo, undo and the first do all take the same path.
+only by calling the methods below, which push a command (:mod:`app.ui.undo`) on
+:attr:`Document.stack`. The commands call back the ``apply_*`` mutators, which change
+the model and emit the signals, so redo, undo and the first do all take the same path.
 
 Landmark review: each entry holds its confirmed landmarks and the proposals awaiting the
 artist (:attr:`app.model.project.ModelEntry.proposals`). Proposing (detection, picks) only
 ever changes proposals; accepting, rejecting, placing or dragging a proposed landmark are
 commands like any other edit. Whenever the confirmed set changes, the proposals that were
 carried from picks are carried again from the new set (about 10 ms), in the same step.
+What each review step does to the landmarks and proposals is decided by the model's
+:class:`app.model.proposals.Review`; the document only names the step and pushes it.
 """
 
 from __future__ import annotations
@@ -25,8 +27,14 @@ from app.model.character import Character
 from app.model.landmarks import LandmarkSet, SurfacePoint
 from app.model.library import Library
 from app.model.project import ModelEntry, Project
-from app.model.proposals import MIN_PICKS, Proposal, proposals_from_detection, propose_from_picks
-from app.ui import commands, edits
+from app.model.proposals import (
+    MIN_PICKS,
+    Proposal,
+    Review,
+    proposals_from_detection,
+    propose_from_picks,
+)
+from app.ui import edits, undo
 
 
 class Document(QObject):
@@ -96,11 +104,9 @@ class Document(QObject):
         self.project_replaced.emit()
         self.stack.setClean()
 
-    # -- mutators: called by commands only ----------------------------------------------------
-    def _apply_landmark(self, entry: ModelEntry, code: str, sp: SurfacePoint | None) -> None:
-        self._apply_review(entry, {code: sp}, None)
-
-    def _apply_review(self, entry: ModelEntry, landmarks: dict, proposals: dict | None) -> None:
+    # -- mutators: called by the undo commands only (views call the operations below) --------
+    def apply_review(self, entry: ModelEntry, landmarks: dict, proposals: dict | None
+                     ) -> None:
         """Set landmarks (code -> point, ``None`` removes) and, unless ``None``, replace the
         entry's proposals; then tell the views once."""
         for code, sp in landmarks.items():
@@ -119,25 +125,25 @@ class Document(QObject):
         if changed_props:
             self.proposals_changed.emit(entry)
 
-    def _apply_library(self, lib: Library, hint: dict) -> None:
+    def apply_library(self, lib: Library, hint: dict) -> None:
         self.project.library = lib
         self.library_changed.emit(dict(hint))
 
-    def _insert_target(self, index: int, entry: ModelEntry) -> None:
+    def apply_insert_target(self, index: int, entry: ModelEntry) -> None:
         self.project.targets.insert(index, entry)
         self.models_changed.emit()
 
-    def _remove_target(self, index: int) -> None:
+    def apply_remove_target(self, index: int) -> None:
         del self.project.targets[index]
         n = len(self.project.targets)
         self.project.current_target = max(0, min(self.project.current_target, n - 1))
         self.models_changed.emit()
 
-    def _apply_base(self, entry: ModelEntry) -> None:
+    def apply_base(self, entry: ModelEntry) -> None:
         self.project.base = entry
         self.models_changed.emit()
 
-    def _set_current(self, index: int) -> None:
+    def apply_current_target(self, index: int) -> None:
         self.project.current_target = max(0, min(index, max(len(self.project.targets) - 1, 0)))
         self.current_target_changed.emit()
 
@@ -145,15 +151,15 @@ class Document(QObject):
     def set_current_target(self, index: int) -> None:
         """Show another target (navigation, not an edit)."""
         if index != self.project.current_target:
-            self._set_current(index)
+            self.apply_current_target(index)
 
     def place_landmark(self, entry: ModelEntry, code: str, sp: SurfacePoint) -> None:
         """Place (or move) a landmark: it is confirmed there, its proposal (if any) goes."""
         text = ""
-        if code in entry.proposals:
+        if self.review(entry).is_proposed(code):
             text = f"Place {code} on {entry.name} (was proposed)"
-        self.stack.push(commands.SetLandmark(self, entry, code, sp, text=text,
-                                             proposals=self._proposals_after(entry, {code: sp})))
+        self.stack.push(undo.SetLandmark(self, entry, code, sp, text=text,
+                                         proposals=self._proposals_after(entry, {code: sp})))
 
     def begin_drag(self) -> int:
         self._drag += 1
@@ -162,16 +168,17 @@ class Document(QObject):
     def drag_landmark(self, entry: ModelEntry, code: str, sp: SurfacePoint, drag_id: int):
         """One move of a drag; all moves of one ``drag_id`` merge into one undo step.
         Dragging a proposed landmark confirms it where it is dropped."""
-        verb = "Move" if code in entry.landmarks or code not in entry.proposals else "Confirm"
-        self.stack.push(commands.SetLandmark(self, entry, code, sp, text=f"{verb} {code} on "
-                                             f"{entry.name}", drag_id=drag_id,
-                                             proposals=self._proposals_after(entry, {code: sp})))
+        review = self.review(entry)
+        verb = "Confirm" if review.is_proposed(code) and not review.is_confirmed(code) else "Move"
+        self.stack.push(undo.SetLandmark(self, entry, code, sp, text=f"{verb} {code} on "
+                                         f"{entry.name}", drag_id=drag_id,
+                                         proposals=self._proposals_after(entry, {code: sp})))
 
     def delete_landmark(self, entry: ModelEntry, code: str) -> None:
         if code in entry.landmarks:
-            self.stack.push(commands.SetLandmark(self, entry, code, None,
-                                                 proposals=self._proposals_after(entry,
-                                                                                 {code: None})))
+            self.stack.push(undo.SetLandmark(self, entry, code, None,
+                                             proposals=self._proposals_after(entry,
+                                                                             {code: None})))
 
     def mirror_plane(self, entry: ModelEntry):
         """The face's bilateral symmetry plane (:func:`app.model.proposals.mirror_plane`: from the
@@ -193,7 +200,7 @@ class Document(QObject):
             return 0
         other = "left" if from_side == "right" else "right"
         changes = {code: prop.point for code, prop in proposals.items()}
-        self.stack.push(commands.SetReview(
+        self.stack.push(undo.SetReview(
             self, entry, f"Mirror {from_side} landmarks to the {other} on {entry.name}",
             changes, self._proposals_after(entry, changes)))
         return len(proposals)
@@ -240,28 +247,29 @@ class Document(QObject):
         self._propose_check = (key, why)
         return why
 
+    def review(self, entry: ModelEntry) -> Review:
+        """The entry's confirmed landmarks and proposals, as the model's :class:`Review`."""
+        return Review(entry.landmarks, entry.proposals)
+
+    def _carried_again(self, entry: ModelEntry, review: Review) -> Review:
+        """``review`` with its proposals carried from picks carried again from its confirmed
+        landmarks (the template is only looked up when there are some)."""
+        if not review.carried_codes():
+            return review
+        try:
+            template = self.template_for(entry)
+        except InputError:  # no template: keep them as they were
+            return review
+        return review.carried_again(entry.mesh, template)
+
     def _proposals_after(self, entry: ModelEntry, changes: dict) -> dict | None:
         """The entry's proposals once ``changes`` (code -> point or ``None``) are applied:
         confirmed codes lose their proposal, and proposals carried from picks are carried
         again from the new confirmed set. ``None`` when nothing would change."""
         if not entry.proposals:
             return None
-        confirmed = entry.landmarks.copy()
-        for code, sp in changes.items():
-            if sp is None:
-                if code in confirmed:
-                    confirmed.remove(code)
-            else:
-                confirmed.set(code, sp)
-        props = {c: p for c, p in entry.proposals.items() if c not in confirmed}
-        again = [c for c, p in props.items() if p.source == "picks"]
-        if again:
-            try:
-                props.update(propose_from_picks(entry.mesh, confirmed, self.template_for(entry),
-                                                codes=again))
-            except InputError:
-                pass  # too few or coplanar picks now: keep them as they were
-        return None if props == entry.proposals else props
+        after = self._carried_again(entry, self.review(entry).with_landmarks(changes))
+        return None if after.proposals == entry.proposals else after.proposals
 
     def propose_from_picks(self, entry: ModelEntry) -> int:
         """Propose every landmark not confirmed, carried from the template through the
@@ -285,25 +293,24 @@ class Document(QObject):
     def add_proposals(self, entry: ModelEntry, proposals: dict[str, Proposal], text: str) -> int:
         """Add proposals, replacing earlier ones of the same codes, never over a confirmed
         landmark; one undo step (none when nothing changes). Returns how many were added."""
-        new = {c: p for c, p in proposals.items() if c not in entry.landmarks}
-        merged = {**entry.proposals, **new}
-        if not new or merged == entry.proposals:
+        review = self.review(entry)
+        after = review.with_proposals(proposals)
+        if after.proposals == entry.proposals:
             return 0
-        self.stack.push(commands.SetReview(self, entry, text, None, merged))
-        return len(new)
+        self.stack.push(undo.SetReview(self, entry, text, None, after.proposals))
+        return sum(not review.is_confirmed(c) for c in proposals)
 
     def accept_proposals(self, entry: ModelEntry, codes) -> int:
         """Confirm the given proposals where they are; one undo step."""
-        codes = [c for c in codes if c in entry.proposals]
+        review = self.review(entry)
+        codes = [c for c in codes if review.is_proposed(c)]
         if not codes:
             return 0
-        changes = {c: entry.proposals[c].point for c in codes}
-        after = self._proposals_after(entry, changes)
-        if after is None:  # cannot happen (the accepted codes leave), but stay exact
-            after = {c: p for c, p in entry.proposals.items() if c not in changes}
+        changes = {c: review.point(c) for c in codes}
+        after = self._carried_again(entry, review.accept(changes))
         text = (f"Accept {codes[0]} on {entry.name}" if len(codes) == 1
                 else f"Accept {len(codes)} proposed landmarks on {entry.name}")
-        self.stack.push(commands.SetReview(self, entry, text, changes, after))
+        self.stack.push(undo.SetReview(self, entry, text, changes, after.proposals))
         return len(codes)
 
     def accept_all(self, entry: ModelEntry) -> int:
@@ -311,13 +318,13 @@ class Document(QObject):
 
     def reject_proposals(self, entry: ModelEntry, codes) -> int:
         """Drop the given proposals; one undo step."""
-        codes = [c for c in codes if c in entry.proposals]
+        review = self.review(entry)
+        codes = [c for c in codes if review.is_proposed(c)]
         if not codes:
             return 0
-        props = {c: p for c, p in entry.proposals.items() if c not in codes}
         text = (f"Reject {codes[0]} on {entry.name}" if len(codes) == 1
                 else f"Reject {len(codes)} proposed landmarks on {entry.name}")
-        self.stack.push(commands.SetReview(self, entry, text, None, props))
+        self.stack.push(undo.SetReview(self, entry, text, None, review.reject(codes).proposals))
         return len(codes)
 
     def reject_all(self, entry: ModelEntry) -> int:
@@ -328,16 +335,16 @@ class Document(QObject):
         """Push a library change (``new`` must already be validated)."""
         if new == self.project.library:
             return
-        self.stack.push(commands.SetLibrary(self, new, text, hint, undo_hint, merge_key))
+        self.stack.push(undo.SetLibrary(self, new, text, hint, undo_hint, merge_key))
 
     def add_target(self, entry: ModelEntry) -> None:
-        self.stack.push(commands.AddTarget(self, entry))
+        self.stack.push(undo.AddTarget(self, entry))
 
     def remove_target(self, index: int) -> None:
-        self.stack.push(commands.RemoveTarget(self, index))
+        self.stack.push(undo.RemoveTarget(self, index))
 
     def replace_base(self, entry: ModelEntry) -> None:
-        self.stack.push(commands.ReplaceBase(self, entry))
+        self.stack.push(undo.ReplaceBase(self, entry))
 
     # -- library operations (each one command) -----------------------------------------------
     def add_expression(self) -> str:
