@@ -1,4 +1,4 @@
-"""Fidelity of expression cloning against ground truth: ICT-FaceKit identities the capture never saw.
+"""Fidelity of expression cloning against ground truth on ICT-FaceKit identities never captured.
 
     .venv/bin/python benchmarks/fidelity.py                      # everything (a few minutes)
     .venv/bin/python benchmarks/fidelity.py --identities dev0 --expressions blink,smile \\
@@ -67,8 +67,8 @@ from benchmarks.fidelity_core import (  # noqa: E402
     DenseTransfer,
     app_api,
     cached_remesh,
-    closest_on_surface,
     carry,
+    closest_on_surface,
     face_region,
     share,
 )
@@ -334,7 +334,7 @@ def main(argv=None) -> int:
             src.char, src.library, [(n, src.char.mesh.vertices + d)
                                     for n, d in src.displacement.items()])
         timing["residual fields (once)"] = time.perf_counter() - t0
-    lines = [f"# Expression-cloning fidelity on unseen ICT-FaceKit identities", ""]
+    lines = ["# Expression-cloning fidelity on unseen ICT-FaceKit identities", ""]
     doc: dict = {"identities": idents, "expressions": names, "methods": methods,
                  "margin_iod": MARGIN}
     if not args.no_sanity:

@@ -42,12 +42,16 @@ def app_api():
         SurfacePoint,
         closest_points_on_triangles,
         load_landmarks,
-        project_to_surface,
         reproject,
     )
     from app.model.library import load_library
 
-    return SimpleNamespace(**locals())
+    return SimpleNamespace(
+        TriMesh=TriMesh, read_glb_targets=read_glb_targets, library_residuals=library_residuals,
+        transfer_residual=transfer_residual, Character=Character,
+        clone_expression=clone_expression, LandmarkSet=LandmarkSet, SurfacePoint=SurfacePoint,
+        closest_points_on_triangles=closest_points_on_triangles, load_landmarks=load_landmarks,
+        reproject=reproject, load_library=load_library)
 
 
 # ------------------------------------------------------------------------------ geometry
