@@ -39,6 +39,9 @@ Methods:
    ``RBFInterpolator(kernel="thin_plate_spline")``) from its landmarks onto the target's, then
    the same closest-point copy.
 
+``--methods unsolved`` adds a diagnostic: the rules as recorded (zones in the target's face
+frame and iod), without the cloning solve of their scales.
+
 Writes a Markdown table to stdout and ``benchmarks/fidelity_results.md``, every case to
 ``benchmarks/fidelity_results.json`` (``--no-write`` to skip), a progress line per case to
 stderr. Sanity checks first: the scorer gives 1 for the truth and 0 for the neutral, the
@@ -81,8 +84,10 @@ OUT_MD = HERE / "fidelity_results.md"
 OUT_JSON = HERE / "fidelity_results.json"
 IDENTITIES = ("dev0", "dev1", "dev2")
 METHODS = ("rules", "residual", "nearest", "tps")
+# not run by default: the rules as recorded, without the cloning solve (a diagnostic)
+EXTRA_METHODS = ("unsolved",)
 LABEL = {"rules": "rules", "residual": "rules + residual", "nearest": "nearest",
-         "tps": "TPS dense"}
+         "tps": "TPS dense", "unsolved": "rules unsolved"}
 TOPOLOGIES = ("original", "remeshed")
 MARGIN = 0.25  # face region: within this many iod of the landmarks' convex hull
 
@@ -187,6 +192,9 @@ def remeshed_target(api, src: Source, orig: Target, methods, cache) -> Target:
 def predict(api, src: Source, target: Target, name: str, method: str, cache: dict):
     """The method's prediction of the target wearing ``name``: vertex positions (n, 3)."""
     char = target.char
+    if method == "unsolved":
+        return api.clone_expression(src.library.expression(name), src.library, char,
+                                    solve=False).vertices
     if method in ("rules", "residual"):
         if "rules" not in cache:
             expr = src.library.expression(name)
@@ -308,7 +316,7 @@ def main(argv=None) -> int:
                     help="comma-separated, of " + ", ".join(IDENTITIES))
     ap.add_argument("--expressions", default=None, help="comma-separated (default: all 17)")
     ap.add_argument("--methods", default=",".join(METHODS),
-                    help="comma-separated, of " + ", ".join(METHODS))
+                    help="comma-separated, of " + ", ".join(METHODS + EXTRA_METHODS))
     ap.add_argument("--no-remesh", action="store_true", help="original topology only")
     ap.add_argument("--no-cache", action="store_true", help="do not read or write remeshes")
     ap.add_argument("--no-sanity", action="store_true", help="skip the sanity checks")
@@ -320,7 +328,8 @@ def main(argv=None) -> int:
     src = load_source(api)
     idents = [s for s in args.identities.split(",") if s]
     methods = [m for m in args.methods.split(",") if m]
-    bad = [m for m in methods if m not in METHODS] + [i for i in idents if i not in IDENTITIES]
+    bad = [m for m in methods if m not in METHODS + EXTRA_METHODS]
+    bad += [i for i in idents if i not in IDENTITIES]
     all_names = list(src.displacement)
     names = args.expressions.split(",") if args.expressions else all_names
     bad += [n for n in names if n not in all_names]
