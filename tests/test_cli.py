@@ -124,3 +124,26 @@ def test_main_py_help_and_no_display_message():
     assert r.returncode == 2
     assert len(r.stderr.strip().splitlines()) == 1
     assert "no display" in r.stderr and "clone" in r.stderr
+
+
+def test_the_command_list_is_the_one_source_of_the_subcommands(capsys):
+    """``--help`` lists exactly the commands of ``app.cli.COMMANDS``, in their order, and
+    each is parsed to the ``run`` of its entry."""
+    import argparse
+    import re
+
+    from app.cli import COMMANDS, build_parser
+
+    names = [c.name for c in COMMANDS]
+    assert names == ["clone", "apply", "measure", "record", "render", "validate", "capture",
+                     "landmarks", "openings", "ui"]
+    with pytest.raises(SystemExit) as exc:
+        main(["--help"])
+    assert exc.value.code == 0
+    listed = re.findall(r"^    (\S+)", capsys.readouterr().out, re.MULTILINE)
+    assert listed == names
+    sub = next(a for a in build_parser()._actions
+               if isinstance(a, argparse._SubParsersAction))
+    assert list(sub.choices) == names
+    for c in COMMANDS:
+        assert sub.choices[c.name].get_default("func") is c.run

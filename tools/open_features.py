@@ -18,7 +18,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from app.commands.openings import add_arguments, run  # noqa: E402
+from app.cli.openings import add_arguments, run  # noqa: E402
 
 
 def _preview(path: Path, opened) -> None:

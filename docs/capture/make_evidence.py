@@ -30,7 +30,7 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 sys.path.insert(0, str(ROOT))
 
-from app.commands.capture import report_document  # noqa: E402
+from app.cli.capture import report_document  # noqa: E402
 from app.core.resources import DEFAULT_BASE_MESH, default_target_meshes  # noqa: E402
 from app.io.atomic import atomic_write_text  # noqa: E402
 from app.jobs import load_character, load_default_or  # noqa: E402

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from app.cli.common import Command
+
 
 def add_arguments(p) -> None:
     p.add_argument("mesh", help="the character's mesh (any readable format)")
@@ -59,17 +61,14 @@ def run(args, quiet: bool = False):
     return opened
 
 
-def register(subparsers, common) -> None:
-    """Add the ``openings`` command (see :mod:`app.cli`)."""
-    p = common(subparsers.add_parser(
-        "openings", help="cut a character's closed eyes and mouth open",
-        description="Cut the grooves of closed eyes and mouth open (or delete a scan's skin "
-                    "pockets between closed lids and lips), open the eyes with lid zones, and "
-                    "write the mesh with its landmarks."))
-    add_arguments(p)
-    p.set_defaults(func=cmd_openings)
-
-
 def cmd_openings(args) -> int:
     run(args, quiet=args.quiet)
     return 0
+
+
+COMMAND = Command(
+    "openings", help="cut a character's closed eyes and mouth open",
+    description="Cut the grooves of closed eyes and mouth open (or delete a scan's skin "
+                "pockets between closed lids and lips), open the eyes with lid zones, and "
+                "write the mesh with its landmarks.",
+    add_arguments=add_arguments, run=cmd_openings)

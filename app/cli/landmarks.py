@@ -22,15 +22,13 @@ import json
 import sys
 from pathlib import Path
 
+from app.cli.common import Command
 from app.core.errors import InputError
 
 HELP = "detect or propose a model's landmarks (MediaPipe on human faces, or from 4+ picks)"
 
 
-def register(subparsers, common) -> None:
-    p = common(subparsers.add_parser("landmarks", help=HELP, description=__doc__.split("\n\n")[0]
-                                     + " Detection on human-like faces, proposals from 4 or "
-                                     "more picks on any model."))
+def add_arguments(p) -> None:
     p.add_argument("--mesh", required=True, help="the model's mesh")
     p.add_argument("--picks", help="landmarks already placed (a landmarks JSON document)")
     p.add_argument("--out", required=True, help="the landmarks JSON to write")
@@ -44,7 +42,6 @@ def register(subparsers, common) -> None:
     p.add_argument("--min-confidence", type=float, default=0.0,
                    help="leave out proposals below this confidence (0-1, default 0)")
     p.add_argument("--report", help="also write codes, sources and confidences as JSON")
-    p.set_defaults(func=run)
 
 
 def default_template():
@@ -141,3 +138,9 @@ def _detection_doc(detection):
             "seconds": round(detection.seconds, 3),
             "scores": {k: (round(v, 4) if isinstance(v, float) else v)
                        for k, v in detection.scores.items()}}
+
+
+COMMAND = Command("landmarks", help=HELP,
+                  description=__doc__.split("\n\n")[0] + " Detection on human-like faces, "
+                  "proposals from 4 or more picks on any model.",
+                  add_arguments=add_arguments, run=run)

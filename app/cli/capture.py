@@ -20,18 +20,14 @@ from pathlib import Path
 
 import numpy as np
 
+from app.cli.common import Command
 from app.core.errors import InputError
 
 REPORT_FORMAT = "expression-cloning/capture-report"
 
 
-def register(subparsers, common) -> None:
-    """Add the ``capture`` command (see :mod:`app.cli`)."""
-    p = common(subparsers.add_parser(
-        "capture", help="capture expressions from example meshes (blendshapes) as rules",
-        description="Fit moving influence zones to each example expression of the base and "
-                    "write them as a library of rule-based expressions (with proportions "
-                    "recorded on the base), plus a JSON quality report."))
+def add_arguments(p) -> None:
+    """Add the ``capture`` command's own options (see :data:`COMMAND`)."""
     p.add_argument("--base", help="the base's neutral mesh (default: the GLB's neutral, or "
                                   "the folder's neutral.* mesh)")
     p.add_argument("--landmarks", help="the base's landmarks (default: <base>.landmarks.json)")
@@ -55,7 +51,6 @@ def register(subparsers, common) -> None:
                    help="tie left and right zones as mirror images: 'auto' (default) for the "
                         "examples that are their own mirror image on a symmetric base, 'on' "
                         "for all, 'off' for none")
-    p.set_defaults(func=cmd_capture)
 
 
 def _load_base(args, neutral_from_examples):
@@ -202,3 +197,11 @@ def format_table(results, iod: float) -> str:
         lines.append(f"{'mean':<16} {'':>5} {np.mean(shares):>6.3f}   (lowest "
                      f"{min(shares):.3f})")
     return "\n".join(lines)
+
+
+COMMAND = Command(
+    "capture", help="capture expressions from example meshes (blendshapes) as rules",
+    description="Fit moving influence zones to each example expression of the base and "
+                "write them as a library of rule-based expressions (with proportions "
+                "recorded on the base), plus a JSON quality report.",
+    add_arguments=add_arguments, run=cmd_capture)

@@ -1,1 +1,0 @@
-"""Command-line commands that live in their own modules (see app.cli.PLUGIN_COMMANDS)."""
