@@ -1,6 +1,7 @@
 """Assisted-landmarking benchmark: accuracy against hand-placed landmarks, and time.
 
-Run with ``.venv/bin/python benchmarks/bench_landmarks.py [--json OUT]``. A script, not a test:
+Run with ``.venv/bin/python benchmarks/bench_landmarks.py [--json OUT] [--big-mesh MESH]``.
+A script, not a test:
 it prints markdown tables (pasted into ``docs/landmarking/README.md``).
 
 Ground truth
@@ -22,8 +23,9 @@ What is measured
    face's landmarks (or the canonical face's when the base face is not shipped): the picks are
    the target's own hand-placed landmarks, the other landmarks are scored; with the geometric
    rules (the default) and with the plain transfer (``refine=False``, the method before).
-3. Time: detection (view search included) on a mesh of about 35k vertices, cold (MediaPipe
-   import and model load included) and warm (median of 3); proposals: the first call on a
+3. Time: detection (view search included) on a mesh of about 35k vertices (``--big-mesh``;
+   by default the shipped head scan, or the canonical face, subdivided to 30k or more), cold
+   (MediaPipe import and model load included) and warm (median of 3); proposals: the first call on a
    fresh mesh (its normals, openings and thin parts not yet cached) and the median of 20
    repeated calls; the very first proposal of a process also reads the bundled base mesh and
    runs the rules on it once.
@@ -56,7 +58,6 @@ PICKS = {
 HUMANS = ("base_face", "lee_perry_smith")
 TARGETS = ("lee_perry_smith", "suzanne", "cat_head")
 CANONICAL = ROOT / "tests" / "data" / "meshes" / "mediapipe_canonical_face_model.obj"
-BIG_MESH = Path("/work/shared/data/meshes/human/nefertiti_bust_lowres.obj")
 
 
 def shipped(stem: str):
@@ -164,9 +165,10 @@ def proposal_accuracy(template: LandmarkSet, targets) -> dict:
     return out
 
 
-def big_mesh():
-    if BIG_MESH.exists():
-        return read_mesh(BIG_MESH), BIG_MESH.name
+def big_mesh(path: str | None = None):
+    """The mesh detection is timed on: ``path`` (``--big-mesh``), or a subdivided shipped one."""
+    if path:
+        return read_mesh(path), Path(path).name
     import trimesh
 
     src = shipped("lee_perry_smith")
@@ -177,21 +179,21 @@ def big_mesh():
     return TriMesh(np.asarray(v), np.asarray(f), "subdivided"), f"{mesh.name} subdivided"
 
 
-def cold_detection() -> None:
+def cold_detection(path: str | None = None) -> None:
     """In a fresh process (``--cold``): time imports, model load, set-up and detection."""
     t0 = time.perf_counter()
     from app.detect.pipeline import detect
     from app.render.detection import DetectionRenderer
 
     t_import = time.perf_counter() - t0
-    mesh, _ = big_mesh()
+    mesh, _ = big_mesh(path)
     t1 = time.perf_counter()
     with DetectionRenderer(mesh.vertices, mesh.faces) as r:
         det = detect(mesh, r)
     print(t_import + time.perf_counter() - t1, det.detected)
 
 
-def detection_time() -> dict:
+def detection_time(path: str | None = None) -> dict:
     """Cold: a fresh process (imports, model load, renderer set-up; mesh reading excluded)."""
     import subprocess
 
@@ -199,10 +201,10 @@ def detection_time() -> dict:
     from app.detect.pipeline import detect
     from app.render.detection import DetectionRenderer
 
-    out = subprocess.run([sys.executable, __file__, "--cold"], capture_output=True, text=True,
-                         check=True, cwd=ROOT)
+    cmd = [sys.executable, __file__, "--cold"] + (["--big-mesh", str(path)] if path else [])
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True, cwd=ROOT)
     cold_s, cold_ok = out.stdout.split()[-2:]
-    mesh, name = big_mesh()
+    mesh, name = big_mesh(path)
     warm, dets = [], []
     with FaceLandmarker() as lm:
         for _ in range(4):
@@ -219,10 +221,13 @@ def detection_time() -> dict:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--json", help="also write the results here")
+    ap.add_argument("--big-mesh", metavar="MESH",
+                    help="the mesh detection is timed on (about 35k vertices; default: the "
+                         "shipped head scan, or the canonical face, subdivided)")
     ap.add_argument("--cold", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.cold:
-        cold_detection()
+        cold_detection(args.big_mesh)
         return 0
 
     from app.detect.landmarker import FaceLandmarker
@@ -254,7 +259,7 @@ def main() -> int:
         results["detection_others"] = detection_accuracy(
             {s: models[s] for s in TARGETS if s in models and s not in humans}, lm)
     results["proposals"] = proposal_accuracy(template, targets)
-    results["time"] = detection_time()
+    results["time"] = detection_time(args.big_mesh)
 
     def no_outline(r):
         return f"{r['mean_no_outline']:.3f} ({r['n_no_outline']})" \

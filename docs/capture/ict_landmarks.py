@@ -1,6 +1,6 @@
 """How resources/blendshapes/ict_generic.landmarks.json was placed (kept for reproducibility).
 
-    .venv/bin/python docs/capture/ict_landmarks.py [ICT_DIR] [OUT.json]
+    .venv/bin/python docs/capture/ict_landmarks.py ICT_DIR OUT.json
 
 The points were picked by eye on off-screen orthographic renders of the ICT generic neutral
 (front view: x, y in cm; side view from the subject's right: z, y) with a coordinate grid, then
@@ -76,6 +76,6 @@ def main(ict: Path, out: Path) -> None:
 
 if __name__ == "__main__":
     args = sys.argv[1:]
-    main(Path(args[0]) if args else ROOT.parent / "shared" / "data" / "blendshapes" /
-         "ict_generic", Path(args[1]) if len(args) > 1 else
-         Path("/tmp/ict_generic.landmarks.json"))
+    if len(args) != 2:
+        sys.exit("usage: python docs/capture/ict_landmarks.py ICT_DIR OUT.json")
+    main(Path(args[0]), Path(args[1]))

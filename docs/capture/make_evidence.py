@@ -1,7 +1,10 @@
 """Reproduce the capture evidence in docs/capture/README.md.
 
-    .venv/bin/python docs/capture/make_evidence.py [--ict ../shared/data/blendshapes/ict_generic]
-    .venv/bin/python docs/capture/make_evidence.py --sheet-only   # step 3 alone, stored library
+    .venv/bin/python docs/capture/make_evidence.py --ict ICT_GENERIC_DIR
+    .venv/bin/python docs/capture/make_evidence.py --ict ICT_GENERIC_DIR --sheet-only  # step 3
+
+``ICT_GENERIC_DIR`` is the ICT-FaceKit generic face (``neutral.obj`` and one OBJ per
+expression; not shipped). ``--sheet-only`` renders step 3 alone, from the stored library.
 
 1. Captures the 17 ICT-FaceKit expressions (default options) with the landmarks of
    ``resources/blendshapes/ict_generic.landmarks.json``; writes the library to
@@ -140,8 +143,8 @@ def contact_sheet(base, lib, ict: Path):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--ict", type=Path,
-                    default=ROOT.parent / "shared" / "data" / "blendshapes" / "ict_generic")
+    ap.add_argument("--ict", type=Path, required=True, metavar="ICT_GENERIC_DIR",
+                    help="the ICT-FaceKit generic face (neutral.obj and the expressions)")
     ap.add_argument("--no-render", action="store_true")
     ap.add_argument("--sheet-only", action="store_true",
                     help="only re-render the contact sheet from the stored captured library "

@@ -1,4 +1,4 @@
-"""Shared helpers for the mesh I/O tests (no reads outside the repository: CI has no ../shared)."""
+"""Shared helpers for the mesh I/O tests (no reads outside the repository, which is all CI has)."""
 
 from __future__ import annotations
 

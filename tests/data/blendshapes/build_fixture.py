@@ -1,6 +1,8 @@
-"""Rebuild the ICT-FaceKit test fixture from the full set (needs ../shared, not run by tests).
+"""Rebuild the ICT-FaceKit test fixture from the full set (not shipped, not run by tests).
 
-    python tests/data/blendshapes/build_fixture.py [/path/to/ict_generic]
+    python tests/data/blendshapes/build_fixture.py ICT_GENERIC_DIR
+
+``ICT_GENERIC_DIR`` holds the ICT generic face's ``neutral.obj`` and one OBJ per expression.
 
 Crops the ICT generic face to the front of the head (every face whose three vertices have
 z > 1 cm and y > -10 cm: face, ears' front, upper neck), keeps four expressions and writes
@@ -45,5 +47,6 @@ def main(src: Path) -> None:
 
 
 if __name__ == "__main__":
-    main(Path(sys.argv[1]) if len(sys.argv) > 1 else
-         ROOT.parent / "shared" / "data" / "blendshapes" / "ict_generic")
+    if len(sys.argv) != 2:
+        sys.exit(f"usage: python {Path(__file__).relative_to(ROOT)} ICT_GENERIC_DIR")
+    main(Path(sys.argv[1]))
