@@ -18,7 +18,7 @@ from app.core.resources import DEFAULT_LIBRARY, landmarks_beside
 from app.io.atomic import atomic_write_text
 from app.io.meshes import read_mesh, write_glb, write_obj, write_ply
 from app.model.character import Character
-from app.model.cloning import CloneResult, apply_expression, clone_expression
+from app.model.cloning import CloneOptions, CloneResult, apply_expression, clone_expression
 from app.model.kept_residuals import ResidualStore
 from app.model.landmarks import load_landmarks
 from app.model.library import Library, load_library
@@ -53,20 +53,22 @@ class TargetResult:
 
 def clone_to_target(library: Library, target: Character, names: list[str] | None = None,
                     progress: Progress | None = None, offset: int = 0,
-                    total: int | None = None, residuals=None) -> TargetResult:
+                    total: int | None = None, residuals=None,
+                    options: CloneOptions | None = None) -> TargetResult:
     """Clone the named expressions (default: all) onto ``target``.
 
     ``residuals``: ``(base landmarks, fields)`` from :func:`app.model.capture.load_residuals`
     (fields by expression name), or a project's
     :class:`app.model.kept_residuals.ResidualStore` (by zones); an expression with a residual
     gets it added after the zones (not rules: off unless asked for, and flagged in the result).
+    ``options``: the solve's settings (default: the shipped solve).
     """
     exprs = [library.expression(n) for n in names] if names else list(library.expressions)
     total = total if total is not None else len(exprs)
     clones = []
     for i, e in enumerate(exprs):
         report(progress, offset + i, total, f"{target.name}: {e.name}")
-        clone = clone_expression(e, library, target)
+        clone = clone_expression(e, library, target, options=options)
         extra = None
         if isinstance(residuals, ResidualStore):
             extra = residuals.displacement(e, target)
@@ -110,12 +112,13 @@ def write_report(path, results: list[TargetResult], library: Library) -> None:
 
 
 def apply_to(library: Library, char: Character, name: str, intensity: float,
-             solve: bool) -> np.ndarray:
-    """One expression at ``intensity`` on ``char``: with the cloning solve, or rules only."""
+             solve: bool, options: CloneOptions | None = None) -> np.ndarray:
+    """One expression at ``intensity`` on ``char``: with the cloning solve (``options``: its
+    settings, default the shipped ones), or rules only."""
     expr = library.expression(name)
     if not solve or not expr.proportions:
         return apply_expression(expr, char, library, intensity)
-    res = clone_expression(expr, library, char)
+    res = clone_expression(expr, library, char, options=options)
     return apply_expression(expr, char, library, intensity, res.params)
 
 

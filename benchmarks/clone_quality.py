@@ -21,7 +21,7 @@ captured ICT library) and each bundled target it clones every expression and rep
   share of scales at a bound (0 or 4).
 
 ``--variants`` runs the same with the solve's regularisation switched part by part
-(``VARIANTS``: module constants of ``app.model.cloning``), from the solve before the change
+(``VARIANTS``: ``app.model.cloning.CloneOptions``), from the solve before the change
 (every zone free) to the shipped one; DESIGN-DECISIONS quotes its table.
 """
 
@@ -40,26 +40,27 @@ sys.path.insert(0, str(ROOT))
 
 from app.core.resources import DEFAULT_LIBRARY, default_target_meshes  # noqa: E402
 from app.jobs import load_character  # noqa: E402
-from app.model import cloning  # noqa: E402
 from app.model.assist import mirror_plane  # noqa: E402
 from app.model.cloning import (  # noqa: E402
-    SCALE_BOUNDS,
+    DEFAULT_OPTIONS,
+    CloneOptions,
     _Solve,
     clone_expression,
     is_symmetric,
 )
 from app.model.library import load_library  # noqa: E402
 
-OFF = {"SMOOTH_WEIGHT": 0.0, "MIRROR_WEIGHT": 0.0, "MIRROR_TIE": False, "ROBUST_SCALE": 0.0}
+OFF = {"smooth_weight": 0.0, "mirror_weight": 0.0, "mirror_tie": False, "robust_scale": 0.0}
 VARIANTS = {
-    "before (every zone free)": OFF,
-    "tie mirror partners, any target": {**OFF, "MIRROR_TIE": True,
-                                        "TIE_TARGET_WITHIN": float("inf")},
-    "overlap smoothness": {**OFF, "SMOOTH_WEIGHT": 2.0},
-    "smoothness + mirror pull + tie": {**OFF, "SMOOTH_WEIGHT": 2.0, "MIRROR_WEIGHT": 1.0,
-                                       "MIRROR_TIE": True},
-    "soft L1 only": {**OFF, "ROBUST_SCALE": 2.0},
-    "shipped": {},
+    "before (every zone free)": CloneOptions(**OFF),
+    "tie mirror partners, any target": CloneOptions(**{**OFF, "mirror_tie": True,
+                                                       "tie_target_within": float("inf")}),
+    "overlap smoothness": CloneOptions(**{**OFF, "smooth_weight": 2.0}),
+    "smoothness + mirror pull + tie": CloneOptions(**{**OFF, "smooth_weight": 2.0,
+                                                      "mirror_weight": 1.0,
+                                                      "mirror_tie": True}),
+    "soft L1 only": CloneOptions(**{**OFF, "robust_scale": 2.0}),
+    "shipped": DEFAULT_OPTIONS,
 }
 LIBRARIES = {"default": DEFAULT_LIBRARY,
              "ict": ROOT / "resources" / "blendshapes" / "ict_captured_library.json"}
@@ -112,8 +113,8 @@ def pair_asymmetry(result) -> float:
     return worst
 
 
-def scale_spread(expr, library, target, params) -> tuple[float, float]:
-    sv = _Solve(expr, target, library)
+def scale_spread(expr, library, target, params, options=DEFAULT_OPTIONS) -> tuple[float, float]:
+    sv = _Solve(expr, target, library, options)
     c = sv.arrays.centre
     r = 1.0 / np.linalg.svd(sv.arrays.metric, compute_uv=False).min(axis=1)  # largest semi-axis
     s = np.array([p[0] for p in params])
@@ -122,11 +123,12 @@ def scale_spread(expr, library, target, params) -> tuple[float, float]:
         for j in range(i + 1, len(s)):
             if np.linalg.norm(c[i] - c[j]) < r[i] + r[j]:
                 diffs.append(abs(s[i] - s[j]))
-    at_bound = np.mean((s <= SCALE_BOUNDS[0] + 1e-6) | (s >= SCALE_BOUNDS[1] - 1e-6))
+    bounds = options.scale_bounds
+    at_bound = np.mean((s <= bounds[0] + 1e-6) | (s >= bounds[1] - 1e-6))
     return (float(np.mean(diffs)) if diffs else 0.0), float(at_bound)
 
 
-def measure(library_path: Path, targets) -> dict:
+def measure(library_path: Path, targets, options=DEFAULT_OPTIONS) -> dict:
     lib = load_library(library_path)
     out = {}
     for char, mirror in targets:
@@ -134,14 +136,14 @@ def measure(library_path: Path, targets) -> dict:
         ok = total = 0
         t0 = time.perf_counter()
         for e in lib.expressions:
-            res = clone_expression(e, lib, char)
+            res = clone_expression(e, lib, char, options=options)
             reached = [r for r in res.residuals if r.role == "reached" and not r.refused]
             ok += sum(r.ok for r in reached)
             total += len(reached)
             errs0 += [abs(r.initial - r.stored) / r.tolerance for r in reached]
             errs1 += [abs(r.error) / r.tolerance for r in reached]
             sym = is_symmetric(e, lib)
-            spread, at_bound = scale_spread(e, lib, char, res.params)
+            spread, at_bound = scale_spread(e, lib, char, res.params, options)
             rows.append({"expression": e.name, "zones": len(e.zones),
                          "reached_ok": int(sum(r.ok for r in reached)),
                          "reached": len(reached), "folds": folds(char, res.vertices),
@@ -214,27 +216,20 @@ def main(argv=None) -> int:
 
 
 def run_variants(libs, targets, json_path) -> int:
-    shipped = {k: getattr(cloning, k) for k in set().union(*VARIANTS.values())}
     doc = {}
     print("| solve | library | target | within tol. | median err/tol | worst | folds | "
           "vertex asym. | scale spread |")
     print("|---|---|---|---:|---:|---:|---:|---:|---:|")
-    try:
-        for label, consts in VARIANTS.items():
-            for k, v in {**shipped, **consts}.items():
-                setattr(cloning, k, v)
-            doc[label] = {}
-            for name, path in libs.items():
-                doc[label][name] = res = measure(Path(path), targets)
-                for t, r in res.items():
-                    va = (f"{r['vertex_asymmetry']:.3f}" if r["vertex_asymmetry"] is not None
-                          else "-")
-                    print(f"| {label} | {name} | {t} | {r['reached_ok']} / {r['reached']} | "
-                          f"{r['median_solved']:.2f} | {r['worst_solved']:.0f} | {r['folds']} | "
-                          f"{va} | {r['scale_spread']:.2f} |", flush=True)
-    finally:
-        for k, v in shipped.items():
-            setattr(cloning, k, v)
+    for label, options in VARIANTS.items():
+        doc[label] = {}
+        for name, path in libs.items():
+            doc[label][name] = res = measure(Path(path), targets, options)
+            for t, r in res.items():
+                va = (f"{r['vertex_asymmetry']:.3f}" if r["vertex_asymmetry"] is not None
+                      else "-")
+                print(f"| {label} | {name} | {t} | {r['reached_ok']} / {r['reached']} | "
+                      f"{r['median_solved']:.2f} | {r['worst_solved']:.0f} | {r['folds']} | "
+                      f"{va} | {r['scale_spread']:.2f} |", flush=True)
     if json_path:
         json_path.write_text(json.dumps(doc, indent=1) + "\n")
     return 0

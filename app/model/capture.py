@@ -41,7 +41,7 @@ from app.core.progress import Cancelled, Progress
 from app.deform import capture as fit
 from app.model.character import Character
 from app.model.cloning import (
-    MIRROR_MATCH,
+    DEFAULT_OPTIONS,
     NeutralValues,
     _catalog_of,
     apply_expression,
@@ -523,7 +523,7 @@ class CaptureSetup:
 def candidate_partners(base: Character, rules: list[ZoneRule], zoneset: fit.ZoneSet,
                        values) -> np.ndarray:
     """Per candidate, the candidate that is its mirror image on the base, itself when it
-    sits on the midline (its mirrored centre within ``MIRROR_MATCH`` of its radius of its
+    sits on the midline (its mirrored centre within ``mirror_match`` of its radius of its
     own), ``-1`` for none: the pairing the clone uses (:func:`app.model.cloning.mirror_partners`,
     by where the zones act and how they move), so a tied capture clones tied."""
     holder = SimpleNamespace(zones=tuple(rules))
@@ -534,7 +534,7 @@ def candidate_partners(base: Character, rules: list[ZoneRule], zoneset: fit.Zone
     for i in np.flatnonzero(out < 0):
         at = mirrored[i]
         if (np.isfinite(at).all() and np.linalg.norm(at - zoneset.centre[i])
-                < MIRROR_MATCH * zoneset.radius[i]):
+                < DEFAULT_OPTIONS.mirror_match * zoneset.radius[i]):
             out[i] = i
     return out
 

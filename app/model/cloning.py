@@ -10,7 +10,8 @@ The flow of the paper (Sec. V) with the solve of DESIGN section 5:
   proportions, warping only landmarks and measure polylines, then warps the mesh once and
   reports the residual of every measure. The zones' scales are not independent: overlapping
   zones and mirror images are pulled alike, and mirror partners share a scale where both the
-  expression and the target are symmetric (:class:`_Solve`).
+  expression and the target are symmetric (:class:`_Solve`). The solve's settings are one
+  :class:`CloneOptions` passed down (default :data:`DEFAULT_OPTIONS`), never module state.
 """
 
 from __future__ import annotations
@@ -33,24 +34,72 @@ from app.model.character import Character, measure_value
 from app.model.library import Library
 from app.model.rules import Expression, MeasureDef, PointRef
 
+# What "within tolerance" means, in every report and symmetry test (not a solve setting).
 LENGTH_TOLERANCE = 0.01  # proportion units (1 %)
 ANGLE_TOLERANCE = 0.01  # radians
-HELD_WEIGHT = 0.3  # weight of the measures an expression should leave about neutral
-SALIENT_CHANGE = 10.0  # a reached measure changed by this many tolerances counts in full
-SCALE_BOUNDS = (0.0, 4.0)  # how far the solve may scale a rule's own amount
-TILT_BOUND = 1.0  # tan of the largest direction change the solve may make (45 degrees)
-PULL_WEIGHT = 0.05  # pull of every parameter towards the rule's own (scale 1, no tilt)
-# The zones of one expression are not independent (DESIGN-DECISIONS, "Scales of many zones").
-SMOOTH_WEIGHT = 2.0  # pull of overlapping zones' scales towards each other (x overlap)
-MIRROR_WEIGHT = 1.0  # pull of a zone's scale towards the zones at its mirror image (x overlap)
-NEAR_SYMMETRIC = 5.0  # ... on expressions whose left/right proportions agree within this (tol)
-MIRROR_TIE = True  # share one scale between mirror partners when the expression
-TIE_WITHIN = 1.0  # ... is symmetric within this many tolerances
-TIE_TARGET_WITHIN = 1.0  # ... and so is the target
-MIRROR_MATCH = 0.25  # a mirror partner's centre: within this share of the mean radius
-MIRROR_RADIUS_RATIO = 1.5  # and radii within this ratio
-MIRROR_DIRECTION = 0.2  # free directions this close to mirror images share their tilt
-ROBUST_SCALE = 2.0  # data residuals beyond this many tolerances count linearly (soft L1)
+
+
+@dataclass(frozen=True)
+class CloneOptions:
+    """The settings of the cloning solve (:func:`clone_expression`, :class:`_Solve`).
+
+    The defaults are the shipped solve; benchmarks and tests pass others (e.g. the ablation
+    of ``benchmarks/clone_quality.py --variants``) instead of changing module state.
+
+    Attributes
+    ----------
+    held_weight : float
+        Weight of the measures an expression should leave about neutral.
+    salient_change : float
+        A reached measure changed by this many tolerances counts in full.
+    scale_bounds : (float, float)
+        How far the solve may scale a rule's own amount.
+    tilt_bound : float
+        Tan of the largest direction change the solve may make (45 degrees).
+    pull_weight : float
+        Pull of every parameter towards the rule's own (scale 1, no tilt).
+    smooth_weight : float
+        Pull of overlapping zones' scales towards each other (x overlap); the zones of one
+        expression are not independent (DESIGN-DECISIONS, "Scales of many zones").
+    mirror_weight : float
+        Pull of a zone's scale towards the zones at its mirror image (x overlap) ...
+    near_symmetric : float
+        ... on expressions whose left/right proportions agree within this (tolerances).
+    mirror_tie : bool
+        Share one scale between mirror partners when the expression ...
+    tie_within : float
+        ... is symmetric within this many tolerances ...
+    tie_target_within : float
+        ... and so is the target.
+    mirror_match : float
+        A mirror partner's centre: within this share of the mean radius ...
+    mirror_radius_ratio : float
+        ... and radii within this ratio.
+    mirror_direction : float
+        Free directions this close to mirror images share their tilt.
+    robust_scale : float
+        Data residuals beyond this many tolerances count linearly (soft L1); 0: plain
+        least squares.
+    """
+
+    held_weight: float = 0.3
+    salient_change: float = 10.0
+    scale_bounds: tuple[float, float] = (0.0, 4.0)
+    tilt_bound: float = 1.0
+    pull_weight: float = 0.05
+    smooth_weight: float = 2.0
+    mirror_weight: float = 1.0
+    near_symmetric: float = 5.0
+    mirror_tie: bool = True
+    tie_within: float = 1.0
+    tie_target_within: float = 1.0
+    mirror_match: float = 0.25
+    mirror_radius_ratio: float = 1.5
+    mirror_direction: float = 0.2
+    robust_scale: float = 2.0
+
+
+DEFAULT_OPTIONS = CloneOptions()
 
 
 def tolerance(kind: str) -> float:
@@ -417,22 +466,27 @@ class _Solve:
     alone the solve would trade neighbouring zones against each other:
 
     * :attr:`prior` holds rows ``w (s_i - s_j)`` pulling the scales of overlapping zones
-      together (``SMOOTH_WEIGHT`` x their overlap) and, on an expression whose mirror-image
-      proportions agree within ``NEAR_SYMMETRIC`` tolerances, each zone's scale towards the
-      scales of the zones at its mirror image (``MIRROR_WEIGHT`` x the overlap of those zones
+      together (``smooth_weight`` x their overlap) and, on an expression whose mirror-image
+      proportions agree within ``near_symmetric`` tolerances, each zone's scale towards the
+      scales of the zones at its mirror image (``mirror_weight`` x the overlap of those zones
       with the zone's mirrored sphere);
-    * when the expression and the target are both symmetric within ``TIE_WITHIN`` and
-      ``TIE_TARGET_WITHIN`` tolerances (:func:`asymmetry`, :func:`target_asymmetry`), a zone
+    * when the expression and the target are both symmetric within ``tie_within`` and
+      ``tie_target_within`` tolerances (:func:`asymmetry`, :func:`target_asymmetry`), a zone
       and its mirror partner (:func:`mirror_partners`) share one scale, and their free
       directions mirrored tilts;
       on an asymmetric target (a scan) each side keeps its own scale, as its own proportions
       need;
-    * data residuals beyond ``ROBUST_SCALE`` tolerances count linearly (a soft L1 loss), so a
+    * data residuals beyond ``robust_scale`` tolerances count linearly (a soft L1 loss), so a
       measure a target cannot hold (Suzanne's lip stands 0.03 iod in front of its eyes,
       against 0.23 on the ICT face) is not chased at the price of every other.
+
+    The settings named in ``lower_case`` are those of ``options`` (:class:`CloneOptions`,
+    default :data:`DEFAULT_OPTIONS`).
     """
 
-    def __init__(self, expr: Expression, target: Character, library: Library):
+    def __init__(self, expr: Expression, target: Character, library: Library,
+                 options: CloneOptions | None = None):
+        opt = self.options = options or DEFAULT_OPTIONS
         self.expr = expr
         self.target = target
         self.values = NeutralValues(target, library)
@@ -469,12 +523,13 @@ class _Solve:
         # Residuals are divided by tol / weight. A held measure counts less; so does a reached
         # one the expression changes only a little on the base (a blink moves the brow 2 %
         # while it closes the eye 94 %): the weight grows with the change, from the held
-        # weight to 1 at SALIENT_CHANGE tolerances, so the expression's intent wins where a
+        # weight to 1 at salient_change tolerances, so the expression's intent wins where a
         # target's proportions cannot hold everything.
         change = np.abs(self.stored - np.array([1.0 if is_length(m.kind) else 0.0
                                                 for m in fit])) / np.maximum(self.tol, 1e-300)
         weight = np.where([self.role[m.name] == "reached" for m in fit],
-                          np.clip(change / SALIENT_CHANGE, HELD_WEIGHT, 1.0), HELD_WEIGHT)
+                          np.clip(change / opt.salient_change, opt.held_weight, 1.0),
+                          opt.held_weight)
         self.scale = self.tol / weight
         self.neutral = np.array([self.values[m.name] for m in fit])
         self.is_length = np.array([is_length(m.kind) for m in fit], dtype=bool)
@@ -490,12 +545,13 @@ class _Solve:
         self.angle0 = self.arrays.angle[0]
         catalog = _catalog_of(target)
         asym = asymmetry(expr, library, catalog)
-        self.near_symmetric = asym <= NEAR_SYMMETRIC * (1 + 1e-9)
+        self.near_symmetric = asym <= opt.near_symmetric * (1 + 1e-9)
         self.mirrored = mirrored_centres(expr, target, self.values)
-        tie = (MIRROR_TIE and asym <= TIE_WITHIN * (1 + 1e-9)
+        tie = (opt.mirror_tie and asym <= opt.tie_within * (1 + 1e-9)
                and target_asymmetry(self.values, library, catalog)
-               <= TIE_TARGET_WITHIN * (1 + 1e-9))
-        self.partner = (mirror_partners(expr, self.centres, self.radii, self.mirrored, catalog)
+               <= opt.tie_target_within * (1 + 1e-9))
+        self.partner = (mirror_partners(expr, self.centres, self.radii, self.mirrored, catalog,
+                                        opt)
                         if tie else [None] * len(expr.zones))
         self._layout()
         self.prior = self._smoothness()
@@ -525,7 +581,8 @@ class _Solve:
             if not self.free_dir[z]:
                 continue
             if (p is not None and p < z and self.free_dir[p]
-                    and np.linalg.norm(mirror @ self.dir0[p] - self.dir0[z]) < MIRROR_DIRECTION):
+                    and np.linalg.norm(mirror @ self.dir0[p] - self.dir0[z])
+                    < self.options.mirror_direction):
                 self.tilt_index[z] = self.tilt_index[p]
                 me1, me2 = mirror @ self.e1[p], mirror @ self.e2[p]
                 self.tilt_map[z] = [[self.e1[z] @ me1, self.e1[z] @ me2],
@@ -542,6 +599,7 @@ class _Solve:
         Two zones overlap by ``1 - d / (r_i + r_j)`` (0 when they do not meet), with ``d``
         the distance of their centres and ``r`` their largest semi-axes on the target.
         """
+        opt = self.options
         rows = []
         c, r = self.centres, self.radii
         rsum = r[:, None] + r[None]
@@ -554,16 +612,16 @@ class _Solve:
                     row[a], row[b] = 1.0, -1.0
                     rows.append(weights[i, j] * row)
 
-        if SMOOTH_WEIGHT and len(c) > 1:
+        if opt.smooth_weight and len(c) > 1:
             overlap = np.clip(1.0 - np.linalg.norm(c[:, None] - c[None], axis=-1) / rsum,
                               0.0, 1.0)
-            add(SMOOTH_WEIGHT * np.triu(overlap, 1))
-        if MIRROR_WEIGHT and len(c) > 1 and self.near_symmetric:
+            add(opt.smooth_weight * np.triu(overlap, 1))
+        if opt.mirror_weight and len(c) > 1 and self.near_symmetric:
             m = np.where(np.isfinite(self.mirrored), self.mirrored, np.inf)
             overlap = np.clip(1.0 - np.linalg.norm(m[:, None] - c[None], axis=-1) / rsum,
                               0.0, 1.0)
             np.fill_diagonal(overlap, 0.0)
-            add(MIRROR_WEIGHT * overlap)
+            add(opt.mirror_weight * overlap)
         return np.array(rows) if rows else None
 
     def unpack(self, x: np.ndarray) -> list:
@@ -576,11 +634,10 @@ class _Solve:
         return out
 
     def x0(self):
+        bounds, tilt = self.options.scale_bounds, self.options.tilt_bound
         x0 = np.array([1.0 if k == "scale" else 0.0 for k in self.param_kind])
-        lo = np.array([SCALE_BOUNDS[0] if k == "scale" else -TILT_BOUND
-                       for k in self.param_kind])
-        hi = np.array([SCALE_BOUNDS[1] if k == "scale" else TILT_BOUND
-                       for k in self.param_kind])
+        lo = np.array([bounds[0] if k == "scale" else -tilt for k in self.param_kind])
+        hi = np.array([bounds[1] if k == "scale" else tilt for k in self.param_kind])
         return x0, lo, hi
 
     def _motions(self, X: np.ndarray):
@@ -619,11 +676,12 @@ class _Solve:
     def residuals_batch(self, X: np.ndarray) -> np.ndarray:
         """Data residuals in tolerances, through the soft L1 loss: their squares are
         ``2 f^2 (sqrt(1 + (r / f)^2) - 1)``, ``r^2`` for small ``r`` and ``2 f |r|`` beyond
-        ``f = ROBUST_SCALE`` (scipy's ``soft_l1``, kept off the regularisation rows)."""
+        ``f = robust_scale`` (scipy's ``soft_l1``, kept off the regularisation rows)."""
         r = (self.proportions_batch(X) - self.stored) / self.scale
-        if ROBUST_SCALE:
+        f = self.options.robust_scale
+        if f:
             # r * sqrt(2 / (1 + sqrt(1 + (r / f)^2))): the same, exact for small r
-            r = r * np.sqrt(2.0 / (1.0 + np.sqrt(1.0 + (r / ROBUST_SCALE) ** 2)))
+            r = r * np.sqrt(2.0 / (1.0 + np.sqrt(1.0 + (r / f) ** 2)))
         return r
 
 
@@ -645,17 +703,20 @@ def mirrored_centres(expr: Expression, target: Character, values: dict) -> np.nd
 
 
 def mirror_partners(expr: Expression, centres: np.ndarray, radii: np.ndarray,
-                    mirrored: np.ndarray, catalog=None) -> list[int | None]:
+                    mirrored: np.ndarray, catalog=None,
+                    options: CloneOptions | None = None) -> list[int | None]:
     """Per zone, the index of the zone that is its mirror image, or ``None``.
 
     Zone ``j`` mirrors zone ``i`` when both move alike (line or arc), their radii differ by
-    less than ``MIRROR_RADIUS_RATIO``, their restrictions are mirror images (or both absent),
-    and ``j``'s centre lies within ``MIRROR_MATCH`` x their mean radius of ``i``'s mirrored
+    less than ``mirror_radius_ratio``, their restrictions are mirror images (or both absent),
+    and ``j``'s centre lies within ``mirror_match`` x their mean radius of ``i``'s mirrored
     centre (:func:`mirrored_centres`), nearer than ``i`` itself is. The relation is kept only
     where it is mutual, so a zone has at most one partner, and zones on the midline
     (``glabella``, ``lip_upper``) have none. Rules fitted one by one (captured expressions)
-    pair up by where they act, whatever their ids.
+    pair up by where they act, whatever their ids. The two settings are those of ``options``
+    (:class:`CloneOptions`, default :data:`DEFAULT_OPTIONS`).
     """
+    opt = options or DEFAULT_OPTIONS
     catalog = catalog or _catalog_of()
     rules = list(expr.zones)
     best: list[int | None] = [None] * len(rules)
@@ -674,10 +735,10 @@ def mirror_partners(expr: Expression, centres: np.ndarray, radii: np.ndarray,
             if (None if ores is None else (ores.kind, ores.landmarks)) != mres:
                 continue
             ratio = radii[j] / radii[i]
-            if not 1 / MIRROR_RADIUS_RATIO <= ratio <= MIRROR_RADIUS_RATIO:
+            if not 1 / opt.mirror_radius_ratio <= ratio <= opt.mirror_radius_ratio:
                 continue
             d = np.linalg.norm(centres[j] - at) / (0.5 * (radii[i] + radii[j]))
-            if d < MIRROR_MATCH and d < nearest:
+            if d < opt.mirror_match and d < nearest:
                 found, nearest = j, d
         best[i] = found
     return [j if j is not None and best[j] == i else None for i, j in enumerate(best)]
@@ -693,13 +754,22 @@ def _normal_basis_or_zero(d: np.ndarray):
 
 
 def clone_expression(expr: Expression, library: Library, target: Character,
-                     solve: bool = True) -> CloneResult:
-    """Clone one recorded expression onto a target (see the module docstring)."""
+                     solve: bool = True, options: CloneOptions | None = None) -> CloneResult:
+    """Clone one recorded expression onto a target (see the module docstring).
+
+    Parameters
+    ----------
+    solve : bool
+        Solve the zone parameters; ``False`` reports the rules as they are.
+    options : CloneOptions, optional
+        The solve's settings (default :data:`DEFAULT_OPTIONS`, the shipped solve).
+    """
+    options = options or DEFAULT_OPTIONS
     if not expr.proportions:
         raise InputError(f"expression {expr.name!r} has no recorded proportions: record it on "
                          "the base first")
     _check_landmarks(expr, target, library)
-    sv = _Solve(expr, target, library)  # per-target setup (polylines, sides): cached
+    sv = _Solve(expr, target, library, options)  # per-target setup (polylines, sides): cached
     t0 = time.perf_counter()
     x0, lo, hi = sv.x0()
     evaluations = 0
@@ -708,7 +778,7 @@ def clone_expression(expr: Expression, library: Library, target: Character,
         initial = sv.proportions(sv.unpack(x0))
         if solve:
             res = solve_parameters(None, x0, lo, hi, batch=sv.residuals_batch, prior=sv.prior,
-                                   reg_weight=PULL_WEIGHT)
+                                   reg_weight=options.pull_weight)
             x, evaluations = res.x, res.evaluations
         achieved = sv.proportions(sv.unpack(x))
     else:

@@ -4,7 +4,7 @@ the soft L1 loss on the measures."""
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import FrozenInstanceError, asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -12,8 +12,9 @@ import pytest
 from scipy.spatial import cKDTree
 
 from app.core.mesh import TriMesh
-from app.model import cloning
 from app.model.cloning import (
+    DEFAULT_OPTIONS,
+    CloneOptions,
     NeutralValues,
     _Solve,
     asymmetry,
@@ -56,15 +57,9 @@ def recorded(base, small_library):
     return lib
 
 
-@pytest.fixture()
-def old_solve(monkeypatch):
-    """The solve before the change: every zone's scale free."""
-    def apply():
-        monkeypatch.setattr(cloning, "MIRROR_TIE", False)
-        monkeypatch.setattr(cloning, "MIRROR_WEIGHT", 0.0)
-        monkeypatch.setattr(cloning, "SMOOTH_WEIGHT", 0.0)
-        monkeypatch.setattr(cloning, "ROBUST_SCALE", 0.0)
-    return apply
+# The solve before the change: every zone's scale free.
+OLD_SOLVE = CloneOptions(mirror_tie=False, mirror_weight=0.0, smooth_weight=0.0,
+                         robust_scale=0.0)
 
 
 def _mirror_index(face_mesh):
@@ -99,8 +94,7 @@ def test_mirror_partners_are_the_two_corners(recorded, face_mesh):
     assert _Solve(recorded.expression("jaw_open"), target, recorded).partner == [None]
 
 
-def test_symmetric_expression_on_symmetric_target_stays_symmetric(recorded, face_mesh,
-                                                                  old_solve):
+def test_symmetric_expression_on_symmetric_target_stays_symmetric(recorded, face_mesh):
     """The library measures the right mouth corner more than the left (corner_path_r has no
     left partner): a solve with a free scale per zone fits the right corner to it and leaves
     the left one, so a symmetric smile comes out lopsided on a symmetric face."""
@@ -119,13 +113,12 @@ def test_symmetric_expression_on_symmetric_target_stays_symmetric(recorded, face
     by = {r.measure: r for r in res.residuals}
     assert by["corner_height_r"].achieved == pytest.approx(by["corner_height_l"].achieved,
                                                            abs=1e-9)
-    old_solve()
-    res_old = clone_expression(expr, recorded, target)
+    res_old = clone_expression(expr, recorded, target, options=OLD_SOLVE)
     assert abs(res_old.params[0][0] - res_old.params[1][0]) > 1e-3
     assert lopsidedness(res_old) > 1e-3
 
 
-def test_asymmetric_target_keeps_a_scale_per_side(recorded, face_mesh, monkeypatch):
+def test_asymmetric_target_keeps_a_scale_per_side(recorded, face_mesh):
     """On a lopsided face each corner needs its own amount to reach the same proportions."""
     target = _target(face_mesh, _lopsided)
     expr = recorded.expression("smile")
@@ -135,10 +128,48 @@ def test_asymmetric_target_keeps_a_scale_per_side(recorded, face_mesh, monkeypat
     def cost(r):
         return sum((x.error / x.tolerance) ** 2 for x in r.residuals if x.role == "reached")
 
-    monkeypatch.setattr(cloning, "TIE_TARGET_WITHIN", float("inf"))
-    tied = clone_expression(expr, recorded, target)
+    tied = clone_expression(expr, recorded, target,
+                            options=CloneOptions(tie_target_within=float("inf")))
     assert tied.params[0][0] == tied.params[1][0]
     assert cost(res) < cost(tied)
+
+
+# The module constants the solve read before CloneOptions, and what they gave for the smile on
+# the lopsided target (printed at that commit): the defaults must reproduce both.
+FORMER_CONSTANTS = {
+    "held_weight": 0.3, "salient_change": 10.0, "scale_bounds": (0.0, 4.0), "tilt_bound": 1.0,
+    "pull_weight": 0.05, "smooth_weight": 2.0, "mirror_weight": 1.0, "near_symmetric": 5.0,
+    "mirror_tie": True, "tie_within": 1.0, "tie_target_within": 1.0, "mirror_match": 0.25,
+    "mirror_radius_ratio": 1.5, "mirror_direction": 0.2, "robust_scale": 2.0}
+FORMER_SMILE_ON_LOPSIDED = [(0.931428187208549, -0.13338072269256046, -0.2524830258585669),
+                            (0.92330530622325, -0.028159973166769083, 0.14784487942302849)]
+
+
+def test_default_options_reproduce_the_former_solve_and_others_change_it(recorded, face_mesh):
+    from app.jobs import clone_to_target
+
+    assert asdict(CloneOptions()) == FORMER_CONSTANTS
+    assert DEFAULT_OPTIONS == CloneOptions()
+    with pytest.raises(FrozenInstanceError):
+        DEFAULT_OPTIONS.pull_weight = 0.0
+    target = _target(face_mesh, _lopsided)
+    expr = recorded.expression("smile")
+    res = clone_expression(expr, recorded, target)
+    np.testing.assert_allclose([(s, *t) for s, t in res.params], FORMER_SMILE_ON_LOPSIDED,
+                               rtol=1e-9, atol=1e-12)
+    same = clone_expression(expr, recorded, target, options=CloneOptions())
+    assert same.params == res.params
+    np.testing.assert_array_equal(same.vertices, res.vertices)
+    for options in (CloneOptions(pull_weight=1.0), CloneOptions(scale_bounds=(0.95, 4.0)),
+                    CloneOptions(robust_scale=0.0), OLD_SOLVE):
+        other = clone_expression(expr, recorded, target, options=options)
+        assert other.params != res.params, options
+        assert not np.array_equal(other.vertices, res.vertices), options
+    # The jobs pass them down too.
+    bounded = CloneOptions(scale_bounds=(0.95, 4.0))
+    job = clone_to_target(recorded, target, ["smile"], options=bounded).clones[0]
+    assert job.params == clone_expression(expr, recorded, target, options=bounded).params
+    assert job.params != res.params
 
 
 def _doubled_zones(recorded, base):
@@ -160,28 +191,26 @@ def _doubled_zones(recorded, base):
     return lib, halved
 
 
-def test_overlapping_zones_move_alike(base, recorded, old_solve):
+def test_overlapping_zones_move_alike(base, recorded):
     lib, expr = _doubled_zones(recorded, base)
     res = clone_expression(expr, lib, base)
     s = [p[0] for p in res.params]  # corner_r, corner_r_b, corner_l, corner_l_b
     assert s[0] == pytest.approx(2.0, abs=0.15) and s[1] == pytest.approx(2.0, abs=0.15)
     assert abs(s[0] - s[1]) < 0.05
-    old_solve()
-    s_old = [p[0] for p in clone_expression(expr, lib, base).params]
+    s_old = [p[0] for p in clone_expression(expr, lib, base, options=OLD_SOLVE).params]
     # Free scales: the least change from the rules puts nearly all of it on the big zone.
     assert abs(s_old[0] - s_old[1]) > 0.5
 
 
-def test_soft_l1_keeps_small_residuals_and_tames_large_ones(recorded, face_mesh,
-                                                           monkeypatch):
-    sv = _Solve(recorded.expression("smile"), _target(face_mesh, _symmetric), recorded)
+def test_soft_l1_keeps_small_residuals_and_tames_large_ones(recorded, face_mesh):
+    expr, target = recorded.expression("smile"), _target(face_mesh, _symmetric)
+    sv = _Solve(expr, target, recorded)
     x0, _, _ = sv.x0()
     X = np.vstack([x0, x0 * [3.0, 0.0, 0.0]])
     robust = sv.residuals_batch(X)
-    f = cloning.ROBUST_SCALE
+    f = sv.options.robust_scale
     assert f > 0
-    monkeypatch.setattr(cloning, "ROBUST_SCALE", 0.0)
-    plain = sv.residuals_batch(X)
+    plain = _Solve(expr, target, recorded, CloneOptions(robust_scale=0.0)).residuals_batch(X)
     np.testing.assert_allclose(robust ** 2, 2 * f * f * (np.sqrt(1 + (plain / f) ** 2) - 1),
                                rtol=1e-9, atol=1e-12)
     np.testing.assert_array_equal(np.sign(robust), np.sign(plain))
