@@ -17,7 +17,7 @@ from app.deform import falloff
 try:
     import numba
 except ImportError:  # pragma: no cover - numba is a pinned dependency
-    numba = None
+    numba = None  # type: ignore[assignment]
 
 
 def _jit(fn):

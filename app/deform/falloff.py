@@ -99,6 +99,6 @@ def weight_and_slope(codes: np.ndarray, s: np.ndarray, slope: bool = True
         sel = codes == k
         tk = t[sel]
         f[sel] = weight_of_t(k, tk)
-        if slope:
+        if df is not None:
             df[sel] = slope_of_t(k, tk)
     return f, df

@@ -60,11 +60,15 @@ def solve_parameters(residuals: Callable[[np.ndarray], np.ndarray] | None, x0, l
         Further linear regularisation rows (e.g. ``w (x_i - x_j)``: keep two parameters
         alike), on the departure from ``x0``.
     """
-    if residuals is None and batch is None:
-        raise ValueError("give residuals or batch")
+    if batch is not None:
+        many = batch
+
+        def one(x):
+            return many(np.asarray(x, dtype=np.float64)[None, :])[0]
+
+        residuals = residuals if residuals is not None else one
     if residuals is None:
-        def residuals(x):
-            return batch(np.asarray(x, dtype=np.float64)[None, :])[0]
+        raise ValueError("give residuals or batch")
     x0 = np.asarray(x0, dtype=np.float64)
     lo = np.asarray(lower, dtype=np.float64)
     hi = np.asarray(upper, dtype=np.float64)
@@ -88,16 +92,20 @@ def solve_parameters(residuals: Callable[[np.ndarray], np.ndarray] | None, x0, l
         r = np.asarray(residuals(x), dtype=np.float64)
         return np.concatenate([r, reg @ (x - x0)])
 
-    jac = "2-point"
+    jac: str | Callable = "2-point"
     if batch is not None:
-        def jac(x):
+        each = batch
+
+        def batch_jac(x):
             # Step away from a bound that is closer than the step.
             h = np.where(x + diff_step > hi, -diff_step, diff_step)
             X = np.vstack([x, x + np.diag(h)])
-            R = np.asarray(batch(X), dtype=np.float64)
+            R = np.asarray(each(X), dtype=np.float64)
             count[0] += len(X)
             J = ((R[1:] - R[0]) / h[:, None]).T
             return np.vstack([J, reg])
+
+        jac = batch_jac
 
     sol = least_squares(fun, x0, jac=jac, bounds=(lo, hi), method="trf", x_scale=1.0,
                         max_nfev=max_evaluations, xtol=1e-5, ftol=1e-5, gtol=1e-8)

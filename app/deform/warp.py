@@ -147,17 +147,24 @@ class Zone:
             return float(np.linalg.norm(self.translation))
         # A point in the zone is at most rho + R from the axis, rho the centre's distance,
         # and an arc step moves it at most (angle / N) times that.
-        rel = self.center - self.pivot
-        rho = np.linalg.norm(rel - np.dot(rel, self.axis) * self.axis)
+        pivot, axis = self._arc_axis()
+        rel = self.center - pivot
+        rho = float(np.linalg.norm(rel - np.dot(rel, axis) * axis))
         return abs(self.angle) * (rho + self.radius)
+
+    def _arc_axis(self) -> tuple[np.ndarray, np.ndarray]:
+        # An arc always has both (checked on construction).
+        assert self.pivot is not None and self.axis is not None
+        return self.pivot, self.axis
 
     def path(self, steps: int) -> np.ndarray:
         """Centre positions at the start of each step and at the end, ``(steps + 1, 3)``."""
         t = np.arange(steps + 1) / steps
         if self.motion == "line":
             return self.center + t[:, None] * self.translation
-        return _rotate(self.center[None, :] * np.ones((steps + 1, 1)), self.pivot,
-                       self.axis, self.angle * t)
+        pivot, axis = self._arc_axis()
+        return _rotate(self.center[None, :] * np.ones((steps + 1, 1)), pivot, axis,
+                       self.angle * t)
 
     def path_samples(self, spacing: float) -> np.ndarray:
         """Points along the path no farther than ``spacing / 2`` from any path point."""
@@ -194,7 +201,7 @@ def _check_weights(weights, n_zones: int, n_points: int) -> list:
         return [None] * n_zones
     if len(weights) != n_zones:
         raise ValueError(f"got {len(weights)} restriction weights for {n_zones} zones")
-    out = []
+    out: list[np.ndarray | None] = []
     for i, w in enumerate(weights):
         if w is None:
             out.append(None)
@@ -299,7 +306,8 @@ def _candidates(zones: Sequence[Zone], margin: float, points: np.ndarray,
                 idx = idx[weight[idx] > 0.0]
             out.append(idx)
         return out
-    shapes = []
+    # per zone: centre and radius of a ball around its whole path, path samples of an arc
+    shapes: list[tuple[np.ndarray, float, np.ndarray | None, float]] = []
     for zone in zones:
         reach = zone.radius + margin
         if zone.motion == "line":
@@ -321,8 +329,8 @@ def _candidates(zones: Sequence[Zone], margin: float, points: np.ndarray,
     else:
         hits = tree.query_ball_point(centres, radii, return_sorted=False, workers=-1)
     out = []
-    for zone, (_, _, samples, spacing), hit, weight in zip(zones, shapes, hits, weights,
-                                                           strict=True):
+    for zone, (_, _, arc, spacing), hit, weight in zip(zones, shapes, hits, weights,
+                                                       strict=True):
         idx = np.asarray(hit, dtype=np.int64)
         if len(idx):
             p = points[idx]
@@ -335,7 +343,8 @@ def _candidates(zones: Sequence[Zone], margin: float, points: np.ndarray,
             else:
                 tol = reach + 0.5 * spacing
                 near = np.zeros(len(p), dtype=bool)
-                for sample in samples:  # few samples; keeps memory at O(len(p))
+                # few samples; keeps memory at O(len(p))
+                for sample in arc if arc is not None else ():
                     near |= ((p - sample) ** 2).sum(axis=1) < tol * tol
                 idx = idx[near]
             if weight is not None and len(idx):

@@ -154,6 +154,8 @@ def fit_expression(points, displacement, candidates: ZoneSet, steps: int, weight
 
     def add_proposals():
         nonlocal candidates, w_full, symmetry
+        # only called with a proposer, which gave every candidate its weights above
+        assert propose is not None and w_full is not None
         extra, extra_w, *rest = propose(view, target - y)
         if extra is None or not len(extra):
             return False
@@ -255,11 +257,11 @@ def fit_expression(points, displacement, candidates: ZoneSet, steps: int, weight
             keep[groups[g]] = False
             spent += cost[g]
         if not keep.all():
-            before = (chosen, params, y, share_of(y, full))
+            unpruned, unpruned_share = (chosen, params, y), share_of(y, full)
             chosen, params = chosen[keep], params[keep]
             params, y = run_fit(chosen, params, max(2, min(10, evaluations - used)), full)
-            if share_of(y, full) < before[3] - 1.5 * loss_ok:
-                chosen, params, y = before[:3]
+            if share_of(y, full) < unpruned_share - 1.5 * loss_ok:
+                chosen, params, y = unpruned
                 keep[:] = True
         rounds.append({"zones": int(len(chosen)), "share": share_of(y, full), "evaluations": used,
                        "pruned": int((~keep).sum())})
@@ -272,7 +274,9 @@ def _with_partners(symmetry: Symmetry, picked: np.ndarray, start: np.ndarray,
     """The picked candidates with their mirror partners appended (their starts 0, to be
     mirrored), pair by pair in the order picked as long as they fit in ``room`` zones; also
     how many of them were picked (the rest are partners)."""
-    keep, extra, have = [], [], set(int(c) for c in chosen)
+    keep: list[int] = []
+    extra: list[int] = []
+    have = set(int(c) for c in chosen)
     for k, c in enumerate(picked):
         c = int(c)
         if c in have:

@@ -127,10 +127,10 @@ class _Pairs:
         for code, sel in self.kinds:
             tk = t[sel]
             f[sel] = weight_of_t(code, tk)
-            if slope:
+            if df is not None:
                 df[sel] = slope_of_t(code, tk)
         f *= self.w
-        if slope:
+        if df is not None:
             df *= self.w
         return f, df
 
@@ -298,7 +298,7 @@ def warp_jacobian(points, zs: ZoneSet, params, steps: int, weights=None,
     y = x.copy()
     G = np.zeros((len(pp), 3, PARAM_SLOTS)) if jacobian else None
     if len(pp) == 0:
-        return y, (WarpJacobian(pp, pz, G, n_pts, n_zones) if jacobian else None)
+        return y, (WarpJacobian(pp, pz, G, n_pts, n_zones) if G is not None else None)
     pd = _Pairs(zs, params, steps, pp, pz, weights, n_pts)
     gather, spread = pd.gather, pd.gather.T.tocsr()
     for k in range(steps):
@@ -308,8 +308,8 @@ def warp_jacobian(points, zs: ZoneSet, params, steps: int, weights=None,
             A = spread @ (gather @ dd_dy.reshape(-1, 9))
             G = G + A.reshape(-1, 3, 3) @ G + E
         y += gather @ delta
-    if jacobian:
-        G_sorted = np.empty_like(G)
-        G_sorted[pd.order] = G
-        G = G_sorted
-    return y, (WarpJacobian(pp, pz, G, n_pts, n_zones) if jacobian else None)
+    if G is None:
+        return y, None
+    G_sorted = np.empty_like(G)
+    G_sorted[pd.order] = G
+    return y, WarpJacobian(pp, pz, G_sorted, n_pts, n_zones)

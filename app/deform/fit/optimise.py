@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 from scipy import sparse
@@ -111,7 +112,7 @@ def fit_zones(points, targets, zs: ZoneSet, steps: int, params0=None, weights=No
     reg_matrix = sparse.csr_matrix((reg_diag, (np.arange(len(reg_rows)), reg_rows)),
                                    shape=(len(reg_rows), int(free.sum())))
 
-    state = {"key": None}
+    state: dict[str, Any] = {"key": None}
     count = [0]
     # Points are independent under the warp: with an executor, chunks run in parallel.
     n_chunks = max(1, min(int(workers), len(x) // 200)) if executor is not None else 1

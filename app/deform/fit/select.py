@@ -105,7 +105,8 @@ def select_zones(points, displacement, zs: ZoneSet, weights=None, point_weights=
         rough = (coords**2 * inv_ev).sum(1)
         rough[used] = -1.0
         order = np.argsort(-rough)[:shortlist]
-        best, best_gain, best_q = -1, 0.0, None
+        best, best_gain = -1, 0.0
+        best_q: np.ndarray | None = None
         for j in order:
             if rough[j] <= 0:
                 break
@@ -120,13 +121,13 @@ def select_zones(points, displacement, zs: ZoneSet, weights=None, point_weights=
             gain = float(np.sum((qc.T @ resid) ** 2))
             if gain > best_gain:
                 best, best_gain, best_q = int(j), gain, qc
-        if best < 0:
+        if best < 0 or best_q is None:
             break
         used[best] = True
         chosen.append(best)
         resid = resid - best_q @ (best_q.T @ resid)
         basis = np.hstack([basis, best_q])
-        share = 1.0 - float(np.sqrt(max(resid @ resid + outside, 0.0) / total))
+        share = 1.0 - float(np.sqrt(max(float(resid @ resid) + outside, 0.0) / total))
         explained.append(share)
         if (share - last < min_gain and len(chosen) > 1) or share >= goal:
             break

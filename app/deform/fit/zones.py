@@ -64,7 +64,8 @@ class ZoneSet:
     is_arc: np.ndarray
     pivot: np.ndarray
     axis: np.ndarray
-    pivot_fixed: np.ndarray | None = None
+    # None (no pivot kept) is made an array of False in __post_init__
+    pivot_fixed: np.ndarray = None  # type: ignore[assignment]
     pivot_basis: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self):
