@@ -33,6 +33,7 @@ def app_api():
     from types import SimpleNamespace
 
     from app.core.mesh import TriMesh
+    from app.deform.geometry import closest_points_on_triangles
     from app.io.meshes import read_glb_targets
     from app.model.capture import library_residuals, transfer_residual
     from app.model.character import Character
@@ -40,7 +41,6 @@ def app_api():
     from app.model.landmarks import (
         LandmarkSet,
         SurfacePoint,
-        closest_points_on_triangles,
         load_landmarks,
         reproject,
     )
