@@ -29,8 +29,10 @@ def load_character(mesh_path, landmarks_path=None, name: str | None = None) -> C
     mesh = read_mesh(mesh_path)
     lpath = Path(landmarks_path) if landmarks_path else landmarks_beside(mesh_path)
     if not lpath.exists():
-        raise InputError(f"{mesh_path}: no landmark file (looked for {lpath}); pass one with "
-                         "--landmarks or place landmarks in the application")
+        raise InputError(
+            f"{mesh_path}: no landmark file (looked for {lpath}); pass one with "
+            "--landmarks or place landmarks in the application"
+        )
     lms = load_landmarks(lpath, mesh=mesh)
     return Character(mesh, lms, name or Path(mesh_path).stem)
 
@@ -45,16 +47,25 @@ class TargetResult:
     clones: list[CloneResult]
 
     def report(self) -> dict:
-        return {"target": self.character.name, "mesh": self.character.mesh.name,
-                "vertices": self.character.mesh.n_vertices,
-                "ok": all(c.ok for c in self.clones),
-                "expressions": [c.to_dict() for c in self.clones]}
+        return {
+            "target": self.character.name,
+            "mesh": self.character.mesh.name,
+            "vertices": self.character.mesh.n_vertices,
+            "ok": all(c.ok for c in self.clones),
+            "expressions": [c.to_dict() for c in self.clones],
+        }
 
 
-def clone_to_target(library: Library, target: Character, names: list[str] | None = None,
-                    progress: Progress | None = None, offset: int = 0,
-                    total: int | None = None, residuals: Residuals | None = None,
-                    options: CloneOptions | None = None) -> TargetResult:
+def clone_to_target(
+    library: Library,
+    target: Character,
+    names: list[str] | None = None,
+    progress: Progress | None = None,
+    offset: int = 0,
+    total: int | None = None,
+    residuals: Residuals | None = None,
+    options: CloneOptions | None = None,
+) -> TargetResult:
     """Clone the named expressions (default: all) onto ``target``.
 
     ``residuals``: a capture's file (:func:`app.model.capture.load_residuals`, by expression
@@ -75,8 +86,9 @@ def clone_to_target(library: Library, target: Character, names: list[str] | None
     return TargetResult(target, clones)
 
 
-def export_target(result: TargetResult, out_dir, glb: bool = True, obj: bool = False,
-                  ply: bool = False) -> list[Path]:
+def export_target(
+    result: TargetResult, out_dir, glb: bool = True, obj: bool = False, ply: bool = False
+) -> list[Path]:
     """Write ``<target>.glb`` (neutral + one morph target per expression) and/or one
     OBJ/PLY per expression into ``out_dir``; return the files written."""
     out = Path(out_dir)
@@ -104,8 +116,14 @@ def write_report(path, results: list[TargetResult], library: Library) -> None:
     atomic_write_text(path, json.dumps(doc, indent=1, allow_nan=True) + "\n")
 
 
-def apply_to(library: Library, char: Character, name: str, intensity: float,
-             solve: bool, options: CloneOptions | None = None) -> np.ndarray:
+def apply_to(
+    library: Library,
+    char: Character,
+    name: str,
+    intensity: float,
+    solve: bool,
+    options: CloneOptions | None = None,
+) -> np.ndarray:
     """One expression at ``intensity`` on ``char``: with the cloning solve (``options``: its
     settings, default the shipped ones), or rules only."""
     expr = library.expression(name)

@@ -52,8 +52,7 @@ def subdivide(faces: np.ndarray, n_vertices: int):
     m = n_vertices + inverse.reshape(3, -1).T  # midpoints of (01, 12, 20) per face
     a, b, c = faces.T
     ab, bc, ca = m.T
-    new = np.concatenate([np.c_[a, ab, ca], np.c_[ab, b, bc], np.c_[ca, bc, c],
-                          np.c_[ab, bc, ca]])
+    new = np.concatenate([np.c_[a, ab, ca], np.c_[ab, b, bc], np.c_[ca, bc, c], np.c_[ab, bc, ca]])
     return new, edges
 
 
@@ -70,8 +69,9 @@ def load_base(ict_dir: Path | None):
         from app.model.capture import read_examples
 
         neutral, targets = read_examples(ict_dir)
-        lms = load_landmarks(ROOT / "resources" / "blendshapes" / "ict_generic.landmarks.json",
-                             mesh=neutral)
+        lms = load_landmarks(
+            ROOT / "resources" / "blendshapes" / "ict_generic.landmarks.json", mesh=neutral
+        )
         source = str(ict_dir)
     faces, edges = subdivide(neutral.faces, neutral.n_vertices)
     mesh = TriMesh(finer(neutral.vertices, edges), faces, "ict_subdivided")
@@ -101,8 +101,10 @@ def main(argv=None) -> int:
         setup.restriction(rule.restriction)
     setup_s += time.perf_counter() - t0
     opts = CaptureOptions(steps=args.steps)
-    print(f"base: {source}, subdivided to {base.mesh.n_vertices} vertices, "
-          f"{len(setup.rules)} candidate zones; setup {setup_s:.2f} s (once per base)")
+    print(
+        f"base: {source}, subdivided to {base.mesh.n_vertices} vertices, "
+        f"{len(setup.rules)} candidate zones; setup {setup_s:.2f} s (once per base)"
+    )
     print(f"{'expression':<12} {'seconds':>8} {'zones':>6} {'share':>6}  phases (s)")
     rows = []
     for name, verts in examples:
@@ -110,21 +112,42 @@ def main(argv=None) -> int:
         res = capture_expression(setup, name, verts, opts)
         wall = time.perf_counter() - t0
         phases = {k: round(v, 3) for k, v in res.timings.items()}
-        rows.append({"expression": name, "seconds": wall, "zones": res.quality.zones,
-                     "share": res.quality.share, "phases": phases})
-        print(f"{name:<12} {wall:>8.2f} {res.quality.zones:>6d} {res.quality.share:>6.3f}  "
-              f"{phases}", flush=True)
+        rows.append(
+            {
+                "expression": name,
+                "seconds": wall,
+                "zones": res.quality.zones,
+                "share": res.quality.share,
+                "phases": phases,
+            }
+        )
+        print(
+            f"{name:<12} {wall:>8.2f} {res.quality.zones:>6d} {res.quality.share:>6.3f}  {phases}",
+            flush=True,
+        )
     secs = [r["seconds"] for r in rows]
     verdict = "PASS" if max(secs) <= TARGET_S else "MISS"
-    print(f"per expression: mean {np.mean(secs):.2f} s, max {max(secs):.2f} s "
-          f"(target <= {TARGET_S:g} s): {verdict}")
+    print(
+        f"per expression: mean {np.mean(secs):.2f} s, max {max(secs):.2f} s "
+        f"(target <= {TARGET_S:g} s): {verdict}"
+    )
     doc = {
-        "benchmark": "capture", "date": _dt.datetime.now().isoformat(timespec="seconds"),
-        "machine": {"platform": platform.platform(), "python": platform.python_version(),
-                    "cpus": os.cpu_count(), "numpy": np.__version__},
-        "base": source, "vertices": base.mesh.n_vertices, "steps": args.steps,
-        "setup_seconds": setup_s, "target_seconds": TARGET_S, "verdict": verdict,
-        "mean_seconds": float(np.mean(secs)), "max_seconds": float(max(secs)),
+        "benchmark": "capture",
+        "date": _dt.datetime.now().isoformat(timespec="seconds"),
+        "machine": {
+            "platform": platform.platform(),
+            "python": platform.python_version(),
+            "cpus": os.cpu_count(),
+            "numpy": np.__version__,
+        },
+        "base": source,
+        "vertices": base.mesh.n_vertices,
+        "steps": args.steps,
+        "setup_seconds": setup_s,
+        "target_seconds": TARGET_S,
+        "verdict": verdict,
+        "mean_seconds": float(np.mean(secs)),
+        "max_seconds": float(max(secs)),
         "expressions": rows,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -81,6 +81,7 @@ BUMPS = [
 
 # -- mesh ---------------------------------------------------------------------------------------
 
+
 def head_surface(u: np.ndarray) -> np.ndarray:
     """Surface points for unit directions ``u`` (n, 3): a bumpy ellipsoid."""
     r = 1.0 / np.sqrt(((u / SEMI_AXES) ** 2).sum(axis=1))
@@ -99,16 +100,18 @@ def head_mesh(n_target: int) -> TriMesh:
     theta = np.pi * (np.arange(rings) + 1) / (rings + 1)  # polar angle from +y, poles excluded
     phi = 2.0 * np.pi * np.arange(cols) / cols
     st, ct = np.sin(theta)[:, None], np.cos(theta)[:, None]
-    u = np.stack([st * np.sin(phi), np.broadcast_to(ct, (rings, cols)),
-                  st * np.cos(phi)], axis=-1).reshape(-1, 3)
+    u = np.stack(
+        [st * np.sin(phi), np.broadcast_to(ct, (rings, cols)), st * np.cos(phi)], axis=-1
+    ).reshape(-1, 3)
     u = np.vstack([u, [[0.0, 1.0, 0.0], [0.0, -1.0, 0.0]]])
     verts = head_surface(u)
     top, bottom = rings * cols, rings * cols + 1
     idx = np.arange(rings * cols).reshape(rings, cols)
     a, b = idx[:-1], np.roll(idx[:-1], -1, axis=1)
     c, d = idx[1:], np.roll(idx[1:], -1, axis=1)
-    quads = np.concatenate([np.stack([a, c, b], -1).reshape(-1, 3),
-                            np.stack([b, c, d], -1).reshape(-1, 3)])
+    quads = np.concatenate(
+        [np.stack([a, c, b], -1).reshape(-1, 3), np.stack([b, c, d], -1).reshape(-1, 3)]
+    )
     ring0, ring1 = idx[0], idx[-1]
     cap_top = np.stack([np.full(cols, top), ring0, np.roll(ring0, -1)], -1)
     cap_bot = np.stack([np.full(cols, bottom), np.roll(ring1, -1), ring1], -1)
@@ -124,6 +127,7 @@ def on_face(x: float, y: float) -> np.ndarray:
 
 # -- expressions --------------------------------------------------------------------------------
 
+
 def _zone_specs():
     """20 zones on the front of the face (name, centre, radius, translation, extras).
 
@@ -136,31 +140,59 @@ def _zone_specs():
     specs = []
 
     def add(name, centre, radius, v, **extra):
-        specs.append((name, np.asarray(centre, float), float(radius),
-                      np.asarray(v, float), extra))
+        specs.append((name, np.asarray(centre, float), float(radius), np.asarray(v, float), extra))
 
     for s, sx in (("r", -1.0), ("l", 1.0)):
         add(f"brow_inner_{s}", on_face(0.12 * sx, 0.3), 1.6, (0.0, 0.8, 0.0))
-        add(f"brow_outer_{s}", on_face(0.45 * sx, 0.28), 2.0, (0.15 * sx, 0.6, 0.0),
-            falloff="smoothstep")
+        add(
+            f"brow_outer_{s}",
+            on_face(0.45 * sx, 0.28),
+            2.0,
+            (0.15 * sx, 0.6, 0.0),
+            falloff="smoothstep",
+        )
         add(f"lower_lid_{s}", on_face(0.33 * sx, 0.04), 1.0, (0.0, 0.3, 0.1))
-        add(f"cheek_{s}", on_face(0.42 * sx, -0.12), 3.0, (0.1 * sx, 0.8, 0.3),
-            falloff="smoothstep")
-        add(f"corner_{s}", on_face(0.2 * sx, -0.42), 2.0, (0.9 * sx, 0.9, -0.4),
-            falloff="smoothstep")
+        add(
+            f"cheek_{s}", on_face(0.42 * sx, -0.12), 3.0, (0.1 * sx, 0.8, 0.3), falloff="smoothstep"
+        )
+        add(
+            f"corner_{s}",
+            on_face(0.2 * sx, -0.42),
+            2.0,
+            (0.9 * sx, 0.9, -0.4),
+            falloff="smoothstep",
+        )
         add(f"nostril_{s}", on_face(0.1 * sx, -0.1), 1.0, (0.25 * sx, 0.35, 0.0))
     # Upper lids: the right one swings about the eyeball centre (arc), the left one is a line.
     lid_r = on_face(-0.33, 0.17)
-    add("upper_lid_r", lid_r, 1.2, (0.0, -0.4, 0.0), motion="arc", pivot=eyeball_r,
-        axis=(1.0, 0.0, 0.0), angle=0.35, falloff="smoothstep")
+    add(
+        "upper_lid_r",
+        lid_r,
+        1.2,
+        (0.0, -0.4, 0.0),
+        motion="arc",
+        pivot=eyeball_r,
+        axis=(1.0, 0.0, 0.0),
+        angle=0.35,
+        falloff="smoothstep",
+    )
     add("upper_lid_l", on_face(0.33, 0.17), 1.2, (0.0, -0.4, 0.0), falloff="smoothstep")
     # The glabella: wide and thin (the ellipsoid of the representative expression).
     add("glabella", on_face(0.0, 0.25), 3.0, (0.0, -0.5, 0.0), radii=(3.0, 1.2, 1.5))
     add("upper_lip", on_face(0.0, -0.36), 1.5, (0.0, 0.5, 0.2))
     add("lower_lip", on_face(0.0, -0.5), 1.5, (0.0, -0.6, 0.3))
     # The jaw swings about a hinge (arc); its line version moves the chin by the same chord.
-    add("jaw", chin, 4.0, (0.0, -1.0, 0.0), motion="arc", pivot=hinge, axis=(1.0, 0.0, 0.0),
-        angle=0.12, falloff="smoothstep")
+    add(
+        "jaw",
+        chin,
+        4.0,
+        (0.0, -1.0, 0.0),
+        motion="arc",
+        pivot=hinge,
+        axis=(1.0, 0.0, 0.0),
+        angle=0.12,
+        falloff="smoothstep",
+    )
     add("chin", on_face(0.0, -0.65), 2.5, (0.0, 0.5, 0.3))
     add("forehead", on_face(0.0, 0.5), 3.5, (0.0, 0.6, 0.0))
     assert len(specs) == 20
@@ -171,8 +203,11 @@ def _zone_specs():
 def _arc_chord(centre, pivot, axis, angle):
     axis = np.asarray(axis, float) / np.linalg.norm(axis)
     r = centre - pivot
-    rot = (r * math.cos(angle) + np.cross(axis, r) * math.sin(angle)
-           + axis * (axis @ r) * (1.0 - math.cos(angle)))
+    rot = (
+        r * math.cos(angle)
+        + np.cross(axis, r) * math.sin(angle)
+        + axis * (axis @ r) * (1.0 - math.cos(angle))
+    )
     return pivot + rot - centre
 
 
@@ -193,8 +228,17 @@ def representative_zones() -> list[Zone]:
     for _name, c, r, v, extra in _zone_specs():
         falloff = extra.get("falloff", "linear")
         if extra.get("motion") == "arc":
-            zones.append(Zone(center=c, radius=r, motion="arc", pivot=extra["pivot"],
-                              axis=extra["axis"], angle=extra["angle"], falloff=falloff))
+            zones.append(
+                Zone(
+                    center=c,
+                    radius=r,
+                    motion="arc",
+                    pivot=extra["pivot"],
+                    axis=extra["axis"],
+                    angle=extra["angle"],
+                    falloff=falloff,
+                )
+            )
         elif "radii" in extra:
             zones.append(Zone.ellipsoid(c, extra["radii"], translation=v, falloff=falloff))
         else:
@@ -204,6 +248,7 @@ def representative_zones() -> list[Zone]:
 
 # -- references ---------------------------------------------------------------------------------
 
+
 def reference_python(points: np.ndarray, zones: list[Zone], steps: int) -> np.ndarray:
     """Figure 6, transcribed with plain Python loops; several zones advance together.
 
@@ -211,9 +256,18 @@ def reference_python(points: np.ndarray, zones: list[Zone], steps: int) -> np.nd
     start of the step and summed; then every centre advances by ``v / N``.
     """
     pts = [tuple(map(float, p)) for p in points]
-    zs = [[float(z.center[0]), float(z.center[1]), float(z.center[2]), float(z.radius),
-           float(z.translation[0]) / steps, float(z.translation[1]) / steps,
-           float(z.translation[2]) / steps] for z in zones]
+    zs = [
+        [
+            float(z.center[0]),
+            float(z.center[1]),
+            float(z.center[2]),
+            float(z.radius),
+            float(z.translation[0]) / steps,
+            float(z.translation[1]) / steps,
+            float(z.translation[2]) / steps,
+        ]
+        for z in zones
+    ]
     sqrt = math.sqrt
     for _ in range(steps):
         new = []
@@ -255,6 +309,7 @@ def reference_numpy(points: np.ndarray, zones: list[Zone], steps: int) -> np.nda
 
 
 # -- timing helpers -----------------------------------------------------------------------------
+
 
 def timed(fn, repeats: int, warmup: int = 1):
     """(median seconds, all seconds, last result)."""
@@ -374,18 +429,24 @@ def max_rss_mib() -> float:
 
 # -- sections -----------------------------------------------------------------------------------
 
-def bench_reference_python(mesh: TriMesh, zones: list[Zone], engine_out: np.ndarray,
-                           rng: np.random.Generator) -> dict:
-    sub = np.sort(rng.choice(mesh.n_vertices, size=min(SUBSAMPLE, mesh.n_vertices),
-                             replace=False))
+
+def bench_reference_python(
+    mesh: TriMesh, zones: list[Zone], engine_out: np.ndarray, rng: np.random.Generator
+) -> dict:
+    sub = np.sort(rng.choice(mesh.n_vertices, size=min(SUBSAMPLE, mesh.n_vertices), replace=False))
     pts = mesh.vertices[sub]
     med, _, ref = timed(lambda: reference_python(pts, zones, STEPS), REF_A_REPEATS, warmup=0)
     moved = int((np.abs(ref - pts).max(axis=1) > 0).sum())
     # Compare with the engine's warp of the whole mesh at those vertices (a warp of space).
     diff = float(np.abs(ref - engine_out[sub]).max())
-    return {"vertices": len(sub), "moved": moved, "seconds": med,
-            "per_vertex_us": med / len(sub) * 1e6, "max_abs_diff_vs_engine": diff,
-            "source_mesh_vertices": mesh.n_vertices}
+    return {
+        "vertices": len(sub),
+        "moved": moved,
+        "seconds": med,
+        "per_vertex_us": med / len(sub) * 1e6,
+        "max_abs_diff_vs_engine": diff,
+        "source_mesh_vertices": mesh.n_vertices,
+    }
 
 
 def bench_size(n_target: int, paper: list[Zone], rep: list[Zone]) -> tuple[dict, TriMesh]:
@@ -397,8 +458,13 @@ def bench_size(n_target: int, paper: list[Zone], rep: list[Zone]) -> tuple[dict,
     tree_s = time.perf_counter() - t0
     verts = mesh.vertices
     reps = REPEATS[n_target]
-    row = {"target": n_target, "vertices": mesh.n_vertices, "faces": len(mesh.faces),
-           "generate_seconds": gen_s, "kdtree_seconds": tree_s}
+    row = {
+        "target": n_target,
+        "vertices": mesh.n_vertices,
+        "faces": len(mesh.faces),
+        "generate_seconds": gen_s,
+        "kdtree_seconds": tree_s,
+    }
 
     eng, out_paper = timed_engine(lambda: warp(verts, paper, STEPS, tree=tree), reps)
     row["engine_paper"] = eng
@@ -414,8 +480,7 @@ def bench_size(n_target: int, paper: list[Zone], rep: list[Zone]) -> tuple[dict,
     del out_rep
 
     ref_reps = REF_B_REPEATS[n_target]
-    med, times, ref_b = timed(lambda: reference_numpy(verts, paper, STEPS), ref_reps,
-                              warmup=0)
+    med, times, ref_b = timed(lambda: reference_numpy(verts, paper, STEPS), ref_reps, warmup=0)
     row["ref_numpy_seconds"] = med
     row["ref_numpy_all"] = times
     row["ref_numpy_repeats"] = ref_reps
@@ -442,8 +507,11 @@ def bench_solve(library_path: Path | None = None, models_dir: Path | None = None
         return {"skipped": f"no landmarked content yet (no {_rel(library_path)})"}
 
     def landmarked(stem_glob: str) -> list[Path]:
-        return sorted(p for p in models.glob(stem_glob)
-                      if p.suffix in (".obj", ".ply", ".glb") and landmarks_beside(p).exists())
+        return sorted(
+            p
+            for p in models.glob(stem_glob)
+            if p.suffix in (".obj", ".ply", ".glb") and landmarks_beside(p).exists()
+        )
 
     targets = [q for stem in DEFAULT_TARGETS for q in landmarked(stem + ".*")[:1]]
     note = "bundled targets"
@@ -458,8 +526,7 @@ def bench_solve(library_path: Path | None = None, models_dir: Path | None = None
     exprs = [e for e in library.expressions if e.proportions]
     if not exprs:
         return {"skipped": "the library has no recorded expressions"}
-    out = {"note": note, "library": _rel(library_path), "targets": [],
-           "expressions": len(exprs)}
+    out = {"note": note, "library": _rel(library_path), "targets": [], "expressions": len(exprs)}
     all_solve, all_clone = [], []
     t_section = time.perf_counter()
     for path in targets:
@@ -477,8 +544,10 @@ def bench_solve(library_path: Path | None = None, models_dir: Path | None = None
         per = []
         for e in exprs:
             if time.perf_counter() - t_section > SOLVE_BUDGET_S:
-                out["truncated"] = (f"stopped after {len(per)} of {len(exprs)} expressions on "
-                                    f"{char.name}: {SOLVE_BUDGET_S:g} s budget")
+                out["truncated"] = (
+                    f"stopped after {len(per)} of {len(exprs)} expressions on "
+                    f"{char.name}: {SOLVE_BUDGET_S:g} s budget"
+                )
                 break
             solves, clones, evals, ok = [], [], 0, True
             for _ in range(runs):
@@ -487,24 +556,39 @@ def bench_solve(library_path: Path | None = None, models_dir: Path | None = None
                 clones.append(time.perf_counter() - t0)
                 solves.append(res.solve_seconds)
                 evals, ok = res.evaluations, res.ok
-            per.append({"expression": e.name, "solve_seconds": statistics.median(solves),
-                        "clone_seconds": statistics.median(clones), "evaluations": evals,
-                        "ok": ok})
+            per.append(
+                {
+                    "expression": e.name,
+                    "solve_seconds": statistics.median(solves),
+                    "clone_seconds": statistics.median(clones),
+                    "evaluations": evals,
+                    "ok": ok,
+                }
+            )
         if not per:
             continue
         s = [p["solve_seconds"] for p in per]
         c = [p["clone_seconds"] for p in per]
         all_solve += s
         all_clone += c
-        out["targets"].append({
-            "target": char.name, "mesh": _rel(path),
-            "vertices": char.mesh.n_vertices, "load_seconds": load_s,
-            "first_clone_seconds": first_s, "first_solve_seconds": first.solve_seconds,
-            "runs_per_expression": runs, "expressions_timed": len(per),
-            "solve_median": statistics.median(s), "solve_max": max(s),
-            "clone_median": statistics.median(c), "clone_max": max(c),
-            "slowest": max(per, key=lambda p: p["solve_seconds"])["expression"],
-            "per_expression": per})
+        out["targets"].append(
+            {
+                "target": char.name,
+                "mesh": _rel(path),
+                "vertices": char.mesh.n_vertices,
+                "load_seconds": load_s,
+                "first_clone_seconds": first_s,
+                "first_solve_seconds": first.solve_seconds,
+                "runs_per_expression": runs,
+                "expressions_timed": len(per),
+                "solve_median": statistics.median(s),
+                "solve_max": max(s),
+                "clone_median": statistics.median(c),
+                "clone_max": max(c),
+                "slowest": max(per, key=lambda p: p["solve_seconds"])["expression"],
+                "per_expression": per,
+            }
+        )
     if not all_solve:
         return {"skipped": "no clone finished within the time budget"}
     out["solve_median"] = statistics.median(all_solve)
@@ -520,29 +604,45 @@ def _rel(path) -> str:
 
 # -- report -------------------------------------------------------------------------------------
 
+
 def print_table(header: list[str], rows: list[list[str]]) -> None:
     widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(header)]
-    line = "  ".join(h.ljust(w) if i == 0 else h.rjust(w)
-                     for i, (h, w) in enumerate(zip(header, widths, strict=True)))
+    line = "  ".join(
+        h.ljust(w) if i == 0 else h.rjust(w)
+        for i, (h, w) in enumerate(zip(header, widths, strict=True))
+    )
     print(line)
     print("-" * len(line))
     for r in rows:
-        print("  ".join(c.ljust(w) if i == 0 else c.rjust(w)
-                        for i, (c, w) in enumerate(zip(r, widths, strict=True))))
+        print(
+            "  ".join(
+                c.ljust(w) if i == 0 else c.rjust(w)
+                for i, (c, w) in enumerate(zip(r, widths, strict=True))
+            )
+        )
 
 
 def main() -> int:
     t_start = time.perf_counter()
     rng = np.random.default_rng(20240611)
     paper, rep = paper_zones(), representative_zones()
-    env = {"date": _dt.datetime.now().isoformat(timespec="seconds"), "nproc": os.cpu_count(),
-           "python": platform.python_version(), "numpy": np.__version__,
-           "scipy": scipy.__version__, "machine": platform.machine(),
-           "OPENBLAS_CORETYPE": os.environ.get("OPENBLAS_CORETYPE")}
-    print(f"Engine benchmark  {env['date']}  nproc={env['nproc']}  python {env['python']}  "
-          f"numpy {env['numpy']}  scipy {env['scipy']}")
-    print(f"Expression: {len(rep)} zones, N = {STEPS} steps. 'paper' = line zones, linear "
-          "falloff; 'repr.' = smoothstep + 2 arcs + 1 ellipsoid.")
+    env = {
+        "date": _dt.datetime.now().isoformat(timespec="seconds"),
+        "nproc": os.cpu_count(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "machine": platform.machine(),
+        "OPENBLAS_CORETYPE": os.environ.get("OPENBLAS_CORETYPE"),
+    }
+    print(
+        f"Engine benchmark  {env['date']}  nproc={env['nproc']}  python {env['python']}  "
+        f"numpy {env['numpy']}  scipy {env['scipy']}"
+    )
+    print(
+        f"Expression: {len(rep)} zones, N = {STEPS} steps. 'paper' = line zones, linear "
+        "falloff; 'repr.' = smoothstep + 2 arcs + 1 ellipsoid."
+    )
     print("Timings are medians after one warm-up run; the KD-tree is built once per mesh.\n")
 
     rows, ref_a = [], None
@@ -552,55 +652,88 @@ def main() -> int:
             ref_a = bench_reference_python(mesh, paper, row["_engine_out_paper"], rng)
         del row["_engine_out_paper"]
         rows.append(row)
-        print(f"  {row['vertices']:>9,} vertices done ({time.perf_counter() - t_start:.0f} s)",
-              flush=True)
+        print(
+            f"  {row['vertices']:>9,} vertices done ({time.perf_counter() - t_start:.0f} s)",
+            flush=True,
+        )
         del mesh
         gc.collect()
     for row in rows:
         row["ref_python_extrapolated_seconds"] = ref_a["per_vertex_us"] * 1e-6 * row["vertices"]
         row["speedup_vs_ref_numpy"] = row["ref_numpy_seconds"] / row["engine_paper_seconds"]
-        row["speedup_vs_ref_python"] = (row["ref_python_extrapolated_seconds"]
-                                        / row["engine_paper_seconds"])
+        row["speedup_vs_ref_python"] = (
+            row["ref_python_extrapolated_seconds"] / row["engine_paper_seconds"]
+        )
 
     print("\nWarp, per expression (20 zones, N = 20)")
-    header = ["vertices", "index", "engine paper", "engine repr.", "moved", "peak paper",
-              "peak repr.", "ref (b) numpy", "x vs (b)", "ref (a) python*", "x vs (a)",
-              "max|eng-(b)|"]
+    header = [
+        "vertices",
+        "index",
+        "engine paper",
+        "engine repr.",
+        "moved",
+        "peak paper",
+        "peak repr.",
+        "ref (b) numpy",
+        "x vs (b)",
+        "ref (a) python*",
+        "x vs (a)",
+        "max|eng-(b)|",
+    ]
     table = []
     for r in rows:
-        table.append([f"{r['vertices']:,}", ms(r["kdtree_seconds"]),
-                      eng_cell(r["engine_paper"]), eng_cell(r["engine_rep"]),
-                      f"{r['moved_rep'] / r['vertices']:.0%}",
-                      mem_cell(r["engine_paper"]), mem_cell(r["engine_rep"]),
-                      ms(r["ref_numpy_seconds"]),
-                      f"{r['speedup_vs_ref_numpy']:.1f}x",
-                      ms(r["ref_python_extrapolated_seconds"]),
-                      f"{r['speedup_vs_ref_python']:,.0f}x",
-                      f"{r['max_abs_diff_vs_ref_numpy']:.1e}"])
+        table.append(
+            [
+                f"{r['vertices']:,}",
+                ms(r["kdtree_seconds"]),
+                eng_cell(r["engine_paper"]),
+                eng_cell(r["engine_rep"]),
+                f"{r['moved_rep'] / r['vertices']:.0%}",
+                mem_cell(r["engine_paper"]),
+                mem_cell(r["engine_rep"]),
+                ms(r["ref_numpy_seconds"]),
+                f"{r['speedup_vs_ref_numpy']:.1f}x",
+                ms(r["ref_python_extrapolated_seconds"]),
+                f"{r['speedup_vs_ref_python']:,.0f}x",
+                f"{r['max_abs_diff_vs_ref_numpy']:.1e}",
+            ]
+        )
     print_table(header, table)
-    print(f"* (a) extrapolated: measured {ms(ref_a['seconds'])} on {ref_a['vertices']:,} "
-          f"random vertices of the {ref_a['source_mesh_vertices']:,}-vertex mesh "
-          f"({ref_a['moved']} of them move) = {ref_a['per_vertex_us']:.0f} us per vertex "
-          f"x vertex count. Median of {REF_A_REPEATS}.")
-    print(f"  engine: median of n runs after a warm-up (n cut to a {BUDGET_S:g} s budget; "
-          f"'n=1 cold' = the warm-up itself, when it took > {SINGLE_RUN_S:g} s).")
-    print(f"  (b) median of {', '.join(str(r['ref_numpy_repeats']) for r in rows)} run(s) "
-          "per size, no warm-up; 'moved' = share of vertices the representative expression "
-          "moves;")
-    print("  peak = tracemalloc peak of one engine warp (output array included); 'rss' = the "
-          f"run took > {TRACE_MAX_S:g} s, so tracing (several times slower) was skipped and the")
+    print(
+        f"* (a) extrapolated: measured {ms(ref_a['seconds'])} on {ref_a['vertices']:,} "
+        f"random vertices of the {ref_a['source_mesh_vertices']:,}-vertex mesh "
+        f"({ref_a['moved']} of them move) = {ref_a['per_vertex_us']:.0f} us per vertex "
+        f"x vertex count. Median of {REF_A_REPEATS}."
+    )
+    print(
+        f"  engine: median of n runs after a warm-up (n cut to a {BUDGET_S:g} s budget; "
+        f"'n=1 cold' = the warm-up itself, when it took > {SINGLE_RUN_S:g} s)."
+    )
+    print(
+        f"  (b) median of {', '.join(str(r['ref_numpy_repeats']) for r in rows)} run(s) "
+        "per size, no warm-up; 'moved' = share of vertices the representative expression "
+        "moves;"
+    )
+    print(
+        "  peak = tracemalloc peak of one engine warp (output array included); 'rss' = the "
+        f"run took > {TRACE_MAX_S:g} s, so tracing (several times slower) was skipped and the"
+    )
     print("  figure is the resident-set growth sampled during the warm-up instead.")
 
     checks = []
     for r in rows:
         ok = r["max_abs_diff_vs_ref_numpy"] <= TOL
         checks.append(ok)
-        print(f"check {r['vertices']:>9,}: max |engine - ref (b)| = "
-              f"{r['max_abs_diff_vs_ref_numpy']:.2e}  {'OK' if ok else 'FAIL'} (tol {TOL:g})")
+        print(
+            f"check {r['vertices']:>9,}: max |engine - ref (b)| = "
+            f"{r['max_abs_diff_vs_ref_numpy']:.2e}  {'OK' if ok else 'FAIL'} (tol {TOL:g})"
+        )
     ok = ref_a["max_abs_diff_vs_engine"] <= TOL
     checks.append(ok)
-    print(f"check subsample {ref_a['vertices']:,}: max |engine - ref (a)| = "
-          f"{ref_a['max_abs_diff_vs_engine']:.2e}  {'OK' if ok else 'FAIL'} (tol {TOL:g})")
+    print(
+        f"check subsample {ref_a['vertices']:,}: max |engine - ref (a)| = "
+        f"{ref_a['max_abs_diff_vs_engine']:.2e}  {'OK' if ok else 'FAIL'} (tol {TOL:g})"
+    )
 
     print("\nCloning solve per expression")
     t0 = time.perf_counter()
@@ -612,16 +745,41 @@ def main() -> int:
     if "skipped" in solve:
         print(f"  skipped: {solve['skipped']}")
     else:
-        print(f"  {solve['expressions']} expressions of {solve['library']} onto "
-              f"{len(solve['targets'])} target(s) ({solve['note']}).")
-        print("  solve = result.solve_seconds (median of 3 runs per expression, 1 if a clone "
-              "takes > 0.5 s); clone = the whole call, incl. the final mesh warp; first = the "
-              "first call on a target (builds its caches).")
-        st = [[t["target"], f"{t['vertices']:,}", ms(t["first_clone_seconds"]),
-               ms(t["solve_median"]), ms(t["solve_max"]), t["slowest"],
-               ms(t["clone_median"]), ms(t["clone_max"])] for t in solve["targets"]]
-        print_table(["target", "vertices", "first clone", "solve median", "solve max",
-                     "slowest", "clone median", "clone max"], st)
+        print(
+            f"  {solve['expressions']} expressions of {solve['library']} onto "
+            f"{len(solve['targets'])} target(s) ({solve['note']})."
+        )
+        print(
+            "  solve = result.solve_seconds (median of 3 runs per expression, 1 if a clone "
+            "takes > 0.5 s); clone = the whole call, incl. the final mesh warp; first = the "
+            "first call on a target (builds its caches)."
+        )
+        st = [
+            [
+                t["target"],
+                f"{t['vertices']:,}",
+                ms(t["first_clone_seconds"]),
+                ms(t["solve_median"]),
+                ms(t["solve_max"]),
+                t["slowest"],
+                ms(t["clone_median"]),
+                ms(t["clone_max"]),
+            ]
+            for t in solve["targets"]
+        ]
+        print_table(
+            [
+                "target",
+                "vertices",
+                "first clone",
+                "solve median",
+                "solve max",
+                "slowest",
+                "clone median",
+                "clone max",
+            ],
+            st,
+        )
         if "truncated" in solve:
             print(f"  {solve['truncated']}")
 
@@ -630,32 +788,70 @@ def main() -> int:
     for r in rows:
         if r["target"] in TARGET_MS:
             goal = TARGET_MS[r["target"]]
-            for label, key in (("representative", "engine_rep_seconds"),
-                               ("paper zones", "engine_paper_seconds")):
+            for label, key in (
+                ("representative", "engine_rep_seconds"),
+                ("paper zones", "engine_paper_seconds"),
+            ):
                 value = r[key] * 1e3
-                targets.append({"what": f"warp {r['vertices']:,} vertices, {label}",
-                                "value_ms": value, "target_ms": goal,
-                                "status": status(value, goal)})
+                targets.append(
+                    {
+                        "what": f"warp {r['vertices']:,} vertices, {label}",
+                        "value_ms": value,
+                        "target_ms": goal,
+                        "status": status(value, goal),
+                    }
+                )
     if "skipped" in solve:
-        targets.append({"what": "solve per expression (max)", "value_ms": None,
-                        "target_ms": SOLVE_TARGET_MS, "status": "n/a (skipped)"})
+        targets.append(
+            {
+                "what": "solve per expression (max)",
+                "value_ms": None,
+                "target_ms": SOLVE_TARGET_MS,
+                "status": "n/a (skipped)",
+            }
+        )
     else:
         for label, key in (("median", "solve_median"), ("max", "solve_max")):
             value = solve[key] * 1e3
-            targets.append({"what": f"solve per expression ({label})", "value_ms": value,
-                            "target_ms": SOLVE_TARGET_MS,
-                            "status": status(value, SOLVE_TARGET_MS)})
-    print_table(["what", "measured", "target", "status"],
-                [[t["what"], "-" if t["value_ms"] is None else f"{t['value_ms']:,.1f} ms",
-                  f"<= {t['target_ms']:g} ms", t["status"]] for t in targets])
+            targets.append(
+                {
+                    "what": f"solve per expression ({label})",
+                    "value_ms": value,
+                    "target_ms": SOLVE_TARGET_MS,
+                    "status": status(value, SOLVE_TARGET_MS),
+                }
+            )
+    print_table(
+        ["what", "measured", "target", "status"],
+        [
+            [
+                t["what"],
+                "-" if t["value_ms"] is None else f"{t['value_ms']:,.1f} ms",
+                f"<= {t['target_ms']:g} ms",
+                t["status"],
+            ]
+            for t in targets
+        ],
+    )
 
     rss = max_rss_mib()
     total = time.perf_counter() - t_start
-    print(f"\nprocess peak RSS (ru_maxrss): {rss:,.0f} MiB; solve section {solve_wall:.1f} s; "
-          f"total {total:.0f} s")
-    doc = {"environment": env, "steps": STEPS, "zones": len(rep), "sizes": rows,
-           "reference_python": ref_a, "solve": solve, "targets": targets,
-           "checks_ok": all(checks), "max_rss_mib": rss, "total_seconds": total}
+    print(
+        f"\nprocess peak RSS (ru_maxrss): {rss:,.0f} MiB; solve section {solve_wall:.1f} s; "
+        f"total {total:.0f} s"
+    )
+    doc = {
+        "environment": env,
+        "steps": STEPS,
+        "zones": len(rep),
+        "sizes": rows,
+        "reference_python": ref_a,
+        "solve": solve,
+        "targets": targets,
+        "checks_ok": all(checks),
+        "max_rss_mib": rss,
+        "total_seconds": total,
+    }
     RESULTS.write_text(json.dumps(doc, indent=1) + "\n")
     print(f"results written to {RESULTS.relative_to(ROOT)}")
     return 0 if all(checks) else 1

@@ -82,8 +82,11 @@ def canonical_model():
 
 def errors(got: dict, truth: LandmarkSet) -> dict[str, float]:
     iod = float(np.linalg.norm(truth["ex_r"].point - truth["ex_l"].point))
-    return {c: float(np.linalg.norm(np.asarray(p) - truth[c].point)) / iod
-            for c, p in got.items() if c in truth}
+    return {
+        c: float(np.linalg.norm(np.asarray(p) - truth[c].point)) / iod
+        for c, p in got.items()
+        if c in truth
+    }
 
 
 OUTLINE = ("t_r", "t_l", "go_r", "go_l", "zy_r", "zy_l", "tr", "ft_r", "ft_l")
@@ -96,11 +99,16 @@ def summary(err: dict[str, float], worst: int = 5) -> dict:
     weakest = sorted(err, key=err.get, reverse=True)[:worst]
     inner = [v for c, v in err.items() if c not in OUTLINE]
     outer = [v for c, v in err.items() if c in OUTLINE]
-    return {"n": len(vals), "mean": float(vals.mean()), "median": float(np.median(vals)),
-            "max": float(vals.max()), "weakest": {c: round(err[c], 3) for c in weakest},
-            "mean_no_outline": float(np.mean(inner)) if inner else None,
-            "n_no_outline": len(inner),
-            "mean_outline": float(np.mean(outer)) if outer else None}
+    return {
+        "n": len(vals),
+        "mean": float(vals.mean()),
+        "median": float(np.median(vals)),
+        "max": float(vals.max()),
+        "weakest": {c: round(err[c], 3) for c in weakest},
+        "mean_no_outline": float(np.mean(inner)) if inner else None,
+        "n_no_outline": len(inner),
+        "mean_outline": float(np.mean(outer)) if outer else None,
+    }
 
 
 def detection_accuracy(models, landmarker) -> dict:
@@ -112,8 +120,12 @@ def detection_accuracy(models, landmarker) -> dict:
         for derive in (True, False):
             with DetectionRenderer(mesh.vertices, mesh.faces) as r:
                 det = detect(mesh, r, landmarker, derive=derive)
-            row = {"detected": det.detected, "message": det.message,
-                   "seconds": round(det.seconds, 2), "derived": list(det.derived)}
+            row = {
+                "detected": det.detected,
+                "message": det.message,
+                "seconds": round(det.seconds, 2),
+                "derived": list(det.derived),
+            }
             if det.detected:
                 err = errors({c: sp.point for c, sp in det.points.items()}, truth)
                 row |= summary(err)
@@ -157,11 +169,13 @@ def proposal_accuracy(template: LandmarkSet, targets) -> dict:
                 propose_from_picks(mesh, picks, template, refine=False)
                 t_plain.append(time.perf_counter() - t0)
             out[name][k] = summary(err) | {
-                "ms": 1000 * statistics.median(t), "ms_first": 1000 * first,
-                "plain": summary(err_plain) | {"ms": 1000 * statistics.median(t_plain),
-                                               "ms_first": 1000 * first_plain},
+                "ms": 1000 * statistics.median(t),
+                "ms_first": 1000 * first,
+                "plain": summary(err_plain)
+                | {"ms": 1000 * statistics.median(t_plain), "ms_first": 1000 * first_plain},
                 "per_landmark": {c: round(v, 3) for c, v in err.items()},
-                "per_landmark_plain": {c: round(v, 3) for c, v in err_plain.items()}}
+                "per_landmark_plain": {c: round(v, 3) for c, v in err_plain.items()},
+            }
     return out
 
 
@@ -212,18 +226,25 @@ def detection_time(path: str | None = None) -> dict:
                 t1 = time.perf_counter()
                 dets.append(detect(mesh, r, lm))
                 warm.append(time.perf_counter() - t1)
-    return {"mesh": name, "vertices": mesh.n_vertices,
-            "detected": cold_ok == "True" and all(d.detected for d in dets),
-            "cold_s": float(cold_s), "warm_s": statistics.median(warm[1:]),
-            "views_tried": dets[0].scores.get("candidates")}
+    return {
+        "mesh": name,
+        "vertices": mesh.n_vertices,
+        "detected": cold_ok == "True" and all(d.detected for d in dets),
+        "cold_s": float(cold_s),
+        "warm_s": statistics.median(warm[1:]),
+        "views_tried": dets[0].scores.get("candidates"),
+    }
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--json", help="also write the results here")
-    ap.add_argument("--big-mesh", metavar="MESH",
-                    help="the mesh detection is timed on (about 35k vertices; default: the "
-                         "shipped head scan, or the canonical face, subdivided)")
+    ap.add_argument(
+        "--big-mesh",
+        metavar="MESH",
+        help="the mesh detection is timed on (about 35k vertices; default: the "
+        "shipped head scan, or the canonical face, subdivided)",
+    )
     ap.add_argument("--cold", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.cold:
@@ -257,50 +278,66 @@ def main() -> int:
         results["detection"] = detection_accuracy(humans, lm)
         # The other shipped targets must not be detected wrongly either.
         results["detection_others"] = detection_accuracy(
-            {s: models[s] for s in TARGETS if s in models and s not in humans}, lm)
+            {s: models[s] for s in TARGETS if s in models and s not in humans}, lm
+        )
     results["proposals"] = proposal_accuracy(template, targets)
     results["time"] = detection_time(args.big_mesh)
 
     def no_outline(r):
-        return f"{r['mean_no_outline']:.3f} ({r['n_no_outline']})" \
-            if r.get("mean_no_outline") is not None else ""
+        return (
+            f"{r['mean_no_outline']:.3f} ({r['n_no_outline']})"
+            if r.get("mean_no_outline") is not None
+            else ""
+        )
 
     def outline(r):
         return f"{r['mean_outline']:.3f}" if r.get("mean_outline") is not None else ""
 
     print("## Detection (error / inter-ocular distance)\n")
-    print("| model | result | mean | median | max | mean without outline (n) | outline mean "
-          "| mean (conf >= 0.5) | weakest |")
+    print(
+        "| model | result | mean | median | max | mean without outline (n) | outline mean "
+        "| mean (conf >= 0.5) | weakest |"
+    )
     print("|---|---|---|---|---|---|---|---|---|")
     for name, r in {**results["detection"], **results["detection_others"]}.items():
         if r["detected"]:
             derived = f", {len(r['derived'])} derived" if r["derived"] else ""
-            print(f"| {name} | {r['n']} detected{derived} | {r['mean']:.3f} | "
-                  f"{r['median']:.3f} | {r['max']:.3f} | {no_outline(r)} | {outline(r)} | "
-                  f"{r['mean_confident']:.3f} ({r['n_confident']}) | "
-                  f"{', '.join(f'{c} {v:.2f}' for c, v in r['weakest'].items())} |")
+            print(
+                f"| {name} | {r['n']} detected{derived} | {r['mean']:.3f} | "
+                f"{r['median']:.3f} | {r['max']:.3f} | {no_outline(r)} | {outline(r)} | "
+                f"{r['mean_confident']:.3f} ({r['n_confident']}) | "
+                f"{', '.join(f'{c} {v:.2f}' for c, v in r['weakest'].items())} |"
+            )
         else:
             print(f"| {name} | {r['message']} | | | | | | | |")
     print(f"\n## Proposals from picks (template: {results['template']})\n")
-    print("| target | picks | mean | median | max | mean without outline | outline mean | "
-          "plain transfer: mean (without outline) | time first / repeated (ms) | "
-          "plain, first / repeated (ms) | weakest |")
+    print(
+        "| target | picks | mean | median | max | mean without outline | outline mean | "
+        "plain transfer: mean (without outline) | time first / repeated (ms) | "
+        "plain, first / repeated (ms) | weakest |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for name, per in results["proposals"].items():
         for k, r in per.items():
             p = r["plain"]
-            print(f"| {name} | {k} | {r['mean']:.3f} | {r['median']:.3f} | {r['max']:.3f} | "
-                  f"{r['mean_no_outline']:.3f} | {outline(r)} | {p['mean']:.3f} "
-                  f"({p['mean_no_outline']:.3f}) | {r['ms_first']:.0f} / {r['ms']:.0f} | "
-                  f"{p['ms_first']:.0f} / {p['ms']:.0f} | "
-                  f"{', '.join(f'{c} {v:.2f}' for c, v in r['weakest'].items())} |")
-    print(f"\nfirst proposal of the process: {results['first_proposal_setup_ms']:.0f} ms more "
-          "(bundled base mesh read, rules run on it once)")
+            print(
+                f"| {name} | {k} | {r['mean']:.3f} | {r['median']:.3f} | {r['max']:.3f} | "
+                f"{r['mean_no_outline']:.3f} | {outline(r)} | {p['mean']:.3f} "
+                f"({p['mean_no_outline']:.3f}) | {r['ms_first']:.0f} / {r['ms']:.0f} | "
+                f"{p['ms_first']:.0f} / {p['ms']:.0f} | "
+                f"{', '.join(f'{c} {v:.2f}' for c, v in r['weakest'].items())} |"
+            )
+    print(
+        f"\nfirst proposal of the process: {results['first_proposal_setup_ms']:.0f} ms more "
+        "(bundled base mesh read, rules run on it once)"
+    )
     t = results["time"]
-    print(f"\n## Time\n\ndetection on {t['mesh']} ({t['vertices']} vertices, "
-          f"{t['views_tried']} views searched): cold {t['cold_s']:.2f} s (fresh process: "
-          f"MediaPipe import, model load and renderer set-up included), warm "
-          f"{t['warm_s']:.2f} s (median of 3, renderer set-up included)")
+    print(
+        f"\n## Time\n\ndetection on {t['mesh']} ({t['vertices']} vertices, "
+        f"{t['views_tried']} views searched): cold {t['cold_s']:.2f} s (fresh process: "
+        f"MediaPipe import, model load and renderer set-up included), warm "
+        f"{t['warm_s']:.2f} s (median of 3, renderer set-up included)"
+    )
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=1) + "\n")
     return 0

@@ -59,10 +59,16 @@ def subdivide(mesh: TriMesh) -> TriMesh:
     mid = mesh.vertices[uniq].mean(axis=1)
     n = mesh.n_vertices
     m = len(f)
-    ab, bc, ca = (n + inv[:m], n + inv[m:2 * m], n + inv[2 * m:])
+    ab, bc, ca = (n + inv[:m], n + inv[m : 2 * m], n + inv[2 * m :])
     a, b, c = f[:, 0], f[:, 1], f[:, 2]
-    faces = np.concatenate([np.stack([a, ab, ca], 1), np.stack([ab, b, bc], 1),
-                            np.stack([ca, bc, c], 1), np.stack([ab, bc, ca], 1)])
+    faces = np.concatenate(
+        [
+            np.stack([a, ab, ca], 1),
+            np.stack([ab, b, bc], 1),
+            np.stack([ca, bc, c], 1),
+            np.stack([ab, bc, ca], 1),
+        ]
+    )
     return TriMesh(np.vstack([mesh.vertices, mid]), faces, mesh.name)
 
 
@@ -85,8 +91,11 @@ def big_project(min_vertices: int = 100_000) -> tuple[Project, list[str]]:
         path = DATA / "mediapipe_canonical_face_model.obj"
         mesh = read_mesh(path)
         pts = landmark_points(mesh)
-        lms = LandmarkSet(points=dict(zip(pts, project_to_surface(
-            mesh, np.array(list(pts.values()))), strict=True)))
+        lms = LandmarkSet(
+            points=dict(
+                zip(pts, project_to_surface(mesh, np.array(list(pts.values()))), strict=True)
+            )
+        )
         lib = library_from_dict(small_library_doc(), "test", default_catalog())
     fine = mesh
     while fine.n_vertices < min_vertices:
@@ -102,9 +111,11 @@ def big_project(min_vertices: int = 100_000) -> tuple[Project, list[str]]:
 
 def stats(samples: list[float]) -> dict:
     s = sorted(samples)
-    return {"median_ms": round(statistics.median(s) * 1e3, 3),
-            "p95_ms": round(s[int(0.95 * (len(s) - 1))] * 1e3, 3),
-            "max_ms": round(s[-1] * 1e3, 3)}
+    return {
+        "median_ms": round(statistics.median(s) * 1e3, 3),
+        "p95_ms": round(s[int(0.95 * (len(s) - 1))] * 1e3, 3),
+        "max_ms": round(s[-1] * 1e3, 3),
+    }
 
 
 def main(argv=None) -> int:
@@ -112,8 +123,10 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=Path, help="also write the results here")
     args = ap.parse_args(argv)
     if not os.environ.get("DISPLAY"):
-        print("bench_ui needs a display: run it under xvfb-run (see the module docstring)",
-              file=sys.stderr)
+        print(
+            "bench_ui needs a display: run it under xvfb-run (see the module docstring)",
+            file=sys.stderr,
+        )
         return 2
     app = QApplication.instance() or QApplication(sys.argv[:1])
     from app.ui.main_window import MainWindow
@@ -121,12 +134,18 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     project, names = big_project()
     target = project.targets[0]
-    print(f"target: {target.mesh.n_vertices} vertices, {len(target.mesh.faces)} triangles "
-          f"(built in {time.perf_counter() - t0:.1f} s); expressions {', '.join(names)}")
+    print(
+        f"target: {target.mesh.n_vertices} vertices, {len(target.mesh.faces)} triangles "
+        f"(built in {time.perf_counter() - t0:.1f} s); expressions {', '.join(names)}"
+    )
     settings = QSettings(str(Path("/tmp") / "bench_ui_settings.ini"), QSettings.Format.IniFormat)
     settings.clear()
-    win = MainWindow(project, settings=settings, thumbnails=False,
-                     recovery_dir=Path("/tmp") / "bench_ui_recovery")
+    win = MainWindow(
+        project,
+        settings=settings,
+        thumbnails=False,
+        recovery_dir=Path("/tmp") / "bench_ui_recovery",
+    )
     win.resize(1500, 900)
     win.show()
     for _ in range(20):
@@ -187,18 +206,28 @@ def main(argv=None) -> int:
     win.shutdown()
     win.close()
 
-    res = {"vertices": target.mesh.n_vertices, "triangles": len(target.mesh.faces),
-           "active_morph_targets": 3, "bake_seconds": round(bake_s, 3),
-           "mesh_update": stats(upd), "frame": stats(frame), "app_frame": stats(app_frame),
-           "viewport_pixels": list(size), "opengl": gl, "cpu_count": os.cpu_count(),
-           "machine": platform.machine(), "python": platform.python_version()}
-    ok = res["mesh_update"]["median_ms"] <= TARGET_MS and res["mesh_update"]["p95_ms"] <= \
-        TARGET_MS
+    res = {
+        "vertices": target.mesh.n_vertices,
+        "triangles": len(target.mesh.faces),
+        "active_morph_targets": 3,
+        "bake_seconds": round(bake_s, 3),
+        "mesh_update": stats(upd),
+        "frame": stats(frame),
+        "app_frame": stats(app_frame),
+        "viewport_pixels": list(size),
+        "opengl": gl,
+        "cpu_count": os.cpu_count(),
+        "machine": platform.machine(),
+        "python": platform.python_version(),
+    }
+    ok = res["mesh_update"]["median_ms"] <= TARGET_MS and res["mesh_update"]["p95_ms"] <= TARGET_MS
     print(f"baking 3 expressions (once per edit): {bake_s * 1e3:.0f} ms")
     print(f"{'':28s}{'median':>10s}{'p95':>10s}{'max':>10s}")
-    for key, label in (("mesh_update", "mesh update (no render)"),
-                       ("frame", "frame incl. VTK render"),
-                       ("app_frame", "application slider frame")):
+    for key, label in (
+        ("mesh_update", "mesh update (no render)"),
+        ("frame", "frame incl. VTK render"),
+        ("app_frame", "application slider frame"),
+    ):
         r = res[key]
         print(f"{label:28s}{r['median_ms']:>8.2f}ms{r['p95_ms']:>8.2f}ms{r['max_ms']:>8.2f}ms")
     print(f"viewport {size[0]}x{size[1]} px, OpenGL: {gl}")

@@ -54,17 +54,20 @@ from app.model.proposals import mirror_plane  # noqa: E402
 OFF = {"smooth_weight": 0.0, "mirror_weight": 0.0, "mirror_tie": False, "robust_scale": 0.0}
 VARIANTS = {
     "before (every zone free)": CloneOptions(**OFF),
-    "tie mirror partners, any target": CloneOptions(**{**OFF, "mirror_tie": True,
-                                                       "tie_target_within": float("inf")}),
+    "tie mirror partners, any target": CloneOptions(
+        **{**OFF, "mirror_tie": True, "tie_target_within": float("inf")}
+    ),
     "overlap smoothness": CloneOptions(**{**OFF, "smooth_weight": 2.0}),
-    "smoothness + mirror pull + tie": CloneOptions(**{**OFF, "smooth_weight": 2.0,
-                                                      "mirror_weight": 1.0,
-                                                      "mirror_tie": True}),
+    "smoothness + mirror pull + tie": CloneOptions(
+        **{**OFF, "smooth_weight": 2.0, "mirror_weight": 1.0, "mirror_tie": True}
+    ),
     "soft L1 only": CloneOptions(**{**OFF, "robust_scale": 2.0}),
     "shipped": DEFAULT_OPTIONS,
 }
-LIBRARIES = {"default": DEFAULT_LIBRARY,
-             "ict": ROOT / "resources" / "blendshapes" / "ict_captured_library.json"}
+LIBRARIES = {
+    "default": DEFAULT_LIBRARY,
+    "ict": ROOT / "resources" / "blendshapes" / "ict_captured_library.json",
+}
 
 
 def folds(char, verts) -> int:
@@ -141,31 +144,45 @@ def measure(library_path: Path, targets, options=DEFAULT_OPTIONS) -> dict:
             errs1 += [abs(r.error) / r.tolerance for r in reached]
             sym = is_symmetric(e, lib)
             spread, at_bound = scale_spread(e, lib, char, res.params, options)
-            rows.append({"expression": e.name, "zones": len(e.zones),
-                         "reached_ok": int(sum(r.ok for r in reached)),
-                         "reached": len(reached), "folds": folds(char, res.vertices),
-                         "symmetric": sym,
-                         "pair_asymmetry": pair_asymmetry(res) if sym else None,
-                         "vertex_asymmetry": mirror.asymmetry(char, res.vertices)
-                         if sym else None,
-                         "scale_spread": spread, "scales_at_bound": at_bound,
-                         "scales": [float(p[0]) for p in res.params],
-                         "solve_seconds": res.solve_seconds})
+            rows.append(
+                {
+                    "expression": e.name,
+                    "zones": len(e.zones),
+                    "reached_ok": int(sum(r.ok for r in reached)),
+                    "reached": len(reached),
+                    "folds": folds(char, res.vertices),
+                    "symmetric": sym,
+                    "pair_asymmetry": pair_asymmetry(res) if sym else None,
+                    "vertex_asymmetry": mirror.asymmetry(char, res.vertices) if sym else None,
+                    "scale_spread": spread,
+                    "scales_at_bound": at_bound,
+                    "scales": [float(p[0]) for p in res.params],
+                    "solve_seconds": res.solve_seconds,
+                }
+            )
         sym_rows = [r for r in rows if r["symmetric"]]
         out[char.name] = {
-            "reached_ok": ok, "reached": total,
-            "median_rules": float(np.median(errs0)), "median_solved": float(np.median(errs1)),
-            "worst_rules": float(np.max(errs0)), "worst_solved": float(np.max(errs1)),
-            "folds": sum(r["folds"] for r in rows), "folds_max": max(r["folds"] for r in rows),
+            "reached_ok": ok,
+            "reached": total,
+            "median_rules": float(np.median(errs0)),
+            "median_solved": float(np.median(errs1)),
+            "worst_rules": float(np.max(errs0)),
+            "worst_solved": float(np.max(errs1)),
+            "folds": sum(r["folds"] for r in rows),
+            "folds_max": max(r["folds"] for r in rows),
             "symmetric_expressions": len(sym_rows),
             "pair_asymmetry": float(np.mean([r["pair_asymmetry"] for r in sym_rows]))
-            if sym_rows else None,
+            if sym_rows
+            else None,
             "vertex_asymmetry": float(np.mean([r["vertex_asymmetry"] for r in sym_rows]))
-            if sym_rows else None,
+            if sym_rows
+            else None,
             "scale_spread": float(np.mean([r["scale_spread"] for r in rows])),
             "scales_at_bound": float(np.mean([r["scales_at_bound"] for r in rows])),
             "mirror_coverage": mirror.coverage,
-            "seconds": time.perf_counter() - t0, "expressions": rows}
+            "seconds": time.perf_counter() - t0,
+            "expressions": rows,
+        }
     return out
 
 
@@ -184,29 +201,40 @@ def main(argv=None) -> int:
     if args.variants:
         return run_variants(libs, targets, args.json)
     doc = {}
-    print("library  target            reached    median rules->solved  worst rules->solved"
-          "  folds (max)  sym  pair asym  vertex asym  spread  at bound")
+    print(
+        "library  target            reached    median rules->solved  worst rules->solved"
+        "  folds (max)  sym  pair asym  vertex asym  spread  at bound"
+    )
     for name, path in libs.items():
         doc[name] = measure(Path(path), targets)
         for t, r in doc[name].items():
             pa = f"{r['pair_asymmetry']:9.2f}" if r["pair_asymmetry"] is not None else " " * 9
-            va = (f"{r['vertex_asymmetry']:11.3f}" if r["vertex_asymmetry"] is not None
-                  else " " * 11)
-            print(f"{name:8s} {t:16s} {r['reached_ok']:4d} / {r['reached']:<4d} "
-                  f"{r['median_rules']:8.1f} -> {r['median_solved']:5.1f}      "
-                  f"{r['worst_rules']:6.0f} -> {r['worst_solved']:5.0f}    "
-                  f"{r['folds']:5d} ({r['folds_max']:3d}) {r['symmetric_expressions']:4d} "
-                  f"{pa}  {va}  {r['scale_spread']:6.2f}  {r['scales_at_bound']:7.2f}")
+            va = f"{r['vertex_asymmetry']:11.3f}" if r["vertex_asymmetry"] is not None else " " * 11
+            print(
+                f"{name:8s} {t:16s} {r['reached_ok']:4d} / {r['reached']:<4d} "
+                f"{r['median_rules']:8.1f} -> {r['median_solved']:5.1f}      "
+                f"{r['worst_rules']:6.0f} -> {r['worst_solved']:5.0f}    "
+                f"{r['folds']:5d} ({r['folds_max']:3d}) {r['symmetric_expressions']:4d} "
+                f"{pa}  {va}  {r['scale_spread']:6.2f}  {r['scales_at_bound']:7.2f}"
+            )
             if args.per_expression:
                 for e in r["expressions"]:
-                    pa = (f"{e['pair_asymmetry']:6.1f}" if e["pair_asymmetry"] is not None
-                          else "     -")
-                    va = (f"{e['vertex_asymmetry']:6.3f}" if e["vertex_asymmetry"] is not None
-                          else "     -")
-                    print(f"    {e['expression']:16s} z={e['zones']:2d} ok {e['reached_ok']:2d}"
-                          f"/{e['reached']:2d} folds {e['folds']:4d} pair {pa} vert {va} "
-                          f"spread {e['scale_spread']:.2f} bound {e['scales_at_bound']:.2f} "
-                          f"{e['solve_seconds']*1000:6.0f} ms")
+                    pa = (
+                        f"{e['pair_asymmetry']:6.1f}"
+                        if e["pair_asymmetry"] is not None
+                        else "     -"
+                    )
+                    va = (
+                        f"{e['vertex_asymmetry']:6.3f}"
+                        if e["vertex_asymmetry"] is not None
+                        else "     -"
+                    )
+                    print(
+                        f"    {e['expression']:16s} z={e['zones']:2d} ok {e['reached_ok']:2d}"
+                        f"/{e['reached']:2d} folds {e['folds']:4d} pair {pa} vert {va} "
+                        f"spread {e['scale_spread']:.2f} bound {e['scales_at_bound']:.2f} "
+                        f"{e['solve_seconds'] * 1000:6.0f} ms"
+                    )
     if args.json:
         args.json.write_text(json.dumps(doc, indent=1) + "\n")
     return 0
@@ -214,19 +242,23 @@ def main(argv=None) -> int:
 
 def run_variants(libs, targets, json_path) -> int:
     doc = {}
-    print("| solve | library | target | within tol. | median err/tol | worst | folds | "
-          "vertex asym. | scale spread |")
+    print(
+        "| solve | library | target | within tol. | median err/tol | worst | folds | "
+        "vertex asym. | scale spread |"
+    )
     print("|---|---|---|---:|---:|---:|---:|---:|---:|")
     for label, options in VARIANTS.items():
         doc[label] = {}
         for name, path in libs.items():
             doc[label][name] = res = measure(Path(path), targets, options)
             for t, r in res.items():
-                va = (f"{r['vertex_asymmetry']:.3f}" if r["vertex_asymmetry"] is not None
-                      else "-")
-                print(f"| {label} | {name} | {t} | {r['reached_ok']} / {r['reached']} | "
-                      f"{r['median_solved']:.2f} | {r['worst_solved']:.0f} | {r['folds']} | "
-                      f"{va} | {r['scale_spread']:.2f} |", flush=True)
+                va = f"{r['vertex_asymmetry']:.3f}" if r["vertex_asymmetry"] is not None else "-"
+                print(
+                    f"| {label} | {name} | {t} | {r['reached_ok']} / {r['reached']} | "
+                    f"{r['median_solved']:.2f} | {r['worst_solved']:.0f} | {r['folds']} | "
+                    f"{va} | {r['scale_spread']:.2f} |",
+                    flush=True,
+                )
     if json_path:
         json_path.write_text(json.dumps(doc, indent=1) + "\n")
     return 0

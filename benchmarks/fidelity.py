@@ -86,8 +86,13 @@ IDENTITIES = ("dev0", "dev1", "dev2")
 METHODS = ("rules", "residual", "nearest", "tps")
 # not run by default: the rules as recorded, without the cloning solve (a diagnostic)
 EXTRA_METHODS = ("unsolved",)
-LABEL = {"rules": "rules", "residual": "rules + residual", "nearest": "nearest",
-         "tps": "TPS dense", "unsolved": "rules unsolved"}
+LABEL = {
+    "rules": "rules",
+    "residual": "rules + residual",
+    "nearest": "nearest",
+    "tps": "TPS dense",
+    "unsolved": "rules unsolved",
+}
 TOPOLOGIES = ("original", "remeshed")
 MARGIN = 0.25  # face region: within this many iod of the landmarks' convex hull
 
@@ -134,19 +139,28 @@ def landmark_points(char, codes) -> np.ndarray:
     return np.array([char.point(c) for c in codes])
 
 
-def make_target(api, src: Source, name: str, topology: str, mesh, landmarks, truth,
-                methods, info=None) -> Target:
+def make_target(
+    api, src: Source, name: str, topology: str, mesh, landmarks, truth, methods, info=None
+) -> Target:
     char = api.Character(mesh, landmarks, name)
     codes = list(landmarks)
     mask = face_region(mesh.vertices, landmark_points(char, codes), char.frame.scale, MARGIN)
     t = Target(name, topology, char, truth, mask, info=dict(info or {}))
-    t.info.update(vertices=mesh.n_vertices, triangles=len(mesh.faces),
-                  face_region=int(mask.sum()), iod=float(char.frame.scale))
+    t.info.update(
+        vertices=mesh.n_vertices,
+        triangles=len(mesh.faces),
+        face_region=int(mask.sum()),
+        iod=float(char.frame.scale),
+    )
     if {"nearest", "tps"} & set(methods):
         common = [c for c in src.char.landmarks if c in landmarks]
-        t.dense = DenseTransfer(src.char.mesh.vertices, src.faces,
-                                landmark_points(src.char, common), mesh.vertices,
-                                landmark_points(char, common))
+        t.dense = DenseTransfer(
+            src.char.mesh.vertices,
+            src.faces,
+            landmark_points(src.char, common),
+            mesh.vertices,
+            landmark_points(char, common),
+        )
     return t
 
 
@@ -158,6 +172,7 @@ def original_target(api, src: Source, name: str, vertices, methods) -> Target:
 
 def flipped_triangles(orig_vertices, orig_faces, rv, rf) -> int:
     """Remesh triangles whose normal opposes the original surface's at their centre."""
+
     def normals(v, f):
         return np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
 
@@ -174,16 +189,20 @@ def remeshed_target(api, src: Source, orig: Target, methods, cache) -> Target:
     pts = landmark_points(orig.char, codes)
     tri, bary = closest_on_surface(r.vertices, r.faces, pts)
     on = carry(r.vertices, r.faces, tri, bary)
-    lms = api.LandmarkSet(orig.char.landmarks.catalog, {
-        c: api.SurfacePoint(on[i], int(tri[i]), bary[i]) for i, c in enumerate(codes)})
+    lms = api.LandmarkSet(
+        orig.char.landmarks.catalog,
+        {c: api.SurfacePoint(on[i], int(tri[i]), bary[i]) for i, c in enumerate(codes)},
+    )
     truth = {n: r.carry(d, f0) for n, d in orig.truth.items()}
     from scipy.spatial import cKDTree
 
-    info = {"seed": seed, "landmark_shift_iod": float(
-                np.linalg.norm(on - pts, axis=1).max() / orig.char.frame.scale),
-            "nearest_original_vertex": float(cKDTree(v0).query(r.vertices)[0].min()),
-            "flipped_triangles": flipped_triangles(v0, f0, r.vertices, r.faces),
-            "neutral_carry_error": float(np.abs(r.carry(v0, f0) - r.vertices).max())}
+    info = {
+        "seed": seed,
+        "landmark_shift_iod": float(np.linalg.norm(on - pts, axis=1).max() / orig.char.frame.scale),
+        "nearest_original_vertex": float(cKDTree(v0).query(r.vertices)[0].min()),
+        "flipped_triangles": flipped_triangles(v0, f0, r.vertices, r.faces),
+        "neutral_carry_error": float(np.abs(r.carry(v0, f0) - r.vertices).max()),
+    }
     t = make_target(api, src, orig.name, "remeshed", mesh, lms, truth, methods, info)
     t.info["remesh"] = r
     return t
@@ -193,8 +212,9 @@ def predict(api, src: Source, target: Target, name: str, method: str, cache: dic
     """The method's prediction of the target wearing ``name``: vertex positions (n, 3)."""
     char = target.char
     if method == "unsolved":
-        return api.clone_expression(src.library.expression(name), src.library, char,
-                                    solve=False).vertices
+        return api.clone_expression(
+            src.library.expression(name), src.library, char, solve=False
+        ).vertices
     if method in ("rules", "residual"):
         if "rules" not in cache:
             expr = src.library.expression(name)
@@ -230,25 +250,30 @@ def sanity(api, src: Source, names, methods, cache, do_remesh: bool, timing) -> 
     lines, doc = ["## Sanity checks", ""], {}
     gen = original_target(api, src, "ict_generic", src.char.mesh.vertices, methods)
     neutral = gen.char.mesh.vertices
-    ones = [share(neutral + gen.truth[n], neutral + gen.truth[n], neutral, gen.mask)
-            for n in names]
+    ones = [share(neutral + gen.truth[n], neutral + gen.truth[n], neutral, gen.mask) for n in names]
     zeros = [share(neutral, neutral + gen.truth[n], neutral, gen.mask) for n in names]
     doc["scorer_truth"] = ones
     doc["scorer_neutral"] = zeros
-    lines.append(f"- Scorer on the generic face (original topology, {int(gen.mask.sum()):,} of "
-                 f"{len(neutral):,} vertices in the face region): the truth scores "
-                 f"{min(ones):.6f} .. {max(ones):.6f}, the neutral {min(zeros):.6f} .. "
-                 f"{max(zeros):.6f} over the {len(names)} expressions.")
+    lines.append(
+        f"- Scorer on the generic face (original topology, {int(gen.mask.sum()):,} of "
+        f"{len(neutral):,} vertices in the face region): the truth scores "
+        f"{min(ones):.6f} .. {max(ones):.6f}, the neutral {min(zeros):.6f} .. "
+        f"{max(zeros):.6f} over the {len(names)} expressions."
+    )
     scores = score_target(api, src, gen, names, methods, timing)
     doc["methods_on_generic"] = scores
     cells = []
     for m in methods:
         v = [scores[n][m] for n in names]
-        cells.append(f"{LABEL[m]} mean {np.mean(v):.4f} (lowest {min(v):.4f}, "
-                     f"{names[int(np.argmin(v))]})")
-    lines.append("- The methods on the generic face itself (the capture's own base; nearest and "
-                 "TPS must give 1, rules + residual about 1, rules the capture's own fit): "
-                 + "; ".join(cells) + ".")
+        cells.append(
+            f"{LABEL[m]} mean {np.mean(v):.4f} (lowest {min(v):.4f}, {names[int(np.argmin(v))]})"
+        )
+    lines.append(
+        "- The methods on the generic face itself (the capture's own base; nearest and "
+        "TPS must give 1, rules + residual about 1, rules the capture's own fit): "
+        + "; ".join(cells)
+        + "."
+    )
     if do_remesh:
         rg = remeshed_target(api, src, gen, methods, cache)
         r = rg.info["remesh"]
@@ -256,16 +281,21 @@ def sanity(api, src: Source, names, methods, cache, do_remesh: bool, timing) -> 
         ones_r = [share(rn + rg.truth[n], rn + rg.truth[n], rn, rg.mask) for n in names]
         # independent of the remesh's stored triangles: project its vertices afresh
         tri, bary = closest_on_surface(neutral, gen.char.mesh.faces, rn)
-        worst = max(float(np.abs(carry(src.displacement[n], src.faces, tri, bary)
-                                 - rg.truth[n]).max()) for n in names)
+        worst = max(
+            float(np.abs(carry(src.displacement[n], src.faces, tri, bary) - rg.truth[n]).max())
+            for n in names
+        )
         big = max(float(np.abs(src.displacement[n]).max()) for n in names)
         doc["remesh_generic"] = {
-            "vertices": len(rn), "triangles": len(r.faces),
+            "vertices": len(rn),
+            "triangles": len(r.faces),
             "neutral_carry_error": rg.info["neutral_carry_error"],
-            "truth_vs_fresh_projection": worst, "largest_displacement": big,
+            "truth_vs_fresh_projection": worst,
+            "largest_displacement": big,
             "nearest_original_vertex": rg.info["nearest_original_vertex"],
             "flipped_triangles": rg.info["flipped_triangles"],
-            "scorer_truth": ones_r}
+            "scorer_truth": ones_r,
+        }
         lines.append(
             f"- Remesh of the generic face ({len(rn):,} vertices, {len(r.faces):,} triangles, "
             f"closest to an original vertex {rg.info['nearest_original_vertex']:.2e}, "
@@ -274,16 +304,20 @@ def sanity(api, src: Source, names, methods, cache, do_remesh: bool, timing) -> 
             f"{rg.info['neutral_carry_error']:.1e}; the carried ground truth equals the "
             f"original displacement at an independent projection of the remesh's vertices "
             f"within {worst:.1e} (largest displacement {big:.2f}); the truth scores "
-            f"{min(ones_r):.6f} .. {max(ones_r):.6f}.")
+            f"{min(ones_r):.6f} .. {max(ones_r):.6f}."
+        )
         if {"nearest", "tps"} & set(methods):
-            sr = score_target(api, src, rg, names, [m for m in methods
-                                                  if m in ("nearest", "tps")], timing)
+            sr = score_target(
+                api, src, rg, names, [m for m in methods if m in ("nearest", "tps")], timing
+            )
             doc["remesh_generic"]["dense_methods"] = sr
-            cells = [f"{LABEL[m]} mean {np.mean([sr[n][m] for n in names]):.4f}"
-                     for m in sr[names[0]]]
-            lines.append("- The dense methods on the remeshed generic face (its landmarks "
-                         "projected, so the similarity is nearly the identity): "
-                         + "; ".join(cells) + ".")
+            cells = [
+                f"{LABEL[m]} mean {np.mean([sr[n][m] for n in names]):.4f}" for m in sr[names[0]]
+            ]
+            lines.append(
+                "- The dense methods on the remeshed generic face (its landmarks "
+                "projected, so the similarity is nearly the identity): " + "; ".join(cells) + "."
+            )
     lines.append("")
     return lines, doc
 
@@ -293,8 +327,11 @@ def sanity(api, src: Source, names, methods, cache, do_remesh: bool, timing) -> 
 
 def table(results: dict, names, methods, identities) -> list[str]:
     """Rows = expressions, columns = method x {mean, median, worst} over the identities."""
-    head = "| expression | " + " | ".join(
-        f"{LABEL[m]} {k}" for m in methods for k in ("mean", "median", "worst")) + " |"
+    head = (
+        "| expression | "
+        + " | ".join(f"{LABEL[m]} {k}" for m in methods for k in ("mean", "median", "worst"))
+        + " |"
+    )
     lines = [head, "|---|" + "---:|" * (3 * len(methods))]
     for n in names:
         cells = []
@@ -312,16 +349,23 @@ def table(results: dict, names, methods, identities) -> list[str]:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--identities", default=",".join(IDENTITIES),
-                    help="comma-separated, of " + ", ".join(IDENTITIES))
+    ap.add_argument(
+        "--identities",
+        default=",".join(IDENTITIES),
+        help="comma-separated, of " + ", ".join(IDENTITIES),
+    )
     ap.add_argument("--expressions", default=None, help="comma-separated (default: all 17)")
-    ap.add_argument("--methods", default=",".join(METHODS),
-                    help="comma-separated, of " + ", ".join(METHODS + EXTRA_METHODS))
+    ap.add_argument(
+        "--methods",
+        default=",".join(METHODS),
+        help="comma-separated, of " + ", ".join(METHODS + EXTRA_METHODS),
+    )
     ap.add_argument("--no-remesh", action="store_true", help="original topology only")
     ap.add_argument("--no-cache", action="store_true", help="do not read or write remeshes")
     ap.add_argument("--no-sanity", action="store_true", help="skip the sanity checks")
-    ap.add_argument("--no-write", action="store_true",
-                    help="do not write fidelity_results.md / .json")
+    ap.add_argument(
+        "--no-write", action="store_true", help="do not write fidelity_results.md / .json"
+    )
     args = ap.parse_args(argv)
     t_start = time.perf_counter()
     api = app_api()
@@ -340,12 +384,18 @@ def main(argv=None) -> int:
     if "residual" in methods:
         t0 = time.perf_counter()
         src.residuals = api.library_residuals(
-            src.char, src.library, [(n, src.char.mesh.vertices + d)
-                                    for n, d in src.displacement.items()])
+            src.char,
+            src.library,
+            [(n, src.char.mesh.vertices + d) for n, d in src.displacement.items()],
+        )
         timing["residual fields (once)"] = time.perf_counter() - t0
     lines = ["# Expression-cloning fidelity on unseen ICT-FaceKit identities", ""]
-    doc: dict = {"identities": idents, "expressions": names, "methods": methods,
-                 "margin_iod": MARGIN}
+    doc: dict = {
+        "identities": idents,
+        "expressions": names,
+        "methods": methods,
+        "margin_iod": MARGIN,
+    }
     if not args.no_sanity:
         t0 = time.perf_counter()
         sl, doc["sanity"] = sanity(api, src, names, methods, cache, not args.no_remesh, timing)
@@ -366,8 +416,8 @@ def main(argv=None) -> int:
         if not args.no_remesh:
             targets.append(remeshed_target(api, src, orig, methods, cache))
         timing["targets (setup, remesh, dense projections)"] = (
-            timing.get("targets (setup, remesh, dense projections)", 0.0)
-            + time.perf_counter() - t0)
+            timing.get("targets (setup, remesh, dense projections)", 0.0) + time.perf_counter() - t0
+        )
         for tg in targets:
             infos[tg.topology][ident] = {k_: v for k_, v in tg.info.items() if k_ != "remesh"}
             res = {}
@@ -376,22 +426,33 @@ def main(argv=None) -> int:
                 t0 = time.perf_counter()
                 res[n] = score_target(api, src, tg, [n], methods, timing)[n]
                 cells = " ".join(f"{m} {res[n][m]:.3f}" for m in methods)
-                log(f"[{k}/{total}] {tg.topology} {ident} {n}: {cells} "
-                    f"({time.perf_counter() - t0:.1f} s)")
+                log(
+                    f"[{k}/{total}] {tg.topology} {ident} {n}: {cells} "
+                    f"({time.perf_counter() - t0:.1f} s)"
+                )
             results[tg.topology][ident] = res
     wall = time.perf_counter() - t_start
     for topo in topologies:
         vinfo = infos[topo]
         lines += [f"## {topo.capitalize()} topology", ""]
-        desc = ", ".join(f"{i}: {v['vertices']:,} vertices ({v['face_region']:,} in the face "
-                         f"region)" for i, v in vinfo.items())
-        lines += [f"Share of the true displacement reproduced (1 = truth, 0 = neutral) over "
-                  f"{len(idents)} identit{'y' if len(idents) == 1 else 'ies'} ({desc}): "
-                  f"mean, median and worst per expression.", ""]
+        desc = ", ".join(
+            f"{i}: {v['vertices']:,} vertices ({v['face_region']:,} in the face region)"
+            for i, v in vinfo.items()
+        )
+        lines += [
+            f"Share of the true displacement reproduced (1 = truth, 0 = neutral) over "
+            f"{len(idents)} identit{'y' if len(idents) == 1 else 'ies'} ({desc}): "
+            f"mean, median and worst per expression.",
+            "",
+        ]
         lines += table(results[topo], names, methods, idents) + [""]
-    lines += [f"Run time {wall:.0f} s (" + ", ".join(
-        f"{k_} {v:.0f} s" for k_, v in timing.items()) + f"); Python "
-        f"{platform.python_version()}, numpy {np.__version__}.", ""]
+    lines += [
+        f"Run time {wall:.0f} s ("
+        + ", ".join(f"{k_} {v:.0f} s" for k_, v in timing.items())
+        + f"); Python "
+        f"{platform.python_version()}, numpy {np.__version__}.",
+        "",
+    ]
     text = "\n".join(lines)
     print(text)
     if not args.no_write:

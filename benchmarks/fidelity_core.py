@@ -47,18 +47,27 @@ def app_api():
     from app.model.library import load_library
 
     return SimpleNamespace(
-        TriMesh=TriMesh, read_glb_targets=read_glb_targets, library_residuals=library_residuals,
-        transfer_residual=transfer_residual, Character=Character,
-        clone_expression=clone_expression, LandmarkSet=LandmarkSet, SurfacePoint=SurfacePoint,
-        closest_points_on_triangles=closest_points_on_triangles, load_landmarks=load_landmarks,
-        reproject=reproject, load_library=load_library)
+        TriMesh=TriMesh,
+        read_glb_targets=read_glb_targets,
+        library_residuals=library_residuals,
+        transfer_residual=transfer_residual,
+        Character=Character,
+        clone_expression=clone_expression,
+        LandmarkSet=LandmarkSet,
+        SurfacePoint=SurfacePoint,
+        closest_points_on_triangles=closest_points_on_triangles,
+        load_landmarks=load_landmarks,
+        reproject=reproject,
+        load_library=load_library,
+    )
 
 
 # ------------------------------------------------------------------------------ geometry
 
 
-def closest_on_surface(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray
-                       ) -> tuple[np.ndarray, np.ndarray]:
+def closest_on_surface(
+    vertices: np.ndarray, faces: np.ndarray, points: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Triangle index ``(k,)`` and barycentric weights ``(k, 3)`` of the closest point of the
     surface ``(vertices, faces)`` to each of ``points``.
 
@@ -93,8 +102,9 @@ def point_triangle_distance(points: np.ndarray, a, b, c) -> np.ndarray:
     return np.linalg.norm(points - q, axis=1)
 
 
-def face_region(vertices: np.ndarray, landmark_points: np.ndarray, iod: float,
-                margin: float = 0.25) -> np.ndarray:
+def face_region(
+    vertices: np.ndarray, landmark_points: np.ndarray, iod: float, margin: float = 0.25
+) -> np.ndarray:
     """Boolean mask of the vertices inside the landmarks' convex hull or within
     ``margin * iod`` of it."""
     v = np.asarray(vertices, dtype=np.float64)
@@ -112,8 +122,9 @@ def face_region(vertices: np.ndarray, landmark_points: np.ndarray, iod: float,
     return out
 
 
-def share(pred: np.ndarray, gt: np.ndarray, neutral: np.ndarray,
-          mask: np.ndarray | None = None) -> float:
+def share(
+    pred: np.ndarray, gt: np.ndarray, neutral: np.ndarray, mask: np.ndarray | None = None
+) -> float:
     """``1 - ||pred - gt|| / ||gt - neutral||`` over ``mask`` (Frobenius norms): 1 for the
     truth, 0 for the neutral, negative when the prediction is farther than no motion."""
     m = slice(None) if mask is None else np.asarray(mask)
@@ -161,8 +172,7 @@ def _polydata(vertices, faces):
     return pv.PolyData(np.asarray(vertices, dtype=np.float64), cells)
 
 
-def remesh(vertices: np.ndarray, faces: np.ndarray, seed: int = 0,
-           jitter: float = 0.15) -> Remesh:
+def remesh(vertices: np.ndarray, faces: np.ndarray, seed: int = 0, jitter: float = 0.15) -> Remesh:
     """A different triangulation of the surface with about as many vertices.
 
     One linear subdivision (every triangle into four), VTK quadric decimation back to the
@@ -255,8 +265,9 @@ def cached_remesh(vertices, faces, seed: int, cache: Path | None) -> Remesh:
     r = remesh(vertices, faces, seed)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp.npz")
-    np.savez_compressed(tmp, vertices=r.vertices, faces=r.faces, triangle=r.triangle,
-                        barycentric=r.barycentric)
+    np.savez_compressed(
+        tmp, vertices=r.vertices, faces=r.faces, triangle=r.triangle, barycentric=r.barycentric
+    )
     tmp.replace(path)
     return r
 
@@ -283,12 +294,13 @@ class DenseTransfer:
         self.s, self.R = s, R
         aligned = s * np.asarray(src_vertices, np.float64) @ R.T + t
         lm = s * np.asarray(src_landmarks, np.float64) @ R.T + t
-        tps = RBFInterpolator(lm, np.asarray(dst_landmarks, np.float64),
-                              kernel="thin_plate_spline")
+        tps = RBFInterpolator(lm, np.asarray(dst_landmarks, np.float64), kernel="thin_plate_spline")
         warped = tps(aligned)
         dst = np.asarray(dst_vertices, np.float64)
-        self.where = {"nearest": closest_on_surface(aligned, self.faces, dst),
-                      "tps": closest_on_surface(warped, self.faces, dst)}
+        self.where = {
+            "nearest": closest_on_surface(aligned, self.faces, dst),
+            "tps": closest_on_surface(warped, self.faces, dst),
+        }
 
     def displacement(self, method: str, src_displacement: np.ndarray) -> np.ndarray:
         tri, bary = self.where[method]

@@ -20,11 +20,45 @@ from app.model.library import library_from_dict
 DATA = Path(__file__).resolve().parent / "data" / "meshes"
 
 MEDIAPIPE_IDS = dict(
-    tr=10, g=9, n=168, prn=1, sn=2, ls=0, li=17, sl=18, pg=175, gn=152, ex_r=33, ex_l=263,
-    en_r=133, en_l=362, ps_r=159, ps_l=386, pi_r=145, pi_l=374, sci_r=105, sci_l=334,
-    brm_r=107, brm_l=336, brl_r=70, brl_l=300, al_r=129, al_l=358, ch_r=61, ch_l=291,
-    chk_r=50, chk_l=280, zy_r=234, zy_l=454, go_r=172, go_l=397, t_r=127, t_l=356,
-    cph_r=37, cph_l=267)
+    tr=10,
+    g=9,
+    n=168,
+    prn=1,
+    sn=2,
+    ls=0,
+    li=17,
+    sl=18,
+    pg=175,
+    gn=152,
+    ex_r=33,
+    ex_l=263,
+    en_r=133,
+    en_l=362,
+    ps_r=159,
+    ps_l=386,
+    pi_r=145,
+    pi_l=374,
+    sci_r=105,
+    sci_l=334,
+    brm_r=107,
+    brm_l=336,
+    brl_r=70,
+    brl_l=300,
+    al_r=129,
+    al_l=358,
+    ch_r=61,
+    ch_l=291,
+    chk_r=50,
+    chk_l=280,
+    zy_r=234,
+    zy_l=454,
+    go_r=172,
+    go_l=397,
+    t_r=127,
+    t_l=356,
+    cph_r=37,
+    cph_l=267,
+)
 
 
 def read_obj(path: Path) -> TriMesh:
@@ -78,43 +112,92 @@ def small_library_doc() -> dict:
         return {"landmark": c}
 
     return {
-        "format": "expression-cloning/library", "version": 1, "name": "test",
+        "format": "expression-cloning/library",
+        "version": 1,
+        "name": "test",
         "measures": [
             {"name": "mouth_width", "kind": "distance", "landmarks": ["ch_r", "ch_l"]},
             {"name": "mouth_opening", "kind": "distance", "landmarks": ["ls", "li"]},
-            {"name": "corner_height_r", "kind": "axial", "landmarks": ["ch_r", "ex_r"],
-             "axis": "y"},
-            {"name": "corner_height_l", "kind": "axial", "landmarks": ["ch_l", "ex_l"],
-             "axis": "y"},
+            {
+                "name": "corner_height_r",
+                "kind": "axial",
+                "landmarks": ["ch_r", "ex_r"],
+                "axis": "y",
+            },
+            {
+                "name": "corner_height_l",
+                "kind": "axial",
+                "landmarks": ["ch_l", "ex_l"],
+                "axis": "y",
+            },
             {"name": "corner_path_r", "kind": "tangential", "landmarks": ["ch_r", "zy_r"]},
-            {"name": "lip_tilt", "kind": "axis_angle", "landmarks": ["ch_r", "ch_l"],
-             "axis": "x"},
+            {"name": "lip_tilt", "kind": "axis_angle", "landmarks": ["ch_r", "ch_l"], "axis": "x"},
             {"name": "mouth_angle", "kind": "angle", "landmarks": ["ch_r", "sn", "ch_l"]},
-            {"name": "corner_level", "kind": "axial", "landmarks": ["ch_r", "ch_l"],
-             "axis": "y"},
-            {"name": "brow_height_r", "kind": "axial", "landmarks": ["en_r", "sci_r"],
-             "axis": "y"},
+            {"name": "corner_level", "kind": "axial", "landmarks": ["ch_r", "ch_l"], "axis": "y"},
+            {"name": "brow_height_r", "kind": "axial", "landmarks": ["en_r", "sci_r"], "axis": "y"},
         ],
         "expressions": [
-            {"name": "smile", "steps": 8, "zones": [
-                {"id": f"corner_{s}", "centre": lm(f"ch_{s}"),
-                 "radius": {"factor": 0.45, "measure": "mouth_width"}, "falloff": "smoothstep",
-                 "motion": {"type": "line", "direction": {"frame": [sx * 0.5, 0.8, -0.2]},
-                            "amount": {"factor": 0.12, "measure": "mouth_width"}},
-                 "solve_direction": True}
-                for s, sx in (("r", -1.0), ("l", 1.0))]},
-            {"name": "jaw_open", "steps": 10, "zones": [
-                {"id": "jaw", "centre": lm("pg"), "radius": {"factor": 1.2},
-                 "falloff": "smoothstep",
-                 "motion": {"type": "arc", "pivot": {"midpoint": ["t_r", "t_l"]},
-                            "axis": [1, 0, 0], "angle_deg": 15},
-                 "restriction": {"type": "surface", "closer_to": "li", "than": "ls",
-                                 "within": {"factor": 1.0}, "centre": lm("sto")}}]},
-            {"name": "brow_up_r", "steps": 6, "zones": [
-                {"id": "brow", "centre": lm("sci_r"), "radius": {"factor": 0.4},
-                 "shape": [1.0, 0.7, 1.0],
-                 "motion": {"type": "line", "direction": {"away_from": "en_r"},
-                            "amount": {"factor": 0.1}}}]},
+            {
+                "name": "smile",
+                "steps": 8,
+                "zones": [
+                    {
+                        "id": f"corner_{s}",
+                        "centre": lm(f"ch_{s}"),
+                        "radius": {"factor": 0.45, "measure": "mouth_width"},
+                        "falloff": "smoothstep",
+                        "motion": {
+                            "type": "line",
+                            "direction": {"frame": [sx * 0.5, 0.8, -0.2]},
+                            "amount": {"factor": 0.12, "measure": "mouth_width"},
+                        },
+                        "solve_direction": True,
+                    }
+                    for s, sx in (("r", -1.0), ("l", 1.0))
+                ],
+            },
+            {
+                "name": "jaw_open",
+                "steps": 10,
+                "zones": [
+                    {
+                        "id": "jaw",
+                        "centre": lm("pg"),
+                        "radius": {"factor": 1.2},
+                        "falloff": "smoothstep",
+                        "motion": {
+                            "type": "arc",
+                            "pivot": {"midpoint": ["t_r", "t_l"]},
+                            "axis": [1, 0, 0],
+                            "angle_deg": 15,
+                        },
+                        "restriction": {
+                            "type": "surface",
+                            "closer_to": "li",
+                            "than": "ls",
+                            "within": {"factor": 1.0},
+                            "centre": lm("sto"),
+                        },
+                    }
+                ],
+            },
+            {
+                "name": "brow_up_r",
+                "steps": 6,
+                "zones": [
+                    {
+                        "id": "brow",
+                        "centre": lm("sci_r"),
+                        "radius": {"factor": 0.4},
+                        "shape": [1.0, 0.7, 1.0],
+                        "motion": {
+                            "type": "line",
+                            "direction": {"away_from": "en_r"},
+                            "amount": {"factor": 0.1},
+                        },
+                    }
+                ],
+            },
         ],
     }
 

@@ -37,8 +37,7 @@ def workspace(tmp_path):
 
     face = read_obj(MESHES / "mediapipe_canonical_face_model.obj")
     base = make_character(face, landmark_points(face), "base")
-    lib, _ = record_library(library_from_dict(small_library_doc(), "t", default_catalog()),
-                            base)
+    lib, _ = record_library(library_from_dict(small_library_doc(), "t", default_catalog()), base)
     save_library(tmp_path / "library.json", lib)
     # Another topology: drop the face's vertex order by reversing it, and move it in space.
     order = np.arange(face.n_vertices)[::-1]
@@ -54,8 +53,19 @@ def workspace(tmp_path):
 
 def test_clone_writes_glb_with_named_morph_targets_and_report(workspace, capsys):
     out = workspace / "out"
-    rc = main(["clone", "--library", str(workspace / "library.json"), "--mesh",
-               str(workspace / "target.obj"), "--out", str(out), "--obj", "-q"])
+    rc = main(
+        [
+            "clone",
+            "--library",
+            str(workspace / "library.json"),
+            "--mesh",
+            str(workspace / "target.obj"),
+            "--out",
+            str(out),
+            "--obj",
+            "-q",
+        ]
+    )
     assert rc == 0
     neutral, targets = read_glb_targets(out / "target.glb")
     assert [name for name, _ in targets] == ["smile", "jaw_open", "brow_up_r"]
@@ -76,10 +86,42 @@ def test_clone_writes_glb_with_named_morph_targets_and_report(workspace, capsys)
 def test_apply_intensity_and_measure(workspace, capsys):
     lib = str(workspace / "library.json")
     mesh = str(workspace / "target.obj")
-    assert main(["apply", "--library", lib, "--mesh", mesh, "--expression", "smile",
-                 "--intensity", "0.5", "--out", str(workspace / "half.obj"), "-q"]) == 0
-    assert main(["apply", "--library", lib, "--mesh", mesh, "--expression", "smile",
-                 "--out", str(workspace / "full.obj"), "-q"]) == 0
+    assert (
+        main(
+            [
+                "apply",
+                "--library",
+                lib,
+                "--mesh",
+                mesh,
+                "--expression",
+                "smile",
+                "--intensity",
+                "0.5",
+                "--out",
+                str(workspace / "half.obj"),
+                "-q",
+            ]
+        )
+        == 0
+    )
+    assert (
+        main(
+            [
+                "apply",
+                "--library",
+                lib,
+                "--mesh",
+                mesh,
+                "--expression",
+                "smile",
+                "--out",
+                str(workspace / "full.obj"),
+                "-q",
+            ]
+        )
+        == 0
+    )
     neutral = read_mesh(mesh).vertices
     half = read_mesh(workspace / "half.obj").vertices - neutral
     full = read_mesh(workspace / "full.obj").vertices - neutral
@@ -91,18 +133,57 @@ def test_apply_intensity_and_measure(workspace, capsys):
     assert "corner_level" in doc["measures"]
 
 
-@pytest.mark.parametrize("argv, needle", [
-    (["clone", "--mesh", "missing.obj", "--library", "{ws}/library.json"], "missing.obj"),
-    (["apply", "--mesh", "{ws}/target.obj", "--library", "{ws}/library.json",
-      "--expression", "nope", "--out", "{ws}/x.obj"], "no expression named 'nope'"),
-    (["apply", "--mesh", "{ws}/target.obj", "--library", "{ws}/library.json",
-      "--expression", "smile", "--out", "{ws}/x.txt"], ".obj, .ply or .glb"),
-    (["measure", "--mesh", "{ws}/target.obj", "--library", "{ws}/broken.json"],
-     "broken.json: $.expressions[0].zones[0].radius.factor"),
-    (["validate", "{ws}/broken.json"], "broken.json: $.expressions[0].zones[0].radius.factor"),
-    (["measure", "--mesh", "{ws}/target.obj", "--landmarks", "{ws}/nolm.json",
-      "--library", "{ws}/library.json"], "nolm.json"),
-])
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["clone", "--mesh", "missing.obj", "--library", "{ws}/library.json"], "missing.obj"),
+        (
+            [
+                "apply",
+                "--mesh",
+                "{ws}/target.obj",
+                "--library",
+                "{ws}/library.json",
+                "--expression",
+                "nope",
+                "--out",
+                "{ws}/x.obj",
+            ],
+            "no expression named 'nope'",
+        ),
+        (
+            [
+                "apply",
+                "--mesh",
+                "{ws}/target.obj",
+                "--library",
+                "{ws}/library.json",
+                "--expression",
+                "smile",
+                "--out",
+                "{ws}/x.txt",
+            ],
+            ".obj, .ply or .glb",
+        ),
+        (
+            ["measure", "--mesh", "{ws}/target.obj", "--library", "{ws}/broken.json"],
+            "broken.json: $.expressions[0].zones[0].radius.factor",
+        ),
+        (["validate", "{ws}/broken.json"], "broken.json: $.expressions[0].zones[0].radius.factor"),
+        (
+            [
+                "measure",
+                "--mesh",
+                "{ws}/target.obj",
+                "--landmarks",
+                "{ws}/nolm.json",
+                "--library",
+                "{ws}/library.json",
+            ],
+            "nolm.json",
+        ),
+    ],
+)
 def test_errors_are_one_line_with_exit_2(workspace, capsys, argv, needle):
     doc = small_library_doc()
     doc["expressions"][0]["zones"][0]["radius"]["factor"] = -0.4
@@ -116,11 +197,17 @@ def test_errors_are_one_line_with_exit_2(workspace, capsys, argv, needle):
 
 def test_main_py_help_and_no_display_message():
     env = {"PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT)}
-    r = subprocess.run([sys.executable, str(ROOT / "main.py"), "clone", "--help"],
-                       capture_output=True, text=True, env=env, timeout=60)
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "main.py"), "clone", "--help"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+    )
     assert r.returncode == 0 and "morph target" in r.stdout
-    r = subprocess.run([sys.executable, str(ROOT / "main.py")], capture_output=True,
-                       text=True, env=env, timeout=60)
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "main.py")], capture_output=True, text=True, env=env, timeout=60
+    )
     assert r.returncode == 2
     assert len(r.stderr.strip().splitlines()) == 1
     assert "no display" in r.stderr and "clone" in r.stderr
@@ -135,15 +222,24 @@ def test_the_command_list_is_the_one_source_of_the_subcommands(capsys):
     from app.cli import COMMANDS, build_parser
 
     names = [c.name for c in COMMANDS]
-    assert names == ["clone", "apply", "measure", "record", "render", "validate", "capture",
-                     "landmarks", "openings", "ui"]
+    assert names == [
+        "clone",
+        "apply",
+        "measure",
+        "record",
+        "render",
+        "validate",
+        "capture",
+        "landmarks",
+        "openings",
+        "ui",
+    ]
     with pytest.raises(SystemExit) as exc:
         main(["--help"])
     assert exc.value.code == 0
     listed = re.findall(r"^    (\S+)", capsys.readouterr().out, re.MULTILINE)
     assert listed == names
-    sub = next(a for a in build_parser()._actions
-               if isinstance(a, argparse._SubParsersAction))
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
     assert list(sub.choices) == names
     for c in COMMANDS:
         assert sub.choices[c.name].get_default("func") is c.run

@@ -17,8 +17,10 @@ from app.model.library import load_library
 
 MODELS = RESOURCES / "models"
 TARGETS = ("lee_perry_smith", "suzanne", "cat_head")
-EXPECTED = ("happiness sadness surprise anger disgust fear smile eye_blink_left "
-            "eye_blink_right brow_raise frown pucker jaw_open").split()
+EXPECTED = (
+    "happiness sadness surprise anger disgust fear smile eye_blink_left "
+    "eye_blink_right brow_raise frown pucker jaw_open"
+).split()
 
 
 @pytest.fixture(scope="module")
@@ -77,8 +79,10 @@ def test_clones_do_not_fold(library, target):
     limit = {("suzanne", "eye_blink_left"): 5e-4, ("suzanne", "eye_blink_right"): 5e-4}
     for e in library.expressions:
         v = clone_expression(e, library, target).vertices
-        assert flipped_area(target, v) <= limit.get((target.name, e.name), 2e-5), \
-            (target.name, e.name)
+        assert flipped_area(target, v) <= limit.get((target.name, e.name), 2e-5), (
+            target.name,
+            e.name,
+        )
 
 
 @pytest.mark.parametrize("side,name", [("r", "eye_blink_right"), ("l", "eye_blink_left")])
@@ -89,8 +93,9 @@ def test_blinks_close_without_the_lids_crossing(library, target, side, name):
     assert closed >= 0.0, f"{target.name}: lids crossed ({closed:.4f} iod)"
     assert closed <= 0.12 * neutral, f"{target.name}: eye still open ({closed / neutral:.2f})"
     other = "l" if side == "r" else "r"
-    assert _lid_gap(target, v, other) == pytest.approx(_lid_gap(target, target.mesh.vertices,
-                                                                other), rel=0.05)
+    assert _lid_gap(target, v, other) == pytest.approx(
+        _lid_gap(target, target.mesh.vertices, other), rel=0.05
+    )
 
 
 def test_cat_mouth_and_eyes_are_openings():
@@ -111,8 +116,7 @@ def test_cat_jaw_open_parts_the_lips(library):
     v = clone_expression(library.expression("jaw_open"), library, cat).vertices
     # The vertex at the mouth's middle and its copy on the lower lip move apart.
     sto = cat.point("sto")
-    twins = np.flatnonzero(np.linalg.norm(cat.mesh.vertices - sto, axis=1)
-                           < 1e-9 * cat.frame.scale)
+    twins = np.flatnonzero(np.linalg.norm(cat.mesh.vertices - sto, axis=1) < 1e-9 * cat.frame.scale)
     assert len(twins) == 2, "sto should sit on the cut, where each lip has its own vertex"
     gap = np.linalg.norm(v[twins[0]] - v[twins[1]]) / cat.frame.scale
     assert gap > 0.05

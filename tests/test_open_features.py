@@ -20,14 +20,23 @@ SOURCE = MODELS / "source"
 COMMANDS = {
     "cat_head": ["--subdivide", "1", "--eye-angle", "30", "--lower-angle", "8"],
     "suzanne": ["--cut", "mouth"],
-    "lee_perry_smith": ["--pockets", "eye", "mouth", "--cut", "--eye-angle", "25",
-                        "--lower-angle", "6"],
+    "lee_perry_smith": [
+        "--pockets",
+        "eye",
+        "mouth",
+        "--cut",
+        "--eye-angle",
+        "25",
+        "--lower-angle",
+        "6",
+    ],
 }
 
 
 def _tool():
-    spec = importlib.util.spec_from_file_location("open_features",
-                                                  ROOT / "tools" / "open_features.py")
+    spec = importlib.util.spec_from_file_location(
+        "open_features", ROOT / "tools" / "open_features.py"
+    )
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
@@ -36,9 +45,15 @@ def _tool():
 @pytest.mark.parametrize("name", sorted(COMMANDS))
 def test_shipped_target_is_rebuilt_from_its_closed_original(name, tmp_path, capsys):
     out = tmp_path / f"{name}.obj"
-    code = _tool().main([str(SOURCE / f"{name}_closed.obj"),
-                         str(SOURCE / f"{name}_closed.landmarks.json"), "--out", str(out),
-                         *COMMANDS[name]])
+    code = _tool().main(
+        [
+            str(SOURCE / f"{name}_closed.obj"),
+            str(SOURCE / f"{name}_closed.landmarks.json"),
+            "--out",
+            str(out),
+            *COMMANDS[name],
+        ]
+    )
     assert code == 0
     assert out.read_text() == (MODELS / f"{name}.obj").read_text()
     built = json.loads(out.with_name(f"{name}.landmarks.json").read_text())
@@ -80,9 +95,20 @@ def test_openings_command_writes_the_opened_mesh_and_its_landmarks(tmp_path, cap
     from app.model.landmarks import load_landmarks
 
     out = tmp_path / "suz.obj"
-    assert main(["openings", str(SOURCE / "suzanne_closed.obj"),
-                 str(SOURCE / "suzanne_closed.landmarks.json"), "--out", str(out),
-                 "--cut", "mouth"]) == 0
+    assert (
+        main(
+            [
+                "openings",
+                str(SOURCE / "suzanne_closed.obj"),
+                str(SOURCE / "suzanne_closed.landmarks.json"),
+                "--out",
+                str(out),
+                "--cut",
+                "mouth",
+            ]
+        )
+        == 0
+    )
     assert "mouth: cut along" in capsys.readouterr().out
     mesh = read_mesh(out)
     lms = load_landmarks(out.with_name("suz.landmarks.json"), mesh=mesh)
@@ -99,8 +125,18 @@ def test_openings_command_names_the_missing_landmarks(tmp_path, capsys):
         del doc["landmarks"][code]
     bad = tmp_path / "bad.landmarks.json"
     bad.write_text(json.dumps(doc))
-    assert main(["openings", str(SOURCE / "suzanne_closed.obj"), str(bad), "--out",
-                 str(tmp_path / "x.obj")]) == 2
+    assert (
+        main(
+            [
+                "openings",
+                str(SOURCE / "suzanne_closed.obj"),
+                str(bad),
+                "--out",
+                str(tmp_path / "x.obj"),
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err
     assert "ps_r" in err and "sto" in err and "Traceback" not in err
     assert not (tmp_path / "x.obj").exists()

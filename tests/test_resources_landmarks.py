@@ -103,8 +103,11 @@ def test_points_agree_with_their_triangles(model):
 
 def _mirror_plane(landmarks, catalog):
     """Unit normal (subject's right -> left) and offset of the pairs' mirror plane."""
-    pairs = [(c, catalog.mirror_of(c)) for c in landmarks
-             if c.endswith("_r") and catalog.mirror_of(c) in landmarks]
+    pairs = [
+        (c, catalog.mirror_of(c))
+        for c in landmarks
+        if c.endswith("_r") and catalog.mirror_of(c) in landmarks
+    ]
     right = landmarks.points([r for r, _ in pairs])
     left = landmarks.points([m for _, m in pairs])
     across = left - right

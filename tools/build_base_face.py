@@ -30,8 +30,28 @@ from app.model.landmarks import (  # noqa: E402
 )
 
 # MediaPipe Face Mesh contour ids (vertex i of the canonical model is landmark i).
-INNER_LIPS = (78, 191, 80, 81, 82, 13, 312, 311, 310, 415, 308,
-              95, 88, 178, 87, 14, 317, 402, 318, 324)
+INNER_LIPS = (
+    78,
+    191,
+    80,
+    81,
+    82,
+    13,
+    312,
+    311,
+    310,
+    415,
+    308,
+    95,
+    88,
+    178,
+    87,
+    14,
+    317,
+    402,
+    318,
+    324,
+)
 EYE_RIGHT = (33, 246, 161, 160, 159, 158, 157, 173, 133, 7, 163, 144, 145, 153, 154, 155)
 EYE_LEFT = (263, 466, 388, 387, 386, 385, 384, 398, 362, 249, 390, 373, 374, 380, 381, 382)
 
@@ -53,12 +73,14 @@ def build(source, landmarks, out_mesh, out_landmarks, levels: int = 2) -> TriMes
     old = load_landmarks(landmarks)
     codes = list(old)
     sps = project_to_surface(mesh, np.array([old[c].point for c in codes]))
-    save_landmarks(out_landmarks, LandmarkSet(points=dict(zip(codes, sps, strict=True))),
-                   mesh.name)
-    moved = max(float(np.linalg.norm(s.point - old[c].point)) for s, c in zip(sps, codes,
-                                                                          strict=True))
-    print(f"{out_mesh}: {mesh.n_vertices} vertices, {len(mesh.faces)} triangles; landmarks "
-          f"re-projected (largest move {moved:.3g})")
+    save_landmarks(out_landmarks, LandmarkSet(points=dict(zip(codes, sps, strict=True))), mesh.name)
+    moved = max(
+        float(np.linalg.norm(s.point - old[c].point)) for s, c in zip(sps, codes, strict=True)
+    )
+    print(
+        f"{out_mesh}: {mesh.n_vertices} vertices, {len(mesh.faces)} triangles; landmarks "
+        f"re-projected (largest move {moved:.3g})"
+    )
     return mesh
 
 

@@ -31,45 +31,104 @@ SIDES = {"r": -1.0, "l": 1.0}  # sign of x towards the subject's side
 
 def measures() -> list[dict]:
     out = [
-        dict(name="mouth_width", kind="distance", landmarks=["ch_r", "ch_l"],
-             description="corner to corner"),
-        dict(name="mouth_opening", kind="distance", landmarks=["ls", "li"],
-             description="upper to lower lip, midline"),
-        dict(name="upper_lip_height", kind="axial", landmarks=["ls", "sn"], axis="y",
-             description="subnasale above the upper lip"),
-        dict(name="lower_face_height", kind="axial", landmarks=["gn", "sn"], axis="y",
-             description="chin to nose base (jaw drop)"),
-        dict(name="upper_lip_projection", kind="axial", landmarks=["ex_r", "ls"], axis="z",
-             description="how far the upper lip stands in front of the eye corners"),
+        dict(
+            name="mouth_width",
+            kind="distance",
+            landmarks=["ch_r", "ch_l"],
+            description="corner to corner",
+        ),
+        dict(
+            name="mouth_opening",
+            kind="distance",
+            landmarks=["ls", "li"],
+            description="upper to lower lip, midline",
+        ),
+        dict(
+            name="upper_lip_height",
+            kind="axial",
+            landmarks=["ls", "sn"],
+            axis="y",
+            description="subnasale above the upper lip",
+        ),
+        dict(
+            name="lower_face_height",
+            kind="axial",
+            landmarks=["gn", "sn"],
+            axis="y",
+            description="chin to nose base (jaw drop)",
+        ),
+        dict(
+            name="upper_lip_projection",
+            kind="axial",
+            landmarks=["ex_r", "ls"],
+            axis="z",
+            description="how far the upper lip stands in front of the eye corners",
+        ),
         dict(name="nose_width", kind="distance", landmarks=["al_r", "al_l"]),
-        dict(name="brow_gap", kind="distance", landmarks=["brm_r", "brm_l"],
-             description="between the inner brow ends"),
-        dict(name="lip_line_tilt", kind="axis_angle", landmarks=["ch_r", "ch_l"], axis="x",
-             description="tilt of the corner-to-corner line (asymmetric smiles)"),
-        dict(name="mouth_corner_angle", kind="angle", landmarks=["ch_r", "sn", "ch_l"],
-             description="the mouth seen from the nose base"),
+        dict(
+            name="brow_gap",
+            kind="distance",
+            landmarks=["brm_r", "brm_l"],
+            description="between the inner brow ends",
+        ),
+        dict(
+            name="lip_line_tilt",
+            kind="axis_angle",
+            landmarks=["ch_r", "ch_l"],
+            axis="x",
+            description="tilt of the corner-to-corner line (asymmetric smiles)",
+        ),
+        dict(
+            name="mouth_corner_angle",
+            kind="angle",
+            landmarks=["ch_r", "sn", "ch_l"],
+            description="the mouth seen from the nose base",
+        ),
     ]
     for s in SIDES:
         out += [
-            dict(name=f"eye_opening_{s}", kind="axial", landmarks=[f"pi_{s}", f"ps_{s}"],
-                 axis="y", description="upper lid above the lower lid; < 0 would mean the "
-                 "lids crossed"),
+            dict(
+                name=f"eye_opening_{s}",
+                kind="axial",
+                landmarks=[f"pi_{s}", f"ps_{s}"],
+                axis="y",
+                description="upper lid above the lower lid; < 0 would mean the lids crossed",
+            ),
             dict(name=f"eye_width_{s}", kind="distance", landmarks=[f"en_{s}", f"ex_{s}"]),
-            dict(name=f"brow_height_{s}", kind="axial", landmarks=[f"en_{s}", f"sci_{s}"],
-                 axis="y"),
-            dict(name=f"inner_brow_height_{s}", kind="axial",
-                 landmarks=[f"en_{s}", f"brm_{s}"], axis="y"),
-            dict(name=f"outer_brow_height_{s}", kind="axial",
-                 landmarks=[f"ex_{s}", f"brl_{s}"], axis="y"),
-            dict(name=f"corner_height_{s}", kind="axial", landmarks=[f"ch_{s}", f"ex_{s}"],
-                 axis="y", description="mouth corner below the outer eye corner"),
-            dict(name=f"cheek_height_{s}", kind="axial", landmarks=[f"chk_{s}", f"ex_{s}"],
-                 axis="y"),
-            dict(name=f"corner_to_cheek_{s}", kind="tangential",
-                 landmarks=[f"ch_{s}", f"zy_{s}"],
-                 description="over the skin, mouth corner to zygion (paper's ch-t kind)"),
-            dict(name=f"nostril_lift_{s}", kind="axial", landmarks=[f"al_{s}", f"en_{s}"],
-                 axis="y"),
+            dict(
+                name=f"brow_height_{s}", kind="axial", landmarks=[f"en_{s}", f"sci_{s}"], axis="y"
+            ),
+            dict(
+                name=f"inner_brow_height_{s}",
+                kind="axial",
+                landmarks=[f"en_{s}", f"brm_{s}"],
+                axis="y",
+            ),
+            dict(
+                name=f"outer_brow_height_{s}",
+                kind="axial",
+                landmarks=[f"ex_{s}", f"brl_{s}"],
+                axis="y",
+            ),
+            dict(
+                name=f"corner_height_{s}",
+                kind="axial",
+                landmarks=[f"ch_{s}", f"ex_{s}"],
+                axis="y",
+                description="mouth corner below the outer eye corner",
+            ),
+            dict(
+                name=f"cheek_height_{s}", kind="axial", landmarks=[f"chk_{s}", f"ex_{s}"], axis="y"
+            ),
+            dict(
+                name=f"corner_to_cheek_{s}",
+                kind="tangential",
+                landmarks=[f"ch_{s}", f"zy_{s}"],
+                description="over the skin, mouth corner to zygion (paper's ch-t kind)",
+            ),
+            dict(
+                name=f"nostril_lift_{s}", kind="axial", landmarks=[f"al_{s}", f"en_{s}"], axis="y"
+            ),
         ]
     return out
 
@@ -88,14 +147,31 @@ def mid(a, b, offset=None):
     return d
 
 
-def line(zid, centre, radius, direction, amount, falloff="smoothstep", shape=None,
-         restriction=None, free=False, measure="iod"):
-    z = {"id": zid, "centre": centre, "radius": {"factor": radius, "measure": "iod"},
-         "falloff": falloff,
-         "motion": {"type": "line",
-                    "direction": ({"frame": list(direction)} if not isinstance(direction, dict)
-                                  else direction),
-                    "amount": {"factor": amount, "measure": measure}}}
+def line(
+    zid,
+    centre,
+    radius,
+    direction,
+    amount,
+    falloff="smoothstep",
+    shape=None,
+    restriction=None,
+    free=False,
+    measure="iod",
+):
+    z = {
+        "id": zid,
+        "centre": centre,
+        "radius": {"factor": radius, "measure": "iod"},
+        "falloff": falloff,
+        "motion": {
+            "type": "line",
+            "direction": (
+                {"frame": list(direction)} if not isinstance(direction, dict) else direction
+            ),
+            "amount": {"factor": amount, "measure": measure},
+        },
+    }
     if shape:
         z["shape"] = list(shape)
     if restriction:
@@ -105,11 +181,16 @@ def line(zid, centre, radius, direction, amount, falloff="smoothstep", shape=Non
     return z
 
 
-def arc(zid, centre, radius, pivot, axis, angle_deg, falloff="smoothstep", shape=None,
-        restriction=None):
-    z = {"id": zid, "centre": centre, "radius": {"factor": radius, "measure": "iod"},
-         "falloff": falloff,
-         "motion": {"type": "arc", "pivot": pivot, "axis": list(axis), "angle_deg": angle_deg}}
+def arc(
+    zid, centre, radius, pivot, axis, angle_deg, falloff="smoothstep", shape=None, restriction=None
+):
+    z = {
+        "id": zid,
+        "centre": centre,
+        "radius": {"factor": radius, "measure": "iod"},
+        "falloff": falloff,
+        "motion": {"type": "arc", "pivot": pivot, "axis": list(axis), "angle_deg": angle_deg},
+    }
     if shape:
         z["shape"] = list(shape)
     if restriction:
@@ -120,61 +201,106 @@ def arc(zid, centre, radius, pivot, axis, angle_deg, falloff="smoothstep", shape
 def lower_side(within=0.9, softness=0.25):
     """Points a lower-lip / jaw zone may move: closer over the skin to li than to ls; the
     corners, equally far from both lips, move half-way."""
-    return {"type": "surface", "closer_to": "li", "than": "ls",
-            "within": {"factor": within, "measure": "iod"}, "ramp": 0.6,
-            "centre": {"landmark": "sto"}, "softness": softness}
+    return {
+        "type": "surface",
+        "closer_to": "li",
+        "than": "ls",
+        "within": {"factor": within, "measure": "iod"},
+        "ramp": 0.6,
+        "centre": {"landmark": "sto"},
+        "softness": softness,
+    }
 
 
 def upper_side(within=0.9):
-    return {"type": "surface", "closer_to": "ls", "than": "li",
-            "within": {"factor": within, "measure": "iod"}, "ramp": 0.6,
-            "centre": {"landmark": "sto"}}
+    return {
+        "type": "surface",
+        "closer_to": "ls",
+        "than": "li",
+        "within": {"factor": within, "measure": "iod"},
+        "ramp": 0.6,
+        "centre": {"landmark": "sto"},
+    }
 
 
 def upper_lid(s, within=0.35, softness=0.3):
     """Points an upper-lid zone may move: closer over the skin to ps than to pi. The sides
     blend where they meet, so an eye modelled closed (a slit, no opening) folds smoothly
     instead of tearing along the slit."""
-    return {"type": "surface", "closer_to": f"ps_{s}", "than": f"pi_{s}",
-            "within": {"factor": within, "measure": "iod"}, "ramp": 0.5,
-            "centre": {"midpoint": [f"en_{s}", f"ex_{s}"]}, "softness": softness}
+    return {
+        "type": "surface",
+        "closer_to": f"ps_{s}",
+        "than": f"pi_{s}",
+        "within": {"factor": within, "measure": "iod"},
+        "ramp": 0.5,
+        "centre": {"midpoint": [f"en_{s}", f"ex_{s}"]},
+        "softness": softness,
+    }
 
 
 # -- building blocks (each a list of zones) -------------------------------------------------
 
+
 def corners_pull(k=1.0, sides="rl"):
     """AU12: corners up, out and back along the cheek."""
-    return [line(f"corner_{s}", lm(f"ch_{s}"), 0.42, (0.55 * SIDES[s], 0.75, -0.3),
-                 0.16 * k, free=True) for s in sides]
+    return [
+        line(f"corner_{s}", lm(f"ch_{s}"), 0.42, (0.55 * SIDES[s], 0.75, -0.3), 0.16 * k, free=True)
+        for s in sides
+    ]
 
 
 def cheek_raise(k=1.0, sides="rl"):
     """AU6: the cheek lifts towards the lower lid."""
-    return [line(f"cheek_{s}", lm(f"chk_{s}"), 0.5, (0.1 * SIDES[s], 1.0, 0.15), 0.08 * k)
-            for s in sides]
+    return [
+        line(f"cheek_{s}", lm(f"chk_{s}"), 0.5, (0.1 * SIDES[s], 1.0, 0.15), 0.08 * k)
+        for s in sides
+    ]
 
 
 def lower_lid_raise(k=1.0):
-    return [line(f"lower_lid_{s}", lm(f"pi_{s}"), 0.16, (0, 1, 0.2), 0.035 * k,
-                 shape=(1.6, 0.8, 1.0)) for s in SIDES]
+    return [
+        line(f"lower_lid_{s}", lm(f"pi_{s}"), 0.16, (0, 1, 0.2), 0.035 * k, shape=(1.6, 0.8, 1.0))
+        for s in SIDES
+    ]
 
 
 def corners_down(k=1.0):
     """AU15: corners down and a little out."""
-    return [line(f"corner_down_{s}", lm(f"ch_{s}"), 0.4, (0.2 * SIDES[s], -1.0, 0.0),
-                 0.1 * k, free=True) for s in SIDES]
+    return [
+        line(
+            f"corner_down_{s}", lm(f"ch_{s}"), 0.4, (0.2 * SIDES[s], -1.0, 0.0), 0.1 * k, free=True
+        )
+        for s in SIDES
+    ]
 
 
 def brows_up(k=1.0, inner=1.0, outer=1.0):
     """AU1 + AU2: the whole brow lifts."""
     z = []
     for s in SIDES:
-        z.append(line(f"brow_inner_{s}", lm(f"brm_{s}"), 0.38, (0, 1, 0), 0.13 * k * inner,
-                      shape=(1.0, 0.8, 1.0)))
-        z.append(line(f"brow_mid_{s}", lm(f"sci_{s}"), 0.4, (0, 1, 0), 0.13 * k,
-                      shape=(1.0, 0.8, 1.0)))
-        z.append(line(f"brow_outer_{s}", lm(f"brl_{s}"), 0.36, (0, 1, 0), 0.1 * k * outer,
-                      shape=(1.0, 0.8, 1.0)))
+        z.append(
+            line(
+                f"brow_inner_{s}",
+                lm(f"brm_{s}"),
+                0.38,
+                (0, 1, 0),
+                0.13 * k * inner,
+                shape=(1.0, 0.8, 1.0),
+            )
+        )
+        z.append(
+            line(f"brow_mid_{s}", lm(f"sci_{s}"), 0.4, (0, 1, 0), 0.13 * k, shape=(1.0, 0.8, 1.0))
+        )
+        z.append(
+            line(
+                f"brow_outer_{s}",
+                lm(f"brl_{s}"),
+                0.36,
+                (0, 1, 0),
+                0.1 * k * outer,
+                shape=(1.0, 0.8, 1.0),
+            )
+        )
     return z
 
 
@@ -182,17 +308,43 @@ def brows_down_together(k=1.0):
     """AU4: brows lower and draw together."""
     z = []
     for s in SIDES:
-        z.append(line(f"brow_inner_{s}", lm(f"brm_{s}"), 0.36,
-                      (-0.55 * SIDES[s], -0.8, 0.1), 0.12 * k, shape=(1.0, 0.8, 1.0)))
-        z.append(line(f"brow_mid_{s}", lm(f"sci_{s}"), 0.36, (-0.2 * SIDES[s], -1.0, 0.0),
-                      0.08 * k, shape=(1.0, 0.8, 1.0)))
+        z.append(
+            line(
+                f"brow_inner_{s}",
+                lm(f"brm_{s}"),
+                0.36,
+                (-0.55 * SIDES[s], -0.8, 0.1),
+                0.12 * k,
+                shape=(1.0, 0.8, 1.0),
+            )
+        )
+        z.append(
+            line(
+                f"brow_mid_{s}",
+                lm(f"sci_{s}"),
+                0.36,
+                (-0.2 * SIDES[s], -1.0, 0.0),
+                0.08 * k,
+                shape=(1.0, 0.8, 1.0),
+            )
+        )
     return z
 
 
 def upper_lids_raise(k=1.0):
     """AU5: the upper lid lifts off the eye."""
-    return [line(f"upper_lid_up_{s}", lm(f"ps_{s}"), 0.22, (0, 1, 0.1), 0.04 * k,
-                 shape=(1.4, 0.8, 1.0), restriction=upper_lid(s)) for s in SIDES]
+    return [
+        line(
+            f"upper_lid_up_{s}",
+            lm(f"ps_{s}"),
+            0.22,
+            (0, 1, 0.1),
+            0.04 * k,
+            shape=(1.4, 0.8, 1.0),
+            restriction=upper_lid(s),
+        )
+        for s in SIDES
+    ]
 
 
 def upper_lid_close(s, k=1.0):
@@ -203,8 +355,19 @@ def upper_lid_close(s, k=1.0):
     side of the opening so the lower lid stays.
     """
     pivot = mid(f"ps_{s}", f"pi_{s}", (0.0, 0.0, -0.16))
-    return [arc(f"lid_{s}", lm(f"ps_{s}"), 0.22, pivot, (1, 0, 0), 38.0 * k,
-                falloff="smoothstep", shape=(1.0, 0.7, 0.8), restriction=upper_lid(s))]
+    return [
+        arc(
+            f"lid_{s}",
+            lm(f"ps_{s}"),
+            0.22,
+            pivot,
+            (1, 0, 0),
+            38.0 * k,
+            falloff="smoothstep",
+            shape=(1.0, 0.7, 0.8),
+            restriction=upper_lid(s),
+        )
+    ]
 
 
 def jaw_drop(angle=14.0, lip=1.0):
@@ -212,41 +375,65 @@ def jaw_drop(angle=14.0, lip=1.0):
     and the upper lip stays (restricted to the lower side of the mouth opening)."""
     hinge = mid("t_r", "t_l", (0.0, -0.15, -0.2))
     return [
-        arc("jaw", lm("pg"), 1.25, hinge, (1, 0, 0), angle, shape=(1.0, 0.95, 1.0),
-            restriction=lower_side(1.1)),
-        line("lower_lip", lm("li"), 0.35, (0, -1, 0.15), 0.05 * lip,
-             restriction=lower_side(0.8)),
+        arc(
+            "jaw",
+            lm("pg"),
+            1.25,
+            hinge,
+            (1, 0, 0),
+            angle,
+            shape=(1.0, 0.95, 1.0),
+            restriction=lower_side(1.1),
+        ),
+        line("lower_lip", lm("li"), 0.35, (0, -1, 0.15), 0.05 * lip, restriction=lower_side(0.8)),
     ]
 
 
 def upper_lip_raise(k=1.0):
     """AU10: the upper lip lifts, more at the sides (exposes the teeth in disgust)."""
-    return ([line("upper_lip", lm("ls"), 0.3, (0, 1, 0.1), 0.05 * k,
-                  restriction=upper_side(0.6))]
-            + [line(f"upper_lip_{s}", lm(f"cph_{s}"), 0.3, (0.1 * SIDES[s], 1, 0.1),
-                    0.06 * k, restriction=upper_side(0.6)) for s in SIDES])
+    return [
+        line("upper_lip", lm("ls"), 0.3, (0, 1, 0.1), 0.05 * k, restriction=upper_side(0.6))
+    ] + [
+        line(
+            f"upper_lip_{s}",
+            lm(f"cph_{s}"),
+            0.3,
+            (0.1 * SIDES[s], 1, 0.1),
+            0.06 * k,
+            restriction=upper_side(0.6),
+        )
+        for s in SIDES
+    ]
 
 
 def nose_wrinkle(k=1.0):
     """AU9: the alae lift and the nostrils flare."""
-    return [line(f"nostril_{s}", lm(f"al_{s}"), 0.3, (0.4 * SIDES[s], 1.0, 0.0), 0.045 * k)
-            for s in SIDES]
+    return [
+        line(f"nostril_{s}", lm(f"al_{s}"), 0.3, (0.4 * SIDES[s], 1.0, 0.0), 0.045 * k)
+        for s in SIDES
+    ]
 
 
 def lip_stretch(k=1.0):
     """AU20: the corners pull straight out towards the ears."""
-    return [line(f"stretch_{s}", lm(f"ch_{s}"), 0.42, (SIDES[s], -0.15, -0.35), 0.12 * k,
-                 free=True) for s in SIDES]
+    return [
+        line(f"stretch_{s}", lm(f"ch_{s}"), 0.42, (SIDES[s], -0.15, -0.35), 0.12 * k, free=True)
+        for s in SIDES
+    ]
 
 
 def pucker(k=1.0):
     """AU18 + AU22: corners draw in, the lips push forward."""
-    z = [line(f"pucker_corner_{s}", lm(f"ch_{s}"), 0.4, (-SIDES[s], 0.0, 0.35), 0.14 * k,
-              free=True) for s in SIDES]
-    z.append(line("pucker_upper", lm("ls"), 0.33, (0, -0.1, 1), 0.09 * k,
-                  restriction=upper_side(0.5)))
-    z.append(line("pucker_lower", lm("li"), 0.33, (0, 0.1, 1), 0.09 * k,
-                  restriction=lower_side(0.5)))
+    z = [
+        line(f"pucker_corner_{s}", lm(f"ch_{s}"), 0.4, (-SIDES[s], 0.0, 0.35), 0.14 * k, free=True)
+        for s in SIDES
+    ]
+    z.append(
+        line("pucker_upper", lm("ls"), 0.33, (0, -0.1, 1), 0.09 * k, restriction=upper_side(0.5))
+    )
+    z.append(
+        line("pucker_lower", lm("li"), 0.33, (0, 0.1, 1), 0.09 * k, restriction=lower_side(0.5))
+    )
     return z
 
 
@@ -255,54 +442,134 @@ def expressions() -> list[dict]:
         return {"name": name, "description": description, "steps": steps, "zones": zones}
 
     return [
-        expr("happiness", "Joy: cheeks raised, lip corners pulled up (AU6 + AU12), lower lids "
-             "lifted by the cheeks.", cheek_raise() + corners_pull() + lower_lid_raise()),
-        expr("sadness", "Inner brows raised (AU1), corners down (AU15), chin raised (AU17).",
-             [line(f"brow_inner_{s}", lm(f"brm_{s}"), 0.36, (0.15 * SIDES[s], 1, 0), 0.12,
-                   shape=(1.0, 0.8, 1.0)) for s in SIDES]
-             + [line(f"brow_outer_{s}", lm(f"brl_{s}"), 0.3, (0, -1, 0), 0.04,
-                     shape=(1.0, 0.8, 1.0)) for s in SIDES]
-             + corners_down()
-             + [line("chin_up", lm("pg"), 0.45, (0, 1, 0.2), 0.06,
-                     restriction=lower_side(1.0))]),
-        expr("surprise", "Brows up (AU1 + AU2), upper lids up (AU5), jaw dropped with the "
-             "lips apart (AU25 + AU26).", brows_up(1.1) + upper_lids_raise() + jaw_drop(16.0)),
-        expr("anger", "Brows lowered and drawn together (AU4), lids tightened (AU7), lips "
-             "pressed (AU23), nostrils flared.",
-             brows_down_together(1.1)
-             + [line(f"lid_press_{s}", lm(f"ps_{s}"), 0.2, (0, -1, 0), 0.02,
-                     shape=(1.4, 0.8, 1.0), restriction=upper_lid(s)) for s in SIDES]
-             + lower_lid_raise(0.8) + nose_wrinkle(0.6)
-             + [line("lips_press_upper", lm("ls"), 0.3, (0, -1, -0.2), 0.025,
-                     restriction=upper_side(0.6)),
-                line("lips_press_lower", lm("li"), 0.3, (0, 1, -0.2), 0.03,
-                     restriction=lower_side(0.6))]),
-        expr("disgust", "Nose wrinkled (AU9), upper lip raised (AU10), brows lowered (AU4), "
-             "lower lids up.", nose_wrinkle() + upper_lip_raise() + brows_down_together(0.5)
-             + lower_lid_raise(0.8)),
-        expr("fear", "Brows raised and drawn together (AU1 + AU2 + AU4), upper lids up "
-             "(AU5), lips stretched (AU20), jaw slightly dropped (AU26).",
-             [line(f"brow_inner_{s}", lm(f"brm_{s}"), 0.36, (-0.35 * SIDES[s], 1, 0), 0.12,
-                   shape=(1.0, 0.8, 1.0)) for s in SIDES]
-             + [line(f"brow_mid_{s}", lm(f"sci_{s}"), 0.38, (0, 1, 0), 0.08,
-                     shape=(1.0, 0.8, 1.0)) for s in SIDES]
-             + upper_lids_raise(1.2) + lip_stretch() + jaw_drop(7.0, 0.5)),
-        expr("smile", "Closed-mouth smile: lip corners pulled up and out (AU12).",
-             corners_pull()),
-        expr("eye_blink_left", "Left eye closes: the upper lid comes down onto the lower "
-             "lid (AU45).", upper_lid_close("l"), steps=16),
+        expr(
+            "happiness",
+            "Joy: cheeks raised, lip corners pulled up (AU6 + AU12), lower lids "
+            "lifted by the cheeks.",
+            cheek_raise() + corners_pull() + lower_lid_raise(),
+        ),
+        expr(
+            "sadness",
+            "Inner brows raised (AU1), corners down (AU15), chin raised (AU17).",
+            [
+                line(
+                    f"brow_inner_{s}",
+                    lm(f"brm_{s}"),
+                    0.36,
+                    (0.15 * SIDES[s], 1, 0),
+                    0.12,
+                    shape=(1.0, 0.8, 1.0),
+                )
+                for s in SIDES
+            ]
+            + [
+                line(
+                    f"brow_outer_{s}", lm(f"brl_{s}"), 0.3, (0, -1, 0), 0.04, shape=(1.0, 0.8, 1.0)
+                )
+                for s in SIDES
+            ]
+            + corners_down()
+            + [line("chin_up", lm("pg"), 0.45, (0, 1, 0.2), 0.06, restriction=lower_side(1.0))],
+        ),
+        expr(
+            "surprise",
+            "Brows up (AU1 + AU2), upper lids up (AU5), jaw dropped with the "
+            "lips apart (AU25 + AU26).",
+            brows_up(1.1) + upper_lids_raise() + jaw_drop(16.0),
+        ),
+        expr(
+            "anger",
+            "Brows lowered and drawn together (AU4), lids tightened (AU7), lips "
+            "pressed (AU23), nostrils flared.",
+            brows_down_together(1.1)
+            + [
+                line(
+                    f"lid_press_{s}",
+                    lm(f"ps_{s}"),
+                    0.2,
+                    (0, -1, 0),
+                    0.02,
+                    shape=(1.4, 0.8, 1.0),
+                    restriction=upper_lid(s),
+                )
+                for s in SIDES
+            ]
+            + lower_lid_raise(0.8)
+            + nose_wrinkle(0.6)
+            + [
+                line(
+                    "lips_press_upper",
+                    lm("ls"),
+                    0.3,
+                    (0, -1, -0.2),
+                    0.025,
+                    restriction=upper_side(0.6),
+                ),
+                line(
+                    "lips_press_lower",
+                    lm("li"),
+                    0.3,
+                    (0, 1, -0.2),
+                    0.03,
+                    restriction=lower_side(0.6),
+                ),
+            ],
+        ),
+        expr(
+            "disgust",
+            "Nose wrinkled (AU9), upper lip raised (AU10), brows lowered (AU4), lower lids up.",
+            nose_wrinkle() + upper_lip_raise() + brows_down_together(0.5) + lower_lid_raise(0.8),
+        ),
+        expr(
+            "fear",
+            "Brows raised and drawn together (AU1 + AU2 + AU4), upper lids up "
+            "(AU5), lips stretched (AU20), jaw slightly dropped (AU26).",
+            [
+                line(
+                    f"brow_inner_{s}",
+                    lm(f"brm_{s}"),
+                    0.36,
+                    (-0.35 * SIDES[s], 1, 0),
+                    0.12,
+                    shape=(1.0, 0.8, 1.0),
+                )
+                for s in SIDES
+            ]
+            + [
+                line(f"brow_mid_{s}", lm(f"sci_{s}"), 0.38, (0, 1, 0), 0.08, shape=(1.0, 0.8, 1.0))
+                for s in SIDES
+            ]
+            + upper_lids_raise(1.2)
+            + lip_stretch()
+            + jaw_drop(7.0, 0.5),
+        ),
+        expr("smile", "Closed-mouth smile: lip corners pulled up and out (AU12).", corners_pull()),
+        expr(
+            "eye_blink_left",
+            "Left eye closes: the upper lid comes down onto the lower lid (AU45).",
+            upper_lid_close("l"),
+            steps=16,
+        ),
         expr("eye_blink_right", "Right eye closes (AU45).", upper_lid_close("r"), steps=16),
         expr("brow_raise", "Both brows raised (AU1 + AU2).", brows_up()),
         expr("frown", "Brows lowered and knitted (AU4).", brows_down_together()),
         expr("pucker", "Lips pushed forward and drawn in (AU18).", pucker()),
-        expr("jaw_open", "Jaw dropped, lips apart (AU26 + AU25); the upper lip stays.",
-             jaw_drop(20.0, 1.2)),
+        expr(
+            "jaw_open",
+            "Jaw dropped, lips apart (AU26 + AU25); the upper lip stays.",
+            jaw_drop(20.0, 1.2),
+        ),
     ]
 
 
 def build() -> dict:
-    return {"format": "expression-cloning/library", "version": 1, "name": "default",
-            "measures": measures(), "expressions": expressions()}
+    return {
+        "format": "expression-cloning/library",
+        "version": 1,
+        "name": "default",
+        "measures": measures(),
+        "expressions": expressions(),
+    }
 
 
 def calibrate_blinks(doc: dict, base, aperture: float = 0.06) -> None:
@@ -384,8 +651,10 @@ def main(out=DEFAULT_LIBRARY, base_mesh=DEFAULT_BASE_MESH, base_landmarks=None) 
         print("refused:", why)
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     save_library(out, lib)
-    print(f"{out}: {len(lib.measures)} measures, {len(lib.expressions)} expressions recorded "
-          f"on {base.name}")
+    print(
+        f"{out}: {len(lib.measures)} measures, {len(lib.expressions)} expressions recorded "
+        f"on {base.name}"
+    )
     return lib
 
 

@@ -182,9 +182,13 @@ def render_panel(mesh, landmarks, catalog, axes, view, size, labels=True, title=
     if title:  # the first panel carries the colour legend
         small = _font(max(11, size // 65))
         y0 = size - 3 * (small.size + 4) - 6
-        for i, (side, label) in enumerate((("right", "subject's right (_r)"),
-                                           ("left", "subject's left (_l)"),
-                                           ("midline", "midline"))):
+        for i, (side, label) in enumerate(
+            (
+                ("right", "subject's right (_r)"),
+                ("left", "subject's left (_l)"),
+                ("midline", "midline"),
+            )
+        ):
             _text(draw, (8, y0 + i * (small.size + 4)), f"● {label}", COLOURS[side], small)
     return image
 
@@ -204,8 +208,16 @@ def _text(draw, xy, text, fill, font):
     draw.text((x, y), text, fill=fill, font=font)
 
 
-def preview(mesh_path, landmarks_path, out_path, views=("front", "threequarter", "side"),
-            size=800, front=None, up=None, labels=True) -> Path:
+def preview(
+    mesh_path,
+    landmarks_path,
+    out_path,
+    views=("front", "threequarter", "side"),
+    size=800,
+    front=None,
+    up=None,
+    labels=True,
+) -> Path:
     """Render ``views`` side by side into ``out_path``; returns the path."""
     from PIL import Image
 
@@ -242,8 +254,11 @@ def main(argv=None) -> int:
     parser.add_argument("mesh")
     parser.add_argument("landmarks")
     parser.add_argument("out")
-    parser.add_argument("--views", default="front,threequarter,side",
-                        help=f"comma-separated, from: {', '.join(VIEWS)}")
+    parser.add_argument(
+        "--views",
+        default="front,threequarter,side",
+        help=f"comma-separated, from: {', '.join(VIEWS)}",
+    )
     parser.add_argument("--size", type=int, default=800, help="panel size in pixels")
     parser.add_argument("--front", type=_vector, help="direction the face looks (model coords)")
     parser.add_argument("--up", type=_vector, help="up direction (model coords)")
@@ -253,8 +268,16 @@ def main(argv=None) -> int:
     for v in views:
         if v not in VIEWS:
             parser.error(f"unknown view {v!r}; expected one of {', '.join(VIEWS)}")
-    out = preview(args.mesh, args.landmarks, args.out, views, args.size, args.front, args.up,
-                  not args.no_labels)
+    out = preview(
+        args.mesh,
+        args.landmarks,
+        args.out,
+        views,
+        args.size,
+        args.front,
+        args.up,
+        not args.no_labels,
+    )
     print(out)
     return 0
 

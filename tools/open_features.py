@@ -29,13 +29,16 @@ def _preview(path: Path, opened) -> None:
     from app.render.sheets import Renderer
 
     images = []
-    for mesh, lms, draw_paths in ((opened.closed_mesh, opened.closed_landmarks, True),
-                                  (opened.mesh, opened.landmarks, False)):
+    for mesh, lms, draw_paths in (
+        (opened.closed_mesh, opened.closed_landmarks, True),
+        (opened.mesh, opened.landmarks, False),
+    ):
         r = Renderer(Character(mesh, lms, mesh.name), 700)
         if draw_paths:
             for ids in opened.cut_paths.values():
-                r.plotter.add_mesh(pv.lines_from_points(mesh.vertices[ids]), color="red",
-                                   line_width=4)
+                r.plotter.add_mesh(
+                    pv.lines_from_points(mesh.vertices[ids]), color="red", line_width=4
+                )
         images.append(r.image(mesh.vertices)[:, :, :3])
         r.close()
     Image.fromarray(np.concatenate(images, axis=1)).save(path)

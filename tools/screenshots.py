@@ -74,8 +74,9 @@ def capture_import_shot(app, win, path: Path) -> None:
     fixture = ROOT / "tests" / "data" / "blendshapes"
     glb = fixture / "ict_face.glb"
     mesh = read_mesh(glb)
-    base = ModelEntry("ict_face", glb, mesh,
-                      load_landmarks(fixture / "ict_face.landmarks.json", mesh=mesh))
+    base = ModelEntry(
+        "ict_face", glb, mesh, load_landmarks(fixture / "ict_face.landmarks.json", mesh=mesh)
+    )
     targets = [t for t in win.doc.project.targets if t.name == "lee_perry_smith"]
     win.doc.set_project(Project(base, targets, win.doc.library, None, 0))
     settle(app, win, 0.5)
@@ -93,8 +94,9 @@ def capture_import_shot(app, win, path: Path) -> None:
     win.landmarks.labels.setChecked(False)
     report = win.library.report_dialog
     # over the viewports' lower left, clear of the library dock
-    report.move(win.mapToGlobal(win.rect().bottomLeft()) + type(win.pos())(
-        40, -report.height() - 60))
+    report.move(
+        win.mapToGlobal(win.rect().bottomLeft()) + type(win.pos())(40, -report.height() - 60)
+    )
     settle(app, win, 0.5)
     pm = win.grab()
     painter = QPainter(pm)
@@ -122,8 +124,7 @@ def main(argv=None) -> int:
     ap.add_argument("--only", choices=["capture_import"], help="make just this picture")
     args = ap.parse_args(argv)
     if not os.environ.get("DISPLAY"):
-        print("screenshots need a display: run under xvfb-run (make screenshots)",
-              file=sys.stderr)
+        print("screenshots need a display: run under xvfb-run (make screenshots)", file=sys.stderr)
         return 2
     app = QApplication.instance() or QApplication(sys.argv[:1])
     from app.core.resources import default_target_meshes
@@ -138,8 +139,11 @@ def main(argv=None) -> int:
         if p.resolve() not in have:
             project.targets.append(entry_from_mesh(p, read_mesh(p)))
     tmp = Path(tempfile.mkdtemp(prefix="screens-"))
-    win = MainWindow(project, settings=QSettings(str(tmp / "s.ini"), QSettings.Format.IniFormat),
-                     recovery_dir=tmp / "recovery")
+    win = MainWindow(
+        project,
+        settings=QSettings(str(tmp / "s.ini"), QSettings.Format.IniFormat),
+        recovery_dir=tmp / "recovery",
+    )
     win.resize(1560, 960)
     win.show()
     settle(app, win, 1.0)

@@ -34,8 +34,7 @@ def subdivide(mesh_path, landmarks_path, levels, out_mesh, out_landmarks) -> Non
     codes = list(old)
     sps = project_to_surface(mesh, np.array([old[c].point for c in codes]))
     write_obj(out_mesh, mesh)
-    save_landmarks(out_landmarks, LandmarkSet(points=dict(zip(codes, sps, strict=True))),
-                   mesh.name)
+    save_landmarks(out_landmarks, LandmarkSet(points=dict(zip(codes, sps, strict=True))), mesh.name)
     print(f"{out_mesh}: {mesh.n_vertices} vertices")
 
 

@@ -47,7 +47,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="main.py",
         description="Expression cloning by anthropometric proportions and moving influence "
-                    "zones. With no command, starts the desktop application.")
+        "zones. With no command, starts the desktop application.",
+    )
     p.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     for command in COMMANDS:

@@ -13,14 +13,21 @@ def add_arguments(a) -> None:
     a.add_argument("--mesh", required=True, help="the model's mesh")
     a.add_argument("--landmarks", help="its landmarks (default: <mesh>.landmarks.json)")
     a.add_argument("--expression", required=True, help="expression name")
-    a.add_argument("--intensity", type=float, default=1.0,
-                   help="scales every zone's amount (default 1)")
-    a.add_argument("--rules-only", action="store_true",
-                   help="evaluate the rules on the model without the cloning solve")
+    a.add_argument(
+        "--intensity", type=float, default=1.0, help="scales every zone's amount (default 1)"
+    )
+    a.add_argument(
+        "--rules-only",
+        action="store_true",
+        help="evaluate the rules on the model without the cloning solve",
+    )
     a.add_argument("--out", required=True, help="output mesh (.obj, .ply or .glb)")
-    a.add_argument("--residuals", metavar="NPZ",
-                   help="add the expression's per-vertex residual from a capture (capture "
-                        "--residual), scaled by the intensity: not rules, off by default")
+    a.add_argument(
+        "--residuals",
+        metavar="NPZ",
+        help="add the expression's per-vertex residual from a capture (capture "
+        "--residual), scaled by the intensity: not rules, off by default",
+    )
 
 
 def run(args) -> int:
@@ -38,8 +45,10 @@ def run(args) -> int:
 
         lms, fields = load_residuals(args.residuals)
         if args.expression not in fields:
-            raise InputError(f"{args.residuals}: no residual for {args.expression!r} (it has "
-                             f"{', '.join(sorted(fields)) or 'none'})")
+            raise InputError(
+                f"{args.residuals}: no residual for {args.expression!r} (it has "
+                f"{', '.join(sorted(fields)) or 'none'})"
+            )
         verts = verts + args.intensity * transfer_residual(fields[args.expression], lms, char)
         note = " (+ per-vertex residual, not rules)"
     out = Path(args.out)
@@ -58,5 +67,9 @@ def run(args) -> int:
     return 0
 
 
-COMMAND = Command("apply", help="one expression at an intensity -> OBJ/PLY/GLB",
-                  add_arguments=add_arguments, run=run)
+COMMAND = Command(
+    "apply",
+    help="one expression at an intensity -> OBJ/PLY/GLB",
+    add_arguments=add_arguments,
+    run=run,
+)

@@ -15,9 +15,12 @@ def add_arguments(c) -> None:
     c.add_argument("--ply", action="store_true", help="also write one PLY per expression")
     c.add_argument("--no-glb", action="store_true", help="do not write the GLB")
     c.add_argument("--report", help="report path (default: OUT/clone_report.json)")
-    c.add_argument("--residuals", metavar="NPZ",
-                   help="add the per-vertex residuals of a capture (capture --residual writes "
-                        "<library>.residuals.npz) after the zones: not rules, off by default")
+    c.add_argument(
+        "--residuals",
+        metavar="NPZ",
+        help="add the per-vertex residuals of a capture (capture --residual writes "
+        "<library>.residuals.npz) after the zones: not rules, off by default",
+    )
 
 
 def run(args) -> int:
@@ -44,20 +47,22 @@ def run(args) -> int:
                 bar.n = done
                 bar.set_postfix_str(label, refresh=True)
 
-            res = clone_to_target(library, char, names, tick, offset=k * n_expr, total=total,
-                                  residuals=residuals)
+            res = clone_to_target(
+                library, char, names, tick, offset=k * n_expr, total=total, residuals=residuals
+            )
             bar.n = (k + 1) * n_expr
             bar.refresh()
-            written = export_target(res, out_dir, glb=not args.no_glb, obj=args.obj,
-                                    ply=args.ply)
+            written = export_target(res, out_dir, glb=not args.no_glb, obj=args.obj, ply=args.ply)
             results.append(res)
             if not args.quiet:
                 bad = [c.expression for c in res.clones if not c.ok]
                 note = f"; not within tolerance: {', '.join(bad)}" if bad else ""
                 more = f" (+{len(written) - 1} files)" if len(written) > 1 else ""
                 first = str(written[0]) if written else "no files"
-                bar.write(f"{char.name}: {len(res.clones)} expressions -> {first}{more}{note}",
-                          file=sys.stderr)
+                bar.write(
+                    f"{char.name}: {len(res.clones)} expressions -> {first}{more}{note}",
+                    file=sys.stderr,
+                )
     finally:
         bar.close()
     report = Path(args.report) if args.report else out_dir / "clone_report.json"
@@ -71,20 +76,27 @@ def run(args) -> int:
 def _print_residual_summary(results) -> None:
     for res in results:
         for c in res.clones:
-            worst = max((abs(r.error) / r.tolerance for r in c.residuals if not r.refused),
-                        default=0.0)
+            worst = max(
+                (abs(r.error) / r.tolerance for r in c.residuals if not r.refused), default=0.0
+            )
             refused = sum(1 for r in c.residuals if r.refused)
             flag = "ok " if c.ok else "off"
             extra = f", {refused} refused" if refused else ""
             extra += ", + per-vertex residual" if c.residual else ""
-            print(f"  {flag} {res.character.name:>18} {c.expression:<22} "
-                  f"{len(c.residuals):3d} measures, worst {worst:5.2f} x tolerance{extra}, "
-                  f"solve {1000 * c.solve_seconds:6.1f} ms")
+            print(
+                f"  {flag} {res.character.name:>18} {c.expression:<22} "
+                f"{len(c.residuals):3d} measures, worst {worst:5.2f} x tolerance{extra}, "
+                f"solve {1000 * c.solve_seconds:6.1f} ms"
+            )
 
 
 COMMAND = Command(
-    "clone", help="clone the library onto target(s): GLB with morph targets + report",
+    "clone",
+    help="clone the library onto target(s): GLB with morph targets + report",
     description="Clone every expression (or those named) onto each target and write "
-                "<target>.glb with one named morph target per expression, optional "
-                "OBJ/PLY per expression, and a JSON report of per-measure residuals.",
-    add_arguments=add_arguments, run=run, targets=True)
+    "<target>.glb with one named morph target per expression, optional "
+    "OBJ/PLY per expression, and a JSON report of per-measure residuals.",
+    add_arguments=add_arguments,
+    run=run,
+    targets=True,
+)

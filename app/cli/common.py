@@ -57,11 +57,19 @@ def add_common(sp: argparse.ArgumentParser, targets: bool = False) -> argparse.A
     sp.add_argument("--library", help="expression library JSON (default: the bundled one)")
     sp.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
     if targets:
-        sp.add_argument("--mesh", nargs="+", metavar="MESH",
-                        help="target mesh(es): OBJ, PLY, STL, OFF, VTK, VTP, glTF, GLB "
-                             "(default: the bundled characters)")
-        sp.add_argument("--landmarks", nargs="+", metavar="JSON",
-                        help="landmark file per mesh (default: <mesh>.landmarks.json)")
+        sp.add_argument(
+            "--mesh",
+            nargs="+",
+            metavar="MESH",
+            help="target mesh(es): OBJ, PLY, STL, OFF, VTK, VTP, glTF, GLB "
+            "(default: the bundled characters)",
+        )
+        sp.add_argument(
+            "--landmarks",
+            nargs="+",
+            metavar="JSON",
+            help="landmark file per mesh (default: <mesh>.landmarks.json)",
+        )
     return sp
 
 
@@ -78,8 +86,10 @@ def run_command(args: argparse.Namespace) -> int:
     except Exception as exc:  # a bug: one line, unless asked for the traceback
         if args.debug:
             raise
-        print(f"internal error ({type(exc).__name__}: {exc}); rerun with --debug and report it",
-              file=sys.stderr)
+        print(
+            f"internal error ({type(exc).__name__}: {exc}); rerun with --debug and report it",
+            file=sys.stderr,
+        )
         return EXIT_BUG
 
 
@@ -87,8 +97,14 @@ def progress_bar(total: int, desc: str, quiet: bool):
     """A progress bar on stderr, counting expressions (none when quiet or for one)."""
     from tqdm import tqdm
 
-    return tqdm(total=total, desc=desc, unit="expr", file=sys.stderr,
-                disable=quiet or total <= 1, leave=False)
+    return tqdm(
+        total=total,
+        desc=desc,
+        unit="expr",
+        file=sys.stderr,
+        disable=quiet or total <= 1,
+        leave=False,
+    )
 
 
 def read_targets(args) -> list:
@@ -100,8 +116,10 @@ def read_targets(args) -> list:
         raise InputError("no target mesh given and no bundled characters found")
     lms = args.landmarks or []
     if lms and len(lms) != len(meshes):
-        raise InputError(f"got {len(meshes)} meshes but {len(lms)} landmark files: give one "
-                         "landmark file per mesh, or none to use <mesh>.landmarks.json")
+        raise InputError(
+            f"got {len(meshes)} meshes but {len(lms)} landmark files: give one "
+            "landmark file per mesh, or none to use <mesh>.landmarks.json"
+        )
     return [(m, lms[i] if lms else None) for i, m in enumerate(meshes)]
 
 
@@ -115,8 +133,10 @@ def read_residuals(args, library):
     residuals = load_residuals(args.residuals)
     known = [e.name for e in library.expressions if e.name in residuals[1]]
     if not known:
-        raise InputError(f"{args.residuals}: no residual for any expression of the library "
-                         f"(it has {', '.join(sorted(residuals[1])) or 'none'})")
+        raise InputError(
+            f"{args.residuals}: no residual for any expression of the library "
+            f"(it has {', '.join(sorted(residuals[1])) or 'none'})"
+        )
     if not args.quiet:
         print(f"per-vertex residual (not rules) added to: {', '.join(known)}", file=sys.stderr)
     return residuals

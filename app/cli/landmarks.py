@@ -32,15 +32,25 @@ def add_arguments(p) -> None:
     p.add_argument("--mesh", required=True, help="the model's mesh")
     p.add_argument("--picks", help="landmarks already placed (a landmarks JSON document)")
     p.add_argument("--out", required=True, help="the landmarks JSON to write")
-    p.add_argument("--template", help="landmarks of the template model the proposals are "
-                                      "carried from (default: the bundled base face's)")
-    p.add_argument("--template-mesh", help="the template's mesh, for the geometric rules "
-                                           "(default: the bundled base face's for the default "
-                                           "template; without one a --template is carried by "
-                                           "the plain transfer)")
+    p.add_argument(
+        "--template",
+        help="landmarks of the template model the proposals are "
+        "carried from (default: the bundled base face's)",
+    )
+    p.add_argument(
+        "--template-mesh",
+        help="the template's mesh, for the geometric rules "
+        "(default: the bundled base face's for the default "
+        "template; without one a --template is carried by "
+        "the plain transfer)",
+    )
     p.add_argument("--no-detect", action="store_true", help="skip automatic detection")
-    p.add_argument("--min-confidence", type=float, default=0.0,
-                   help="leave out proposals below this confidence (0-1, default 0)")
+    p.add_argument(
+        "--min-confidence",
+        type=float,
+        default=0.0,
+        help="leave out proposals below this confidence (0-1, default 0)",
+    )
     p.add_argument("--report", help="also write codes, sources and confidences as JSON")
 
 
@@ -56,9 +66,10 @@ def default_template():
         return bundled, str(landmarks_beside(DEFAULT_BASE_MESH))
     table = default_table()
     pts = table.combine(table.canonical)
-    return (LandmarkSet(points={c: SurfacePoint(p) for c, p in zip(table.codes, pts,
-                                                                     strict=True)}),
-            "MediaPipe canonical face")
+    return (
+        LandmarkSet(points={c: SurfacePoint(p) for c, p in zip(table.codes, pts, strict=True)}),
+        "MediaPipe canonical face",
+    )
 
 
 def run(args) -> int:
@@ -88,35 +99,46 @@ def run(args) -> int:
             tmpl, source = default_template()
         props = propose_from_picks(mesh, picks, tmpl, template_mesh=tmesh)
         review = review.with_proposals(props, replace_existing=False)
-        say(f"{name}: {len(props)} landmarks proposed from {len(picks)} picks "
-            f"(template: {source})")
+        say(f"{name}: {len(props)} landmarks proposed from {len(picks)} picks (template: {source})")
     elif not (detection is not None and detection.detected):
         why = "detection was skipped" if args.no_detect else "the face was not detected"
         have = f"{len(picks)} picked" if len(picks) else "no picks"
-        raise InputError(f"{name}: {why} and there are {have}: place at least 4 landmarks "
-                         "that are not coplanar (e.g. both outer eye corners, the nose tip, "
-                         "both mouth corners) and pass them with --picks")
+        raise InputError(
+            f"{name}: {why} and there are {have}: place at least 4 landmarks "
+            "that are not coplanar (e.g. both outer eye corners, the nose tip, "
+            "both mouth corners) and pass them with --picks"
+        )
     dropped = [c for c, p in review.proposals.items() if p.confidence < args.min_confidence]
     review = review.reject(dropped)
     rows = {c: {"source": "picked", "confidence": 1.0} for c in picks}
-    rows |= {c: {"source": p.source, "confidence": p.confidence}
-             for c, p in review.proposals.items()}
+    rows |= {
+        c: {"source": p.source, "confidence": p.confidence} for c, p in review.proposals.items()
+    }
     final = review.accept_all().confirmed
     rows = {c: rows[c] for c in final}  # catalog order
     save_landmarks(args.out, final, name)
     if args.report:
         from app.io.atomic import atomic_write_text
 
-        atomic_write_text(args.report, json.dumps({"mesh": name, "landmarks": rows,
-                                                   "detection": _detection_doc(detection),
-                                                   "left_out": dropped}, indent=1) + "\n")
+        atomic_write_text(
+            args.report,
+            json.dumps(
+                {
+                    "mesh": name,
+                    "landmarks": rows,
+                    "detection": _detection_doc(detection),
+                    "left_out": dropped,
+                },
+                indent=1,
+            )
+            + "\n",
+        )
     if not args.quiet:
         for code, row in rows.items():
             print(f"  {code:<7} {row['source']:<9} confidence {row['confidence']:.2f}")
         low = [c for c, r in rows.items() if r["confidence"] < 0.5]
         note = f"; check {', '.join(low)} (confidence < 0.5)" if low else ""
-        more = f"; left out below {args.min_confidence:g}: {', '.join(dropped)}" if dropped \
-            else ""
+        more = f"; left out below {args.min_confidence:g}: {', '.join(dropped)}" if dropped else ""
         print(f"{len(rows)} landmarks -> {args.out}{note}{more}")
     return 0
 
@@ -135,13 +157,21 @@ def _detect(mesh):
 def _detection_doc(detection):
     if detection is None:
         return None
-    return {"detected": detection.detected, "message": detection.message,
-            "seconds": round(detection.seconds, 3),
-            "scores": {k: (round(v, 4) if isinstance(v, float) else v)
-                       for k, v in detection.scores.items()}}
+    return {
+        "detected": detection.detected,
+        "message": detection.message,
+        "seconds": round(detection.seconds, 3),
+        "scores": {
+            k: (round(v, 4) if isinstance(v, float) else v) for k, v in detection.scores.items()
+        },
+    }
 
 
-COMMAND = Command("landmarks", help=HELP,
-                  description=__doc__.split("\n\n")[0] + " Detection on human-like faces, "
-                  "proposals from 4 or more picks on any model.",
-                  add_arguments=add_arguments, run=run)
+COMMAND = Command(
+    "landmarks",
+    help=HELP,
+    description=__doc__.split("\n\n")[0] + " Detection on human-like faces, "
+    "proposals from 4 or more picks on any model.",
+    add_arguments=add_arguments,
+    run=run,
+)

@@ -34,19 +34,27 @@ def run(args) -> int:
         except InputError as exc:
             problems[m.name] = str(exc)
     if args.json:
-        doc = {"model": char.name, "iod": char.frame.scale,
-               "measures": {m.name: v for m, v in rows}, "unavailable": problems}
+        doc = {
+            "model": char.name,
+            "iod": char.frame.scale,
+            "measures": {m.name: v for m, v in rows},
+            "unavailable": problems,
+        }
         print(json.dumps(doc, indent=1))
         return 0
     print(f"{char.name}: {len(rows)} measures (inter-ocular distance {char.frame.scale:.4g})")
     for m, v in rows:
-        unit = f"{v / char.frame.scale:8.3f} iod" if is_length(m.kind) else \
-            f"{math.degrees(v):8.2f} deg"
+        unit = (
+            f"{v / char.frame.scale:8.3f} iod"
+            if is_length(m.kind)
+            else f"{math.degrees(v):8.2f} deg"
+        )
         print(f"  {m.name:<28} {m.kind:<11} {' '.join(m.landmarks):<18} {v:12.5g} {unit}")
     for name, why in problems.items():
         print(f"  {name:<28} unavailable: {why}")
     return 0
 
 
-COMMAND = Command("measure", help="neutral measures of a landmarked model",
-                  add_arguments=add_arguments, run=run)
+COMMAND = Command(
+    "measure", help="neutral measures of a landmarked model", add_arguments=add_arguments, run=run
+)

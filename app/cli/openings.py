@@ -18,21 +18,44 @@ def add_arguments(p) -> None:
     p.add_argument("mesh", help="the character's mesh (any readable format)")
     p.add_argument("landmarks", help="its landmarks JSON")
     p.add_argument("--out", required=True, help="mesh to write (OBJ); landmarks beside it")
-    p.add_argument("--cut", nargs="*", default=["eye", "mouth"], choices=["eye", "mouth"],
-                   help="grooves to cut open (default: eye mouth; --cut alone: none)")
-    p.add_argument("--pockets", nargs="*", default=[], choices=["eye", "mouth"],
-                   help="delete the skin pocket a scan models between closed lids (lips) "
-                        "instead of cutting")
-    p.add_argument("--eye-angle", type=float, default=14.0,
-                   help="degrees the upper lids are raised (0: leave the eyes closed)")
-    p.add_argument("--lower-angle", type=float, default=4.0,
-                   help="degrees the lower lids are lowered")
+    p.add_argument(
+        "--cut",
+        nargs="*",
+        default=["eye", "mouth"],
+        choices=["eye", "mouth"],
+        help="grooves to cut open (default: eye mouth; --cut alone: none)",
+    )
+    p.add_argument(
+        "--pockets",
+        nargs="*",
+        default=[],
+        choices=["eye", "mouth"],
+        help="delete the skin pocket a scan models between closed lids (lips) instead of cutting",
+    )
+    p.add_argument(
+        "--eye-angle",
+        type=float,
+        default=14.0,
+        help="degrees the upper lids are raised (0: leave the eyes closed)",
+    )
+    p.add_argument(
+        "--lower-angle", type=float, default=4.0, help="degrees the lower lids are lowered"
+    )
     p.add_argument("--subdivide", type=int, default=0, help="Loop subdivisions first")
-    p.add_argument("--groove-weight", type=float, default=2.0,
-                   help="with --follow-groove: how strongly a cut keeps to the groove")
-    p.add_argument("--follow-groove", nargs="*", default=[], choices=["eye", "mouth"],
-                   help="slits that follow the mesh's own groove instead of a smooth curve "
-                        "through the landmarks")
+    p.add_argument(
+        "--groove-weight",
+        type=float,
+        default=2.0,
+        help="with --follow-groove: how strongly a cut keeps to the groove",
+    )
+    p.add_argument(
+        "--follow-groove",
+        nargs="*",
+        default=[],
+        choices=["eye", "mouth"],
+        help="slits that follow the mesh's own groove instead of a smooth curve "
+        "through the landmarks",
+    )
 
 
 def run(args, quiet: bool = False):
@@ -43,10 +66,17 @@ def run(args, quiet: bool = False):
 
     mesh = read_mesh(args.mesh)
     lms = load_landmarks(args.landmarks)
-    opened = open_character(mesh, lms, cut=args.cut, pockets=args.pockets,
-                            eye_angle=args.eye_angle, lower_angle=args.lower_angle,
-                            subdivisions=args.subdivide, groove_weight=args.groove_weight,
-                            follow_groove=args.follow_groove)
+    opened = open_character(
+        mesh,
+        lms,
+        cut=args.cut,
+        pockets=args.pockets,
+        eye_angle=args.eye_angle,
+        lower_angle=args.lower_angle,
+        subdivisions=args.subdivide,
+        groove_weight=args.groove_weight,
+        follow_groove=args.follow_groove,
+    )
     out = Path(args.out)
     result = TriMesh(opened.mesh.vertices, opened.mesh.faces, out.name)
     write_obj(out, result)
@@ -55,8 +85,10 @@ def run(args, quiet: bool = False):
         for name, ids in opened.cut_paths.items():
             print(f"{name}: cut along {len(ids)} vertices")
         if opened.removed_faces:
-            print(f"removed {opened.removed_faces} hidden faces behind the "
-                  f"{' and '.join(args.pockets)} openings")
+            print(
+                f"removed {opened.removed_faces} hidden faces behind the "
+                f"{' and '.join(args.pockets)} openings"
+            )
         print(f"wrote {out} and {out.stem}.landmarks.json")
     return opened
 
@@ -67,8 +99,11 @@ def cmd_openings(args) -> int:
 
 
 COMMAND = Command(
-    "openings", help="cut a character's closed eyes and mouth open",
+    "openings",
+    help="cut a character's closed eyes and mouth open",
     description="Cut the grooves of closed eyes and mouth open (or delete a scan's skin "
-                "pockets between closed lids and lips), open the eyes with lid zones, and "
-                "write the mesh with its landmarks.",
-    add_arguments=add_arguments, run=cmd_openings)
+    "pockets between closed lids and lips), open the eyes with lid zones, and "
+    "write the mesh with its landmarks.",
+    add_arguments=add_arguments,
+    run=cmd_openings,
+)

@@ -29,5 +29,9 @@ def run(args) -> int:
     return 0
 
 
-COMMAND = Command("record", help="record the library's proportions on a base",
-                  add_arguments=add_arguments, run=run)
+COMMAND = Command(
+    "record",
+    help="record the library's proportions on a base",
+    add_arguments=add_arguments,
+    run=run,
+)

@@ -16,12 +16,18 @@ def add_arguments(s) -> None:
     s.add_argument("--expression", nargs="+", metavar="NAME", help="only these expressions")
     s.add_argument("--cell", type=int, default=220, help="cell size in pixels")
     s.add_argument("--no-per-model", action="store_true", help="skip the per-model images")
-    s.add_argument("--region", choices=("face", "mouth", "eyes"), default="face",
-                   help="frame every cell on the whole face (default) or a close-up of the "
-                        "mouth or the eyes")
-    s.add_argument("--residuals", metavar="NPZ",
-                   help="add a capture's per-vertex residuals (capture --residual) after the "
-                        "zones, as clone --residuals does; the rows say '+ residual'")
+    s.add_argument(
+        "--region",
+        choices=("face", "mouth", "eyes"),
+        default="face",
+        help="frame every cell on the whole face (default) or a close-up of the mouth or the eyes",
+    )
+    s.add_argument(
+        "--residuals",
+        metavar="NPZ",
+        help="add a capture's per-vertex residuals (capture --residual) after the "
+        "zones, as clone --residuals does; the rows say '+ residual'",
+    )
 
 
 def run(args) -> int:
@@ -34,18 +40,31 @@ def run(args) -> int:
         raise InputError(f"off-screen rendering is not available: {exc}") from None
     library = load_default_or(args.library)
     base = load_character(args.base or DEFAULT_BASE_MESH, args.base_landmarks)
-    targets = ([load_character(m, lm) for m, lm in read_targets(args)]
-               if not args.base_only else [])
+    targets = [load_character(m, lm) for m, lm in read_targets(args)] if not args.base_only else []
     names = args.expression or library.expression_names()
     residuals = read_residuals(args, library)
-    files = render_contact_sheet(library, base, targets, names, Path(args.out),
-                                 per_model=not args.no_per_model, size=args.cell,
-                                 quiet=args.quiet, region=args.region, residuals=residuals)
+    files = render_contact_sheet(
+        library,
+        base,
+        targets,
+        names,
+        Path(args.out),
+        per_model=not args.no_per_model,
+        size=args.cell,
+        quiet=args.quiet,
+        region=args.region,
+        residuals=residuals,
+    )
     if not args.quiet:
         for f in files:
             print(f)
     return 0
 
 
-COMMAND = Command("render", help="contact sheet of every expression (off-screen)",
-                  add_arguments=add_arguments, run=run, targets=True)
+COMMAND = Command(
+    "render",
+    help="contact sheet of every expression (off-screen)",
+    add_arguments=add_arguments,
+    run=run,
+    targets=True,
+)

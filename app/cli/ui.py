@@ -15,5 +15,10 @@ def run(args) -> int:
     return launch(args)
 
 
-COMMAND = Command("ui", help="start the desktop application (the default)",
-                  add_arguments=add_arguments, run=run, common=False)
+COMMAND = Command(
+    "ui",
+    help="start the desktop application (the default)",
+    add_arguments=add_arguments,
+    run=run,
+    common=False,
+)

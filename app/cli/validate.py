@@ -19,16 +19,24 @@ def run(args) -> int:
     fmt = doc.get("format") if isinstance(doc, dict) else None
     if fmt == "expression-cloning/library":
         lib = load_library(args.file)
-        print(f"{args.file}: library '{lib.name}' with {len(lib.measures)} measures and "
-              f"{len(lib.expressions)} expressions: valid")
+        print(
+            f"{args.file}: library '{lib.name}' with {len(lib.measures)} measures and "
+            f"{len(lib.expressions)} expressions: valid"
+        )
     elif fmt == "expression-cloning/landmarks":
         lms = load_landmarks(args.file)
         print(f"{args.file}: {len(lms)} landmarks: valid")
     else:
-        raise InputError(f"{args.file}: $.format: not a library or landmark document "
-                         f"(format is {fmt!r})")
+        raise InputError(
+            f"{args.file}: $.format: not a library or landmark document (format is {fmt!r})"
+        )
     return 0
 
 
-COMMAND = Command("validate", help="check a library or landmark JSON document",
-                  add_arguments=add_arguments, run=run, common=False)
+COMMAND = Command(
+    "validate",
+    help="check a library or landmark JSON document",
+    add_arguments=add_arguments,
+    run=run,
+    common=False,
+)

@@ -39,8 +39,9 @@ class TriMesh:
         v = np.asarray(self.vertices, dtype=np.float64)
         f = np.asarray(self.faces, dtype=np.int64)
         if v.ndim != 2 or v.shape[1] != 3 or len(v) == 0:
-            raise MeshError(f"{self.name}: vertices must be a non-empty (n, 3) array, "
-                            f"got {v.shape}")
+            raise MeshError(
+                f"{self.name}: vertices must be a non-empty (n, 3) array, got {v.shape}"
+            )
         if f.ndim != 2 or f.shape[1] != 3 or len(f) == 0:
             raise MeshError(f"{self.name}: faces must be a non-empty (m, 3) array, got {f.shape}")
         if not np.isfinite(v).all():
@@ -107,8 +108,9 @@ class TriMesh:
     def surface_index(self) -> geometry.SurfaceIndex:
         """What closest-point queries need (:func:`app.deform.geometry.closest_points`),
         sharing :attr:`kdtree`, :attr:`vertex_faces` and :attr:`longest_edge`."""
-        return geometry.surface_index(self.vertices, self.faces, self.kdtree, self.vertex_faces,
-                                      self.longest_edge)
+        return geometry.surface_index(
+            self.vertices, self.faces, self.kdtree, self.vertex_faces, self.longest_edge
+        )
 
     @cached_property
     def warp_index(self):

@@ -51,9 +51,11 @@ def _rotated(rx, ry, rz, ax, ay, az, phi):
     co = math.cos(phi)
     si = math.sin(phi)
     dot = rx * ax + ry * ay + rz * az
-    return (rx * co + (ay * rz - az * ry) * si + ax * dot * (1.0 - co),
-            ry * co + (az * rx - ax * rz) * si + ay * dot * (1.0 - co),
-            rz * co + (ax * ry - ay * rx) * si + az * dot * (1.0 - co))
+    return (
+        rx * co + (ay * rz - az * ry) * si + ax * dot * (1.0 - co),
+        ry * co + (az * rx - ax * rz) * si + ay * dot * (1.0 - co),
+        rz * co + (ax * ry - ay * rx) * si + az * dot * (1.0 - co),
+    )
 
 
 @_jit_inline
@@ -76,9 +78,15 @@ def _advance(c, is_arc, pivot, axis, dv, dth):
     """Every zone centre takes one step: along its line, or along its arc."""
     for z in range(c.shape[0]):
         if is_arc[z]:
-            nx, ny, nz = _rotated(c[z, 0] - pivot[z, 0], c[z, 1] - pivot[z, 1],
-                                  c[z, 2] - pivot[z, 2], axis[z, 0], axis[z, 1], axis[z, 2],
-                                  dth[z])
+            nx, ny, nz = _rotated(
+                c[z, 0] - pivot[z, 0],
+                c[z, 1] - pivot[z, 1],
+                c[z, 2] - pivot[z, 2],
+                axis[z, 0],
+                axis[z, 1],
+                axis[z, 2],
+                dth[z],
+            )
             c[z, 0] = pivot[z, 0] + nx
             c[z, 1] = pivot[z, 1] + ny
             c[z, 2] = pivot[z, 2] + nz
@@ -88,8 +96,22 @@ def _advance(c, is_arc, pivot, axis, dv, dth):
             c[z, 2] += dv[z, 2]
 
 
-def _steps(y, entry_loc, zone_start, entry_w, centres, metric, falloff, is_arc, dv, pivot,
-           axis, dth, steps, path_len):
+def _steps(
+    y,
+    entry_loc,
+    zone_start,
+    entry_w,
+    centres,
+    metric,
+    falloff,
+    is_arc,
+    dv,
+    pivot,
+    axis,
+    dth,
+    steps,
+    path_len,
+):
     """Advance ``y`` (A, 3) through ``steps`` steps in place; add each point's travelled
     distance to ``path_len`` (A,). Zone ``z`` moves the points ``entry_loc[zone_start[z]:
     zone_start[z + 1]]`` with restriction weights ``entry_w``."""
@@ -100,8 +122,16 @@ def _steps(y, entry_loc, zone_start, entry_w, centres, metric, falloff, is_arc, 
         for z in range(c.shape[0]):
             for e in range(zone_start[z], zone_start[z + 1]):
                 i = entry_loc[e]
-                w = _zone_weight(metric[z], falloff[z], y[i, 0] - c[z, 0], y[i, 1] - c[z, 1],
-                                 y[i, 2] - c[z, 2]) * entry_w[e]
+                w = (
+                    _zone_weight(
+                        metric[z],
+                        falloff[z],
+                        y[i, 0] - c[z, 0],
+                        y[i, 1] - c[z, 1],
+                        y[i, 2] - c[z, 2],
+                    )
+                    * entry_w[e]
+                )
                 if w > 0.0:
                     _add_motion(disp, i, y[i], z, w, is_arc, pivot, axis, dv[z], dth[z])
         for i in range(y.shape[0]):
@@ -126,11 +156,18 @@ def _dense_steps(y, centres, metric, falloff, is_arc, pivot, axis, dv, dth, weig
             disp[:, :] = 0.0
             for z in range(c.shape[0]):
                 for i in range(n_pts):
-                    w = _zone_weight(metric[z], falloff[z], yb[i, 0] - c[z, 0],
-                                     yb[i, 1] - c[z, 1], yb[i, 2] - c[z, 2]) * weights[z, i]
+                    w = (
+                        _zone_weight(
+                            metric[z],
+                            falloff[z],
+                            yb[i, 0] - c[z, 0],
+                            yb[i, 1] - c[z, 1],
+                            yb[i, 2] - c[z, 2],
+                        )
+                        * weights[z, i]
+                    )
                     if w > 0.0:
-                        _add_motion(disp, i, yb[i], z, w, is_arc, pivot, axis, dv[b, z],
-                                    dth[b, z])
+                        _add_motion(disp, i, yb[i], z, w, is_arc, pivot, axis, dv[b, z], dth[b, z])
             for i in range(n_pts):
                 yb[i, 0] += disp[i, 0]
                 yb[i, 1] += disp[i, 1]

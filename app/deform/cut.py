@@ -24,9 +24,13 @@ def relief(vertices: np.ndarray, faces: np.ndarray, rings: int = 2) -> np.ndarra
     divided by the mean edge length: negative in grooves, positive on ridges."""
     edges = _edges(faces)
     n = len(vertices)
-    adj = coo_matrix((np.ones(2 * len(edges)), (np.r_[edges[:, 0], edges[:, 1]],
-                                                 np.r_[edges[:, 1], edges[:, 0]])),
-                     shape=(n, n)).tocsr()
+    adj = coo_matrix(
+        (
+            np.ones(2 * len(edges)),
+            (np.r_[edges[:, 0], edges[:, 1]], np.r_[edges[:, 1], edges[:, 0]]),
+        ),
+        shape=(n, n),
+    ).tocsr()
     deg = np.asarray(adj.sum(axis=1)).ravel()
     deg[deg == 0] = 1.0
     smooth = vertices.copy()
@@ -46,8 +50,15 @@ def smooth_curve(points: np.ndarray, samples: int = 64) -> np.ndarray:
     for i in range(1, len(ext) - 2):
         p0, p1, p2, p3 = ext[i - 1], ext[i], ext[i + 1], ext[i + 2]
         t = np.linspace(0.0, 1.0, per, endpoint=i == len(ext) - 3)[:, None]
-        out.append(0.5 * (2 * p1 + (-p0 + p2) * t + (2 * p0 - 5 * p1 + 4 * p2 - p3) * t**2
-                          + (-p0 + 3 * p1 - 3 * p2 + p3) * t**3))
+        out.append(
+            0.5
+            * (
+                2 * p1
+                + (-p0 + p2) * t
+                + (2 * p0 - 5 * p1 + 4 * p2 - p3) * t**2
+                + (-p0 + 3 * p1 - 3 * p2 + p3) * t**3
+            )
+        )
     return np.vstack(out)
 
 
@@ -56,7 +67,8 @@ def _distance_to_polyline(x: np.ndarray, line: np.ndarray) -> tuple[np.ndarray, 
     a, b = line[:-1], line[1:]
     ab = b - a
     t = np.einsum("nkj,kj->nk", x[:, None, :] - a[None], ab) / np.maximum(
-        np.einsum("kj,kj->k", ab, ab), 1e-300)
+        np.einsum("kj,kj->k", ab, ab), 1e-300
+    )
     t = np.clip(t, 0.0, 1.0)
     closest = a[None] + t[..., None] * ab[None]
     d = np.linalg.norm(x[:, None, :] - closest, axis=2)
@@ -64,9 +76,14 @@ def _distance_to_polyline(x: np.ndarray, line: np.ndarray) -> tuple[np.ndarray, 
     return d[np.arange(len(x)), k], closest[np.arange(len(x)), k]
 
 
-def groove_path(vertices: np.ndarray, faces: np.ndarray, waypoints: list[int],
-                groove_weight: float = 2.0, guide: np.ndarray | None = None,
-                snap: bool = True) -> np.ndarray:
+def groove_path(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    waypoints: list[int],
+    groove_weight: float = 2.0,
+    guide: np.ndarray | None = None,
+    snap: bool = True,
+) -> np.ndarray:
     """Vertex ids of an edge path through ``waypoints`` (vertex ids, in order).
 
     Without ``guide`` the path follows the bottom of a groove: each edge costs its length
@@ -79,20 +96,23 @@ def groove_path(vertices: np.ndarray, faces: np.ndarray, waypoints: list[int],
     length = np.linalg.norm(vertices[edges[:, 0]] - vertices[edges[:, 1]], axis=1)
     if guide is None:
         h = relief(vertices, faces)
-        cost = length * np.exp(groove_weight * np.clip(0.5 * (h[edges[:, 0]] + h[edges[:, 1]]),
-                                                       -3.0, 3.0))
+        cost = length * np.exp(
+            groove_weight * np.clip(0.5 * (h[edges[:, 0]] + h[edges[:, 1]]), -3.0, 3.0)
+        )
     else:
         mid = 0.5 * (vertices[edges[:, 0]] + vertices[edges[:, 1]])
         near = np.linalg.norm(mid - guide.mean(axis=0), axis=1) < (
-            np.linalg.norm(guide - guide.mean(axis=0), axis=1).max() + 4 * length.mean())
+            np.linalg.norm(guide - guide.mean(axis=0), axis=1).max() + 4 * length.mean()
+        )
         d = np.full(len(edges), np.inf)
         d[near] = _distance_to_polyline(mid[near], guide)[0]
         cost = length * (1.0 + (d / length.mean()) ** 2 * 10.0)
         cost[~near] = length[~near] * 1e3
     n = len(vertices)
-    graph = coo_matrix((np.r_[cost, cost], (np.r_[edges[:, 0], edges[:, 1]],
-                                            np.r_[edges[:, 1], edges[:, 0]])),
-                       shape=(n, n)).tocsr()
+    graph = coo_matrix(
+        (np.r_[cost, cost], (np.r_[edges[:, 0], edges[:, 1]], np.r_[edges[:, 1], edges[:, 0]])),
+        shape=(n, n),
+    ).tocsr()
     path: list[int] = [int(waypoints[0])]
     for a, b in zip(waypoints[:-1], waypoints[1:], strict=True):
         _, pred = dijkstra(graph, indices=int(a), return_predecessors=True)
@@ -111,8 +131,9 @@ def groove_path(vertices: np.ndarray, faces: np.ndarray, waypoints: list[int],
     return path_ids
 
 
-def cut_along(vertices: np.ndarray, faces: np.ndarray, path: np.ndarray,
-              down: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def cut_along(
+    vertices: np.ndarray, faces: np.ndarray, path: np.ndarray, down: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Split the surface along an edge path: every interior vertex of ``path`` is duplicated
     and the faces on the side of ``down`` (a direction: the lower lid, the lower lip) use the
     copies. The end vertices stay shared: they are the corners of the opening.
@@ -126,8 +147,7 @@ def cut_along(vertices: np.ndarray, faces: np.ndarray, path: np.ndarray,
     if len(path) < 3:
         raise ValueError("a cut needs a path of at least three vertices")
     interior = path[1:-1]
-    cut_edges = {tuple(sorted(e)) for e in zip(path[:-1].tolist(), path[1:].tolist(),
-                                                strict=True)}
+    cut_edges = {tuple(sorted(e)) for e in zip(path[:-1].tolist(), path[1:].tolist(), strict=True)}
     around = np.flatnonzero(np.isin(faces, interior).any(axis=1))
     # Faces around the cut, joined across the edges that are not cut.
     edge_owner: dict[tuple[int, int], list[int]] = {}
@@ -150,8 +170,10 @@ def cut_along(vertices: np.ndarray, faces: np.ndarray, path: np.ndarray,
     graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(m, m))
     count, label = connected_components(graph, directed=False)
     if count != 2:
-        raise ValueError(f"the path does not split its neighbourhood in two sides "
-                         f"({count} parts): it may run along a border or cross itself")
+        raise ValueError(
+            f"the path does not split its neighbourhood in two sides "
+            f"({count} parts): it may run along a border or cross itself"
+        )
     centres = vertices[faces[around]].mean(axis=1)
     side = [np.dot(centres[label == s].mean(axis=0), down) for s in (0, 1)]
     lower = around[label == int(np.argmax(side))]

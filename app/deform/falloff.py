@@ -75,8 +75,9 @@ def falloff_slope(kind: str, s: np.ndarray) -> np.ndarray:
     return slope_of_t(code, np.clip(1.0 - s, 0.0, 1.0))
 
 
-def weight_and_slope(codes: np.ndarray, s: np.ndarray, slope: bool = True
-                     ) -> tuple[np.ndarray, np.ndarray | None]:
+def weight_and_slope(
+    codes: np.ndarray, s: np.ndarray, slope: bool = True
+) -> tuple[np.ndarray, np.ndarray | None]:
     """Falloff ``f(s)`` and ``df/ds`` of a mix of kinds (``s < 1``; both 0 beyond).
 
     Parameters

@@ -22,8 +22,7 @@ from scipy.spatial import cKDTree
 from app.deform.geometry import boundary_cycle, edges, triangle_edges
 
 
-def line_hits(vertices, faces, origin, direction, edges_of=None
-              ) -> tuple[np.ndarray, np.ndarray]:
+def line_hits(vertices, faces, origin, direction, edges_of=None) -> tuple[np.ndarray, np.ndarray]:
     """Where the line ``origin + s * direction`` (both ways) crosses the surface.
 
     ``edges_of``: :func:`triangle_edges` of the mesh, if already computed.
@@ -60,8 +59,9 @@ def line_hits(vertices, faces, origin, direction, edges_of=None
     return s[tri][order], tri[order]
 
 
-def plane_section_points(vertices, faces, normal, offset, tolerance: float = 1e-9,
-                         edge_list=None) -> np.ndarray:
+def plane_section_points(
+    vertices, faces, normal, offset, tolerance: float = 1e-9, edge_list=None
+) -> np.ndarray:
     """Points of the curve where the plane ``normal . x = offset`` cuts the surface.
 
     Every edge whose ends lie strictly on both sides gives its crossing point, and every vertex
@@ -117,11 +117,12 @@ def slit_margins(vertices, faces, loop) -> tuple[np.ndarray, np.ndarray] | None:
     i, j = sorted(np.unravel_index(int(np.argmax(d2)), d2.shape))
     if i == j:
         return None
-    return cycle[i:j + 1], np.concatenate([cycle[j:], cycle[:i + 1]])
+    return cycle[i : j + 1], np.concatenate([cycle[j:], cycle[: i + 1]])
 
 
-def thin_vertices(vertices, normals, candidates, thickness: float,
-                  max_partners: int = 500) -> np.ndarray:
+def thin_vertices(
+    vertices, normals, candidates, thickness: float, max_partners: int = 500
+) -> np.ndarray:
     """Which of ``candidates`` lie on a thin part of the surface (an ear, a lip, an eyelid).
 
     A vertex is thin when another candidate within ``thickness`` faces the opposite way

@@ -64,8 +64,9 @@ class FaceFrame:
         return self.to_frame(np.asarray(points, dtype=np.float64) - self.origin)
 
 
-def face_frame(ex_r, ex_l, lower, upper, names=("ex_r", "ex_l", "sn", "n"),
-               rel_tol: float = 1e-3) -> FaceFrame:
+def face_frame(
+    ex_r, ex_l, lower, upper, names=("ex_r", "ex_l", "sn", "n"), rel_tol: float = 1e-3
+) -> FaceFrame:
     """Build the face frame from four landmark positions.
 
     Parameters
@@ -93,7 +94,8 @@ def face_frame(ex_r, ex_l, lower, upper, names=("ex_r", "ex_l", "sn", "n"),
     iod = float(np.linalg.norm(x))
     if iod <= rel_tol * size or iod == 0.0:
         raise DegenerateFrameError(
-            f"degenerate face frame: {names[0]} and {names[1]} coincide", names[:2])
+            f"degenerate face frame: {names[0]} and {names[1]} coincide", names[:2]
+        )
     x /= iod
     up = pts[3] - pts[2]
     y = up - np.dot(up, x) * x
@@ -101,7 +103,9 @@ def face_frame(ex_r, ex_l, lower, upper, names=("ex_r", "ex_l", "sn", "n"),
     if ny <= rel_tol * max(size, np.linalg.norm(up)) or ny == 0.0:
         raise DegenerateFrameError(
             f"degenerate face frame: {names[2]}-{names[3]} is parallel to {names[0]}-{names[1]} "
-            f"(or {names[2]} and {names[3]} coincide)", names)
+            f"(or {names[2]} and {names[3]} coincide)",
+            names,
+        )
     y /= ny
     z = np.cross(x, y)
     origin = 0.5 * (pts[0] + pts[1])

@@ -180,8 +180,9 @@ def boundary_loops(faces) -> list[np.ndarray]:
         return []
     ids, inverse = np.unique(open_edges, return_inverse=True)
     inverse = inverse.reshape(-1, 2)
-    graph = coo_matrix((np.ones(len(inverse)), (inverse[:, 0], inverse[:, 1])),
-                       shape=(len(ids), len(ids)))
+    graph = coo_matrix(
+        (np.ones(len(inverse)), (inverse[:, 0], inverse[:, 1])), shape=(len(ids), len(ids))
+    )
     n, label = connected_components(graph, directed=False)
     loops = [ids[label == k] for k in range(n)]
     return sorted(loops, key=len, reverse=True)
@@ -367,8 +368,9 @@ class SurfaceIndex:
     max_edge: float
 
 
-def surface_index(vertices, faces, tree: cKDTree | None = None, adjacency=None,
-                  max_edge: float | None = None) -> SurfaceIndex:
+def surface_index(
+    vertices, faces, tree: cKDTree | None = None, adjacency=None, max_edge: float | None = None
+) -> SurfaceIndex:
     """The :class:`SurfaceIndex` of a mesh; ``tree`` (a KD-tree over all ``vertices``),
     ``adjacency`` (:func:`vertex_faces`) and ``max_edge`` (:func:`longest_edge`) are reused
     when given."""
@@ -382,7 +384,9 @@ def surface_index(vertices, faces, tree: cKDTree | None = None, adjacency=None,
     else:
         surface_tree, tree_to_vertex = cKDTree(v[used]), used
     return SurfaceIndex(
-        tree, surface_tree, tree_to_vertex,
+        tree,
+        surface_tree,
+        tree_to_vertex,
         vertex_faces(f, len(v)) if adjacency is None else adjacency,
         longest_edge(v, f) if max_edge is None else float(max_edge),
     )
@@ -414,8 +418,9 @@ def _empty_answer() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.empty((0, 3)), np.empty(0, dtype=np.int64), np.empty((0, 3))
 
 
-def closest_points(vertices, faces, points, index: SurfaceIndex | None = None
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def closest_points(
+    vertices, faces, points, index: SurfaceIndex | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The exact closest point on the triangle surface to each query point.
 
     Candidate triangles come from a KD-tree over the surface's vertices: if the nearest vertex
@@ -476,8 +481,9 @@ def closest_points(vertices, faces, points, index: SurfaceIndex | None = None
     return closest[first], tid[first], bary[first]
 
 
-def snap_points(vertices, faces, points, index: SurfaceIndex | None = None,
-                neighbours: int = SNAP_NEIGHBOURS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def snap_points(
+    vertices, faces, points, index: SurfaceIndex | None = None, neighbours: int = SNAP_NEIGHBOURS
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Closest surface points, searched among the triangles around the nearest vertices.
 
     :func:`closest_points` is exact but searches a ball as wide as the mesh's longest edge,
@@ -504,13 +510,16 @@ def snap_points(vertices, faces, points, index: SurfaceIndex | None = None,
     key = np.unique(pair_q * m + faces_around(index.adjacency, near.ravel()))
     qid, tid = key // m, key % m
     first, closest, bary = _nearest_of_pairs(v, f, q, qid, tid)
-    out_p, out_t, out_b = np.empty((len(q), 3)), np.empty(len(q), dtype=np.int64), \
-        np.empty((len(q), 3))
+    out_p, out_t, out_b = (
+        np.empty((len(q), 3)),
+        np.empty(len(q), dtype=np.int64),
+        np.empty((len(q), 3)),
+    )
     found = np.zeros(len(q), dtype=bool)
     rows = qid[first]
     out_p[rows], out_t[rows], out_b[rows] = closest[first], tid[first], bary[first]
     found[rows] = True
     for i in np.flatnonzero(~found):  # only stray vertices nearby: the exact search answers
-        p, t, b = closest_points(v, f, q[i:i + 1], index)
+        p, t, b = closest_points(v, f, q[i : i + 1], index)
         out_p[i], out_t[i], out_b[i] = p[0], t[0], b[0]
     return out_p, out_t, out_b

@@ -173,15 +173,22 @@ def transfer_points(src_picks, dst_picks, src_points, smoothing: float = 0.0) ->
         raise ValueError(f"src_picks and dst_picks differ in shape: {a.shape} vs {b.shape}")
     for what, p in (("template", a), ("target", b)):
         if coplanarity(p) < COPLANAR_TOLERANCE:
-            raise ValueError(f"the picked landmarks are (nearly) coplanar on the {what}: "
-                             "pick at least one off the plane of the others")
+            raise ValueError(
+                f"the picked landmarks are (nearly) coplanar on the {what}: "
+                "pick at least one off the plane of the others"
+            )
     sim = similarity_fit(a, b)
     a1, q1 = sim.apply(a), sim.apply(q)
     # Work in coordinates of unit spread so that the smoothing means the same on any model.
     centre = b.mean(axis=0)
     spread = float(np.sqrt(np.mean(np.sum((b - centre) ** 2, axis=1))))
-    rbf = RBFInterpolator((a1 - centre) / spread, (b - a1) / spread,
-                          kernel="thin_plate_spline", degree=1, smoothing=smoothing)
+    rbf = RBFInterpolator(
+        (a1 - centre) / spread,
+        (b - a1) / spread,
+        kernel="thin_plate_spline",
+        degree=1,
+        smoothing=smoothing,
+    )
     return q1 + spread * rbf((q1 - centre) / spread)
 
 
@@ -230,8 +237,9 @@ def _plane_params(n0: np.ndarray):
     return normal
 
 
-def _fit_plane(n0, d0, pairs_a, pairs_b, on_plane, w_pairs=None, w_plane=None,
-               loss="linear", f_scale=1.0) -> Plane:
+def _fit_plane(
+    n0, d0, pairs_a, pairs_b, on_plane, w_pairs=None, w_plane=None, loss="linear", f_scale=1.0
+) -> Plane:
     """Least squares: reflect(pairs_a) ~ pairs_b and ``on_plane`` points on the plane."""
     normal = _plane_params(n0)
     w_pairs = np.ones(len(pairs_a)) if w_pairs is None else w_pairs
@@ -299,9 +307,17 @@ def mirror_plane_from_landmarks(right, left, midline=None) -> Plane:
     return _fit_plane(n0, d0, r, lft, m)
 
 
-def refine_mirror_plane(plane: Plane, vertices, tree: cKDTree | None = None,
-                        region=None, right=None, left=None, midline=None,
-                        iterations: int = 8, landmark_weight: float = 1.0) -> Plane:
+def refine_mirror_plane(
+    plane: Plane,
+    vertices,
+    tree: cKDTree | None = None,
+    region=None,
+    right=None,
+    left=None,
+    midline=None,
+    iterations: int = 8,
+    landmark_weight: float = 1.0,
+) -> Plane:
     """Refine a mirror plane on the surface: iterated closest points with the reflection.
 
     Each pass reflects the region's vertices, pairs each with the nearest vertex of the
@@ -345,9 +361,15 @@ def refine_mirror_plane(plane: Plane, vertices, tree: cKDTree | None = None,
         n_lm = len(r) + len(m)
         w_v = np.full(len(a), 1.0 / max(len(a), 1))
         w_lm = landmark_weight / max(n_lm, 1)
-        new = _fit_plane(current.normal, current.offset, np.vstack([a, r]), np.vstack([b, lft]),
-                         m, np.concatenate([w_v, np.full(len(r), w_lm)]),
-                         np.full(len(m), w_lm))
+        new = _fit_plane(
+            current.normal,
+            current.offset,
+            np.vstack([a, r]),
+            np.vstack([b, lft]),
+            m,
+            np.concatenate([w_v, np.full(len(r), w_lm)]),
+            np.full(len(m), w_lm),
+        )
         moved = abs(new.offset - current.offset) + np.linalg.norm(new.normal - current.normal)
         current = new
         if moved < 1e-9:
@@ -447,8 +469,9 @@ class GateResult:
     inlier_fraction: float
 
 
-def shape_gate(points, template, valid=None, unit_pair=(0, 1), inlier_limit: float = 0.15,
-               iterations: int = 4) -> GateResult:
+def shape_gate(
+    points, template, valid=None, unit_pair=(0, 1), inlier_limit: float = 0.15, iterations: int = 4
+) -> GateResult:
     """Fit ``template`` to ``points`` by a similarity robustly and measure the misfit.
 
     The fit is repeated on the points whose residual is within ``inlier_limit`` (trimmed least
@@ -500,6 +523,10 @@ def shape_gate(points, template, valid=None, unit_pair=(0, 1), inlier_limit: flo
     unit = sim.scale * unit_t
     res[ok] = np.linalg.norm(sim.apply(tmpl[ok]) - pts[ok], axis=1) / unit
     inl = ok & (res <= inlier_limit)
-    return GateResult(sim, res, float(np.median(res[ok])),
-                      float(np.sqrt(np.mean(res[inl] ** 2))) if inl.any() else float("inf"),
-                      float(inl.sum() / ok.sum()))
+    return GateResult(
+        sim,
+        res,
+        float(np.median(res[ok])),
+        float(np.sqrt(np.mean(res[inl] ** 2))) if inl.any() else float("inf"),
+        float(inl.sum() / ok.sum()),
+    )

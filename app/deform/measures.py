@@ -64,17 +64,20 @@ class MeasureRefused(ValueError):
     """A measure that cannot give a proportion (its neutral length is about zero)."""
 
 
-def check_proportionable(kind: str, neutral: float, scale: float, name: str = "measure",
-                         rel_tol: float = 1e-3) -> None:
+def check_proportionable(
+    kind: str, neutral: float, scale: float, name: str = "measure", rel_tol: float = 1e-3
+) -> None:
     """Refuse a length measure whose neutral value is below ``rel_tol * scale``."""
     if is_length(kind) and abs(neutral) < rel_tol * scale:
         raise MeasureRefused(
             f"measure {name!r}: its neutral length {neutral:.3g} is about zero (less than "
-            f"{rel_tol:g} of the face scale {scale:.3g}), so a proportion of it is meaningless")
+            f"{rel_tol:g} of the face scale {scale:.3g}), so a proportion of it is meaningless"
+        )
 
 
-def proportion(kind: str, neutral: float, value: float, scale: float,
-               name: str = "measure") -> float:
+def proportion(
+    kind: str, neutral: float, value: float, scale: float, name: str = "measure"
+) -> float:
     """Expression value relative to neutral: a ratio for lengths, a difference for angles."""
     check_proportionable(kind, neutral, scale, name)
     if is_length(kind):

@@ -34,10 +34,17 @@ class SolveResult:
     message: str
 
 
-def solve_parameters(residuals: Callable[[np.ndarray], np.ndarray] | None, x0, lower, upper,
-                     reg_weight: float = 0.05, max_evaluations: int = 200,
-                     batch: Callable[[np.ndarray], np.ndarray] | None = None,
-                     diff_step: float = 1e-6, prior: np.ndarray | None = None) -> SolveResult:
+def solve_parameters(
+    residuals: Callable[[np.ndarray], np.ndarray] | None,
+    x0,
+    lower,
+    upper,
+    reg_weight: float = 0.05,
+    max_evaluations: int = 200,
+    batch: Callable[[np.ndarray], np.ndarray] | None = None,
+    diff_step: float = 1e-6,
+    prior: np.ndarray | None = None,
+) -> SolveResult:
     """Minimise ``|residuals(x)|^2 + reg_weight^2 |x - x0|^2 + |prior (x - x0)|^2`` in bounds.
 
     Parameters
@@ -107,7 +114,17 @@ def solve_parameters(residuals: Callable[[np.ndarray], np.ndarray] | None, x0, l
 
         jac = batch_jac
 
-    sol = least_squares(fun, x0, jac=jac, bounds=(lo, hi), method="trf", x_scale=1.0,
-                        max_nfev=max_evaluations, xtol=1e-5, ftol=1e-5, gtol=1e-8)
+    sol = least_squares(
+        fun,
+        x0,
+        jac=jac,
+        bounds=(lo, hi),
+        method="trf",
+        x_scale=1.0,
+        max_nfev=max_evaluations,
+        xtol=1e-5,
+        ftol=1e-5,
+        gtol=1e-8,
+    )
     data = np.asarray(residuals(sol.x), dtype=np.float64)
     return SolveResult(sol.x, data, count[0] + 1, bool(sol.success), str(sol.message))

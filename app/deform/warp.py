@@ -163,19 +163,22 @@ class Zone:
         if self.motion == "line":
             return self.center + t[:, None] * self.translation
         pivot, axis = self._arc_axis()
-        return _rotate(self.center[None, :] * np.ones((steps + 1, 1)), pivot, axis,
-                       self.angle * t)
+        return _rotate(self.center[None, :] * np.ones((steps + 1, 1)), pivot, axis, self.angle * t)
 
     def path_samples(self, spacing: float) -> np.ndarray:
         """Points along the path no farther than ``spacing / 2`` from any path point."""
-        length = self.motion_bound() if self.motion == "line" else (
-            abs(self.angle) * np.linalg.norm(self.center - self.pivot))
+        length = (
+            self.motion_bound()
+            if self.motion == "line"
+            else (abs(self.angle) * np.linalg.norm(self.center - self.pivot))
+        )
         count = max(1, int(np.ceil(length / spacing)))
         return self.path(count)
 
 
-def _rotate(points: np.ndarray, pivot: np.ndarray, axis: np.ndarray,
-            angles: np.ndarray) -> np.ndarray:
+def _rotate(
+    points: np.ndarray, pivot: np.ndarray, axis: np.ndarray, angles: np.ndarray
+) -> np.ndarray:
     """Rotate each point about the axis through ``pivot`` by its own angle (Rodrigues)."""
     r = points - pivot
     cos = np.cos(angles)[:, None]
@@ -208,8 +211,9 @@ def _check_weights(weights, n_zones: int, n_points: int) -> list:
             continue
         arr = np.asarray(w, dtype=np.float64)
         if arr.shape != (n_points,):
-            raise ValueError(f"restriction weight {i} must have shape ({n_points},), "
-                             f"got {arr.shape}")
+            raise ValueError(
+                f"restriction weight {i} must have shape ({n_points},), got {arr.shape}"
+            )
         if not np.isfinite(arr).all() or arr.min() < 0 or arr.max() > 1:
             raise ValueError(f"restriction weight {i} must be finite and within [0, 1]")
         out.append(arr)
@@ -239,7 +243,7 @@ class GridIndex:
         ext = np.maximum(np.ptp(pts, axis=0) if len(pts) else np.ones(3), 1e-12)
         size = max(ext.max() * 1e-3, (np.prod(ext) * per_cell / max(self.n, 1)) ** (1 / 3))
         self.h = float(size)
-        self.dims = (np.floor(ext / self.h).astype(np.int64) + 1)
+        self.dims = np.floor(ext / self.h).astype(np.int64) + 1
         cell = np.minimum(np.floor((pts - self.lo) / self.h).astype(np.int64), self.dims - 1)
         keys = (cell[:, 0] * self.dims[1] + cell[:, 1]) * self.dims[2] + cell[:, 2]
         self.order = np.argsort(keys, kind="stable")
@@ -248,12 +252,15 @@ class GridIndex:
 
     def ball(self, centre, radius: float) -> np.ndarray:
         """Indices of the points within ``radius`` of ``centre`` (unsorted)."""
-        c0 = np.clip(np.floor((centre - radius - self.lo) / self.h).astype(np.int64), 0,
-                     self.dims - 1)
-        c1 = np.clip(np.floor((centre + radius - self.lo) / self.h).astype(np.int64), 0,
-                     self.dims - 1)
-        gx, gy = np.meshgrid(np.arange(c0[0], c1[0] + 1), np.arange(c0[1], c1[1] + 1),
-                             indexing="ij")
+        c0 = np.clip(
+            np.floor((centre - radius - self.lo) / self.h).astype(np.int64), 0, self.dims - 1
+        )
+        c1 = np.clip(
+            np.floor((centre + radius - self.lo) / self.h).astype(np.int64), 0, self.dims - 1
+        )
+        gx, gy = np.meshgrid(
+            np.arange(c0[0], c1[0] + 1), np.arange(c0[1], c1[1] + 1), indexing="ij"
+        )
         row = (gx.ravel() * self.dims[1] + gy.ravel()) * self.dims[2]
         start = np.searchsorted(self.keys, row + c0[2], side="left")
         stop = np.searchsorted(self.keys, row + c1[2], side="right")
@@ -269,22 +276,36 @@ class GridIndex:
 
     def near_path(self, path: np.ndarray, reach: float) -> np.ndarray:
         """Indices of the points closer than ``reach`` to the polyline ``path`` (k, 3)."""
-        c0 = np.clip(np.floor((path.min(axis=0) - reach - self.lo) / self.h).astype(np.int64),
-                     0, self.dims - 1)
-        c1 = np.clip(np.floor((path.max(axis=0) + reach - self.lo) / self.h).astype(np.int64),
-                     0, self.dims - 1)
-        gx, gy = np.meshgrid(np.arange(c0[0], c1[0] + 1), np.arange(c0[1], c1[1] + 1),
-                             indexing="ij")
+        c0 = np.clip(
+            np.floor((path.min(axis=0) - reach - self.lo) / self.h).astype(np.int64),
+            0,
+            self.dims - 1,
+        )
+        c1 = np.clip(
+            np.floor((path.max(axis=0) + reach - self.lo) / self.h).astype(np.int64),
+            0,
+            self.dims - 1,
+        )
+        gx, gy = np.meshgrid(
+            np.arange(c0[0], c1[0] + 1), np.arange(c0[1], c1[1] + 1), indexing="ij"
+        )
         row = (gx.ravel() * self.dims[1] + gy.ravel()) * self.dims[2]
         start = np.searchsorted(self.keys, row + c0[2], side="left")
         stop = np.searchsorted(self.keys, row + c1[2], side="right")
         keep = stop > start
-        return _kernel.near_polyline(self.sorted_points, self.order, start[keep], stop[keep],
-                                     np.ascontiguousarray(path, dtype=np.float64), reach)
+        return _kernel.near_polyline(
+            self.sorted_points,
+            self.order,
+            start[keep],
+            stop[keep],
+            np.ascontiguousarray(path, dtype=np.float64),
+            reach,
+        )
 
 
-def _candidates(zones: Sequence[Zone], margin: float, points: np.ndarray,
-                tree, weights) -> list[np.ndarray]:
+def _candidates(
+    zones: Sequence[Zone], margin: float, points: np.ndarray, tree, weights
+) -> list[np.ndarray]:
     """Per zone, the indices of the points within ``R + margin`` of its whole path.
 
     One ball query per zone around its path (all zones in one call to the KD-tree, on every
@@ -329,8 +350,7 @@ def _candidates(zones: Sequence[Zone], margin: float, points: np.ndarray,
     else:
         hits = tree.query_ball_point(centres, radii, return_sorted=False, workers=-1)
     out = []
-    for zone, (_, _, arc, spacing), hit, weight in zip(zones, shapes, hits, weights,
-                                                       strict=True):
+    for zone, (_, _, arc, spacing), hit, weight in zip(zones, shapes, hits, weights, strict=True):
         idx = np.asarray(hit, dtype=np.int64)
         if len(idx):
             p = points[idx]
@@ -395,27 +415,33 @@ class ZoneArrays:
         arc = np.array([q.motion == "arc" for q in z], dtype=bool)
         return cls(
             centre=np.array([q.center for q in z]).reshape(-1, 3),
-            metric=np.array([q.metric if q.metric is not None else np.eye(3) / q.radius
-                             for q in z]).reshape(-1, 3, 3),
+            metric=np.array(
+                [q.metric if q.metric is not None else np.eye(3) / q.radius for q in z]
+            ).reshape(-1, 3, 3),
             falloff=np.array([FALLOFF_CODES[q.falloff] for q in z], dtype=np.int64),
             is_arc=arc,
-            pivot=np.array([q.pivot if q.motion == "arc" else np.zeros(3)
-                            for q in z]).reshape(-1, 3),
-            axis=np.array([q.axis if q.motion == "arc" else np.zeros(3)
-                           for q in z]).reshape(-1, 3),
-            translation=np.array([q.translation if q.motion == "line" else np.zeros(3)
-                                  for q in z]).reshape(1, -1, 3),
+            pivot=np.array([q.pivot if q.motion == "arc" else np.zeros(3) for q in z]).reshape(
+                -1, 3
+            ),
+            axis=np.array([q.axis if q.motion == "arc" else np.zeros(3) for q in z]).reshape(-1, 3),
+            translation=np.array(
+                [q.translation if q.motion == "line" else np.zeros(3) for q in z]
+            ).reshape(1, -1, 3),
             angle=np.array([q.angle if q.motion == "arc" else 0.0 for q in z]).reshape(1, -1),
         )
 
     def with_motion(self, translation: np.ndarray, angle: np.ndarray) -> ZoneArrays:
         """The same zones with other motions, ``(B, Z, 3)`` and ``(B, Z)``."""
-        return replace(self, translation=np.asarray(translation, dtype=np.float64),
-                       angle=np.asarray(angle, dtype=np.float64))
+        return replace(
+            self,
+            translation=np.asarray(translation, dtype=np.float64),
+            angle=np.asarray(angle, dtype=np.float64),
+        )
 
 
-def _rotate_batch(points: np.ndarray, pivot: np.ndarray, axis: np.ndarray,
-                  angles: np.ndarray) -> np.ndarray:
+def _rotate_batch(
+    points: np.ndarray, pivot: np.ndarray, axis: np.ndarray, angles: np.ndarray
+) -> np.ndarray:
     """Rodrigues rotation, broadcasting: points (..., 3), pivot/axis (..., 3), angles (...)."""
     r = points - pivot
     cos = np.cos(angles)[..., None]
@@ -424,8 +450,9 @@ def _rotate_batch(points: np.ndarray, pivot: np.ndarray, axis: np.ndarray,
     return pivot + r * cos + np.cross(axis, r) * sin + axis * dot * (1.0 - cos)
 
 
-def warp_dense(points, arrays: ZoneArrays, steps: int, weights=None,
-               compiled: bool | None = None) -> np.ndarray:
+def warp_dense(
+    points, arrays: ZoneArrays, steps: int, weights=None, compiled: bool | None = None
+) -> np.ndarray:
     """The warp of :func:`warp` without culling, for few points, over a batch of motions.
 
     Parameters
@@ -458,11 +485,24 @@ def warp_dense(points, arrays: ZoneArrays, steps: int, weights=None,
         compiled = _kernel.compiled_dense_steps is not None
     if compiled:
         line = ~a.is_arc
-        w = (np.ones((len(a.centre), len(pts))) if weights is None
-             else np.ascontiguousarray(weights, dtype=np.float64))
-        _kernel.compiled_dense_steps(y, a.centre, a.metric, a.falloff, a.is_arc, a.pivot,
-                                     a.axis, np.ascontiguousarray(dv * line[None, :, None]),
-                                     np.ascontiguousarray(dth * a.is_arc[None, :]), w, steps)
+        w = (
+            np.ones((len(a.centre), len(pts)))
+            if weights is None
+            else np.ascontiguousarray(weights, dtype=np.float64)
+        )
+        _kernel.compiled_dense_steps(
+            y,
+            a.centre,
+            a.metric,
+            a.falloff,
+            a.is_arc,
+            a.pivot,
+            a.axis,
+            np.ascontiguousarray(dv * line[None, :, None]),
+            np.ascontiguousarray(dth * a.is_arc[None, :]),
+            w,
+            steps,
+        )
         return y
     c = np.broadcast_to(a.centre, (n_batch,) + a.centre.shape).copy()
     w_restrict = None if weights is None else np.asarray(weights, dtype=np.float64).T
@@ -473,8 +513,11 @@ def warp_dense(points, arrays: ZoneArrays, steps: int, weights=None,
     for _ in range(steps):
         diff = y[:, :, None, :] - c[:, None, :, :]  # (B, P, Z, 3)
         # metric @ diff for every (b, p, z), as three broadcast products (einsum is slower).
-        q = (diff[..., 0, None] * a.metric[:, :, 0] + diff[..., 1, None] * a.metric[:, :, 1]
-             + diff[..., 2, None] * a.metric[:, :, 2])
+        q = (
+            diff[..., 0, None] * a.metric[:, :, 0]
+            + diff[..., 1, None] * a.metric[:, :, 1]
+            + diff[..., 2, None] * a.metric[:, :, 2]
+        )
         s = np.sqrt((q * q).sum(-1))  # (B, P, Z)
         if uniform:
             w = falloff_weight(FALLOFFS[codes[0]], s)
@@ -488,8 +531,7 @@ def warp_dense(points, arrays: ZoneArrays, steps: int, weights=None,
         step = np.matmul(w, line_dv)  # (B, P, Z) @ (B, Z, 3)
         if len(arcs):
             ya = y[:, :, None, :]
-            rot = _rotate_batch(ya, a.pivot[arcs], a.axis[arcs],
-                                w[:, :, arcs] * dth[:, None, arcs])
+            rot = _rotate_batch(ya, a.pivot[arcs], a.axis[arcs], w[:, :, arcs] * dth[:, None, arcs])
             # Only points inside an arc zone rotate: pivot + (y - pivot) - y is not exactly
             # zero, so an unmasked difference would nudge every point outside by rounding.
             step += np.where(w[:, :, arcs, None] > 0.0, rot - ya, 0.0).sum(axis=2)
@@ -500,8 +542,7 @@ def warp_dense(points, arrays: ZoneArrays, steps: int, weights=None,
     return y
 
 
-def warp(points, zones: Sequence[Zone], steps: int, weights=None,
-         tree=None) -> np.ndarray:
+def warp(points, zones: Sequence[Zone], steps: int, weights=None, tree=None) -> np.ndarray:
     """Move points with zones that advance together in ``steps`` equal steps.
 
     Parameters
@@ -578,12 +619,25 @@ def _warp_culled(pts, zones, steps, weights, tree, out, kernel=None) -> np.ndarr
         entry_w = np.ones(len(entry_pt))
         for j, w in enumerate(weights):
             if w is not None:
-                entry_w[zone_start[j]:zone_start[j + 1]] = w[cand[j]]
+                entry_w[zone_start[j] : zone_start[j + 1]] = w[cand[j]]
         y = pts[active].copy()
         travel = np.zeros(len(active))
-        kernel(y, entry_loc, zone_start, entry_w, arrays.centre, arrays.metric,
-               arrays.falloff, arrays.is_arc, dv, arrays.pivot, arrays.axis, dth, steps,
-               travel)
+        kernel(
+            y,
+            entry_loc,
+            zone_start,
+            entry_w,
+            arrays.centre,
+            arrays.metric,
+            arrays.falloff,
+            arrays.is_arc,
+            dv,
+            arrays.pivot,
+            arrays.axis,
+            dth,
+            steps,
+            travel,
+        )
         longest = float(travel.max())
         if longest <= margin:
             out[active] = y
@@ -591,8 +645,22 @@ def _warp_culled(pts, zones, steps, weights, tree, out, kernel=None) -> np.ndarr
         margin = 1.25 * longest
 
 
-def _steps_numpy(y, entry_loc, zone_start, entry_w, centres, metric, falloff, is_arc, dv,
-                 pivot, axis, dth, steps, path_len):
+def _steps_numpy(
+    y,
+    entry_loc,
+    zone_start,
+    entry_w,
+    centres,
+    metric,
+    falloff,
+    is_arc,
+    dv,
+    pivot,
+    axis,
+    dth,
+    steps,
+    path_len,
+):
     """The numpy version of :func:`app.deform._kernel._steps` (same arguments)."""
     n_zones = len(centres)
     entry_zone = np.repeat(np.arange(n_zones), np.diff(zone_start))
@@ -603,8 +671,11 @@ def _steps_numpy(y, entry_loc, zone_start, entry_w, centres, metric, falloff, is
     for _ in range(steps):
         diff = y[entry_loc] - c[entry_zone]
         m = metric[entry_zone]
-        q = (diff[:, 0, None] * m[:, :, 0] + diff[:, 1, None] * m[:, :, 1]
-             + diff[:, 2, None] * m[:, :, 2])
+        q = (
+            diff[:, 0, None] * m[:, :, 0]
+            + diff[:, 1, None] * m[:, :, 1]
+            + diff[:, 2, None] * m[:, :, 2]
+        )
         s = np.sqrt((q * q).sum(axis=1))
         inside = np.flatnonzero(s < 1.0)
         if len(inside):
@@ -631,8 +702,9 @@ def _steps_numpy(y, entry_loc, zone_start, entry_w, centres, metric, falloff, is
             c[j] = _rotate(c[j][None, :], pivot[j], axis[j], np.array([dth[j]]))[0]
 
 
-def warp_sequential(points, zones: Sequence[Zone], steps: int, weights=None,
-                    tree: cKDTree | None = None) -> np.ndarray:
+def warp_sequential(
+    points, zones: Sequence[Zone], steps: int, weights=None, tree: cKDTree | None = None
+) -> np.ndarray:
     """Apply the zones one after another, each with its full ``steps``.
 
     This is a different, order-dependent operator, offered for comparison and for artists who

@@ -83,8 +83,13 @@ def backproject(camera: Camera, pixels, vertices, faces, through_openings: bool 
     tris = np.full(n, -1, dtype=np.int64)
     bary = np.full((n, 3), np.nan)
     w, h = camera.width, camera.height
-    query = np.isfinite(px).all(axis=1) & (px[:, 0] >= 0) & (px[:, 0] < w) & \
-        (px[:, 1] >= 0) & (px[:, 1] < h)
+    query = (
+        np.isfinite(px).all(axis=1)
+        & (px[:, 0] >= 0)
+        & (px[:, 0] < w)
+        & (px[:, 1] >= 0)
+        & (px[:, 1] < h)
+    )
     if not query.any():
         return points, tris, bary
 
@@ -94,8 +99,14 @@ def backproject(camera: Camera, pixels, vertices, faces, through_openings: bool 
     ua, ub, uc = uv[f[:, 0]], uv[f[:, 1]], uv[f[:, 2]]  # (m, 2) each: faster than (m, 3, 2)
     lo = np.minimum(np.minimum(ua, ub), uc)
     hi = np.maximum(np.maximum(ua, ub), uc)
-    inside = front & np.isfinite(lo).all(axis=1) & (hi[:, 0] >= 0) & (lo[:, 0] < w) & \
-        (hi[:, 1] >= 0) & (lo[:, 1] < h)
+    inside = (
+        front
+        & np.isfinite(lo).all(axis=1)
+        & (hi[:, 0] >= 0)
+        & (lo[:, 0] < w)
+        & (hi[:, 1] >= 0)
+        & (lo[:, 1] < h)
+    )
     tid = np.flatnonzero(inside)
     if len(tid) == 0:
         return points, tris, bary
@@ -110,8 +121,12 @@ def backproject(camera: Camera, pixels, vertices, faces, through_openings: bool 
     sat = np.zeros((gh + 1, gw + 1), dtype=np.int64)
     np.add.at(sat, (qy + 1, qx + 1), 1)
     sat = sat.cumsum(axis=0).cumsum(axis=1)
-    covered = (sat[c1[:, 1] + 1, c1[:, 0] + 1] - sat[c0[:, 1], c1[:, 0] + 1]
-               - sat[c1[:, 1] + 1, c0[:, 0]] + sat[c0[:, 1], c0[:, 0]]) > 0
+    covered = (
+        sat[c1[:, 1] + 1, c1[:, 0] + 1]
+        - sat[c0[:, 1], c1[:, 0] + 1]
+        - sat[c1[:, 1] + 1, c0[:, 0]]
+        + sat[c0[:, 1], c0[:, 0]]
+    ) > 0
     tid, c0, c1 = tid[covered], c0[covered], c1[covered]
     if len(tid) == 0:
         return points, tris, bary
@@ -154,8 +169,9 @@ def backproject(camera: Camera, pixels, vertices, faces, through_openings: bool 
     first = first[hit]
     if not through_openings and len(first):
         c = corners[first]
-        facing = np.einsum("kx,kx->k", np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]),
-                           dirs[pair_q[first]])
+        facing = np.einsum(
+            "kx,kx->k", np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]), dirs[pair_q[first]]
+        )
         outside = np.sign(np.median(np.sign(facing))) or -1.0
         first = first[np.sign(facing) == outside]
     q = qid[pair_q[first]]

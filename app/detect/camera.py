@@ -49,8 +49,9 @@ class Camera:
     height: int
 
     @staticmethod
-    def look_at(target, direction, up, distance: float, view_angle: float = 30.0,
-                size: int = 384) -> Camera:
+    def look_at(
+        target, direction, up, distance: float, view_angle: float = 30.0, size: int = 384
+    ) -> Camera:
         """A camera ``distance`` away from ``target`` along ``direction`` (pointing at the eye).
 
         ``up`` is projected onto the image plane; it must not be parallel to ``direction``.
@@ -86,8 +87,7 @@ class Camera:
         """The same camera turned about its viewing axis (the image turns the other way)."""
         a = np.radians(degrees)
         up = np.cos(a) * self.up + np.sin(a) * self.right
-        return Camera(self.position, self.focal_point, up, self.view_angle, self.width,
-                      self.height)
+        return Camera(self.position, self.focal_point, up, self.view_angle, self.width, self.height)
 
     # -- mapping -------------------------------------------------------------------------------
     def project(self, points) -> tuple[np.ndarray, np.ndarray]:
@@ -118,8 +118,12 @@ class Camera:
         f = self.focal_pixels
         x = (px[:, 0] - self.width / 2.0) / f * z
         y = (self.height / 2.0 - px[:, 1]) / f * z
-        return (np.asarray(self.position) + z[:, None] * self.forward + x[:, None] * self.right
-                + y[:, None] * self.up)
+        return (
+            np.asarray(self.position)
+            + z[:, None] * self.forward
+            + x[:, None] * self.right
+            + y[:, None] * self.up
+        )
 
 
 def rotate_image(image: np.ndarray, quarter_turns: int) -> np.ndarray:

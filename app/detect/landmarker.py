@@ -69,8 +69,10 @@ def import_mediapipe():
         import mediapipe as mp
         from mediapipe.tasks.python import vision  # noqa: F401  (loads the native library)
     except Exception as exc:  # ImportError, or OSError from the native library
-        raise DetectorUnavailable(f"automatic detection is not available: mediapipe cannot "
-                                  f"be imported ({type(exc).__name__}: {exc})") from None
+        raise DetectorUnavailable(
+            f"automatic detection is not available: mediapipe cannot "
+            f"be imported ({type(exc).__name__}: {exc})"
+        ) from None
     finally:
         for k, v in before.items():
             if v is None:
@@ -103,14 +105,18 @@ class FaceLandmarker:
             raise DetectorUnavailable(f"{path}: the face landmarker model is missing")
         self._mp = mp
         options = vision.FaceLandmarkerOptions(
-            base_options=BaseOptions(model_asset_path=str(path)), num_faces=1,
-            min_face_detection_confidence=0.5, min_face_presence_confidence=0.5)
+            base_options=BaseOptions(model_asset_path=str(path)),
+            num_faces=1,
+            min_face_detection_confidence=0.5,
+            min_face_presence_confidence=0.5,
+        )
         try:
             with _quiet_stderr():
                 self._task = vision.FaceLandmarker.create_from_options(options)
         except Exception as exc:
-            raise DetectorUnavailable(f"{path}: cannot load the face landmarker model "
-                                      f"({type(exc).__name__}: {exc})") from None
+            raise DetectorUnavailable(
+                f"{path}: cannot load the face landmarker model ({type(exc).__name__}: {exc})"
+            ) from None
 
     def detect(self, rgb: np.ndarray) -> np.ndarray | None:
         """MediaPipe's landmarks on one image, or ``None`` when it finds no face.

@@ -83,10 +83,17 @@ def table_from_dict(doc: dict, source: str) -> MediaPipeTable:
     if canonical.shape != (N_MESH_POINTS, 3):
         raise InputError(f"{source}: canonical must be 468 x 3, got {canonical.shape}")
     for c in ids:
-        if ids[c].shape != (3,) or weights[c].shape != (3,) or ids[c].min() < 0 \
-                or ids[c].max() >= N_MESH_POINTS or abs(weights[c].sum() - 1) > 1e-6:
-            raise InputError(f"{source}: codes.{c}: ids must be 3 MediaPipe indices and "
-                             "weights 3 numbers summing to 1")
+        if (
+            ids[c].shape != (3,)
+            or weights[c].shape != (3,)
+            or ids[c].min() < 0
+            or ids[c].max() >= N_MESH_POINTS
+            or abs(weights[c].sum() - 1) > 1e-6
+        ):
+            raise InputError(
+                f"{source}: codes.{c}: ids must be 3 MediaPipe indices and "
+                "weights 3 numbers summing to 1"
+            )
     return MediaPipeTable(canonical, ids, weights, str(doc.get("source", "")))
 
 
@@ -103,8 +110,9 @@ def default_table() -> MediaPipeTable:
     try:
         doc = json.loads(TABLE_PATH.read_text(encoding="utf-8"))
     except (OSError, ValueError) as exc:
-        raise InputError(f"{TABLE_PATH}: cannot read the MediaPipe landmark table "
-                         f"({exc})") from None
+        raise InputError(
+            f"{TABLE_PATH}: cannot read the MediaPipe landmark table ({exc})"
+        ) from None
     table = table_from_dict(doc, str(TABLE_PATH))
     derived = _from_base_landmarks(doc)
     return derived if derived is not None else table
@@ -133,15 +141,25 @@ def _from_base_landmarks(doc: dict, path: Path | None = None) -> MediaPipeTable 
     canonical = np.asarray(doc["canonical"], dtype=np.float64)
     iod = float(np.linalg.norm(canonical[EX_R] - canonical[EX_L]))
     points = {c: lms[c].point for c in lms}
-    built = build_table(canonical, np.asarray(doc["faces"]), points, f"{path.name} (derived)",
-                        max_distance=0.05 * iod)
+    built = build_table(
+        canonical,
+        np.asarray(doc["faces"]),
+        points,
+        f"{path.name} (derived)",
+        max_distance=0.05 * iod,
+    )
     if len(built["codes"]) < 0.8 * len(points):
         return None  # not placed on this face: keep the shipped table
     return table_from_dict(built, str(path))
 
 
-def build_table(canonical_vertices, canonical_faces, points: dict[str, np.ndarray] | None,
-                source: str, max_distance: float = np.inf) -> dict:
+def build_table(
+    canonical_vertices,
+    canonical_faces,
+    points: dict[str, np.ndarray] | None,
+    source: str,
+    max_distance: float = np.inf,
+) -> dict:
     """The table document: each landmark point projected onto the canonical triangles.
 
     Parameters
@@ -172,15 +190,21 @@ def build_table(canonical_vertices, canonical_faces, points: dict[str, np.ndarra
         for c, sp in zip(names, sps, strict=True):
             if np.linalg.norm(sp.point - np.asarray(points[c])) > max_distance:
                 continue
-            codes[c] = {"ids": [int(i) for i in mesh.faces[sp.triangle]],
-                        "weights": [round(float(w), 6) for w in sp.barycentric]}
+            codes[c] = {
+                "ids": [int(i) for i in mesh.faces[sp.triangle]],
+                "weights": [round(float(w), 6) for w in sp.barycentric],
+            }
             w = np.array(codes[c]["weights"])
             codes[c]["weights"][int(np.argmax(w))] += round(1.0 - float(w.sum()), 6)
-    return {"format": "expression-cloning/mediapipe-landmark-table", "version": 1,
-            "source": source, "licence": "canonical: MediaPipe canonical_face_model.obj, "
-            "Apache-2.0, Google LLC", "codes": codes,
-            "canonical": [[round(float(x), 6) for x in row] for row in v],
-            "faces": np.asarray(canonical_faces, dtype=np.int64).tolist()}
+    return {
+        "format": "expression-cloning/mediapipe-landmark-table",
+        "version": 1,
+        "source": source,
+        "licence": "canonical: MediaPipe canonical_face_model.obj, Apache-2.0, Google LLC",
+        "codes": codes,
+        "canonical": [[round(float(x), 6) for x in row] for row in v],
+        "faces": np.asarray(canonical_faces, dtype=np.int64).tolist(),
+    }
 
 
 def main(argv=None) -> int:

@@ -138,8 +138,9 @@ def _candidate(mesh, camera, rgb, landmarker, table, quarter_turns=(0, 1, 2, 3))
     return best, seen
 
 
-def _frontal_camera(gate: GateResult, table: MediaPipeTable, size: int,
-                    roll: float = 0.0) -> Camera:
+def _frontal_camera(
+    gate: GateResult, table: MediaPipeTable, size: int, roll: float = 0.0
+) -> Camera:
     sim = gate.similarity
     canon = table.canonical
     centre = sim.apply(canon.mean(axis=0))
@@ -151,9 +152,17 @@ def _frontal_camera(gate: GateResult, table: MediaPipeTable, size: int,
     return cam.rolled(roll) if roll else cam
 
 
-def detect(mesh: TriMesh, renderer, landmarker=None, progress: Progress | None = None,
-           table: MediaPipeTable | None = None, diagonals: bool = True,
-           search_size: int = 320, refine_size: int = 512, derive: bool = True) -> Detection:
+def detect(
+    mesh: TriMesh,
+    renderer,
+    landmarker=None,
+    progress: Progress | None = None,
+    table: MediaPipeTable | None = None,
+    diagonals: bool = True,
+    search_size: int = 320,
+    refine_size: int = 512,
+    derive: bool = True,
+) -> Detection:
     """Detect landmarks on a human-like face.
 
     Parameters
@@ -196,8 +205,18 @@ def detect(mesh: TriMesh, renderer, landmarker=None, progress: Progress | None =
 
         landmarker = FaceLandmarker()
     try:
-        return _detect(mesh, renderer, landmarker, progress, table, diagonals, t0,
-                       search_size, refine_size, derive)
+        return _detect(
+            mesh,
+            renderer,
+            landmarker,
+            progress,
+            table,
+            diagonals,
+            t0,
+            search_size,
+            refine_size,
+            derive,
+        )
     finally:
         if own:
             landmarker.close()
@@ -207,8 +226,18 @@ def _tick(progress, done, total, label):
     report(progress, done, total, label)
 
 
-def _detect(mesh, renderer, landmarker, progress, table, diagonals, t0, search_size,
-            refine_size, derive=True) -> Detection:
+def _detect(
+    mesh,
+    renderer,
+    landmarker,
+    progress,
+    table,
+    diagonals,
+    t0,
+    search_size,
+    refine_size,
+    derive=True,
+) -> Detection:
     v = mesh.vertices
     centre = (v.max(axis=0) + v.min(axis=0)) / 2.0
     radius = float(np.max(np.linalg.norm(v - centre, axis=1)))
@@ -236,14 +265,22 @@ def _detect(mesh, renderer, landmarker, progress, table, diagonals, t0, search_s
     scores = {"candidates": tried, "faces_seen": seen}
     elapsed = time.perf_counter() - t0
     if best is None:
-        why = "no face found in any view" if seen == 0 else \
-            f"{seen} face-like image(s), none lands on a face-shaped surface"
+        why = (
+            "no face found in any view"
+            if seen == 0
+            else f"{seen} face-like image(s), none lands on a face-shaped surface"
+        )
         return Detection(False, f"not detected: {why}", scores=scores, seconds=elapsed)
     scores["coarse_median"] = best.gate.median
     if best.gate.median > COARSE_MEDIAN:
-        return Detection(False, f"not detected: the best face found does not have a face's "
-                         f"shape on the mesh (misfit {best.gate.median:.2f} iod > "
-                         f"{COARSE_MEDIAN})", scores=scores, seconds=elapsed)
+        return Detection(
+            False,
+            f"not detected: the best face found does not have a face's "
+            f"shape on the mesh (misfit {best.gate.median:.2f} iod > "
+            f"{COARSE_MEDIAN})",
+            scores=scores,
+            seconds=elapsed,
+        )
 
     # Refined frontal view and the two rolled ones.
     views = []
@@ -254,9 +291,13 @@ def _detect(mesh, renderer, landmarker, progress, table, diagonals, t0, search_s
         rgb = renderer.render(cam)
         cand, _ = _candidate(mesh, cam, rgb, landmarker, table, (0,))
         if cand is None:
-            return Detection(False, "not detected: the face is lost when seen from the front"
-                             + (" with a rolled camera" if roll else ""), scores=scores,
-                             seconds=time.perf_counter() - t0)
+            return Detection(
+                False,
+                "not detected: the face is lost when seen from the front"
+                + (" with a rolled camera" if roll else ""),
+                scores=scores,
+                seconds=time.perf_counter() - t0,
+            )
         views.append(cand)
         if j == 0:
             gate = cand.gate
@@ -264,24 +305,37 @@ def _detect(mesh, renderer, landmarker, progress, table, diagonals, t0, search_s
     scores.update(median=main.gate.median, inliers=main.gate.inlier_fraction)
     worst = max(c.gate.median for c in views)
     if worst > FINAL_MEDIAN or main.gate.inlier_fraction < FINAL_INLIERS:
-        return Detection(False, f"not detected: the face's shape on the mesh is off "
-                         f"(misfit {worst:.2f} iod, {100 * main.gate.inlier_fraction:.0f}% "
-                         f"inliers)", scores=scores, seconds=time.perf_counter() - t0)
+        return Detection(
+            False,
+            f"not detected: the face's shape on the mesh is off "
+            f"(misfit {worst:.2f} iod, {100 * main.gate.inlier_fraction:.0f}% "
+            f"inliers)",
+            scores=scores,
+            seconds=time.perf_counter() - t0,
+        )
     iod = main.gate.similarity.scale * float(
-        np.linalg.norm(table.canonical[EX_R] - table.canonical[EX_L]))
+        np.linalg.norm(table.canonical[EX_R] - table.canonical[EX_L])
+    )
     stack = np.stack([c.points for c in views])  # (3, 468, 3)
     seen_all = np.isfinite(stack).all(axis=(0, 2))
     if seen_all.sum() < 0.5 * N_MESH_POINTS:
-        return Detection(False, "not detected: the face is only partly on the mesh",
-                         scores=scores, seconds=time.perf_counter() - t0)
+        return Detection(
+            False,
+            "not detected: the face is only partly on the mesh",
+            scores=scores,
+            seconds=time.perf_counter() - t0,
+        )
     s = stack[:, seen_all]
     spread = np.linalg.norm(s - s.mean(axis=0), axis=2).max(axis=0) / iod
     stability = float(np.median(spread))
     scores["stability"] = stability
     if not stability <= STABILITY_MEDIAN:
-        return Detection(False, f"not detected: unstable under a small camera roll (points "
-                         f"move {stability:.3f} iod)", scores=scores,
-                         seconds=time.perf_counter() - t0)
+        return Detection(
+            False,
+            f"not detected: unstable under a small camera roll (points move {stability:.3f} iod)",
+            scores=scores,
+            seconds=time.perf_counter() - t0,
+        )
 
     # The codes: exact hits in each view, averaged, projected onto the surface.
     codes = table.codes
@@ -295,8 +349,7 @@ def _detect(mesh, renderer, landmarker, progress, table, diagonals, t0, search_s
     valid = np.isfinite(hits).all(axis=2)  # (3, k)
     count = valid.sum(axis=0)
     mean = np.where(valid[..., None], hits, 0.0).sum(axis=0) / np.maximum(count, 1)[:, None]
-    dev = np.where(valid, np.linalg.norm(np.where(valid[..., None], hits, 0.0) - mean, axis=2),
-                   0.0)
+    dev = np.where(valid, np.linalg.norm(np.where(valid[..., None], hits, 0.0) - mean, axis=2), 0.0)
     # A code lost in a rolled view (it sits on a silhouette) counts as fully unstable.
     code_spread = np.where(count == len(views), dev.max(axis=0) / iod, np.inf)
     keep = [i for i in range(len(codes)) if found[i]]
@@ -315,18 +368,29 @@ def _detect(mesh, renderer, landmarker, progress, table, diagonals, t0, search_s
     margin = float(np.clip((FINAL_MEDIAN - worst) / (FINAL_MEDIAN - 0.03), 0.2, 1.0))
     derived, moved = _derive(mesh, points, confidence, margin) if derive else ((), ())
     _tick(progress, total, total, "done")
-    msg = (f"detected {len(points)} landmarks (shape misfit {main.gate.median:.3f} iod, "
-           f"stability {stability:.3f} iod, mean confidence "
-           f"{np.mean(list(confidence.values())):.2f})")
+    msg = (
+        f"detected {len(points)} landmarks (shape misfit {main.gate.median:.3f} iod, "
+        f"stability {stability:.3f} iod, mean confidence "
+        f"{np.mean(list(confidence.values())):.2f})"
+    )
     if derived:
         msg = msg[:-1] + f"; {len(derived)} derived from the others"
         msg += f", {len(moved)} moved onto the eye openings)" if moved else ")"
-    return Detection(True, msg, points, confidence, scores, time.perf_counter() - t0,
-                     views[0].camera, derived + moved)
+    return Detection(
+        True,
+        msg,
+        points,
+        confidence,
+        scores,
+        time.perf_counter() - t0,
+        views[0].camera,
+        derived + moved,
+    )
 
 
-def _derive(mesh: TriMesh, points: dict, confidence: dict, margin: float
-            ) -> tuple[tuple[str, ...], tuple[str, ...]]:
+def _derive(
+    mesh: TriMesh, points: dict, confidence: dict, margin: float
+) -> tuple[tuple[str, ...], tuple[str, ...]]:
     """Replace, in place, :data:`DERIVED_CODES` (and add codes MediaPipe missed) by a proposal
     from the other detected landmarks, and move the detected eye corners onto the mesh's eye
     openings; returns the codes derived and the detected codes moved."""
@@ -343,8 +407,11 @@ def _derive(mesh: TriMesh, points: dict, confidence: dict, margin: float
         # there, and its rules build on the face frame of the outer eye corners, which the rays
         # miss through an opened eye. It is derived again from the core landmarks (those
         # placed in the first pass included), as a proposal from a few picks would.
-        core = {c: picks[c] if c in picks else proposals[c].point for c in CORE_CODES
-                if c in picks or c in proposals}
+        core = {
+            c: picks[c] if c in picks else proposals[c].point
+            for c in CORE_CODES
+            if c in picks or c in proposals
+        }
         outline = [c for c in wanted if c in OUTLINE_CODES]
         if outline and len(core) == len(CORE_CODES):
             proposals |= propose_from_picks(mesh, core, template, codes=outline)
@@ -392,11 +459,19 @@ def _onto_openings(mesh: TriMesh, points: dict, template, detected) -> tuple[str
         return ()
     tpoints = {c: np.asarray(template[c].point, dtype=np.float64) for c in template}
     codes = [c for c in RULES["opening"] if c in detected]
-    moved = refine_landmarks(mesh, frame, {c: pos[c] for c in codes},
-                             {c: p for c, p in pos.items() if c not in codes}, {},
-                             template_offsets(template_mesh, tpoints))
+    moved = refine_landmarks(
+        mesh,
+        frame,
+        {c: pos[c] for c in codes},
+        {c: p for c, p in pos.items() if c not in codes},
+        {},
+        template_offsets(template_mesh, tpoints),
+    )
     moved = {c: r for c, r in moved.items() if r.rule == "opening"}
-    for c, sp in zip(moved, snap_to_surface(mesh, np.array([r.point for r in moved.values()]))
-                     if moved else [], strict=True):
+    for c, sp in zip(
+        moved,
+        snap_to_surface(mesh, np.array([r.point for r in moved.values()])) if moved else [],
+        strict=True,
+    ):
         points[c] = sp
     return tuple(c for c in moved)

@@ -34,7 +34,10 @@ REGIONS = ("forehead", "brow", "eye", "nose", "mouth", "chin", "cheek", "jaw", "
 _SUFFIX_SIDE = {"_r": "right", "_l": "left"}
 
 CATALOG_SCHEMA: dict[str, Any] = document_schema(
-    CATALOG_FORMAT, CATALOG_VERSION, required=["landmarks"], properties={
+    CATALOG_FORMAT,
+    CATALOG_VERSION,
+    required=["landmarks"],
+    properties={
         "landmarks": {
             "type": "array",
             "minItems": 1,

@@ -133,7 +133,7 @@ class Character:
         ends = v[[margin[0], margin[-1]]]
         reach = CORNER_SHARE * float(np.linalg.norm(ends[0] - ends[1]))
         far = np.linalg.norm(v[margin][:, None, :] - ends[None], axis=2).min(axis=1) >= reach
-        return margin[far] if far.any() else margin[len(margin) // 2: len(margin) // 2 + 1]
+        return margin[far] if far.any() else margin[len(margin) // 2 : len(margin) // 2 + 1]
 
     def _distance_from(self, vertices) -> np.ndarray:
         """Distance over the surface (along mesh edges) from the nearest of ``vertices``."""
@@ -188,8 +188,10 @@ class Character:
                 best = (d, loop)
         if best is None:
             return None
-        to_a, to_b = (np.where(np.isfinite(d), d, np.nan)
-                      for d in (self._distance_to(closer_to), self._distance_to(than)))
+        to_a, to_b = (
+            np.where(np.isfinite(d), d, np.nan)
+            for d in (self._distance_to(closer_to), self._distance_to(than))
+        )
         if not np.nanmin(to_a[self._source_vertices(than)]) >= DETOUR * sep:
             return None  # the surface runs straight from one to the other: nothing between
         arcs = slit_margins(v, self.mesh.faces, best[1])
@@ -231,12 +233,13 @@ class Character:
                 v = -v
         n = np.linalg.norm(v)
         if n < 1e-12 * self.frame.scale:
-            raise InputError(f"{self.name}: zone direction towards {d.landmark!r} is undefined "
-                             "(the landmark is at the zone centre)")
+            raise InputError(
+                f"{self.name}: zone direction towards {d.landmark!r} is undefined "
+                "(the landmark is at the zone centre)"
+            )
         return v / n
 
-    def build_zone(self, rule: ZoneRule, values: dict, scale: float = 1.0,
-                   tilt=(0.0, 0.0)) -> Zone:
+    def build_zone(self, rule: ZoneRule, values: dict, scale: float = 1.0, tilt=(0.0, 0.0)) -> Zone:
         """The zone a rule gives on this character.
 
         ``scale`` multiplies the amount (or the angle), ``tilt`` turns a line direction within
@@ -245,28 +248,38 @@ class Character:
         c = self.resolve_point(rule.centre, values)
         r = rule.radius.factor * values[rule.radius.measure]
         if not r > 0:
-            raise InputError(f"zone {rule.id!r}: its radius {rule.radius.factor:g} x "
-                             f"{rule.radius.measure} is {r:g} on {self.name} (the measure's "
-                             "sign or size differs from the base's: check its landmarks)")
+            raise InputError(
+                f"zone {rule.id!r}: its radius {rule.radius.factor:g} x "
+                f"{rule.radius.measure} is {r:g} on {self.name} (the measure's "
+                "sign or size differs from the base's: check its landmarks)"
+            )
         if rule.motion == "line":
             d = self.direction(rule.direction, c)
             if tilt[0] or tilt[1]:
                 e1, e2 = _normal_basis(d)
                 d = d + tilt[0] * e1 + tilt[1] * e2
                 d /= np.linalg.norm(d)
-            motion = dict(translation=d * rule.amount.factor * values[rule.amount.measure]
-                          * scale)
+            motion = dict(translation=d * rule.amount.factor * values[rule.amount.measure] * scale)
         else:
-            motion = dict(motion="arc", pivot=self.resolve_point(rule.pivot, values),
-                          axis=self.frame.to_model(rule.axis),
-                          angle=np.radians(rule.angle_deg) * scale)
+            motion = dict(
+                motion="arc",
+                pivot=self.resolve_point(rule.pivot, values),
+                axis=self.frame.to_model(rule.axis),
+                angle=np.radians(rule.angle_deg) * scale,
+            )
         if rule.shape is not None:
-            return Zone.ellipsoid(c, np.asarray(rule.shape) * r, self.frame.axes,
-                                  falloff=rule.falloff, **motion)
+            return Zone.ellipsoid(
+                c, np.asarray(rule.shape) * r, self.frame.axes, falloff=rule.falloff, **motion
+            )
         return Zone(center=c, radius=r, falloff=rule.falloff, **motion)
 
-    def restriction_weight(self, res: Restriction, points: np.ndarray, values: dict,
-                           vertex_ids: np.ndarray | None = None) -> np.ndarray:
+    def restriction_weight(
+        self,
+        res: Restriction,
+        points: np.ndarray,
+        values: dict,
+        vertex_ids: np.ndarray | None = None,
+    ) -> np.ndarray:
         """Weight in [0, 1] per neutral point: 0 where the zone may not move the point.
 
         ``vertex_ids`` gives, for points that are mesh vertices, their index (faster and
@@ -278,24 +291,30 @@ class Character:
                 _, vertex_ids = self.mesh.kdtree.query(points)
             q = q[vertex_ids]
             if res.softness > 0:
-                keep = falloff_weight("smoothstep", np.clip(
-                    (res.softness - q) / (2 * res.softness), 0.0, 1.0))
+                keep = falloff_weight(
+                    "smoothstep", np.clip((res.softness - q) / (2 * res.softness), 0.0, 1.0)
+                )
             else:
                 keep = q > 0
         else:
             p0, p1, p2 = (self.point(c) for c in res.landmarks)
             nrm = np.cross(p1 - p0, p2 - p0)
-            if np.linalg.norm(nrm) < 1e-9 * self.frame.scale ** 2:
-                raise InputError(f"{self.name}: restriction plane through "
-                                 f"{', '.join(res.landmarks)} is degenerate (collinear)")
+            if np.linalg.norm(nrm) < 1e-9 * self.frame.scale**2:
+                raise InputError(
+                    f"{self.name}: restriction plane through "
+                    f"{', '.join(res.landmarks)} is degenerate (collinear)"
+                )
             if np.dot(nrm, self.frame.axis("y")) < 0:
                 nrm = -nrm
             above = (points - p0) @ nrm > 0
             keep = above if res.keep == "above" else ~above
         w = keep.astype(np.float64)
         if res.within is not None:
-            centre = (self.resolve_point(res.centre, values) if res.centre is not None
-                      else np.mean([self.point(c) for c in res.landmarks], axis=0))
+            centre = (
+                self.resolve_point(res.centre, values)
+                if res.centre is not None
+                else np.mean([self.point(c) for c in res.landmarks], axis=0)
+            )
             r_in = res.within.factor * values[res.within.measure]
             dist = np.linalg.norm(points - centre, axis=1)
             if res.ramp > 0:
@@ -306,8 +325,15 @@ class Character:
             w = np.maximum(w, free)
         return w
 
-    def zones_and_weights(self, expr: Expression, values: dict, points: np.ndarray,
-                          params=None, intensity: float = 1.0, vertex_ids=None):
+    def zones_and_weights(
+        self,
+        expr: Expression,
+        values: dict,
+        points: np.ndarray,
+        params=None,
+        intensity: float = 1.0,
+        vertex_ids=None,
+    ):
         """Zones of ``expr`` and their restriction weights over ``points`` (neutral)."""
         zones, weights = [], []
         for i, rule in enumerate(expr.zones):
@@ -316,9 +342,11 @@ class Character:
                 scale *= params[i][0]
                 tilt = params[i][1]
             zones.append(self.build_zone(rule, values, scale, tilt))
-            weights.append(None if rule.restriction is None else
-                           self.restriction_weight(rule.restriction, points, values,
-                                                   vertex_ids))
+            weights.append(
+                None
+                if rule.restriction is None
+                else self.restriction_weight(rule.restriction, points, values, vertex_ids)
+            )
         return zones, weights
 
 

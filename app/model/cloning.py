@@ -149,8 +149,9 @@ class Probe:
                     codes.append(c)
         missing = char.missing(codes)
         if missing:
-            raise InputError(f"{char.name}: measures need landmarks that are not placed: "
-                             f"{', '.join(missing)}")
+            raise InputError(
+                f"{char.name}: measures need landmarks that are not placed: {', '.join(missing)}"
+            )
         chunks = [np.array([char.point(c) for c in codes]).reshape(-1, 3)]
         self.slot = {c: i for i, c in enumerate(codes)}
         self.lines: dict[str, slice] = {}
@@ -173,10 +174,16 @@ class Probe:
             idx = {}
             for kind, rows in kinds.items():
                 ms = [self.measures[i] for i in rows]
-                lm = np.array([[self.slot[c] for c in m.landmarks] for m in ms]
-                              if kind != "tangential" else np.zeros((len(ms), 0), int))
-                axes = (np.array([self.frame.axis(m.axis) for m in ms])
-                        if kind in ("axial", "axis_angle") else None)
+                lm = np.array(
+                    [[self.slot[c] for c in m.landmarks] for m in ms]
+                    if kind != "tangential"
+                    else np.zeros((len(ms), 0), int)
+                )
+                axes = (
+                    np.array([self.frame.axis(m.axis) for m in ms])
+                    if kind in ("axial", "axis_angle")
+                    else None
+                )
                 idx[kind] = (np.array(rows), lm, axes, [self.lines.get(m.name) for m in ms])
             self._idx = idx
         return self._idx
@@ -207,9 +214,12 @@ class Probe:
 
     def values(self, points: np.ndarray) -> dict[str, float]:
         pos = {c: points[i] for c, i in self.slot.items()}
-        return {m.name: measure_value(m, pos, self.frame, points[self.lines[m.name]]
-                                      if m.name in self.lines else None)
-                for m in self.measures}
+        return {
+            m.name: measure_value(
+                m, pos, self.frame, points[self.lines[m.name]] if m.name in self.lines else None
+            )
+            for m in self.measures
+        }
 
     def moved(self, points: np.ndarray, tol: float) -> set[str]:
         """Names of the measures any of whose points moved farther than ``tol``."""
@@ -217,7 +227,8 @@ class Probe:
         out = set()
         for m in self.measures:
             if any(d[self.slot[c]] for c in m.landmarks) or (
-                    m.name in self.lines and d[self.lines[m.name]].any()):
+                m.name in self.lines and d[self.lines[m.name]].any()
+            ):
                 out.add(m.name)
         return out
 
@@ -248,8 +259,11 @@ def mirror_code(code: str, catalog) -> str:
 def mirror_ref(ref: PointRef, catalog) -> PointRef:
     """A point reference's mirror image: landmarks swapped for their partners
     (:func:`mirror_code`), the face-frame ``x`` of its offset negated."""
-    return PointRef(tuple(mirror_code(c, catalog) for c in ref.landmarks),
-                    (-ref.offset[0], ref.offset[1], ref.offset[2]), ref.offset_unit)
+    return PointRef(
+        tuple(mirror_code(c, catalog) for c in ref.landmarks),
+        (-ref.offset[0], ref.offset[1], ref.offset[2]),
+        ref.offset_unit,
+    )
 
 
 def measure_mirrors(library: Library, catalog=None) -> dict[str, str]:
@@ -287,13 +301,14 @@ def asymmetry(expr: Expression, library: Library, catalog=None) -> float:
     worst = -1.0
     for a, b in pairs.items():
         if a in expr.proportions and b in expr.proportions:
-            worst = max(worst, abs(expr.proportions[a] - expr.proportions[b])
-                        / tolerance(library.measure(a).kind))
+            worst = max(
+                worst,
+                abs(expr.proportions[a] - expr.proportions[b]) / tolerance(library.measure(a).kind),
+            )
     return worst if worst >= 0 else float("inf")
 
 
-def is_symmetric(expr: Expression, library: Library, catalog=None,
-                 within: float = 1.0) -> bool:
+def is_symmetric(expr: Expression, library: Library, catalog=None, within: float = 1.0) -> bool:
     """Whether every pair of mirror-image proportions agrees within ``within`` tolerances."""
     return asymmetry(expr, library, catalog) <= within * (1 + 1e-9)
 
@@ -309,8 +324,11 @@ def target_asymmetry(values: dict, library: Library, catalog=None) -> float:
             va, vb = values[a], values[b]
         except InputError:
             continue
-        diff = (abs(va - vb) / max(0.5 * (abs(va) + abs(vb)), 1e-300) if is_length(m.kind)
-                else abs(va - vb))
+        diff = (
+            abs(va - vb) / max(0.5 * (abs(va) + abs(vb)), 1e-300)
+            if is_length(m.kind)
+            else abs(va - vb)
+        )
         worst = max(worst, diff / tolerance(m.kind))
     return worst if worst >= 0 else float("inf")
 
@@ -318,12 +336,15 @@ def target_asymmetry(values: dict, library: Library, catalog=None) -> float:
 def _check_landmarks(expr: Expression, char: Character, library: Library) -> None:
     missing = char.missing(library.landmarks_needed(expr))
     if missing:
-        raise InputError(f"{char.name}: expression {expr.name!r} needs landmarks that are not "
-                         f"placed: {', '.join(missing)}")
+        raise InputError(
+            f"{char.name}: expression {expr.name!r} needs landmarks that are not "
+            f"placed: {', '.join(missing)}"
+        )
 
 
-def apply_expression(expr: Expression, char: Character, library: Library,
-                     intensity: float = 1.0, params=None) -> np.ndarray:
+def apply_expression(
+    expr: Expression, char: Character, library: Library, intensity: float = 1.0, params=None
+) -> np.ndarray:
     """Warp the character's mesh with the expression's rules evaluated on it.
 
     Parameters
@@ -343,8 +364,9 @@ def apply_expression(expr: Expression, char: Character, library: Library,
     _check_landmarks(expr, char, library)
     values = NeutralValues(char, library)
     verts = char.mesh.vertices
-    zones, weights = char.zones_and_weights(expr, values, verts, params, intensity,
-                                            vertex_ids=np.arange(len(verts)))
+    zones, weights = char.zones_and_weights(
+        expr, values, verts, params, intensity, vertex_ids=np.arange(len(verts))
+    )
     return warp(verts, zones, expr.steps, weights, tree=char.mesh.warp_index)
 
 
@@ -370,8 +392,9 @@ def record_expression(expr: Expression, base: Character, library: Library) -> Re
     props, refused = {}, {}
     for m in library.measures:
         try:
-            props[m.name] = proportion(m.kind, neutral[m.name], after[m.name],
-                                       base.frame.scale, m.name)
+            props[m.name] = proportion(
+                m.kind, neutral[m.name], after[m.name], base.frame.scale, m.name
+            )
         except MeasureRefused as exc:
             refused[m.name] = str(exc)
     moved = probe.moved(moved_pts, 1e-7 * base.frame.scale)
@@ -394,6 +417,7 @@ def record_library(library: Library, base: Character) -> tuple[Library, dict]:
     values = NeutralValues(base, lib)
     neutral = {m.name: values[m.name] for m in lib.measures}
     from dataclasses import replace
+
     return replace(lib, base_name=base.name, base_neutral=neutral), refused
 
 
@@ -419,10 +443,18 @@ class MeasureResidual:
         return not self.refused and abs(self.error) <= self.tolerance * (1 + 1e-9)
 
     def to_dict(self) -> dict:
-        d = {"measure": self.measure, "kind": self.kind, "stored": self.stored,
-             "initial": self.initial, "achieved": self.achieved, "error": self.error,
-             "tolerance": self.tolerance, "ok": self.ok,
-             "unit": "ratio" if is_length(self.kind) else "radians", "role": self.role}
+        d = {
+            "measure": self.measure,
+            "kind": self.kind,
+            "stored": self.stored,
+            "initial": self.initial,
+            "achieved": self.achieved,
+            "error": self.error,
+            "tolerance": self.tolerance,
+            "ok": self.ok,
+            "unit": "ratio" if is_length(self.kind) else "radians",
+            "role": self.role,
+        }
         if self.refused:
             d["refused"] = self.refused
         return d
@@ -444,12 +476,17 @@ class CloneResult:
         return all(r.ok for r in self.residuals if r.role == "reached")
 
     def to_dict(self) -> dict:
-        return {"expression": self.expression, "ok": self.ok,
-                "solve_seconds": self.solve_seconds, "evaluations": self.evaluations,
-                "residual_applied": self.residual,
-                "zones": [{"scale": float(s), "tilt": [float(t[0]), float(t[1])]}
-                          for s, t in self.params],
-                "measures": [r.to_dict() for r in self.residuals]}
+        return {
+            "expression": self.expression,
+            "ok": self.ok,
+            "solve_seconds": self.solve_seconds,
+            "evaluations": self.evaluations,
+            "residual_applied": self.residual,
+            "zones": [
+                {"scale": float(s), "tilt": [float(t[0]), float(t[1])]} for s, t in self.params
+            ],
+            "measures": [r.to_dict() for r in self.residuals],
+        }
 
 
 class _Solve:
@@ -484,8 +521,13 @@ class _Solve:
     default :data:`DEFAULT_OPTIONS`).
     """
 
-    def __init__(self, expr: Expression, target: Character, library: Library,
-                 options: CloneOptions | None = None):
+    def __init__(
+        self,
+        expr: Expression,
+        target: Character,
+        library: Library,
+        options: CloneOptions | None = None,
+    ):
         opt = self.options = options or DEFAULT_OPTIONS
         self.expr = expr
         self.target = target
@@ -510,14 +552,21 @@ class _Solve:
         self.arrays = ZoneArrays.from_zones(zones)
         # Centre and largest semi-axis of every zone on this target.
         self.centres = self.arrays.centre
-        self.radii = (1.0 / np.linalg.svd(self.arrays.metric, compute_uv=False).min(axis=1)
-                      if len(zones) else np.zeros(0))
+        self.radii = (
+            1.0 / np.linalg.svd(self.arrays.metric, compute_uv=False).min(axis=1)
+            if len(zones)
+            else np.zeros(0)
+        )
         self.weights = None
         if any(z.restriction is not None for z in expr.zones):
-            self.weights = np.stack([
-                np.ones(len(pts)) if z.restriction is None else
-                target.restriction_weight(z.restriction, pts, self.values)
-                for z in expr.zones])
+            self.weights = np.stack(
+                [
+                    np.ones(len(pts))
+                    if z.restriction is None
+                    else target.restriction_weight(z.restriction, pts, self.values)
+                    for z in expr.zones
+                ]
+            )
         self.tol = np.array([tolerance(m.kind) for m in fit])
         self.stored = np.array([expr.proportions[m.name] for m in fit])
         # Residuals are divided by tol / weight. A held measure counts less; so does a reached
@@ -525,11 +574,14 @@ class _Solve:
         # while it closes the eye 94 %): the weight grows with the change, from the held
         # weight to 1 at salient_change tolerances, so the expression's intent wins where a
         # target's proportions cannot hold everything.
-        change = np.abs(self.stored - np.array([1.0 if is_length(m.kind) else 0.0
-                                                for m in fit])) / np.maximum(self.tol, 1e-300)
-        weight = np.where([self.role[m.name] == "reached" for m in fit],
-                          np.clip(change / opt.salient_change, opt.held_weight, 1.0),
-                          opt.held_weight)
+        change = np.abs(
+            self.stored - np.array([1.0 if is_length(m.kind) else 0.0 for m in fit])
+        ) / np.maximum(self.tol, 1e-300)
+        weight = np.where(
+            [self.role[m.name] == "reached" for m in fit],
+            np.clip(change / opt.salient_change, opt.held_weight, 1.0),
+            opt.held_weight,
+        )
         self.scale = self.tol / weight
         self.neutral = np.array([self.values[m.name] for m in fit])
         self.is_length = np.array([is_length(m.kind) for m in fit], dtype=bool)
@@ -537,8 +589,9 @@ class _Solve:
         # Rule amounts and directions on this target, with the tilt basis of each direction.
         t = self.arrays.translation[0]
         self.amount = np.linalg.norm(t, axis=1)
-        self.dir0 = np.where(self.amount[:, None] > 0, t / np.maximum(self.amount, 1e-300)[
-            :, None], 0.0)
+        self.dir0 = np.where(
+            self.amount[:, None] > 0, t / np.maximum(self.amount, 1e-300)[:, None], 0.0
+        )
         basis = [_normal_basis_or_zero(d) for d in self.dir0]
         self.e1 = np.array([b[0] for b in basis]).reshape(-1, 3)
         self.e2 = np.array([b[1] for b in basis]).reshape(-1, 3)
@@ -547,12 +600,17 @@ class _Solve:
         asym = asymmetry(expr, library, catalog)
         self.near_symmetric = asym <= opt.near_symmetric * (1 + 1e-9)
         self.mirrored = mirrored_centres(expr, target, self.values)
-        tie = (opt.mirror_tie and asym <= opt.tie_within * (1 + 1e-9)
-               and target_asymmetry(self.values, library, catalog)
-               <= opt.tie_target_within * (1 + 1e-9))
-        self.partner = (mirror_partners(expr, self.centres, self.radii, self.mirrored, catalog,
-                                        opt)
-                        if tie else [None] * len(expr.zones))
+        tie = (
+            opt.mirror_tie
+            and asym <= opt.tie_within * (1 + 1e-9)
+            and target_asymmetry(self.values, library, catalog)
+            <= opt.tie_target_within * (1 + 1e-9)
+        )
+        self.partner = (
+            mirror_partners(expr, self.centres, self.radii, self.mirrored, catalog, opt)
+            if tie
+            else [None] * len(expr.zones)
+        )
         self._layout()
         self.prior = self._smoothness()
 
@@ -580,13 +638,19 @@ class _Solve:
                 self.param_kind.append("scale")
             if not self.free_dir[z]:
                 continue
-            if (p is not None and p < z and self.free_dir[p]
-                    and np.linalg.norm(mirror @ self.dir0[p] - self.dir0[z])
-                    < self.options.mirror_direction):
+            if (
+                p is not None
+                and p < z
+                and self.free_dir[p]
+                and np.linalg.norm(mirror @ self.dir0[p] - self.dir0[z])
+                < self.options.mirror_direction
+            ):
                 self.tilt_index[z] = self.tilt_index[p]
                 me1, me2 = mirror @ self.e1[p], mirror @ self.e2[p]
-                self.tilt_map[z] = [[self.e1[z] @ me1, self.e1[z] @ me2],
-                                    [self.e2[z] @ me1, self.e2[z] @ me2]]
+                self.tilt_map[z] = [
+                    [self.e1[z] @ me1, self.e1[z] @ me2],
+                    [self.e2[z] @ me1, self.e2[z] @ me2],
+                ]
             else:
                 self.tilt_index[z] = len(self.param_kind)
                 self.owns_tilt[z] = True
@@ -613,13 +677,11 @@ class _Solve:
                     rows.append(weights[i, j] * row)
 
         if opt.smooth_weight and len(c) > 1:
-            overlap = np.clip(1.0 - np.linalg.norm(c[:, None] - c[None], axis=-1) / rsum,
-                              0.0, 1.0)
+            overlap = np.clip(1.0 - np.linalg.norm(c[:, None] - c[None], axis=-1) / rsum, 0.0, 1.0)
             add(opt.smooth_weight * np.triu(overlap, 1))
         if opt.mirror_weight and len(c) > 1 and self.near_symmetric:
             m = np.where(np.isfinite(self.mirrored), self.mirrored, np.inf)
-            overlap = np.clip(1.0 - np.linalg.norm(m[:, None] - c[None], axis=-1) / rsum,
-                              0.0, 1.0)
+            overlap = np.clip(1.0 - np.linalg.norm(m[:, None] - c[None], axis=-1) / rsum, 0.0, 1.0)
             np.fill_diagonal(overlap, 0.0)
             add(opt.mirror_weight * overlap)
         return np.array(rows) if rows else None
@@ -628,8 +690,11 @@ class _Solve:
         out = []
         for z, si in enumerate(self.scale_index):
             j = self.tilt_index[z]
-            tilt = ((0.0, 0.0) if j is None else
-                    tuple(float(v) for v in self.tilt_map[z] @ x[j:j + 2]))
+            tilt = (
+                (0.0, 0.0)
+                if j is None
+                else tuple(float(v) for v in self.tilt_map[z] @ x[j : j + 2])
+            )
             out.append((x[si], tilt))
         return out
 
@@ -647,7 +712,7 @@ class _Solve:
         d = np.broadcast_to(self.dir0, (n_batch,) + self.dir0.shape).copy()
         for z, j in enumerate(self.tilt_index):
             if j is not None:
-                tv = X[:, j:j + 2] @ self.tilt_map[z].T
+                tv = X[:, j : j + 2] @ self.tilt_map[z].T
                 d[:, z] += tv[:, 0, None] * self.e1[z] + tv[:, 1, None] * self.e2[z]
         norm = np.linalg.norm(d, axis=-1, keepdims=True)
         d = np.where(norm > 0, d / np.maximum(norm, 1e-300), 0.0)
@@ -655,11 +720,13 @@ class _Solve:
 
     def proportions_batch(self, X: np.ndarray) -> np.ndarray:
         trans, ang = self._motions(np.atleast_2d(X))
-        moved = warp_dense(self.probe.points, self.arrays.with_motion(trans, ang),
-                           self.expr.steps, self.weights)
+        moved = warp_dense(
+            self.probe.points, self.arrays.with_motion(trans, ang), self.expr.steps, self.weights
+        )
         vals = self.probe.values_batch(moved)
-        return np.where(self.is_length, vals / np.where(self.is_length, self.neutral, 1.0),
-                        vals - self.neutral)
+        return np.where(
+            self.is_length, vals / np.where(self.is_length, self.neutral, 1.0), vals - self.neutral
+        )
 
     def pack(self, params) -> np.ndarray:
         """The parameter vector of per-zone ``(scale, tilt)`` (inverse of :meth:`unpack`)."""
@@ -667,7 +734,7 @@ class _Solve:
         for z, (s, t) in enumerate(params):
             x[self.scale_index[z]] = s
             if self.owns_tilt[z]:
-                x[self.tilt_index[z]:self.tilt_index[z] + 2] = t
+                x[self.tilt_index[z] : self.tilt_index[z] + 2] = t
         return x
 
     def proportions(self, params) -> np.ndarray:
@@ -702,9 +769,14 @@ def mirrored_centres(expr: Expression, target: Character, values: dict) -> np.nd
     return out
 
 
-def mirror_partners(expr: Expression, centres: np.ndarray, radii: np.ndarray,
-                    mirrored: np.ndarray, catalog=None,
-                    options: CloneOptions | None = None) -> list[int | None]:
+def mirror_partners(
+    expr: Expression,
+    centres: np.ndarray,
+    radii: np.ndarray,
+    mirrored: np.ndarray,
+    catalog=None,
+    options: CloneOptions | None = None,
+) -> list[int | None]:
     """Per zone, the index of the zone that is its mirror image, or ``None``.
 
     Zone ``j`` mirrors zone ``i`` when both move alike (line or arc), their radii differ by
@@ -725,8 +797,11 @@ def mirror_partners(expr: Expression, centres: np.ndarray, radii: np.ndarray,
         if not np.isfinite(at).all():
             continue
         res = rule.restriction
-        mres = None if res is None else (res.kind, tuple(mirror_code(k, catalog)
-                                                          for k in res.landmarks))
+        mres = (
+            None
+            if res is None
+            else (res.kind, tuple(mirror_code(k, catalog) for k in res.landmarks))
+        )
         found, nearest = None, np.linalg.norm(centres[i] - at) / radii[i]
         for j, other in enumerate(rules):
             if j == i or other.motion != rule.motion:
@@ -753,8 +828,13 @@ def _normal_basis_or_zero(d: np.ndarray):
     return e1, np.cross(d, e1)
 
 
-def clone_expression(expr: Expression, library: Library, target: Character,
-                     solve: bool = True, options: CloneOptions | None = None) -> CloneResult:
+def clone_expression(
+    expr: Expression,
+    library: Library,
+    target: Character,
+    solve: bool = True,
+    options: CloneOptions | None = None,
+) -> CloneResult:
     """Clone one recorded expression onto a target (see the module docstring).
 
     Parameters
@@ -766,8 +846,9 @@ def clone_expression(expr: Expression, library: Library, target: Character,
     """
     options = options or DEFAULT_OPTIONS
     if not expr.proportions:
-        raise InputError(f"expression {expr.name!r} has no recorded proportions: record it on "
-                         "the base first")
+        raise InputError(
+            f"expression {expr.name!r} has no recorded proportions: record it on the base first"
+        )
     _check_landmarks(expr, target, library)
     sv = _Solve(expr, target, library, options)  # per-target setup (polylines, sides): cached
     t0 = time.perf_counter()
@@ -777,8 +858,15 @@ def clone_expression(expr: Expression, library: Library, target: Character,
     if sv.fit:
         initial = sv.proportions(sv.unpack(x0))
         if solve:
-            res = solve_parameters(None, x0, lo, hi, batch=sv.residuals_batch, prior=sv.prior,
-                                   reg_weight=options.pull_weight)
+            res = solve_parameters(
+                None,
+                x0,
+                lo,
+                hi,
+                batch=sv.residuals_batch,
+                prior=sv.prior,
+                reg_weight=options.pull_weight,
+            )
             x, evaluations = res.x, res.evaluations
         achieved = sv.proportions(sv.unpack(x))
     else:
@@ -794,10 +882,28 @@ def clone_expression(expr: Expression, library: Library, target: Character,
         role = sv.role[n]
         if n in by_name:
             i = by_name[n]
-            report.append(MeasureResidual(n, m.kind, float(sv.stored[i]), float(initial[i]),
-                                          float(achieved[i]), tol, role=role))
+            report.append(
+                MeasureResidual(
+                    n,
+                    m.kind,
+                    float(sv.stored[i]),
+                    float(initial[i]),
+                    float(achieved[i]),
+                    tol,
+                    role=role,
+                )
+            )
         else:
-            report.append(MeasureResidual(n, m.kind, expr.proportions[n], float("nan"),
-                                          float("nan"), tol, sv.refused.get(n, "refused"),
-                                          role=role))
+            report.append(
+                MeasureResidual(
+                    n,
+                    m.kind,
+                    expr.proportions[n],
+                    float("nan"),
+                    float("nan"),
+                    tol,
+                    sv.refused.get(n, "refused"),
+                    role=role,
+                )
+            )
     return CloneResult(expr.name, verts, params, report, seconds, evaluations)

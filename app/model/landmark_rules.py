@@ -139,8 +139,9 @@ def frame_of(points: Mapping[str, np.ndarray]) -> FaceFrame | None:
         return None
 
 
-def carried_frame(template: FaceFrame, sim: Similarity,
-                  picks: Mapping[str, np.ndarray]) -> FaceFrame:
+def carried_frame(
+    template: FaceFrame, sim: Similarity, picks: Mapping[str, np.ndarray]
+) -> FaceFrame:
     """The target's face frame: the template's carried by ``sim``, its ``x`` axis, origin and
     scale taken from the picked outer eye corners when both are picked."""
     x = sim.rotation @ template.axes[0]
@@ -185,8 +186,10 @@ class _Surface:
         key = round(float(np.log(thickness)) / np.log(1.01))
         cache = _THIN.setdefault(self.mesh, {})
         if key not in cache:
-            cache[key] = (np.zeros(self.mesh.n_vertices, dtype=bool),
-                          np.zeros(self.mesh.n_vertices, dtype=bool))
+            cache[key] = (
+                np.zeros(self.mesh.n_vertices, dtype=bool),
+                np.zeros(self.mesh.n_vertices, dtype=bool),
+            )
         known, value = cache[key]
         if not known[idx].all():
             value[idx] = thin_vertices(self.mesh.vertices, self.normals, idx, thickness)
@@ -198,8 +201,9 @@ class _Surface:
 
     def nearest_on_surface(self, point) -> np.ndarray:
         mesh = self.mesh
-        return snap_points(mesh.vertices, mesh.faces, np.asarray(point, float)[None],
-                           mesh.surface_index)[0][0]
+        return snap_points(
+            mesh.vertices, mesh.faces, np.asarray(point, float)[None], mesh.surface_index
+        )[0][0]
 
 
 # --- the rules --------------------------------------------------------------------------------
@@ -220,8 +224,7 @@ def _outline(surf: _Surface, frame: FaceFrame, code, pos, local):
     start = frame.point_to_model(axis * frame.scale)
     rebuilt = start + direction
     closest = surf.nearest_on_surface(rebuilt)
-    s, _ = line_hits(surf.mesh.vertices, surf.mesh.faces, start, direction,
-                     surf.triangle_edges)
+    s, _ = line_hits(surf.mesh.vertices, surf.mesh.faces, start, direction, surf.triangle_edges)
     s = s[s > 0]
     if len(s) == 0:  # the ray misses (e.g. under a cartoon's cranium): the nearest surface
         return closest
@@ -331,12 +334,22 @@ def _profile(surf: _Surface, frame: FaceFrame, code, pos, local, section=None):
     return frame.point_to_model(sel[j] * frame.scale)
 
 
-_RULE_FUNCTIONS = {"outline": _outline, "lateral": _lateral, "opening": _opening, "ear": _ear,
-                   "profile": _profile}
+_RULE_FUNCTIONS = {
+    "outline": _outline,
+    "lateral": _lateral,
+    "opening": _opening,
+    "ear": _ear,
+    "profile": _profile,
+}
 
 
-def _apply_rules(mesh: TriMesh, frame: FaceFrame, positions: dict[str, np.ndarray],
-                 movable, local: Mapping[str, np.ndarray]):
+def _apply_rules(
+    mesh: TriMesh,
+    frame: FaceFrame,
+    positions: dict[str, np.ndarray],
+    movable,
+    local: Mapping[str, np.ndarray],
+):
     """Run the rules in order over the ``movable`` codes; returns code -> (point, rule)."""
     surf = _Surface(mesh)
     pos = {c: np.asarray(p, dtype=np.float64) for c, p in positions.items()}
@@ -349,9 +362,13 @@ def _apply_rules(mesh: TriMesh, frame: FaceFrame, positions: dict[str, np.ndarra
                 continue
             if rule == "profile":
                 if section is None:
-                    cut = plane_section_points(mesh.vertices, mesh.faces, frame.axes[0],
-                                               float(frame.axes[0] @ frame.origin),
-                                               edge_list=surf.edges)
+                    cut = plane_section_points(
+                        mesh.vertices,
+                        mesh.faces,
+                        frame.axes[0],
+                        float(frame.axes[0] @ frame.origin),
+                        edge_list=surf.edges,
+                    )
                     section = frame.point_to_frame(cut) / frame.scale
                 p = fn(surf, frame, code, pos, local.get(code), section=section)
             else:
@@ -419,8 +436,13 @@ def trichion_by_norm(mesh: TriMesh, frame: FaceFrame, nasion) -> np.ndarray | No
     nasion); the norm can, on a face known to be human (detected by MediaPipe).
     """
     surf = _Surface(mesh)
-    cut = plane_section_points(mesh.vertices, mesh.faces, frame.axes[0],
-                               float(frame.axes[0] @ frame.origin), edge_list=surf.edges)
+    cut = plane_section_points(
+        mesh.vertices,
+        mesh.faces,
+        frame.axes[0],
+        float(frame.axes[0] @ frame.origin),
+        edge_list=surf.edges,
+    )
     if len(cut) == 0:
         return None
     local = frame.point_to_frame(cut) / frame.scale
@@ -433,13 +455,17 @@ def trichion_by_norm(mesh: TriMesh, frame: FaceFrame, nasion) -> np.ndarray | No
         best = up[np.argmax(d)]  # the profile ends before: its top
     else:
         near = np.abs(d - FOREHEAD_HEIGHT) <= 0.02
-        best = (up[near][np.argmax(up[near, 2])] if near.any()
-                else up[np.argmin(np.abs(d - FOREHEAD_HEIGHT))])
+        best = (
+            up[near][np.argmax(up[near, 2])]
+            if near.any()
+            else up[np.argmin(np.abs(d - FOREHEAD_HEIGHT))]
+        )
     return frame.point_to_model(best * frame.scale)
 
 
-def template_offsets(template_mesh: TriMesh, template: Mapping[str, np.ndarray]
-                     ) -> dict[str, tuple[str, np.ndarray]]:
+def template_offsets(
+    template_mesh: TriMesh, template: Mapping[str, np.ndarray]
+) -> dict[str, tuple[str, np.ndarray]]:
     """Per code, the rule that places it on the template and the template landmark's offset
     from that rule's answer, in the template's face frame (iod).
 
@@ -449,23 +475,28 @@ def template_offsets(template_mesh: TriMesh, template: Mapping[str, np.ndarray]
     frame = frame_of(template)
     if frame is None:
         return {}
-    key = tuple(sorted((c, tuple(np.round(np.asarray(p, float), 12))) for c, p in
-                       template.items()))
+    key = tuple(sorted((c, tuple(np.round(np.asarray(p, float), 12))) for c, p in template.items()))
     cache = _OFFSETS.setdefault(template_mesh, {})
     if key in cache:
         return cache[key]
     local = {c: frame.point_to_frame(p) / frame.scale for c, p in template.items()}
     found = _apply_rules(template_mesh, frame, dict(template), set(template), local)
-    out = {c: (rule, frame.to_frame(np.asarray(template[c], float) - p) / frame.scale)
-           for c, (p, rule) in found.items()}
+    out = {
+        c: (rule, frame.to_frame(np.asarray(template[c], float) - p) / frame.scale)
+        for c, (p, rule) in found.items()
+    }
     cache[key] = out
     return out
 
 
-def refine_landmarks(mesh: TriMesh, frame: FaceFrame, estimates: Mapping[str, np.ndarray],
-                     fixed: Mapping[str, np.ndarray], template_local: Mapping[str, np.ndarray],
-                     offsets: Mapping[str, tuple[str, np.ndarray]] | None = None
-                     ) -> dict[str, Refined]:
+def refine_landmarks(
+    mesh: TriMesh,
+    frame: FaceFrame,
+    estimates: Mapping[str, np.ndarray],
+    fixed: Mapping[str, np.ndarray],
+    template_local: Mapping[str, np.ndarray],
+    offsets: Mapping[str, tuple[str, np.ndarray]] | None = None,
+) -> dict[str, Refined]:
     """Move carried landmarks to where their geometric definition puts them.
 
     Parameters
@@ -491,8 +522,10 @@ def refine_landmarks(mesh: TriMesh, frame: FaceFrame, estimates: Mapping[str, np
         Only the landmarks a rule moved; ``point`` is not yet snapped onto the surface when an
         offset was added.
     """
-    positions = {**{c: np.asarray(p, float) for c, p in fixed.items()},
-                 **{c: np.asarray(p, float) for c, p in estimates.items()}}
+    positions = {
+        **{c: np.asarray(p, float) for c, p in fixed.items()},
+        **{c: np.asarray(p, float) for c, p in estimates.items()},
+    }
     found = _apply_rules(mesh, frame, positions, set(estimates), template_local)
     out = {}
     for code, (p, rule) in found.items():

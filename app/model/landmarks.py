@@ -57,7 +57,10 @@ _SURFACE_POINT_SCHEMA: dict[str, Any] = {
 }
 
 LANDMARKS_SCHEMA: dict[str, Any] = document_schema(
-    LANDMARKS_FORMAT, LANDMARKS_VERSION, required=["landmarks"], properties={
+    LANDMARKS_FORMAT,
+    LANDMARKS_VERSION,
+    required=["landmarks"],
+    properties={
         "mesh": {"type": "string"},
         # Codes are checked against the catalog afterwards, so that an unknown one is reported
         # at $.landmarks.<code> rather than as a schema failure on the whole object.
@@ -322,8 +325,9 @@ def snap_to_surface(mesh: TriMesh, points: np.ndarray) -> list[SurfacePoint]:
     q = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(q) == 0:
         return []
-    closest, tri, bary = snap_points(mesh.vertices, mesh.faces, q, mesh.surface_index,
-                                     SNAP_NEIGHBOURS)
+    closest, tri, bary = snap_points(
+        mesh.vertices, mesh.faces, q, mesh.surface_index, SNAP_NEIGHBOURS
+    )
     return [SurfacePoint(p, int(t), w) for p, t, w in zip(closest, tri, bary, strict=True)]
 
 

@@ -87,6 +87,7 @@ class Library:
 
 def _check_refs(doc: dict, source: str, catalog) -> None:
     """Cross-reference checks; raise with the JSON path of the first fault."""
+
     def need_code(code: str, path: str):
         if catalog is not None and code not in catalog:
             raise DocumentError(source, path, f"unknown landmark {code!r} (not in the catalog)")
@@ -100,9 +101,11 @@ def _check_refs(doc: dict, source: str, catalog) -> None:
         md = MeasureDef.from_dict(m)
         if not md.arity_ok():
             from app.deform.measures import ARITY, NEEDS_AXIS
+
             axis = " and an axis" if md.kind in NEEDS_AXIS else " and no axis"
-            raise DocumentError(source, p, f"a {md.kind} measure takes {ARITY[md.kind]} "
-                                f"landmarks{axis}")
+            raise DocumentError(
+                source, p, f"a {md.kind} measure takes {ARITY[md.kind]} landmarks{axis}"
+            )
         for j, code in enumerate(m["landmarks"]):
             need_code(code, f"{p}.landmarks[{j}]")
 
@@ -142,13 +145,17 @@ def _check_refs(doc: dict, source: str, catalog) -> None:
                     if key in dr:
                         need_code(dr[key], f"{zp}.motion.direction.{key}")
                 if "frame" in dr and not any(dr["frame"]):
-                    raise DocumentError(source, zp + ".motion.direction.frame",
-                                        "direction must not be the zero vector")
+                    raise DocumentError(
+                        source,
+                        zp + ".motion.direction.frame",
+                        "direction must not be the zero vector",
+                    )
             else:
                 check_point(mo["pivot"], zp + ".motion.pivot")
                 if not any(mo["axis"]):
-                    raise DocumentError(source, zp + ".motion.axis",
-                                        "arc axis must not be the zero vector")
+                    raise DocumentError(
+                        source, zp + ".motion.axis", "arc axis must not be the zero vector"
+                    )
             r = z.get("restriction")
             if r is not None:
                 rp = zp + ".restriction"
@@ -168,8 +175,9 @@ def _check_refs(doc: dict, source: str, catalog) -> None:
             for j, name in enumerate(e.get(key, [])):
                 need_measure(name, f"{p}.{key}[{j}]")
                 if name not in e.get("proportions", {}):
-                    raise DocumentError(source, f"{p}.{key}[{j}]",
-                                        f"measure {name!r} has no recorded proportion")
+                    raise DocumentError(
+                        source, f"{p}.{key}[{j}]", f"measure {name!r} has no recorded proportion"
+                    )
 
 
 def library_from_dict(doc, source: str = "library", catalog=None) -> Library:
@@ -190,6 +198,7 @@ def load_library(path, catalog="default") -> Library:
     """Load and validate a library file (see :func:`library_from_dict`)."""
     if catalog == "default":
         from app.model.catalog import default_catalog
+
         catalog = default_catalog()
     doc = read_json(path, "library")
     return library_from_dict(doc, str(path), catalog)
@@ -202,4 +211,5 @@ def library_to_json(lib: Library) -> str:
 def save_library(path, lib: Library) -> None:
     """Write the library atomically."""
     from app.io.atomic import atomic_write_text
+
     atomic_write_text(Path(path), library_to_json(lib))

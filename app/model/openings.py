@@ -41,8 +41,10 @@ from app.model.landmarks import (
 from app.model.library import library_from_dict
 
 #: The landmarks each opening needs.
-NEEDS = {"eye": ("en_r", "ex_r", "ps_r", "pi_r", "en_l", "ex_l", "ps_l", "pi_l"),
-         "mouth": ("ch_r", "ch_l", "sto")}
+NEEDS = {
+    "eye": ("en_r", "ex_r", "ps_r", "pi_r", "en_l", "ex_l", "ps_l", "pi_l"),
+    "mouth": ("ch_r", "ch_l", "sto"),
+}
 FRAME = ("ex_r", "ex_l", "n")
 
 
@@ -60,9 +62,13 @@ def slits(char: Character) -> dict[str, list[np.ndarray]]:
     return out
 
 
-def cut_features(mesh: TriMesh, char: Character, which: list[str], groove_weight: float,
-                 follow_groove: tuple[str, ...] = ()
-                 ) -> tuple[TriMesh, dict[str, np.ndarray], dict[str, tuple[int, int]]]:
+def cut_features(
+    mesh: TriMesh,
+    char: Character,
+    which: list[str],
+    groove_weight: float,
+    follow_groove: tuple[str, ...] = (),
+) -> tuple[TriMesh, dict[str, np.ndarray], dict[str, tuple[int, int]]]:
     """Cut the slits named in ``which`` ("eye", "mouth"). A slit follows a smooth curve
     through its landmarks (its vertices snapped onto it), or, for the kinds in
     ``follow_groove``, the bottom of the mesh's own groove (a scan's lip seam).
@@ -79,12 +85,10 @@ def cut_features(mesh: TriMesh, char: Character, which: list[str], groove_weight
         current = TriMesh(v, f, mesh.name)
         ids = [_vertex(current, q) for q in points]
         # The guide: a smooth curve through the landmarks, laid on the surface.
-        guide = np.array([sp.point for sp in project_to_surface(current,
-                                                                smooth_curve(points, 48))])
+        guide = np.array([sp.point for sp in project_to_surface(current, smooth_curve(points, 48))])
         v = v.copy()
         kind = name.split("_")[0]
-        path = groove_path(v, f, ids, groove_weight,
-                           guide=None if kind in follow_groove else guide)
+        path = groove_path(v, f, ids, groove_weight, guide=None if kind in follow_groove else guide)
         v, f, copies = cut_along(v, f, path, down)
         paths[name] = path
         inner = path[1:-1]
@@ -96,21 +100,23 @@ def cut_features(mesh: TriMesh, char: Character, which: list[str], groove_weight
 def _hidden_from_front(points: np.ndarray, tri: np.ndarray) -> np.ndarray:
     """For points and triangles in a frame whose +z looks at the viewer: is each point
     behind some triangle (a ray towards +z hits it)?"""
+
     def cross2(p, q, r):
-        return ((q[..., 0] - p[..., 0]) * (r[..., 1] - p[..., 1])
-                - (q[..., 1] - p[..., 1]) * (r[..., 0] - p[..., 0]))
+        return (q[..., 0] - p[..., 0]) * (r[..., 1] - p[..., 1]) - (q[..., 1] - p[..., 1]) * (
+            r[..., 0] - p[..., 0]
+        )
 
     a, b, c = tri[:, 0][None], tri[:, 1][None], tri[:, 2][None]
     hidden = np.zeros(len(points), dtype=bool)
     for k in range(0, len(points), 256):
-        o = points[k:k + 256][:, None, :]
+        o = points[k : k + 256][:, None, :]
         d = cross2(a, b, c)
         d = np.where(np.abs(d) < 1e-300, 1e-300, d)
         w0, w1 = cross2(b, c, o) / d, cross2(c, a, o) / d
         w2 = 1.0 - w0 - w1
         inside = (w0 > 1e-9) & (w1 > 1e-9) & (w2 > 1e-9)
         z = w0 * a[..., 2] + w1 * b[..., 2] + w2 * c[..., 2]
-        hidden[k:k + 256] = (inside & (z > o[..., 2] + 1e-6)).any(axis=1)
+        hidden[k : k + 256] = (inside & (z > o[..., 2] + 1e-6)).any(axis=1)
     return hidden
 
 
@@ -119,8 +125,9 @@ def remove_box_vertices(faces: np.ndarray, removed: np.ndarray) -> np.ndarray:
     return np.unique(faces[removed])
 
 
-def _smooth_border(vertices: np.ndarray, faces: np.ndarray, allowed: np.ndarray,
-                   iterations: int) -> np.ndarray:
+def _smooth_border(
+    vertices: np.ndarray, faces: np.ndarray, allowed: np.ndarray, iterations: int
+) -> np.ndarray:
     """Relax the border vertices in ``allowed`` along their border (each towards the mean of
     its two border neighbours): the teeth a deletion leaves on an opening's edge go."""
     border = np.array(sorted(_border_edges(faces)))
@@ -166,8 +173,9 @@ def _pocket_regions(char: Character, which) -> list[tuple[float, float, np.ndarr
     return out
 
 
-def remove_pockets(mesh: TriMesh, char: Character, which=("eye",)
-                   ) -> tuple[TriMesh, LandmarkSet, int]:
+def remove_pockets(
+    mesh: TriMesh, char: Character, which=("eye",)
+) -> tuple[TriMesh, LandmarkSet, int]:
     """A scan of closed eyes (or a closed mouth) joins the lids (lips) through a pocket of
     skin folded into the head. Delete, around each opening, the faces hidden from the front
     (seen through the face frame's z): the lids are then two sheets meeting at the corners,
@@ -179,16 +187,21 @@ def remove_pockets(mesh: TriMesh, char: Character, which=("eye",)
     centres = v[f].mean(axis=1)
     remove = np.zeros(len(f), dtype=bool)
     for lo, hi, mid, zref in _pocket_regions(char, which):
-        box = ((centres[:, 0] > lo - 0.03) & (centres[:, 0] < hi + 0.03)
-               & (np.abs(centres[:, 1] - mid[1]) < 0.15) & (centres[:, 2] > zref - 0.5))
+        box = (
+            (centres[:, 0] > lo - 0.03)
+            & (centres[:, 0] < hi + 0.03)
+            & (np.abs(centres[:, 1] - mid[1]) < 0.15)
+            & (centres[:, 2] > zref - 0.5)
+        )
         idx = np.flatnonzero(box)
         near = np.linalg.norm(centres[:, :2] - mid[:2], axis=1) < 0.5 + 0.5 * (hi - lo)
         remove[idx[_hidden_from_front(centres[idx], v[f[near]])]] = True
         # Then trim the teeth the cut leaves: faces in the box with two edges on the border.
         for _ in range(6):
             border = _border_edges(f[~remove])
-            e = np.sort(np.stack([f[idx][:, [0, 1]], f[idx][:, [1, 2]], f[idx][:, [2, 0]]],
-                                 axis=1), axis=2)
+            e = np.sort(
+                np.stack([f[idx][:, [0, 1]], f[idx][:, [1, 2]], f[idx][:, [2, 0]]], axis=1), axis=2
+            )
             on = np.array([[tuple(x) in border for x in tri] for tri in e]).sum(axis=1)
             teeth = idx[(on >= 2) & ~remove[idx]]
             if not len(teeth):
@@ -287,9 +300,17 @@ class Opened:
     closed_landmarks: LandmarkSet | None = None
 
 
-def open_character(mesh: TriMesh, landmarks: LandmarkSet, cut=("eye", "mouth"), pockets=(),
-                   eye_angle: float = 14.0, lower_angle: float = 4.0, subdivisions: int = 0,
-                   groove_weight: float = 2.0, follow_groove=()) -> Opened:
+def open_character(
+    mesh: TriMesh,
+    landmarks: LandmarkSet,
+    cut=("eye", "mouth"),
+    pockets=(),
+    eye_angle: float = 14.0,
+    lower_angle: float = 4.0,
+    subdivisions: int = 0,
+    groove_weight: float = 2.0,
+    follow_groove=(),
+) -> Opened:
     """Cut (``cut``) or clear (``pockets``) the eye and mouth openings and open the eyes.
 
     Raises
@@ -300,8 +321,9 @@ def open_character(mesh: TriMesh, landmarks: LandmarkSet, cut=("eye", "mouth"), 
     need = set(FRAME) | {c for k in set(cut) | set(pockets) for c in NEEDS[k]}
     missing = [c for c in sorted(need) if c not in landmarks]
     if missing:
-        raise InputError(f"{mesh.name}: the openings need landmarks {', '.join(missing)}: "
-                         "place them first")
+        raise InputError(
+            f"{mesh.name}: the openings need landmarks {', '.join(missing)}: place them first"
+        )
     if subdivisions:
         mesh, landmarks = subdivide(mesh, landmarks, subdivisions)
     char = Character(mesh, landmarks, mesh.name)
@@ -310,8 +332,9 @@ def open_character(mesh: TriMesh, landmarks: LandmarkSet, cut=("eye", "mouth"), 
         mesh, landmarks, removed = remove_pockets(mesh, char, tuple(pockets))
         char = Character(mesh, landmarks, mesh.name)
     try:
-        closed, paths, middles = cut_features(mesh, char, list(cut), groove_weight,
-                                              tuple(follow_groove))
+        closed, paths, middles = cut_features(
+            mesh, char, list(cut), groove_weight, tuple(follow_groove)
+        )
     except ValueError as exc:
         raise InputError(f"{mesh.name}: cannot cut the openings: {exc}") from None
     lms_closed = put_lid_landmarks(closed, reproject(closed, landmarks), middles)

@@ -34,22 +34,32 @@ from app.model.schema import PROJECT_FORMAT, PROJECT_VERSION, read_json, validat
 
 _vec3 = {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}
 _proposal = {
-    "type": "object", "additionalProperties": False,
+    "type": "object",
+    "additionalProperties": False,
     "required": ["point", "confidence", "source"],
-    "properties": {"point": _vec3, "triangle": {"type": "integer", "minimum": 0},
-                   "barycentric": _vec3,
-                   "confidence": {"type": "number", "minimum": 0, "maximum": 1},
-                   "source": {"enum": list(SOURCES)}},
+    "properties": {
+        "point": _vec3,
+        "triangle": {"type": "integer", "minimum": 0},
+        "barycentric": _vec3,
+        "confidence": {"type": "number", "minimum": 0, "maximum": 1},
+        "source": {"enum": list(SOURCES)},
+    },
     "dependentRequired": {"triangle": ["barycentric"], "barycentric": ["triangle"]},
 }
 _model_entry = {
-    "type": "object", "additionalProperties": False, "required": ["name", "mesh", "landmarks"],
-    "properties": {"name": {"type": "string", "minLength": 1}, "mesh": {"type": "string"},
-                   "landmarks": {"type": "object"},
-                   "proposals": {"type": "object", "additionalProperties": _proposal}},
+    "type": "object",
+    "additionalProperties": False,
+    "required": ["name", "mesh", "landmarks"],
+    "properties": {
+        "name": {"type": "string", "minLength": 1},
+        "mesh": {"type": "string"},
+        "landmarks": {"type": "object"},
+        "proposals": {"type": "object", "additionalProperties": _proposal},
+    },
 }
 PROJECT_SCHEMA = {
-    "type": "object", "additionalProperties": False,
+    "type": "object",
+    "additionalProperties": False,
     "required": ["format", "version", "base", "targets", "library"],
     "properties": {
         "format": {"const": PROJECT_FORMAT},
@@ -58,8 +68,12 @@ PROJECT_SCHEMA = {
         "targets": {"type": "array", "items": _model_entry},
         "library": {"type": "object"},
         "current_target": {"type": "integer", "minimum": 0},
-        "residuals": {"type": "object", "additionalProperties": False, "required": ["file"],
-                      "properties": {"file": {"type": "string", "minLength": 1}}},
+        "residuals": {
+            "type": "object",
+            "additionalProperties": False,
+            "required": ["file"],
+            "properties": {"file": {"type": "string", "minLength": 1}},
+        },
     },
 }
 
@@ -110,18 +124,27 @@ class Project:
 
         def entry(e: ModelEntry) -> dict:
             mesh = Path(os.path.relpath(e.mesh_path.resolve(), where))
-            out = {"name": e.name, "mesh": mesh.as_posix(),
-                   "landmarks": landmarks_to_dict(e.landmarks, e.mesh_path.name)}
+            out = {
+                "name": e.name,
+                "mesh": mesh.as_posix(),
+                "landmarks": landmarks_to_dict(e.landmarks, e.mesh_path.name),
+            }
             if e.proposals:
                 out["proposals"] = proposals_to_dict(e.proposals, e.landmarks.catalog)
             return out
 
-        doc = {"format": PROJECT_FORMAT, "version": PROJECT_VERSION,
-               "base": entry(self.base), "targets": [entry(t) for t in self.targets],
-               "library": self.library.to_dict(), "current_target": self.current_target}
+        doc = {
+            "format": PROJECT_FORMAT,
+            "version": PROJECT_VERSION,
+            "base": entry(self.base),
+            "targets": [entry(t) for t in self.targets],
+            "library": self.library.to_dict(),
+            "current_target": self.current_target,
+        }
         if self.residuals.names(self.library):
-            doc["residuals"] = {"file": residuals_file(path or self.path
-                                                       or where / "project.json").name}
+            doc["residuals"] = {
+                "file": residuals_file(path or self.path or where / "project.json").name
+            }
         return doc
 
 
@@ -149,8 +172,9 @@ def proposals_to_dict(proposals: dict[str, Proposal], catalog) -> dict:
     return out
 
 
-def proposals_from_dict(doc: dict, source: str, jpath: str, catalog, mesh: TriMesh,
-                        confirmed: LandmarkSet) -> dict[str, Proposal]:
+def proposals_from_dict(
+    doc: dict, source: str, jpath: str, catalog, mesh: TriMesh, confirmed: LandmarkSet
+) -> dict[str, Proposal]:
     """Build an entry's proposals (already structure-checked by :data:`PROJECT_SCHEMA`).
 
     The points are checked as landmarks are (catalog code, finite, triangle of ``mesh``,
@@ -158,27 +182,32 @@ def proposals_from_dict(doc: dict, source: str, jpath: str, catalog, mesh: TriMe
     """
     if not doc:
         return {}
-    as_landmarks = {"format": LANDMARKS_FORMAT, "version": LANDMARKS_VERSION,
-                    "landmarks": {c: {k: v for k, v in row.items()
-                                      if k not in ("confidence", "source")}
-                                  for c, row in doc.items()}}
+    as_landmarks = {
+        "format": LANDMARKS_FORMAT,
+        "version": LANDMARKS_VERSION,
+        "landmarks": {
+            c: {k: v for k, v in row.items() if k not in ("confidence", "source")}
+            for c, row in doc.items()
+        },
+    }
     try:
         points = landmarks_from_dict(as_landmarks, source, catalog, mesh)
     except DocumentError as exc:
-        raise DocumentError(source, jpath + exc.path[len("$.landmarks"):], exc.problem) \
-            from None
+        raise DocumentError(source, jpath + exc.path[len("$.landmarks") :], exc.problem) from None
     out = {}
     for code in points:
         if code in confirmed:
-            raise DocumentError(source, f"{jpath}.{code}", f"landmark {code!r} is both "
-                                "confirmed and proposed")
+            raise DocumentError(
+                source, f"{jpath}.{code}", f"landmark {code!r} is both confirmed and proposed"
+            )
         row = doc[code]
         out[code] = Proposal(code, points[code], float(row["confidence"]), row["source"])
     return out
 
 
-def project_from_dict(doc, source: str, where: Path, read_mesh, catalog=None,
-                      relocated: dict | None = None) -> Project:
+def project_from_dict(
+    doc, source: str, where: Path, read_mesh, catalog=None, relocated: dict | None = None
+) -> Project:
     """Validate and build a project; ``read_mesh(path) -> TriMesh`` loads meshes.
 
     ``relocated`` maps a JSON path (``$.base.mesh``, ``$.targets[1].mesh``) to a new mesh
@@ -188,6 +217,7 @@ def project_from_dict(doc, source: str, where: Path, read_mesh, catalog=None,
     relocated = relocated or {}
     if catalog is None:
         from app.model.catalog import default_catalog
+
         catalog = default_catalog()
     try:
         lib = library_from_dict(doc["library"], source, catalog)
@@ -202,10 +232,10 @@ def project_from_dict(doc, source: str, where: Path, read_mesh, catalog=None,
         try:
             lms = landmarks_from_dict(d["landmarks"], source, catalog, mesh)
         except DocumentError as exc:
-            raise DocumentError(source, jpath + ".landmarks" + exc.path[1:], exc.problem) \
-                from None
-        props = proposals_from_dict(d.get("proposals", {}), source, jpath + ".proposals",
-                                    catalog, mesh, lms)
+            raise DocumentError(source, jpath + ".landmarks" + exc.path[1:], exc.problem) from None
+        props = proposals_from_dict(
+            d.get("proposals", {}), source, jpath + ".proposals", catalog, mesh, lms
+        )
         return ModelEntry(d["name"], mesh_path, mesh, lms, props)
 
     base = entry(doc["base"], "$.base")

@@ -77,11 +77,15 @@ class Proposal:
 
 # --- proposals from picks --------------------------------------------------------------------
 
-def propose_from_picks(mesh: TriMesh, picks: Mapping[str, SurfacePoint],
-                       template: Mapping[str, SurfacePoint],
-                       codes: Iterable[str] | None = None,
-                       template_mesh: TriMesh | None = None,
-                       refine: bool = True) -> dict[str, Proposal]:
+
+def propose_from_picks(
+    mesh: TriMesh,
+    picks: Mapping[str, SurfacePoint],
+    template: Mapping[str, SurfacePoint],
+    codes: Iterable[str] | None = None,
+    template_mesh: TriMesh | None = None,
+    refine: bool = True,
+) -> dict[str, Proposal]:
     """Propose landmarks on ``mesh`` from a few picked ones and a landmarked template.
 
     The template's landmarks are carried onto the target by a similarity fit of the picks
@@ -131,15 +135,18 @@ def propose_from_picks(mesh: TriMesh, picks: Mapping[str, SurfacePoint],
     """
     shared = [c for c in template if c in picks]
     if len(shared) < MIN_PICKS:
-        raise InputError(f"place at least {MIN_PICKS} landmarks the template also has "
-                         f"(have {len(shared)}: {', '.join(shared) or 'none'})")
+        raise InputError(
+            f"place at least {MIN_PICKS} landmarks the template also has "
+            f"(have {len(shared)}: {', '.join(shared) or 'none'})"
+        )
     dst = np.array([picks[c].point for c in shared])
     src = np.array([template[c].point for c in shared])
     if coplanarity(dst) < COPLANAR_TOLERANCE or coplanarity(src) < COPLANAR_TOLERANCE:
-        raise InputError(f"the picked landmarks {', '.join(shared)} are (nearly) coplanar: "
-                         "pick one off their plane (e.g. the nose tip)")
-    wanted = [c for c in (template if codes is None else codes)
-              if c in template and c not in picks]
+        raise InputError(
+            f"the picked landmarks {', '.join(shared)} are (nearly) coplanar: "
+            "pick one off their plane (e.g. the nose tip)"
+        )
+    wanted = [c for c in (template if codes is None else codes) if c in template and c not in picks]
     if not wanted:
         return {}
     q = np.array([template[c].point for c in wanted])
@@ -155,10 +162,13 @@ def propose_from_picks(mesh: TriMesh, picks: Mapping[str, SurfacePoint],
     if refine and template_mesh is None:
         template_mesh = bundled_template_mesh(template)
     if refine and template_mesh is not None:
-        sps, conf = _refined(mesh, template, template_mesh, shared, src, dst, wanted, carried,
-                             sps, conf)
-    return {c: Proposal(c, sp, round(float(k), 3), "picks")
-            for c, sp, k in zip(wanted, sps, conf, strict=True)}
+        sps, conf = _refined(
+            mesh, template, template_mesh, shared, src, dst, wanted, carried, sps, conf
+        )
+    return {
+        c: Proposal(c, sp, round(float(k), 3), "picks")
+        for c, sp, k in zip(wanted, sps, conf, strict=True)
+    }
 
 
 _BUNDLED: dict = {}
@@ -185,8 +195,7 @@ def bundled_template_mesh(template: Mapping[str, SurfacePoint]) -> TriMesh | Non
     known = bundled_template()
     if known is None or set(known) != set(template):
         return None
-    if any(not np.allclose(template[c].point, known[c].point, rtol=0, atol=1e-9)
-           for c in known):
+    if any(not np.allclose(template[c].point, known[c].point, rtol=0, atol=1e-9) for c in known):
         return None
     if "mesh" not in _BUNDLED:
         from app.core.resources import DEFAULT_BASE_MESH
@@ -237,8 +246,10 @@ def proposals_from_detection(detection) -> dict[str, Proposal]:
     """The proposals of a :class:`app.detect.pipeline.Detection` (empty if not detected)."""
     if not detection.detected:
         return {}
-    return {c: Proposal(c, sp, float(detection.confidence.get(c, 0.0)), "detected")
-            for c, sp in detection.points.items()}
+    return {
+        c: Proposal(c, sp, float(detection.confidence.get(c, 0.0)), "detected")
+        for c, sp in detection.points.items()
+    }
 
 
 # --- symmetry --------------------------------------------------------------------------------
@@ -290,9 +301,14 @@ def mirror_plane(mesh: TriMesh, landmarks: LandmarkSet, refine: bool = True) -> 
     return refined
 
 
-def mirror_landmarks(mesh: TriMesh, landmarks: LandmarkSet, plane: Plane,
-                     codes: Iterable[str] | None = None, side: str | None = None,
-                     overwrite: bool = False) -> dict[str, Proposal]:
+def mirror_landmarks(
+    mesh: TriMesh,
+    landmarks: LandmarkSet,
+    plane: Plane,
+    codes: Iterable[str] | None = None,
+    side: str | None = None,
+    overwrite: bool = False,
+) -> dict[str, Proposal]:
     """Mirror placed landmarks to their partners, snapped onto the surface.
 
     Parameters
@@ -336,13 +352,15 @@ def mirror_landmarks(mesh: TriMesh, landmarks: LandmarkSet, plane: Plane,
     out = {}
     for (_, partner), sp, p in zip(todo, sps, reflected, strict=True):
         gap = float(np.linalg.norm(sp.point - p)) / scale
-        out[partner] = Proposal(partner, sp, round(float(np.clip(1 - gap / 0.1, 0.05, 1)), 3),
-                                "mirrored")
+        out[partner] = Proposal(
+            partner, sp, round(float(np.clip(1 - gap / 0.1, 0.05, 1)), 3), "mirrored"
+        )
     return out
 
 
-def snap_to_midline(mesh: TriMesh, landmarks: LandmarkSet, plane: Plane,
-                    codes: Iterable[str] | None = None) -> dict[str, Proposal]:
+def snap_to_midline(
+    mesh: TriMesh, landmarks: LandmarkSet, plane: Plane, codes: Iterable[str] | None = None
+) -> dict[str, Proposal]:
     """Move midline landmarks onto the mirror plane, staying on the surface.
 
     Each goes to the point of the surface on the plane nearest to where it is.
@@ -366,8 +384,12 @@ def snap_to_midline(mesh: TriMesh, landmarks: LandmarkSet, plane: Plane,
             raise InputError(f"{mesh.name}: the mirror plane does not cut the surface")
         tri, bary, point = hit
         moved = float(np.linalg.norm(point - landmarks[c].point)) / scale
-        out[c] = Proposal(c, SurfacePoint(point, tri, bary),
-                          round(float(np.clip(1 - moved / 0.2, 0.05, 1)), 3), "midline")
+        out[c] = Proposal(
+            c,
+            SurfacePoint(point, tri, bary),
+            round(float(np.clip(1 - moved / 0.2, 0.05, 1)), 3),
+            "midline",
+        )
     return out
 
 
@@ -418,8 +440,9 @@ class Review:
             return 1.0
         return self.proposals[code].confidence
 
-    def with_proposals(self, proposals: Mapping[str, Proposal], replace_existing: bool = True
-                       ) -> Review:
+    def with_proposals(
+        self, proposals: Mapping[str, Proposal], replace_existing: bool = True
+    ) -> Review:
         """Add proposals (never over confirmed landmarks)."""
         new = dict(self.proposals)
         for c, p in proposals.items():
@@ -440,8 +463,7 @@ class Review:
 
     def accept_all(self, min_confidence: float = 0.0) -> Review:
         """Confirm every proposal at or above ``min_confidence``."""
-        return self.accept([c for c, p in self.proposals.items()
-                            if p.confidence >= min_confidence])
+        return self.accept([c for c, p in self.proposals.items() if p.confidence >= min_confidence])
 
     def reject(self, codes: Iterable[str]) -> Review:
         props = dict(self.proposals)
@@ -519,8 +541,9 @@ class ChecklistItem:
         return not self.missing and not self.proposed
 
 
-def checklist(library, landmarks: Mapping[str, SurfacePoint],
-              proposals: Mapping[str, Proposal] | None = None) -> list[ChecklistItem]:
+def checklist(
+    library, landmarks: Mapping[str, SurfacePoint], proposals: Mapping[str, Proposal] | None = None
+) -> list[ChecklistItem]:
     """Per expression of ``library``, what is missing before it can be cloned.
 
     Parameters
@@ -536,8 +559,11 @@ def checklist(library, landmarks: Mapping[str, SurfacePoint],
         In library order; codes in catalog order.
     """
     proposals = proposals or {}
-    order = {c: i for i, c in enumerate(getattr(landmarks, "catalog", None).codes)} \
-        if hasattr(landmarks, "catalog") else {}
+    order = (
+        {c: i for i, c in enumerate(getattr(landmarks, "catalog", None).codes)}
+        if hasattr(landmarks, "catalog")
+        else {}
+    )
     items = []
     for expr in library.expressions:
         needed = sorted(library.landmarks_needed(expr), key=lambda c: (order.get(c, 1 << 30), c))

@@ -39,12 +39,14 @@ class MeasureDef:
 
     @classmethod
     def from_dict(cls, d: dict) -> MeasureDef:
-        return cls(d["name"], d["kind"], tuple(d["landmarks"]), d.get("axis"),
-                   d.get("description", ""))
+        return cls(
+            d["name"], d["kind"], tuple(d["landmarks"]), d.get("axis"), d.get("description", "")
+        )
 
     def arity_ok(self) -> bool:
         return len(self.landmarks) == ARITY[self.kind] and (
-            (self.axis is not None) == (self.kind in NEEDS_AXIS))
+            (self.axis is not None) == (self.kind in NEEDS_AXIS)
+        )
 
 
 @dataclass(frozen=True)
@@ -78,8 +80,11 @@ class PointRef:
     offset_unit: str = "iod"
 
     def to_dict(self) -> dict:
-        d: dict = ({"landmark": self.landmarks[0]} if len(self.landmarks) == 1
-                   else {"midpoint": list(self.landmarks)})
+        d: dict = (
+            {"landmark": self.landmarks[0]}
+            if len(self.landmarks) == 1
+            else {"midpoint": list(self.landmarks)}
+        )
         if any(self.offset):
             d["offset"] = list(self.offset)
             d["offset_unit"] = self.offset_unit
@@ -88,8 +93,11 @@ class PointRef:
     @classmethod
     def from_dict(cls, d: dict) -> PointRef:
         lms = (d["landmark"],) if "landmark" in d else tuple(d["midpoint"])
-        return cls(lms, tuple(float(v) for v in d.get("offset", (0.0, 0.0, 0.0))),
-                   d.get("offset_unit", "iod"))
+        return cls(
+            lms,
+            tuple(float(v) for v in d.get("offset", (0.0, 0.0, 0.0))),
+            d.get("offset_unit", "iod"),
+        )
 
 
 @dataclass(frozen=True)
@@ -168,8 +176,15 @@ class Restriction:
             lms = tuple(d["through"])
         within = Scaled.from_dict(d["within"]) if "within" in d else None
         centre = PointRef.from_dict(d["centre"]) if "centre" in d else None
-        return cls(d["type"], lms, d.get("keep", "above"), within, float(d.get("ramp", 0.5)),
-                   centre, float(d.get("softness", 0.0)))
+        return cls(
+            d["type"],
+            lms,
+            d.get("keep", "above"),
+            within,
+            float(d.get("ramp", 0.5)),
+            centre,
+            float(d.get("softness", 0.0)),
+        )
 
 
 @dataclass(frozen=True)
@@ -197,17 +212,23 @@ class ZoneRule:
     solve_direction: bool = False
 
     def to_dict(self) -> dict:
-        d: dict = {"id": self.id, "centre": self.centre.to_dict(),
-                   "radius": self.radius.to_dict()}
+        d: dict = {"id": self.id, "centre": self.centre.to_dict(), "radius": self.radius.to_dict()}
         if self.shape is not None:
             d["shape"] = list(self.shape)
         d["falloff"] = self.falloff
         if self.motion == "line":
-            d["motion"] = {"type": "line", "direction": self.direction.to_dict(),
-                           "amount": self.amount.to_dict()}
+            d["motion"] = {
+                "type": "line",
+                "direction": self.direction.to_dict(),
+                "amount": self.amount.to_dict(),
+            }
         else:
-            d["motion"] = {"type": "arc", "pivot": self.pivot.to_dict(),
-                           "axis": list(self.axis), "angle_deg": self.angle_deg}
+            d["motion"] = {
+                "type": "arc",
+                "pivot": self.pivot.to_dict(),
+                "axis": list(self.axis),
+                "angle_deg": self.angle_deg,
+            }
         if self.restriction is not None:
             d["restriction"] = self.restriction.to_dict()
         if self.solve_direction:
@@ -218,17 +239,28 @@ class ZoneRule:
     def from_dict(cls, d: dict) -> ZoneRule:
         m = d["motion"]
         common = dict(
-            id=d["id"], centre=PointRef.from_dict(d["centre"]),
-            radius=Scaled.from_dict(d["radius"]), falloff=d.get("falloff", "linear"),
+            id=d["id"],
+            centre=PointRef.from_dict(d["centre"]),
+            radius=Scaled.from_dict(d["radius"]),
+            falloff=d.get("falloff", "linear"),
             shape=tuple(float(v) for v in d["shape"]) if "shape" in d else None,
             restriction=Restriction.from_dict(d["restriction"]) if "restriction" in d else None,
-            solve_direction=bool(d.get("solve_direction", False)))
+            solve_direction=bool(d.get("solve_direction", False)),
+        )
         if m["type"] == "line":
-            return cls(motion="line", direction=Direction.from_dict(m["direction"]),
-                       amount=Scaled.from_dict(m["amount"]), **common)
-        return cls(motion="arc", pivot=PointRef.from_dict(m["pivot"]),
-                   axis=tuple(float(v) for v in m["axis"]), angle_deg=float(m["angle_deg"]),
-                   **common)
+            return cls(
+                motion="line",
+                direction=Direction.from_dict(m["direction"]),
+                amount=Scaled.from_dict(m["amount"]),
+                **common,
+            )
+        return cls(
+            motion="arc",
+            pivot=PointRef.from_dict(m["pivot"]),
+            axis=tuple(float(v) for v in m["axis"]),
+            angle_deg=float(m["angle_deg"]),
+            **common,
+        )
 
     def landmarks_used(self) -> set[str]:
         used = set(self.centre.landmarks)
@@ -275,8 +307,12 @@ class Expression:
     held: tuple[str, ...] = ()
 
     def to_dict(self) -> dict:
-        d = {"name": self.name, "description": self.description, "steps": self.steps,
-             "zones": [z.to_dict() for z in self.zones]}
+        d = {
+            "name": self.name,
+            "description": self.description,
+            "steps": self.steps,
+            "zones": [z.to_dict() for z in self.zones],
+        }
         if self.proportions:
             d["proportions"] = dict(self.proportions)
             d["reached"] = list(self.reached)
@@ -285,10 +321,15 @@ class Expression:
 
     @classmethod
     def from_dict(cls, d: dict) -> Expression:
-        return cls(d["name"], tuple(ZoneRule.from_dict(z) for z in d["zones"]),
-                   int(d.get("steps", 10)), d.get("description", ""),
-                   {k: float(v) for k, v in d.get("proportions", {}).items()},
-                   tuple(d.get("reached", ())), tuple(d.get("held", ())))
+        return cls(
+            d["name"],
+            tuple(ZoneRule.from_dict(z) for z in d["zones"]),
+            int(d.get("steps", 10)),
+            d.get("description", ""),
+            {k: float(v) for k, v in d.get("proportions", {}).items()},
+            tuple(d.get("reached", ())),
+            tuple(d.get("held", ())),
+        )
 
     def landmarks_used(self) -> set[str]:
         out: set[str] = set()
@@ -297,5 +338,6 @@ class Expression:
         return out
 
     def with_proportions(self, proportions: dict, reached, held=()) -> Expression:
-        return replace(self, proportions=dict(proportions), reached=tuple(reached),
-                       held=tuple(held))
+        return replace(
+            self, proportions=dict(proportions), reached=tuple(reached), held=tuple(held)
+        )

@@ -18,6 +18,7 @@ LIBRARY_VERSION = 1
 PROJECT_FORMAT = "expression-cloning/project"
 PROJECT_VERSION = 1
 
+
 def document_schema(fmt: str, version: int, properties: dict, required=()) -> dict:
     """The schema of a document of format ``fmt`` at exactly ``version``: an object with
     ``format``, ``version`` and ``properties``, nothing else, ``required`` among them."""
@@ -36,29 +37,43 @@ _vec3 = {"type": "array", "items": _num, "minItems": 3, "maxItems": 3}
 _code = {"type": "string", "minLength": 1}
 _name = {"type": "string", "minLength": 1, "maxLength": 200}
 
-_scaled_pos = {"type": "object", "additionalProperties": False, "required": ["factor"],
-               "properties": {"factor": _pos, "measure": _name}}
-_scaled = {"type": "object", "additionalProperties": False, "required": ["factor"],
-           "properties": {"factor": _num, "measure": _name}}
+_scaled_pos = {
+    "type": "object",
+    "additionalProperties": False,
+    "required": ["factor"],
+    "properties": {"factor": _pos, "measure": _name},
+}
+_scaled = {
+    "type": "object",
+    "additionalProperties": False,
+    "required": ["factor"],
+    "properties": {"factor": _num, "measure": _name},
+}
 _point_ref = {
-    "type": "object", "additionalProperties": False,
+    "type": "object",
+    "additionalProperties": False,
     "oneOf": [{"required": ["landmark"]}, {"required": ["midpoint"]}],
     "properties": {
         "landmark": _code,
         "midpoint": {"type": "array", "items": _code, "minItems": 2, "maxItems": 2},
-        "offset": _vec3, "offset_unit": _name,
+        "offset": _vec3,
+        "offset_unit": _name,
     },
 }
 _direction = {
-    "type": "object", "additionalProperties": False,
+    "type": "object",
+    "additionalProperties": False,
     "oneOf": [{"required": ["frame"]}, {"required": ["towards"]}, {"required": ["away_from"]}],
     "properties": {"frame": _vec3, "towards": _code, "away_from": _code},
 }
 _restriction = {
-    "type": "object", "additionalProperties": False, "required": ["type"],
+    "type": "object",
+    "additionalProperties": False,
+    "required": ["type"],
     "properties": {
         "type": {"enum": ["surface", "plane"]},
-        "closer_to": _code, "than": _code,
+        "closer_to": _code,
+        "than": _code,
         "through": {"type": "array", "items": _code, "minItems": 3, "maxItems": 3},
         "keep": {"enum": ["above", "below"]},
         "within": _scaled_pos,
@@ -67,37 +82,59 @@ _restriction = {
         "softness": {"type": "number", "minimum": 0, "maximum": 1},
     },
     "allOf": [
-        {"if": {"properties": {"type": {"const": "surface"}}},
-         "then": {"required": ["closer_to", "than"]}},
-        {"if": {"properties": {"type": {"const": "plane"}}},
-         "then": {"required": ["through", "keep"]}},
+        {
+            "if": {"properties": {"type": {"const": "surface"}}},
+            "then": {"required": ["closer_to", "than"]},
+        },
+        {
+            "if": {"properties": {"type": {"const": "plane"}}},
+            "then": {"required": ["through", "keep"]},
+        },
     ],
 }
 _motion = {
-    "type": "object", "required": ["type"],
+    "type": "object",
+    "required": ["type"],
     "oneOf": [
-        {"additionalProperties": False, "required": ["type", "direction", "amount"],
-         "properties": {"type": {"const": "line"}, "direction": _direction, "amount": _scaled}},
-        {"additionalProperties": False, "required": ["type", "pivot", "axis", "angle_deg"],
-         "properties": {"type": {"const": "arc"}, "pivot": _point_ref, "axis": _vec3,
-                        "angle_deg": _num}},
+        {
+            "additionalProperties": False,
+            "required": ["type", "direction", "amount"],
+            "properties": {"type": {"const": "line"}, "direction": _direction, "amount": _scaled},
+        },
+        {
+            "additionalProperties": False,
+            "required": ["type", "pivot", "axis", "angle_deg"],
+            "properties": {
+                "type": {"const": "arc"},
+                "pivot": _point_ref,
+                "axis": _vec3,
+                "angle_deg": _num,
+            },
+        },
     ],
 }
 _zone = {
-    "type": "object", "additionalProperties": False,
+    "type": "object",
+    "additionalProperties": False,
     "required": ["id", "centre", "radius", "motion"],
     "properties": {
-        "id": _name, "centre": _point_ref, "radius": _scaled_pos,
+        "id": _name,
+        "centre": _point_ref,
+        "radius": _scaled_pos,
         "shape": {"type": "array", "items": _pos, "minItems": 3, "maxItems": 3},
         "falloff": {"enum": ["linear", "smoothstep", "wendland"]},
-        "motion": _motion, "restriction": _restriction,
+        "motion": _motion,
+        "restriction": _restriction,
         "solve_direction": {"type": "boolean"},
     },
 }
 _expression = {
-    "type": "object", "additionalProperties": False, "required": ["name", "zones"],
+    "type": "object",
+    "additionalProperties": False,
+    "required": ["name", "zones"],
     "properties": {
-        "name": _name, "description": {"type": "string"},
+        "name": _name,
+        "description": {"type": "string"},
         "steps": {"type": "integer", "minimum": 1, "maximum": 1000},
         "zones": {"type": "array", "items": _zone},
         "proportions": {"type": "object", "additionalProperties": _num},
@@ -106,7 +143,9 @@ _expression = {
     },
 }
 _measure = {
-    "type": "object", "additionalProperties": False, "required": ["name", "kind", "landmarks"],
+    "type": "object",
+    "additionalProperties": False,
+    "required": ["name", "kind", "landmarks"],
     "properties": {
         "name": _name,
         "kind": {"enum": ["distance", "axial", "tangential", "axis_angle", "angle"]},
@@ -117,15 +156,20 @@ _measure = {
 }
 
 LIBRARY_SCHEMA = {
-    "type": "object", "additionalProperties": False,
+    "type": "object",
+    "additionalProperties": False,
     "required": ["format", "version", "measures", "expressions"],
     "properties": {
         "format": {"const": LIBRARY_FORMAT},
         "version": {"type": "integer", "minimum": 1, "maximum": LIBRARY_VERSION},
         "name": {"type": "string"},
-        "base": {"type": "object", "properties": {
-            "name": {"type": "string"},
-            "neutral": {"type": "object", "additionalProperties": _num}}},
+        "base": {
+            "type": "object",
+            "properties": {
+                "name": {"type": "string"},
+                "neutral": {"type": "object", "additionalProperties": _num},
+            },
+        },
         "measures": {"type": "array", "items": _measure},
         "expressions": {"type": "array", "items": _expression},
     },
@@ -167,5 +211,6 @@ def read_json(path, what: str = "document"):
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:
-        raise DocumentError(str(p), "$", f"not valid JSON (line {exc.lineno}, column "
-                            f"{exc.colno}: {exc.msg})") from None
+        raise DocumentError(
+            str(p), "$", f"not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})"
+        ) from None

@@ -52,8 +52,9 @@ class DetectionRenderer:
         # works on a downscaled crop anyway.
         self._plotter.ren_win.SetMultiSamples(0)
         self._plotter.set_background("white")
-        self._plotter.add_mesh(self._poly, color=SKIN, smooth_shading=True, specular=0.15,
-                               name="mesh")
+        self._plotter.add_mesh(
+            self._poly, color=SKIN, smooth_shading=True, specular=0.15, name="mesh"
+        )
         self._plotter.enable_lightkit()
 
     def render(self, camera: Camera) -> np.ndarray:

@@ -82,8 +82,20 @@ def _face_normal(char: Character) -> np.ndarray:
 REGIONS = {
     "face": (),
     "mouth": ("ch_r", "ch_l", "sn", "sto", "ls", "li", "gn", "cph_r", "cph_l"),
-    "eyes": ("ex_r", "ex_l", "en_r", "en_l", "ps_r", "ps_l", "pi_r", "pi_l", "sci_r", "sci_l",
-             "brm_r", "brm_l"),
+    "eyes": (
+        "ex_r",
+        "ex_l",
+        "en_r",
+        "en_l",
+        "ps_r",
+        "ps_l",
+        "pi_r",
+        "pi_l",
+        "sci_r",
+        "sci_l",
+        "brm_r",
+        "brm_l",
+    ),
 }
 
 
@@ -93,8 +105,10 @@ def _region_camera(char: Character, region: str, front: np.ndarray, up: np.ndarr
     fr = char.frame
     codes = [c for c in REGIONS[region] if c in char.landmarks]
     if len(codes) < 2:
-        raise InputError(f"{char.name}: too few landmarks for a close-up of the {region} "
-                         f"(needs two of {', '.join(REGIONS[region])})")
+        raise InputError(
+            f"{char.name}: too few landmarks for a close-up of the {region} "
+            f"(needs two of {', '.join(REGIONS[region])})"
+        )
     local = fr.point_to_frame(np.array([char.point(c) for c in codes]))
     lo, hi = local.min(axis=0), local.max(axis=0)
     centre = fr.point_to_model(0.5 * (lo + hi))
@@ -125,8 +139,7 @@ def face_camera(char: Character, view: str = "front", zoom: float = 1.0, region:
     extent = max(np.linalg.norm(pts - centre, axis=1).max(), 0.75 * fr.scale)
     x = fr.axis("x")
     up = np.cross(front, x)
-    direction = {"front": front, "three_quarter": 0.8 * front - 0.6 * x,
-                 "side": -x}[view]
+    direction = {"front": front, "three_quarter": 0.8 * front - 0.6 * x, "side": -x}[view]
     direction = direction / np.linalg.norm(direction)
     distance = 4.2 * extent / zoom
     return [tuple(centre + distance * direction), tuple(centre), tuple(up)]
@@ -135,8 +148,7 @@ def face_camera(char: Character, view: str = "front", zoom: float = 1.0, region:
 class Renderer:
     """One off-screen plotter reused for many images of one model."""
 
-    def __init__(self, char: Character, size: int = 220, view: str = "front",
-                 region: str = "face"):
+    def __init__(self, char: Character, size: int = 220, view: str = "front", region: str = "face"):
         self.char = char
         self.plotter = pv.Plotter(off_screen=True, window_size=(size, size))
         # A dark background: through the open eyes and mouth of a face mask one sees it, and
@@ -148,15 +160,25 @@ class Renderer:
         ).point_data["Normals"]
         # Back faces (seen through open eyes and mouth, or inside a mask) are dark, like the
         # inside of a mouth, so an opening reads as an opening.
-        self.plotter.add_mesh(self.poly, color=SKIN, smooth_shading=True, specular=0.15,
-                              name="face", backface_params={"color": INSIDE})
+        self.plotter.add_mesh(
+            self.poly,
+            color=SKIN,
+            smooth_shading=True,
+            specular=0.15,
+            name="face",
+            backface_params={"color": INSIDE},
+        )
         lines = opening_lines(char)
         self.lines = None
         if len(lines):
-            self.lines = pv.PolyData(np.asarray(char.mesh.vertices, dtype=np.float64),
-                                     lines=lines)
-            self.plotter.add_mesh(self.lines, color=LIP_LINE, line_width=max(1.5, size / 160),
-                                  lighting=False, name="openings")
+            self.lines = pv.PolyData(np.asarray(char.mesh.vertices, dtype=np.float64), lines=lines)
+            self.plotter.add_mesh(
+                self.lines,
+                color=LIP_LINE,
+                line_width=max(1.5, size / 160),
+                lighting=False,
+                name="openings",
+            )
         self.plotter.camera_position = face_camera(char, view, region=region)
         self.plotter.camera.view_angle = 30.0
         if region == "face":
@@ -168,8 +190,9 @@ class Renderer:
 
     def image(self, vertices: np.ndarray) -> np.ndarray:
         self.poly.points = np.asarray(vertices, dtype=np.float64)
-        normals = self.poly.compute_normals(auto_orient_normals=False, consistent_normals=False,
-                                            split_vertices=False).point_data["Normals"]
+        normals = self.poly.compute_normals(
+            auto_orient_normals=False, consistent_normals=False, split_vertices=False
+        ).point_data["Normals"]
         self.poly.point_data["Normals"] = normals
         if self.lines is not None:
             self.lines.points = self.poly.points
@@ -192,9 +215,16 @@ def font(size: int, bold: bool = False):
     return ImageFont.load_default()
 
 
-def expression_images(library: Library, char: Character, names: list[str], is_base: bool,
-                      size: int, tick=None, region: str = "face", residuals=None
-                      ) -> list[tuple[str, np.ndarray]]:
+def expression_images(
+    library: Library,
+    char: Character,
+    names: list[str],
+    is_base: bool,
+    size: int,
+    tick=None,
+    region: str = "face",
+    residuals=None,
+) -> list[tuple[str, np.ndarray]]:
     """Neutral plus each expression on ``char`` (rules on the base, the clone on targets),
     the whole face or a close-up of ``region`` (:data:`REGIONS`); with ``residuals`` (``(base
     landmarks, fields)`` of :func:`app.model.capture.load_residuals`) an expression that has
@@ -229,8 +259,13 @@ def compose(rows: list[tuple[str, list[tuple[str, np.ndarray]]]], size: int) -> 
     draw = ImageDraw.Draw(sheet)
     label_font = font(15)
     for j, (name, _) in enumerate(rows[0][1]):
-        draw.text((label_w + j * size + size // 2, head_h // 2), name.replace("_", " "),
-                  fill="black", font=label_font, anchor="mm")
+        draw.text(
+            (label_w + j * size + size // 2, head_h // 2),
+            name.replace("_", " "),
+            fill="black",
+            font=label_font,
+            anchor="mm",
+        )
     for i, (model, cells) in enumerate(rows):
         y = head_h + i * size
         draw.text((8, y + size // 2), model, fill="black", font=label_font, anchor="lm")
@@ -239,10 +274,18 @@ def compose(rows: list[tuple[str, list[tuple[str, np.ndarray]]]], size: int) -> 
     return sheet
 
 
-def render_contact_sheet(library: Library, base: Character, targets: list[Character],
-                         names: list[str], out: Path, per_model: bool = True, size: int = 220,
-                         quiet: bool = False, region: str = "face",
-                         residuals=None) -> list[Path]:
+def render_contact_sheet(
+    library: Library,
+    base: Character,
+    targets: list[Character],
+    names: list[str],
+    out: Path,
+    per_model: bool = True,
+    size: int = 220,
+    quiet: bool = False,
+    region: str = "face",
+    residuals=None,
+) -> list[Path]:
     """Render every expression on the base and each target; write the sheet (and, with
     ``per_model``, one image per model beside it). Returns the files written.
 
@@ -255,17 +298,35 @@ def render_contact_sheet(library: Library, base: Character, targets: list[Charac
     from tqdm import tqdm
 
     models = [(base, True)] + [(t, False) for t in targets]
-    bar = tqdm(total=len(models) * len(names), desc="rendering", unit="img", file=sys.stderr,
-               disable=quiet, leave=False)
+    bar = tqdm(
+        total=len(models) * len(names),
+        desc="rendering",
+        unit="img",
+        file=sys.stderr,
+        disable=quiet,
+        leave=False,
+    )
     rows = []
     try:
         for char, is_base in models:
             label = f"{char.name}\n(base)" if is_base else char.name
             if residuals is not None and any(n in residuals[1] for n in names):
                 label += "\n+ residual"
-            rows.append((label, expression_images(library, char, names, is_base, size,
-                                                  tick=bar.update, region=region,
-                                                  residuals=residuals)))
+            rows.append(
+                (
+                    label,
+                    expression_images(
+                        library,
+                        char,
+                        names,
+                        is_base,
+                        size,
+                        tick=bar.update,
+                        region=region,
+                        residuals=residuals,
+                    ),
+                )
+            )
     finally:
         bar.close()
     out = Path(out)

@@ -90,8 +90,9 @@ class CaptureOutcome:
     landmarks: dict | None = None  # the base's landmarks (frame / iod), with kept residuals
 
 
-def run_capture(source, base: Character, measures: Library, options: CaptureOptions,
-                progress) -> CaptureOutcome:
+def run_capture(
+    source, base: Character, measures: Library, options: CaptureOptions, progress
+) -> CaptureOutcome:
     """Read the examples at ``source`` and capture them on ``base`` (a worker-thread job).
 
     ``progress(done, total, label)`` returning ``False`` cancels
@@ -121,28 +122,49 @@ def run_capture(source, base: Character, measures: Library, options: CaptureOpti
     if progress(0, 1, f"Preparing the candidate zones on {base.name}…") is False:
         raise Cancelled()
     _lib, results = capture_library(base, examples, measures, options, relay)
-    results = [replace(r, expression=replace(
-        r.expression, description=describe(r.quality, origins[r.quality.expression])))
-        for r in results]
+    results = [
+        replace(
+            r,
+            expression=replace(
+                r.expression, description=describe(r.quality, origins[r.quality.expression])
+            ),
+        )
+        for r in results
+    ]
     missing = sorted({c for r in candidate_rules() for c in base.missing(r.landmarks_used())})
     landmarks = landmarks_in_frame(base) if options.residual else None
-    return CaptureOutcome(source, base.name, base.mesh, base.mesh.n_vertices, base.frame.scale,
-                          options, results, origins, missing, landmarks)
+    return CaptureOutcome(
+        source,
+        base.name,
+        base.mesh,
+        base.mesh.n_vertices,
+        base.frame.scale,
+        options,
+        results,
+        origins,
+        missing,
+        landmarks,
+    )
 
 
 def describe(q: CaptureQuality, origin: str) -> str:
     """The captured expression's description: where it came from and how well it fits."""
-    return (f"Captured from {origin} ({q.zones} zones): reproduces {q.share:.1%} of the "
-            f"example's displacement; vertex error / inter-ocular distance: mean "
-            f"{q.mean_error:.4f}, max {q.max_error:.4f}.")
+    return (
+        f"Captured from {origin} ({q.zones} zones): reproduces {q.share:.1%} of the "
+        f"example's displacement; vertex error / inter-ocular distance: mean "
+        f"{q.mean_error:.4f}, max {q.max_error:.4f}."
+    )
 
 
 def capture_key(mesh, expr) -> tuple:
     """Identifies a captured expression's fit: the base mesh it was fitted on and its zones
     and step count (a rename or a re-recording keeps it, a rule edit does not)."""
-    return (id(mesh), json.dumps({"steps": expr.steps,
-                                  "zones": [z.to_dict() for z in expr.zones]},
-                                 sort_keys=True))
+    return (
+        id(mesh),
+        json.dumps(
+            {"steps": expr.steps, "zones": [z.to_dict() for z in expr.zones]}, sort_keys=True
+        ),
+    )
 
 
 def short_quality(q: CaptureQuality) -> str:
@@ -162,11 +184,13 @@ class ImportDialog(QDialog):
         super().__init__(parent)
         self.setWindowTitle("Import expressions from blendshapes")
         lay = QVBoxLayout(self)
-        intro = QLabel("Fits moving influence zones to each blendshape of the base and adds "
-                       "them to the library as rule-based expressions. Give a folder with one "
-                       "mesh per expression (named after it; a <i>neutral</i> file is "
-                       "skipped) or one GLB/glTF whose morph targets are the expressions. "
-                       "Every shape must have the base's vertices, in the same order.")
+        intro = QLabel(
+            "Fits moving influence zones to each blendshape of the base and adds "
+            "them to the library as rule-based expressions. Give a folder with one "
+            "mesh per expression (named after it; a <i>neutral</i> file is "
+            "skipped) or one GLB/glTF whose morph targets are the expressions. "
+            "Every shape must have the base's vertices, in the same order."
+        )
         intro.setWordWrap(True)
         lay.addWidget(intro)
         row = QHBoxLayout()
@@ -198,21 +222,24 @@ class ImportDialog(QDialog):
             "Not rules: an optional correction carried onto targets through the landmarks, "
             "kept beside the project and added to previews and exports only when "
             "'Add captured residuals' is on. It applies while the expression's zones are the "
-            "captured ones.")
+            "captured ones."
+        )
         form.addRow("", self.residual)
         self.symmetric = QCheckBox("Capture symmetric examples with mirror-image zones")
         self.symmetric.setChecked(CaptureOptions().symmetry == "auto")
         self.symmetric.setToolTip(
             "An example that is its own mirror image (on a symmetric base) is fitted with "
             "left and right zones tied, so the expression stays symmetric to edit and on "
-            "every character it is cloned to. Off: every zone is fitted on its own.")
+            "every character it is cloned to. Off: every zone is fitted on its own."
+        )
         form.addRow("", self.symmetric)
         lay.addLayout(form)
         self.problem = QLabel("")
         self.problem.setStyleSheet("color: #b00000;")
         lay.addWidget(self.problem)
-        self.buttons = QDialogButtonBox(QDialogButtonBox.StandardButton.Ok
-                                        | QDialogButtonBox.StandardButton.Cancel)
+        self.buttons = QDialogButtonBox(
+            QDialogButtonBox.StandardButton.Ok | QDialogButtonBox.StandardButton.Cancel
+        )
         self.buttons.button(QDialogButtonBox.StandardButton.Ok).setText("Import")
         self.buttons.accepted.connect(self.accept)
         self.buttons.rejected.connect(self.reject)
@@ -222,19 +249,20 @@ class ImportDialog(QDialog):
 
     def _start_dir(self) -> str:
         p = Path(self.path.text().strip()).expanduser()
-        return str(p if p.is_dir() else p.parent) if self.path.text().strip() else str(
-            Path.home())
+        return str(p if p.is_dir() else p.parent) if self.path.text().strip() else str(Path.home())
 
     def _browse_folder(self) -> None:
-        d = QFileDialog.getExistingDirectory(self, "Folder of blendshape meshes",
-                                             self._start_dir())
+        d = QFileDialog.getExistingDirectory(self, "Folder of blendshape meshes", self._start_dir())
         if d:
             self.path.setText(d)
 
     def _browse_file(self) -> None:
-        f, _ = QFileDialog.getOpenFileName(self, "GLB / glTF with morph targets",
-                                           self._start_dir(),
-                                           "glTF (*.glb *.gltf);;All files (*)")
+        f, _ = QFileDialog.getOpenFileName(
+            self,
+            "GLB / glTF with morph targets",
+            self._start_dir(),
+            "glTF (*.glb *.gltf);;All files (*)",
+        )
         if f:
             self.path.setText(f)
 
@@ -250,29 +278,40 @@ class ImportDialog(QDialog):
         else:
             why = ""
         self.problem.setText(why)
-        self.buttons.button(QDialogButtonBox.StandardButton.Ok).setEnabled(bool(text)
-                                                                            and not why)
+        self.buttons.button(QDialogButtonBox.StandardButton.Ok).setEnabled(bool(text) and not why)
 
     def source(self) -> Path:
         return Path(self.path.text().strip()).expanduser()
 
     def options(self) -> CaptureOptions:
         extra = QUICK if self.quick.isChecked() else {}
-        return CaptureOptions(steps=self.steps.value(), max_zones=self.max_zones.value(),
-                              residual=self.residual.isChecked(),
-                              symmetry="auto" if self.symmetric.isChecked() else "off",
-                              **extra)
+        return CaptureOptions(
+            steps=self.steps.value(),
+            max_zones=self.max_zones.value(),
+            residual=self.residual.isChecked(),
+            symmetry="auto" if self.symmetric.isChecked() else "off",
+            **extra,
+        )
 
 
-COLUMNS = ("expression", "added as", "zones", "share reproduced", "mean error (iod)",
-           "max error (iod)", "time (s)", "symmetric")
+COLUMNS = (
+    "expression",
+    "added as",
+    "zones",
+    "share reproduced",
+    "mean error (iod)",
+    "max error (iod)",
+    "time (s)",
+    "symmetric",
+)
 
 
 class CaptureReportDialog(QDialog):
     """The quality of every captured expression (not modal: the library stays usable)."""
 
-    def __init__(self, outcome: CaptureOutcome, given: dict[str, str],
-                 parent: QWidget | None = None):
+    def __init__(
+        self, outcome: CaptureOutcome, given: dict[str, str], parent: QWidget | None = None
+    ):
         super().__init__(parent)
         self.setObjectName("capture_report")
         self.setWindowTitle("Captured expressions")
@@ -280,56 +319,75 @@ class CaptureReportDialog(QDialog):
         res = outcome.results
         shares = [r.quality.share for r in res]
         renamed = {a: b for a, b in given.items() if a != b}
-        head = (f"<b>{len(res)} expression{'s' if len(res) != 1 else ''}</b> captured from "
-                f"<b>{outcome.source.name}</b> on the base <b>{outcome.base_name}</b> "
-                f"({outcome.vertices} vertices) and added to the library as one undo step. "
-                f"Mean share reproduced: <b>{sum(shares) / len(shares):.1%}</b> (lowest "
-                f"{min(shares):.1%}).")
+        head = (
+            f"<b>{len(res)} expression{'s' if len(res) != 1 else ''}</b> captured from "
+            f"<b>{outcome.source.name}</b> on the base <b>{outcome.base_name}</b> "
+            f"({outcome.vertices} vertices) and added to the library as one undo step. "
+            f"Mean share reproduced: <b>{sum(shares) / len(shares):.1%}</b> (lowest "
+            f"{min(shares):.1%})."
+        )
         if renamed:
-            head += (f" {len(renamed)} name{'s were' if len(renamed) > 1 else ' was'} taken "
-                     "already, so the captured one got a number.")
+            head += (
+                f" {len(renamed)} name{'s were' if len(renamed) > 1 else ' was'} taken "
+                "already, so the captured one got a number."
+            )
         if outcome.missing_landmarks:
-            head += (" Landmarks not placed on the base (the zones around them were not "
-                     f"offered): {', '.join(outcome.missing_landmarks)}.")
+            head += (
+                " Landmarks not placed on the base (the zones around them were not "
+                f"offered): {', '.join(outcome.missing_landmarks)}."
+            )
         self.summary = QLabel(head)
         self.summary.setWordWrap(True)
         lay.addWidget(self.summary)
-        t = read_only_table([c[0].upper() + c[1:] for c in COLUMNS], len(res),
-                            fit_columns=False)
+        t = read_only_table([c[0].upper() + c[1:] for c in COLUMNS], len(res), fit_columns=False)
         for i, r in enumerate(res):
             q = r.quality
-            cells = (q.expression, given.get(q.expression, q.expression), f"{q.zones}",
-                     f"{q.share:.1%}", f"{q.mean_error:.4f}", f"{q.max_error:.4f}",
-                     f"{q.seconds:.1f}", "yes" if r.symmetric else "no")
+            cells = (
+                q.expression,
+                given.get(q.expression, q.expression),
+                f"{q.zones}",
+                f"{q.share:.1%}",
+                f"{q.mean_error:.4f}",
+                f"{q.max_error:.4f}",
+                f"{q.seconds:.1f}",
+                "yes" if r.symmetric else "no",
+            )
             for j, text in enumerate(cells):
                 item = QTableWidgetItem(text)
                 if j >= 2:
-                    item.setTextAlignment(Qt.AlignmentFlag.AlignRight
-                                          | Qt.AlignmentFlag.AlignVCenter)
+                    item.setTextAlignment(
+                        Qt.AlignmentFlag.AlignRight | Qt.AlignmentFlag.AlignVCenter
+                    )
                 if j == 1 and q.expression in renamed:
                     item.setForeground(QColor("#a05a00"))
                     item.setToolTip(f"{q.expression!r} was taken: added as {text!r}")
                 if j == 3 and q.share < LOW_SHARE:
                     item.setForeground(QColor("#b00000"))
-                    item.setToolTip("The zones reproduce little of this example: look at it "
-                                    "before using it")
+                    item.setToolTip(
+                        "The zones reproduce little of this example: look at it before using it"
+                    )
                 if j == 0:
                     item.setToolTip(outcome.origins.get(q.expression, q.expression))
                 if j == len(COLUMNS) - 1:
-                    item.setToolTip("Left and right zones fitted as mirror images (the "
-                                    "example is its own mirror image)" if r.symmetric else
-                                    "Every zone fitted on its own")
+                    item.setToolTip(
+                        "Left and right zones fitted as mirror images (the "
+                        "example is its own mirror image)"
+                        if r.symmetric
+                        else "Every zone fitted on its own"
+                    )
                 t.setItem(i, j, item)
         hh = t.horizontalHeader()
         hh.setSectionResizeMode(QHeaderView.ResizeMode.ResizeToContents)
         hh.setStretchLastSection(True)
         self.table = t
         lay.addWidget(t, 1)
-        note = QLabel(f"Errors are per vertex, divided by the base's inter-ocular distance "
-                      f"|ex_r − ex_l| = {outcome.iod:.4g}; share = 1 − |fit − example| / "
-                      "|example − neutral| over all vertices. Each expression's description "
-                      "keeps its figures; the library rows show them while the zones are the "
-                      "captured ones.")
+        note = QLabel(
+            f"Errors are per vertex, divided by the base's inter-ocular distance "
+            f"|ex_r − ex_l| = {outcome.iod:.4g}; share = 1 − |fit − example| / "
+            "|example − neutral| over all vertices. Each expression's description "
+            "keeps its figures; the library rows show them while the zones are the "
+            "captured ones."
+        )
         note.setWordWrap(True)
         note.setStyleSheet("color: #555;")
         lay.addWidget(note)
@@ -342,5 +400,4 @@ class CaptureReportDialog(QDialog):
     def rows(self) -> list[list[str]]:
         """The table's text, row by row (for tests and copying)."""
         t = self.table
-        return [[t.item(i, j).text() for j in range(t.columnCount())]
-                for i in range(t.rowCount())]
+        return [[t.item(i, j).text() for j in range(t.columnCount())] for i in range(t.rowCount())]

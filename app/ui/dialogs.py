@@ -34,16 +34,26 @@ def _checklist(names: list[str], checked: set[str]) -> QListWidget:
 
 
 def checked(w: QListWidget) -> list[str]:
-    return [w.item(i).text() for i in range(w.count())
-            if w.item(i).checkState() == Qt.CheckState.Checked]
+    return [
+        w.item(i).text()
+        for i in range(w.count())
+        if w.item(i).checkState() == Qt.CheckState.Checked
+    ]
 
 
 class ExportDialog(QDialog):
     """Choose targets, expressions, formats and a folder."""
 
-    def __init__(self, targets: list[str], current: str | None, expressions: list[str],
-                 folder: str, parent: QWidget | None = None, with_residuals: list[str] = (),
-                 residuals_on: bool = False):
+    def __init__(
+        self,
+        targets: list[str],
+        current: str | None,
+        expressions: list[str],
+        folder: str,
+        parent: QWidget | None = None,
+        with_residuals: list[str] = (),
+        residuals_on: bool = False,
+    ):
         super().__init__(parent)
         self.setWindowTitle("Export clones")
         lay = QVBoxLayout(self)
@@ -69,7 +79,8 @@ class ExportDialog(QDialog):
         self.residuals = QCheckBox("Add the captured per-vertex residuals (not rules)")
         self.residuals.setToolTip(
             "Expressions with a residual kept by an import: "
-            + (", ".join(with_residuals) if with_residuals else "none"))
+            + (", ".join(with_residuals) if with_residuals else "none")
+        )
         self.residuals.setEnabled(bool(with_residuals))
         self.residuals.setChecked(bool(with_residuals) and residuals_on)
         lay.addWidget(self.residuals)
@@ -81,8 +92,9 @@ class ExportDialog(QDialog):
         browse.clicked.connect(self._browse)
         row.addWidget(browse)
         lay.addLayout(row)
-        bb = QDialogButtonBox(QDialogButtonBox.StandardButton.Ok
-                              | QDialogButtonBox.StandardButton.Cancel)
+        bb = QDialogButtonBox(
+            QDialogButtonBox.StandardButton.Ok | QDialogButtonBox.StandardButton.Cancel
+        )
         bb.button(QDialogButtonBox.StandardButton.Ok).setText("Export")
         bb.accepted.connect(self.accept)
         bb.rejected.connect(self.reject)
@@ -95,8 +107,13 @@ class ExportDialog(QDialog):
             self.folder.setText(d)
 
     def choices(self) -> dict:
-        return {"targets": checked(self.targets), "expressions": checked(self.expressions),
-                "glb": self.glb.isChecked(), "obj": self.obj.isChecked(),
-                "ply": self.ply.isChecked(), "library": self.library.isChecked(),
-                "residuals": self.residuals.isChecked(),
-                "folder": Path(self.folder.text().strip() or ".")}
+        return {
+            "targets": checked(self.targets),
+            "expressions": checked(self.expressions),
+            "glb": self.glb.isChecked(),
+            "obj": self.obj.isChecked(),
+            "ply": self.ply.isChecked(),
+            "library": self.library.isChecked(),
+            "residuals": self.residuals.isChecked(),
+            "folder": Path(self.folder.text().strip() or "."),
+        }

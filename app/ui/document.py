@@ -105,8 +105,7 @@ class Document(QObject):
         self.stack.setClean()
 
     # -- mutators: called by the undo commands only (views call the operations below) --------
-    def apply_review(self, entry: ModelEntry, landmarks: dict, proposals: dict | None
-                     ) -> None:
+    def apply_review(self, entry: ModelEntry, landmarks: dict, proposals: dict | None) -> None:
         """Set landmarks (code -> point, ``None`` removes) and, unless ``None``, replace the
         entry's proposals; then tell the views once."""
         for code, sp in landmarks.items():
@@ -120,8 +119,7 @@ class Document(QObject):
             entry.proposals = dict(proposals)
         if landmarks:
             self._versions[id(entry)] = self.version(entry) + 1
-            self.landmarks_changed.emit(entry, next(iter(landmarks)) if len(landmarks) == 1
-                                        else "")
+            self.landmarks_changed.emit(entry, next(iter(landmarks)) if len(landmarks) == 1 else "")
         if changed_props:
             self.proposals_changed.emit(entry)
 
@@ -158,8 +156,11 @@ class Document(QObject):
         text = ""
         if self.review(entry).is_proposed(code):
             text = f"Place {code} on {entry.name} (was proposed)"
-        self.stack.push(undo.SetLandmark(self, entry, code, sp, text=text,
-                                         proposals=self._proposals_after(entry, {code: sp})))
+        self.stack.push(
+            undo.SetLandmark(
+                self, entry, code, sp, text=text, proposals=self._proposals_after(entry, {code: sp})
+            )
+        )
 
     def begin_drag(self) -> int:
         self._drag += 1
@@ -170,15 +171,25 @@ class Document(QObject):
         Dragging a proposed landmark confirms it where it is dropped."""
         review = self.review(entry)
         verb = "Confirm" if review.is_proposed(code) and not review.is_confirmed(code) else "Move"
-        self.stack.push(undo.SetLandmark(self, entry, code, sp, text=f"{verb} {code} on "
-                                         f"{entry.name}", drag_id=drag_id,
-                                         proposals=self._proposals_after(entry, {code: sp})))
+        self.stack.push(
+            undo.SetLandmark(
+                self,
+                entry,
+                code,
+                sp,
+                text=f"{verb} {code} on {entry.name}",
+                drag_id=drag_id,
+                proposals=self._proposals_after(entry, {code: sp}),
+            )
+        )
 
     def delete_landmark(self, entry: ModelEntry, code: str) -> None:
         if code in entry.landmarks:
-            self.stack.push(undo.SetLandmark(self, entry, code, None,
-                                             proposals=self._proposals_after(entry,
-                                                                             {code: None})))
+            self.stack.push(
+                undo.SetLandmark(
+                    self, entry, code, None, proposals=self._proposals_after(entry, {code: None})
+                )
+            )
 
     def mirror_plane(self, entry: ModelEntry):
         """The face's bilateral symmetry plane (:func:`app.model.proposals.mirror_plane`: from the
@@ -194,15 +205,22 @@ class Document(QObject):
         from app.model.proposals import mirror_landmarks
 
         plane = self.mirror_plane(entry)
-        proposals = mirror_landmarks(entry.mesh, entry.landmarks, plane, side=from_side,
-                                     overwrite=True)
+        proposals = mirror_landmarks(
+            entry.mesh, entry.landmarks, plane, side=from_side, overwrite=True
+        )
         if not proposals:
             return 0
         other = "left" if from_side == "right" else "right"
         changes = {code: prop.point for code, prop in proposals.items()}
-        self.stack.push(undo.SetReview(
-            self, entry, f"Mirror {from_side} landmarks to the {other} on {entry.name}",
-            changes, self._proposals_after(entry, changes)))
+        self.stack.push(
+            undo.SetReview(
+                self,
+                entry,
+                f"Mirror {from_side} landmarks to the {other} on {entry.name}",
+                changes,
+                self._proposals_after(entry, changes),
+            )
+        )
         return len(proposals)
 
     # -- landmark review (proposals) ---------------------------------------------------------
@@ -228,14 +246,22 @@ class Document(QObject):
         It runs the same checks as the proposal itself (enough shared landmarks, not
         coplanar) on one code, about a millisecond; cached per landmark version."""
         template = self.template_for(entry)
-        key = (id(entry), self.version(entry), len(entry.landmarks), id(template),
-               self.version(self.project.base), id(entry.mesh))
+        key = (
+            id(entry),
+            self.version(entry),
+            len(entry.landmarks),
+            id(template),
+            self.version(self.project.base),
+            id(entry.mesh),
+        )
         if self._propose_check is not None and self._propose_check[0] == key:
             return self._propose_check[1]
         todo = [c for c in template if c not in entry.landmarks]
         if len(entry.landmarks) < MIN_PICKS:
-            why = (f"confirm at least {MIN_PICKS} landmarks first (not all in one plane), "
-                   f"{len(entry.landmarks)} so far")
+            why = (
+                f"confirm at least {MIN_PICKS} landmarks first (not all in one plane), "
+                f"{len(entry.landmarks)} so far"
+            )
         elif not todo:
             why = "every landmark of the template is confirmed"
         else:
@@ -281,8 +307,11 @@ class Document(QObject):
             Fewer than 4 confirmed landmarks shared with the template, or coplanar ones.
         """
         props = propose_from_picks(entry.mesh, entry.landmarks, self.template_for(entry))
-        return self.add_proposals(entry, props, f"Propose {len(props)} landmarks from "
-                                  f"{len(entry.landmarks)} on {entry.name}")
+        return self.add_proposals(
+            entry,
+            props,
+            f"Propose {len(props)} landmarks from {len(entry.landmarks)} on {entry.name}",
+        )
 
     def add_detection(self, entry: ModelEntry, detection) -> int:
         """Add the proposals of a :class:`app.detect.pipeline.Detection` (none when it was
@@ -308,8 +337,11 @@ class Document(QObject):
             return 0
         changes = {c: review.point(c) for c in codes}
         after = self._carried_again(entry, review.accept(changes))
-        text = (f"Accept {codes[0]} on {entry.name}" if len(codes) == 1
-                else f"Accept {len(codes)} proposed landmarks on {entry.name}")
+        text = (
+            f"Accept {codes[0]} on {entry.name}"
+            if len(codes) == 1
+            else f"Accept {len(codes)} proposed landmarks on {entry.name}"
+        )
         self.stack.push(undo.SetReview(self, entry, text, changes, after.proposals))
         return len(codes)
 
@@ -322,16 +354,25 @@ class Document(QObject):
         codes = [c for c in codes if review.is_proposed(c)]
         if not codes:
             return 0
-        text = (f"Reject {codes[0]} on {entry.name}" if len(codes) == 1
-                else f"Reject {len(codes)} proposed landmarks on {entry.name}")
+        text = (
+            f"Reject {codes[0]} on {entry.name}"
+            if len(codes) == 1
+            else f"Reject {len(codes)} proposed landmarks on {entry.name}"
+        )
         self.stack.push(undo.SetReview(self, entry, text, None, review.reject(codes).proposals))
         return len(codes)
 
     def reject_all(self, entry: ModelEntry) -> int:
         return self.reject_proposals(entry, list(entry.proposals))
 
-    def edit_library(self, new: Library, text: str, hint: dict | None = None,
-                     undo_hint: dict | None = None, merge_key: str | None = None) -> None:
+    def edit_library(
+        self,
+        new: Library,
+        text: str,
+        hint: dict | None = None,
+        undo_hint: dict | None = None,
+        merge_key: str | None = None,
+    ) -> None:
         """Push a library change (``new`` must already be validated)."""
         if new == self.project.library:
             return
@@ -368,8 +409,12 @@ class Document(QObject):
     def rename_expression(self, old: str, new: str) -> None:
         lib = edits.rename_expression(self.library, old, new)
         new = new.strip()
-        self.edit_library(lib, f"Rename {old} to {new}", {"expression": new, "renamed": (old, new)},
-                          {"expression": old, "renamed": (new, old)})
+        self.edit_library(
+            lib,
+            f"Rename {old} to {new}",
+            {"expression": new, "renamed": (old, new)},
+            {"expression": old, "renamed": (new, old)},
+        )
 
     def delete_expression(self, name: str) -> None:
         lib = edits.delete_expression(self.library, name)
@@ -377,12 +422,12 @@ class Document(QObject):
 
     def move_expression(self, name: str, delta: int) -> None:
         lib = edits.move_expression(self.library, name, delta)
-        self.edit_library(lib, f"Move {name} {'up' if delta < 0 else 'down'}",
-                          {"expression": name})
+        self.edit_library(lib, f"Move {name} {'up' if delta < 0 else 'down'}", {"expression": name})
 
 
-def entry_from_mesh(mesh_path, mesh, landmarks: LandmarkSet | None = None,
-                    name: str | None = None) -> ModelEntry:
+def entry_from_mesh(
+    mesh_path, mesh, landmarks: LandmarkSet | None = None, name: str | None = None
+) -> ModelEntry:
     """A project entry for a mesh (with its landmarks if a landmark file sits beside it)."""
     from app.core.resources import landmarks_beside
     from app.model.landmarks import load_landmarks

@@ -39,9 +39,15 @@ def unique_name(existing, stem: str) -> str:
 
 def default_zone(zone_id: str = "zone") -> ZoneRule:
     """A zone a new expression starts with: the nose tip, lifted a little."""
-    return ZoneRule(id=zone_id, centre=PointRef(("prn",)), radius=Scaled(0.5),
-                    motion="line", direction=Direction("frame", (0.0, 1.0, 0.0)),
-                    amount=Scaled(0.1), falloff="smoothstep")
+    return ZoneRule(
+        id=zone_id,
+        centre=PointRef(("prn",)),
+        radius=Scaled(0.5),
+        motion="line",
+        direction=Direction("frame", (0.0, 1.0, 0.0)),
+        amount=Scaled(0.1),
+        falloff="smoothstep",
+    )
 
 
 def _index(lib: Library, name: str) -> int:
@@ -151,6 +157,7 @@ def replace_expression_dict(lib: Library, name: str, expr_doc: dict) -> Library:
 
 
 # --- measures -------------------------------------------------------------------------------
+
 
 def add_measure(lib: Library, measure: MeasureDef) -> Library:
     if measure.name in lib.measure_names() or measure.name == "iod":

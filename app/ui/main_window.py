@@ -41,9 +41,14 @@ class MainWindow(QMainWindow):
     attributes (``base_view``, ``landmarks``, ``landmarks_dock``, ``act_*``, ...).
     """
 
-    def __init__(self, project: Project, settings: QSettings | None = None,
-                 recovery_dir: Path | None = None, thumbnails: bool = True,
-                 autosave_ms: int = AUTOSAVE_MS):
+    def __init__(
+        self,
+        project: Project,
+        settings: QSettings | None = None,
+        recovery_dir: Path | None = None,
+        thumbnails: bool = True,
+        autosave_ms: int = AUTOSAVE_MS,
+    ):
         super().__init__()
         self.settings = settings if settings is not None else QSettings(ORG_NAME, "app")
         self.recovery_dir = Path(recovery_dir) if recovery_dir else default_recovery_dir()
@@ -55,6 +60,7 @@ class MainWindow(QMainWindow):
         self.setDockNestingEnabled(True)
         if thumbnails:
             from app.ui.viewport.thumbnails import ThumbnailRenderer
+
             self._thumbnails = ThumbnailRenderer()
 
         self.tasks = Tasks(self)
@@ -86,7 +92,8 @@ class MainWindow(QMainWindow):
         d.library_changed.connect(lambda _h: scene.refresh_overlays())
         d.landmarks_changed.connect(scene.landmarks_changed)
         d.proposals_changed.connect(
-            lambda e: scene.mark([v for v in [views.view_of(e)] if v is not None], "markers"))
+            lambda e: scene.mark([v for v in [views.view_of(e)] if v is not None], "markers")
+        )
         self.preview.changed.connect(scene.schedule_refresh)
         self.preview.clones_changed.connect(scene.refresh_overlays)
         self.library.selection_changed.connect(scene.expression_selected)
@@ -97,15 +104,17 @@ class MainWindow(QMainWindow):
         self.rules.edited.connect(scene.rule_edited)
         self.measures.measure_selected.connect(scene.measure_selected)
         self.landmarks.selected_changed.connect(
-            lambda _c: scene.schedule_overlays(zones=False, measures=False, markers=True))
+            lambda _c: scene.schedule_overlays(zones=False, measures=False, markers=True)
+        )
         self.landmarks.entry_chosen.connect(views.entry_chosen)
         self.landmarks.labels_toggled.connect(scene.labels_toggled)
         self.target_box.activated.connect(self.doc.set_current_target)
         for view in views.all_views():
             view.surface_clicked.connect(lambda hit, v=view: views.surface_clicked(v, hit))
             view.marker_pressed.connect(lambda code, v=view: views.marker_pressed(v, code))
-            view.marker_dragged.connect(lambda code, hit, v=view: views.marker_dragged(v, code,
-                                                                                        hit))
+            view.marker_dragged.connect(
+                lambda code, hit, v=view: views.marker_dragged(v, code, hit)
+            )
             view.marker_released.connect(lambda _c: views.marker_released())
             view.activated.connect(lambda v=view: views.activate_view(v))
             view.camera_moved.connect(lambda v=view: views.camera_moved(v))
@@ -252,8 +261,10 @@ def _install_excepthook(win: MainWindow) -> None:
     def hook(kind, value, tb):
         traceback.print_exception(kind, value, tb)
         try:
-            win.error_dialog("Internal error", f"{kind.__name__}: {value} — please report it "
-                             "(the details are on the terminal)")
+            win.error_dialog(
+                "Internal error",
+                f"{kind.__name__}: {value} — please report it (the details are on the terminal)",
+            )
         except RuntimeError:  # the window is gone
             pass
 
@@ -274,11 +285,13 @@ def run(project_path: str | None = None) -> int:
         except InputError:
             project = None
     if project is None:
-        mesh, _ = QFileDialog.getOpenFileName(None, "Choose a base mesh", str(Path.home()),
-                                              mesh_filter())
+        mesh, _ = QFileDialog.getOpenFileName(
+            None, "Choose a base mesh", str(Path.home()), mesh_filter()
+        )
         if not mesh:
             return 1
         from app.io.meshes import read_mesh
+
         try:
             project = Project(entry_from_mesh(mesh, read_mesh(mesh), name="base"))
         except InputError as exc:

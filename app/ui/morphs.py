@@ -61,8 +61,9 @@ class MorphMixer:
         """
         v = np.asarray(vertices, dtype=np.float64)
         if v.shape != self.neutral.shape:
-            raise ValueError(f"morph target {name!r} has shape {v.shape}, the neutral "
-                             f"{self.neutral.shape}")
+            raise ValueError(
+                f"morph target {name!r} has shape {v.shape}, the neutral {self.neutral.shape}"
+            )
         if not np.isfinite(v).all():
             raise ValueError(f"morph target {name!r} is not finite")
         return v - self.neutral, vertex_normals(v, self.faces, _NO_FACE) - self.neutral_normals
@@ -98,8 +99,12 @@ class MorphMixer:
         """The baked targets with a non-zero weight, in a fixed order."""
         return [(n, float(w)) for n, w in weights.items() if w != 0.0 and n in self._delta]
 
-    def blend(self, weights: Mapping[str, float], out: np.ndarray | None = None,
-              normals_out: np.ndarray | None = None):
+    def blend(
+        self,
+        weights: Mapping[str, float],
+        out: np.ndarray | None = None,
+        normals_out: np.ndarray | None = None,
+    ):
         """``neutral + sum w_i d_i`` (and the blended unit normals).
 
         Parameters

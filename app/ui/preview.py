@@ -129,8 +129,9 @@ class Preview(QObject):
         clone = None if is_base else self.clone_of(entry, name)
         expr = self.doc.library.expression(name)
         char = self.doc.character(entry)
-        verts = clone.vertices if clone is not None else apply_expression(expr, char,
-                                                                          self.doc.library)
+        verts = (
+            clone.vertices if clone is not None else apply_expression(expr, char, self.doc.library)
+        )
         return _plus_residual(verts, self._store(), expr, char)
 
     def _store(self):
@@ -138,8 +139,10 @@ class Preview(QObject):
         return self.doc.project.residuals if self.with_residuals else None
 
     def _adds_residual(self, name: str) -> bool:
-        return self.with_residuals and self.doc.project.residuals.of(
-            self.doc.library.expression(name)) is not None
+        return (
+            self.with_residuals
+            and self.doc.project.residuals.of(self.doc.library.expression(name)) is not None
+        )
 
     def source(self, entry: ModelEntry, name: str) -> str:
         """How ``name`` is shown on ``entry``: "rules" or "clone", with " + residual" when a
@@ -254,8 +257,10 @@ class Preview(QObject):
 
     def busy(self, entry: ModelEntry | None = None, name: str | None = None) -> bool:
         """Is a bake being computed (for ``entry`` / ``name``, or at all)?"""
-        return any((entry is None or k[0] == id(entry)) and (name is None or k[1] == name)
-                   for k in self._pending)
+        return any(
+            (entry is None or k[0] == id(entry)) and (name is None or k[1] == name)
+            for k in self._pending
+        )
 
     def close(self) -> None:
         """Stop the bake worker (the window is closing)."""

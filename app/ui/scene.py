@@ -37,8 +37,9 @@ def frame_or_box(char) -> tuple[np.ndarray, np.ndarray, float]:
         return (lo + hi) / 2, np.eye(3), float(np.linalg.norm(hi - lo)) * 0.3 or 1.0
 
 
-def landmark_frame(landmarks: Mapping, faces: np.ndarray, vertices: np.ndarray,
-                   normals: np.ndarray) -> tuple[list[str], np.ndarray, np.ndarray]:
+def landmark_frame(
+    landmarks: Mapping, faces: np.ndarray, vertices: np.ndarray, normals: np.ndarray
+) -> tuple[list[str], np.ndarray, np.ndarray]:
     """Codes, displayed positions and displayed normals of ``landmarks``.
 
     Parameters
@@ -82,7 +83,9 @@ def opening_key(mesh, landmarks) -> tuple:
     lips' and lids' landmarks (a cache key)."""
     return (id(mesh),) + tuple(
         (c, landmarks[c].triangle) if c in landmarks else (c, None)
-        for pair in OPENING_PAIRS for c in pair)
+        for pair in OPENING_PAIRS
+        for c in pair
+    )
 
 
 def zone_shapes(char, library, expression, clone=None) -> list[tuple]:
@@ -107,8 +110,12 @@ def zone_shapes(char, library, expression, clone=None) -> list[tuple]:
     return out
 
 
-def measure_lines(measure, positions: Mapping[str, np.ndarray], frame,
-                  surface_line: Callable[[tuple], np.ndarray | None]) -> list[np.ndarray]:
+def measure_lines(
+    measure,
+    positions: Mapping[str, np.ndarray],
+    frame,
+    surface_line: Callable[[tuple], np.ndarray | None],
+) -> list[np.ndarray]:
     """The polylines that draw one measure between the displayed landmark ``positions``.
 
     ``frame`` is the face frame (``None``: the axial and axis-angle measures draw nothing);
@@ -127,8 +134,11 @@ def measure_lines(measure, positions: Mapping[str, np.ndarray], frame,
     elif measure.kind == "axis_angle" and frame is not None:
         ax = frame.axis(measure.axis)
         length = float(np.linalg.norm(p[1] - p[0]))
-        lines += [np.array(p), np.array([p[0], p[0] + ax * length]),
-                  arc(p[0], p[1] - p[0], ax, 0.35 * length)]
+        lines += [
+            np.array(p),
+            np.array([p[0], p[0] + ax * length]),
+            arc(p[0], p[1] - p[0], ax, 0.35 * length),
+        ]
     elif measure.kind == "angle":
         a, b, c = p
         r = 0.3 * min(np.linalg.norm(a - b), np.linalg.norm(c - b))
@@ -165,8 +175,9 @@ def arc(centre, u, v, radius: float, n: int = 16) -> np.ndarray | None:
     return centre + radius * (np.cos(t)[:, None] * u + np.sin(t)[:, None] * w)
 
 
-def front_camera(axes: np.ndarray, landmark_points: np.ndarray | None,
-                 vertices: np.ndarray) -> tuple:
+def front_camera(
+    axes: np.ndarray, landmark_points: np.ndarray | None, vertices: np.ndarray
+) -> tuple:
     """``(position, focal point, view up, view angle)`` looking at the face from the front
     (along the frame's third axis): at the landmarks' centre when at least three are given,
     else at the mesh's bounding box."""

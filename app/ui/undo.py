@@ -36,8 +36,16 @@ class SetLandmark(QUndoCommand):
     ``proposals``, if given, replaces the entry's proposals in the same step (the old ones
     are kept for undo)."""
 
-    def __init__(self, doc, entry, code: str, new: SurfacePoint | None, text: str = "",
-                 drag_id: int | None = None, proposals: dict | None = None):
+    def __init__(
+        self,
+        doc,
+        entry,
+        code: str,
+        new: SurfacePoint | None,
+        text: str = "",
+        drag_id: int | None = None,
+        proposals: dict | None = None,
+    ):
         self.doc = doc
         self.entry = entry
         self.code = code
@@ -61,16 +69,21 @@ class SetLandmark(QUndoCommand):
         return LANDMARK_ID if self.drag_id is not None else -1
 
     def mergeWith(self, other) -> bool:
-        if not (isinstance(other, SetLandmark) and other.drag_id == self.drag_id
-                and other.entry is self.entry and other.code == self.code):
+        if not (
+            isinstance(other, SetLandmark)
+            and other.drag_id == self.drag_id
+            and other.entry is self.entry
+            and other.code == self.code
+        ):
             return False
         self.new = other.new
         if other.new_proposals is not None:
             if self.old_proposals is None:  # this drag's first moves left them alone
                 self.old_proposals = other.old_proposals
             self.new_proposals = other.new_proposals
-        self.setObsolete(_same_point(self.old, self.new)
-                         and self.old_proposals == self.new_proposals)
+        self.setObsolete(
+            _same_point(self.old, self.new) and self.old_proposals == self.new_proposals
+        )
         return True
 
 
@@ -81,8 +94,9 @@ class SetReview(QUndoCommand):
     ``landmarks`` maps codes to their new point (``None`` removes); ``proposals`` is the
     entry's whole new proposal dict (``None`` leaves it alone)."""
 
-    def __init__(self, doc, entry, text: str, landmarks: dict | None = None,
-                 proposals: dict | None = None):
+    def __init__(
+        self, doc, entry, text: str, landmarks: dict | None = None, proposals: dict | None = None
+    ):
         super().__init__(text)
         self.doc = doc
         self.entry = entry
@@ -102,8 +116,15 @@ class SetLibrary(QUndoCommand):
     """Replace the project's library (every library edit: expressions, zones, measures,
     recorded proportions). ``hint`` tells the panels what to select after redo / undo."""
 
-    def __init__(self, doc, new: Library, text: str, hint: dict | None = None,
-                 undo_hint: dict | None = None, merge_key: str | None = None):
+    def __init__(
+        self,
+        doc,
+        new: Library,
+        text: str,
+        hint: dict | None = None,
+        undo_hint: dict | None = None,
+        merge_key: str | None = None,
+    ):
         super().__init__(text)
         self.doc = doc
         self.old = doc.project.library

@@ -62,9 +62,17 @@ class Job(QObject):
 
     finished = Signal()
 
-    def __init__(self, parent: QWidget, title: str, fn: Callable, on_done: Callable,
-                 on_error: Callable | None = None, on_cancel: Callable | None = None,
-                 dialog: bool = True, min_duration_ms: int = 300):
+    def __init__(
+        self,
+        parent: QWidget,
+        title: str,
+        fn: Callable,
+        on_done: Callable,
+        on_error: Callable | None = None,
+        on_cancel: Callable | None = None,
+        dialog: bool = True,
+        min_duration_ms: int = 300,
+    ):
         super().__init__(parent)
         self.done = False
         self.outcome: str | None = None  # "ok", "error", "cancelled"

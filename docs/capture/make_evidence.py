@@ -74,30 +74,41 @@ def capture_ict(ict: Path, lines: list[str]):
                 "captured": opening_gap(base, blink[0].vertices, f"en_{s}", f"ex_{s}"),
             }
         doc["blink_lid_gap_iod"] = {
-            s: {k: {"smallest": v[0], "open": v[1]} for k, v in g.items()}
-            for s, g in gaps.items()}
+            s: {k: {"smallest": v[0], "open": v[1]} for k, v in g.items()} for s, g in gaps.items()
+        }
     atomic_write_text(HERE / "ict_report.json", json.dumps(doc, indent=1) + "\n")
-    lines += [f"ICT-FaceKit generic face, {base.mesh.n_vertices} vertices, "
-              f"{len(results)} expressions, N = {opts.steps} steps, at most "
-              f"{opts.max_zones} zones; {wall:.0f} s in all.", "",
-              "| expression | zones | share | mean error (iod) | max error (iod) | time (s) |",
-              "|---|---:|---:|---:|---:|---:|"]
+    lines += [
+        f"ICT-FaceKit generic face, {base.mesh.n_vertices} vertices, "
+        f"{len(results)} expressions, N = {opts.steps} steps, at most "
+        f"{opts.max_zones} zones; {wall:.0f} s in all.",
+        "",
+        "| expression | zones | share | mean error (iod) | max error (iod) | time (s) |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
     for r in results:
         q = r.quality
-        lines.append(f"| {q.expression} | {q.zones} | {q.share:.3f} | {q.mean_error:.4f} | "
-                     f"{q.max_error:.4f} | {q.seconds:.1f} |")
+        lines.append(
+            f"| {q.expression} | {q.zones} | {q.share:.3f} | {q.mean_error:.4f} | "
+            f"{q.max_error:.4f} | {q.seconds:.1f} |"
+        )
     shares = [r.quality.share for r in results]
-    lines += [f"| **mean** | {np.mean([r.quality.zones for r in results]):.0f} | "
-              f"**{np.mean(shares):.3f}** | | | |", "",
-              f"Lowest share: {min(shares):.3f} "
-              f"({results[int(np.argmin(shares))].quality.expression}).", ""]
+    lines += [
+        f"| **mean** | {np.mean([r.quality.zones for r in results]):.0f} | "
+        f"**{np.mean(shares):.3f}** | | | |",
+        "",
+        f"Lowest share: {min(shares):.3f} ({results[int(np.argmin(shares))].quality.expression}).",
+        "",
+    ]
     if gaps:
-        lines += ["Blink, gap between the lid margins (iod; smallest over the margin band, "
-                  "and largest along the closest ring):", "",
-                  "| eye | neutral | example | captured |", "|---|---|---|---|"]
+        lines += [
+            "Blink, gap between the lid margins (iod; smallest over the margin band, "
+            "and largest along the closest ring):",
+            "",
+            "| eye | neutral | example | captured |",
+            "|---|---|---|---|",
+        ]
         for s, g in gaps.items():
-            cells = [f"{g[k][0]:+.4f} / {g[k][1]:.4f}" for k in ("neutral", "example",
-                                                                 "captured")]
+            cells = [f"{g[k][0]:+.4f} / {g[k][1]:.4f}" for k in ("neutral", "example", "captured")]
             lines.append(f"| {s} | " + " | ".join(cells) + " |")
         lines.append("")
     return base, lib
@@ -108,16 +119,27 @@ def round_trip(lines: list[str]):
     base = load_character(DEFAULT_BASE_MESH)
     setup = CaptureSetup(base, library)
     rows = []
-    lines += [f"Round trip on the bundled default library ({len(library.expressions)} "
-              f"expressions on {base.name}, {base.mesh.n_vertices} vertices):", "",
-              "| expression | its zones | captured zones | share |", "|---|---:|---:|---:|"]
+    lines += [
+        f"Round trip on the bundled default library ({len(library.expressions)} "
+        f"expressions on {base.name}, {base.mesh.n_vertices} vertices):",
+        "",
+        "| expression | its zones | captured zones | share |",
+        "|---|---:|---:|---:|",
+    ]
     for e in library.expressions:
         moved = apply_expression(e, base, library)
         res = capture_expression(setup, e.name, moved, CaptureOptions(steps=e.steps))
-        rows.append({"expression": e.name, "zones": len(e.zones),
-                     "captured_zones": res.quality.zones, "share": res.quality.share})
-        lines.append(f"| {e.name} | {len(e.zones)} | {res.quality.zones} | "
-                     f"{res.quality.share:.3f} |")
+        rows.append(
+            {
+                "expression": e.name,
+                "zones": len(e.zones),
+                "captured_zones": res.quality.zones,
+                "share": res.quality.share,
+            }
+        )
+        lines.append(
+            f"| {e.name} | {len(e.zones)} | {res.quality.zones} | {res.quality.share:.3f} |"
+        )
     shares = [r["share"] for r in rows]
     lines += ["", f"Lowest share {min(shares):.3f}, mean {np.mean(shares):.3f}.", ""]
     atomic_write_text(HERE / "round_trip.json", json.dumps(rows, indent=1) + "\n")
@@ -128,27 +150,51 @@ def contact_sheet(base, lib, ict: Path):
 
     targets = [load_character(m) for m in default_target_meshes()]
     names = lib.expression_names()
-    files = render_contact_sheet(lib, base, targets, names, HERE / "ict_contact_sheet.png",
-                                 per_model=False, size=180)
+    files = render_contact_sheet(
+        lib, base, targets, names, HERE / "ict_contact_sheet.png", per_model=False, size=180
+    )
     # The mouths close up: the cat's is small under its muzzle in a face-sized cell; and the
     # same with the optional per-vertex residual (not rules) added after the zones.
-    files += render_contact_sheet(lib, base, targets, names, HERE / "ict_contact_sheet_mouth.png",
-                                  per_model=False, size=180, region="mouth")
+    files += render_contact_sheet(
+        lib,
+        base,
+        targets,
+        names,
+        HERE / "ict_contact_sheet_mouth.png",
+        per_model=False,
+        size=180,
+        region="mouth",
+    )
     residuals = library_residuals(base, lib, read_examples(ict)[1])
-    return files + render_contact_sheet(lib, base, targets, names,
-                                        HERE / "ict_contact_sheet_mouth_residual.png",
-                                        per_model=False, size=180, region="mouth",
-                                        residuals=residuals)
+    return files + render_contact_sheet(
+        lib,
+        base,
+        targets,
+        names,
+        HERE / "ict_contact_sheet_mouth_residual.png",
+        per_model=False,
+        size=180,
+        region="mouth",
+        residuals=residuals,
+    )
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--ict", type=Path, required=True, metavar="ICT_GENERIC_DIR",
-                    help="the ICT-FaceKit generic face (neutral.obj and the expressions)")
+    ap.add_argument(
+        "--ict",
+        type=Path,
+        required=True,
+        metavar="ICT_GENERIC_DIR",
+        help="the ICT-FaceKit generic face (neutral.obj and the expressions)",
+    )
     ap.add_argument("--no-render", action="store_true")
-    ap.add_argument("--sheet-only", action="store_true",
-                    help="only re-render the contact sheet from the stored captured library "
-                         "(after a change to cloning or to the targets)")
+    ap.add_argument(
+        "--sheet-only",
+        action="store_true",
+        help="only re-render the contact sheet from the stored captured library "
+        "(after a change to cloning or to the targets)",
+    )
     args = ap.parse_args(argv)
     if args.sheet_only:
         base = load_character(args.ict / "neutral.obj", ICT_LANDMARKS, "ict_generic")

@@ -12,11 +12,15 @@ def grid(n: int = 21, groove_depth: float = 0.3):
     """A square sheet on z = 0 with a groove along y = 0 (z dips by ``groove_depth``)."""
     xs = np.linspace(-1.0, 1.0, n)
     x, y = np.meshgrid(xs, xs, indexing="ij")
-    z = -groove_depth * np.exp(-(y / 0.15) ** 2)
+    z = -groove_depth * np.exp(-((y / 0.15) ** 2))
     v = np.c_[x.ravel(), y.ravel(), z.ravel()]
     idx = np.arange(n * n).reshape(n, n)
-    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), \
-        idx[:-1, 1:].ravel()
+    a, b, c, d = (
+        idx[:-1, :-1].ravel(),
+        idx[1:, :-1].ravel(),
+        idx[1:, 1:].ravel(),
+        idx[:-1, 1:].ravel(),
+    )
     # Alternate the diagonals so no straight row of edges runs off the groove for free.
     f = np.vstack([np.c_[a, b, c], np.c_[a, c, d]])
     return v, f, idx

@@ -8,7 +8,7 @@ from app.deform.geometry import boundary_loops, edges, vertex_normals
 
 def _box(size=(1.0, 1.0, 1.0), n=6):
     """A closed axis-aligned box centred at the origin, each face an n x n grid, outward."""
-    sx, sy, sz = (np.asarray(size, float) / 2.0)
+    sx, sy, sz = np.asarray(size, float) / 2.0
     verts, faces = [], []
 
     def face(origin, du, dv):
@@ -23,12 +23,12 @@ def _box(size=(1.0, 1.0, 1.0), n=6):
                 faces.extend([(a, b, d), (a, d, c)])
 
     x, y, z = np.eye(3)
-    face(np.array([-sx, -sy, sz]), 2 * sx * x, 2 * sy * y)     # +z
-    face(np.array([-sx, sy, -sz]), 2 * sx * x, -2 * sy * y)    # -z
-    face(np.array([sx, -sy, -sz]), 2 * sy * y, 2 * sz * z)     # +x
-    face(np.array([-sx, -sy, -sz]), 2 * sz * z, 2 * sy * y)    # -x
-    face(np.array([-sx, sy, -sz]), 2 * sz * z, 2 * sx * x)     # +y
-    face(np.array([-sx, -sy, -sz]), 2 * sx * x, 2 * sz * z)    # -y
+    face(np.array([-sx, -sy, sz]), 2 * sx * x, 2 * sy * y)  # +z
+    face(np.array([-sx, sy, -sz]), 2 * sx * x, -2 * sy * y)  # -z
+    face(np.array([sx, -sy, -sz]), 2 * sy * y, 2 * sz * z)  # +x
+    face(np.array([-sx, -sy, -sz]), 2 * sz * z, 2 * sy * y)  # -x
+    face(np.array([-sx, sy, -sz]), 2 * sz * z, 2 * sx * x)  # +y
+    face(np.array([-sx, -sy, -sz]), 2 * sx * x, 2 * sz * z)  # -y
     v = np.array(verts)
     # weld the shared edges
     key, inverse = np.unique(np.round(v, 9), axis=0, return_inverse=True)
@@ -67,8 +67,11 @@ def test_plane_section_through_vertices_does_not_depend_on_rounding():
     through = plane_section_points(v, f, np.array([1.0, 0.0, 0.0]), 0.0)  # a row of vertices
     nudged = plane_section_points(v, f, np.array([1.0, 0.0, 0.0]), 1e-13)
     assert len(through) == len(nudged) > 0
-    np.testing.assert_allclose(np.sort(through[:, 1] + 10 * through[:, 2]),
-                               np.sort(nudged[:, 1] + 10 * nudged[:, 2]), atol=1e-9)
+    np.testing.assert_allclose(
+        np.sort(through[:, 1] + 10 * through[:, 2]),
+        np.sort(nudged[:, 1] + 10 * nudged[:, 2]),
+        atol=1e-9,
+    )
 
 
 def test_boundary_loops_of_an_open_box():
@@ -134,6 +137,8 @@ def test_slit_margins_split_an_opening_at_its_corners():
         assert {int(arc[0]), int(arc[-1])} == set(corners)
         np.testing.assert_allclose(np.linalg.norm(np.diff(v[arc], axis=0), axis=1), 0.05)
     assert {frozenset(a[1:-1].tolist()), frozenset(b[1:-1].tolist())} == {
-        frozenset(upper.tolist()), frozenset(lower.tolist())}
+        frozenset(upper.tolist()),
+        frozenset(lower.tolist()),
+    }
     # vertices that are not one cycle of open edges are not split
     assert slit_margins(v, f, np.concatenate([slit, [0]])) is None

@@ -22,11 +22,20 @@ def random_zones(rng, n_points=300):
     zs = cap.ZoneSet(
         centre=rng.normal(size=(5, 3)),
         radius=np.array([1.5, 2.0, 1.2, 2.5, 1.8]),
-        shape=np.stack([np.eye(3), np.diag([1, 1 / 0.6, 1 / 0.8]) @ axes, np.eye(3),
-                        np.diag([1 / 0.7, 1, 2]), np.eye(3)]),
+        shape=np.stack(
+            [
+                np.eye(3),
+                np.diag([1, 1 / 0.6, 1 / 0.8]) @ axes,
+                np.eye(3),
+                np.diag([1 / 0.7, 1, 2]),
+                np.eye(3),
+            ]
+        ),
         falloff=np.array([0, 1, 2, 1, 0]),
         is_arc=np.array([False, False, True, True, False]),
-        pivot=rng.normal(size=(5, 3)), axis=rng.normal(size=(5, 3)))
+        pivot=rng.normal(size=(5, 3)),
+        axis=rng.normal(size=(5, 3)),
+    )
     p = np.zeros((5, cap.PARAM_SLOTS))
     p[:, 0:3] = rng.normal(size=(5, 3)) * 0.5
     p[2, :3] = [0.6, 0.3, -0.2]  # arc: angle, pivot shift
@@ -62,8 +71,9 @@ def test_jacobian_matches_finite_differences(steps):
             pp, pm = p.copy(), p.copy()
             pp[j, k] += h
             pm[j, k] -= h
-            fd = (warp(x, zs.zones(pp), steps, list(w))
-                  - warp(x, zs.zones(pm), steps, list(w))).ravel() / (2 * h)
+            fd = (
+                warp(x, zs.zones(pp), steps, list(w)) - warp(x, zs.zones(pm), steps, list(w))
+            ).ravel() / (2 * h)
             col = J[:, j * cap.PARAM_SLOTS + k]
             scale = max(np.abs(fd).max(), 1e-6)
             assert np.abs(fd - col).max() <= 1e-5 * scale, (j, k)
@@ -82,8 +92,11 @@ def test_interacting_pairs_are_exactly_the_pairs_that_meet():
         y = positions_after(x, zones, steps, w, k)
         for j, z in enumerate(zones):
             d = y - z.path(steps)[k]
-            s = (np.linalg.norm(d @ z.metric.T, axis=1) if z.metric is not None
-                 else np.linalg.norm(d, axis=1) / z.radius)
+            s = (
+                np.linalg.norm(d @ z.metric.T, axis=1)
+                if z.metric is not None
+                else np.linalg.norm(d, axis=1) / z.radius
+            )
             truth |= {(int(i), j) for i in np.flatnonzero((s < 1) & (w[j] > 0))}
     assert found == truth
 
@@ -95,19 +108,41 @@ def positions_after(x, zones, steps, w, k):
     part = []
     for z in zones:
         if z.motion == "line":
-            part.append(Zone(center=z.center, radius=z.radius, falloff=z.falloff,
-                             metric=z.metric, translation=z.translation * k / steps))
+            part.append(
+                Zone(
+                    center=z.center,
+                    radius=z.radius,
+                    falloff=z.falloff,
+                    metric=z.metric,
+                    translation=z.translation * k / steps,
+                )
+            )
         else:
-            part.append(Zone(center=z.center, radius=z.radius, falloff=z.falloff,
-                             metric=z.metric, motion="arc", pivot=z.pivot, axis=z.axis,
-                             angle=z.angle * k / steps))
+            part.append(
+                Zone(
+                    center=z.center,
+                    radius=z.radius,
+                    falloff=z.falloff,
+                    metric=z.metric,
+                    motion="arc",
+                    pivot=z.pivot,
+                    axis=z.axis,
+                    angle=z.angle * k / steps,
+                )
+            )
     return warp(x, part, k, list(w))
 
 
 def test_zoneset_checks_its_input():
-    good = dict(centre=np.zeros((1, 3)), radius=np.ones(1), shape=np.eye(3)[None],
-                falloff=np.zeros(1, int), is_arc=np.zeros(1, bool), pivot=np.zeros((1, 3)),
-                axis=np.zeros((1, 3)))
+    good = dict(
+        centre=np.zeros((1, 3)),
+        radius=np.ones(1),
+        shape=np.eye(3)[None],
+        falloff=np.zeros(1, int),
+        is_arc=np.zeros(1, bool),
+        pivot=np.zeros((1, 3)),
+        axis=np.zeros((1, 3)),
+    )
     cap.ZoneSet(**good)
     with pytest.raises(ValueError, match="radii"):
         cap.ZoneSet(**dict(good, radius=np.zeros(1)))
@@ -133,8 +168,16 @@ def candidate_grid():
     """Candidates on a grid, line zones of two radii plus one arc about the x axis."""
     c = np.array([[a, b, 0.0] for a in (-1.5, -0.5, 0.5, 1.5) for b in (-1.5, -0.5, 0.5, 1.5)])
     zones = [Zone(center=p, radius=r, falloff="smoothstep") for p in c for r in (0.9, 1.6)]
-    zones.append(Zone(center=(0, -1.0, 0), radius=1.5, motion="arc", pivot=(0, 1.5, -1.0),
-                      axis=(1, 0, 0), falloff="smoothstep"))
+    zones.append(
+        Zone(
+            center=(0, -1.0, 0),
+            radius=1.5,
+            motion="arc",
+            pivot=(0, 1.5, -1.0),
+            axis=(1, 0, 0),
+            falloff="smoothstep",
+        )
+    )
     return cap.ZoneSet.from_zones(zones)
 
 
@@ -185,22 +228,29 @@ def test_fit_expression_rounds_and_progress():
     p[:, :3] = [[0.2, 0.1, 0.0], [0.0, 0.3, 0.1], [-0.2, 0.0, 0.2]]
     y, _ = cap.warp_jacobian(x, cands.subset(idx), p, 6)
     calls = []
-    res = cap.fit_expression(x, y - x, cands, 6, max_zones=8, evaluations=60,
-                             progress=lambda k, n: calls.append((k, n)))
+    res = cap.fit_expression(
+        x, y - x, cands, 6, max_zones=8, evaluations=60, progress=lambda k, n: calls.append((k, n))
+    )
     assert res.share > 0.97
     assert len(res.chosen) <= 8 and len(set(res.chosen.tolist())) == len(res.chosen)
     assert calls and all(n == 60 for _, n in calls) and calls[-1][0] <= 60
     with pytest.raises(cap.FitStopped):
-        cap.fit_expression(x, y - x, cands, 6, max_zones=8, evaluations=60,
-                           progress=lambda k, n: False if k > 3 else None)
+        cap.fit_expression(
+            x,
+            y - x,
+            cands,
+            6,
+            max_zones=8,
+            evaluations=60,
+            progress=lambda k, n: False if k > 3 else None,
+        )
 
 
 def test_fit_expression_takes_proposed_zones():
     """A zone no candidate matches is found through ``propose`` (centred on the residual)."""
     x = grid_points(16)
     cands = candidate_grid().subset([0, 1])  # far from where the example moves
-    z = cap.ZoneSet.from_zones([Zone(center=(1.0, 1.0, 0.2), radius=0.8,
-                                     falloff="smoothstep")])
+    z = cap.ZoneSet.from_zones([Zone(center=(1.0, 1.0, 0.2), radius=0.8, falloff="smoothstep")])
     p = np.zeros((1, cap.PARAM_SLOTS))
     p[0, :3] = [0.0, 0.0, 0.1]
     y, _ = cap.warp_jacobian(x, z, p, 4)
@@ -209,11 +259,20 @@ def test_fit_expression_takes_proposed_zones():
     def propose(view, residual):
         asked.append(residual.copy())
         peak = x[view][np.argmax(np.linalg.norm(residual, axis=1))]
-        return cap.ZoneSet.from_zones([Zone(center=peak, radius=0.8,
-                                            falloff="smoothstep")]), None
+        return cap.ZoneSet.from_zones([Zone(center=peak, radius=0.8, falloff="smoothstep")]), None
 
-    res = cap.fit_expression(x, y - x, cands, 4, max_zones=4, first_round=1, per_round=1,
-                             evaluations=60, propose=propose, min_gain=1e-4)
+    res = cap.fit_expression(
+        x,
+        y - x,
+        cands,
+        4,
+        max_zones=4,
+        first_round=1,
+        per_round=1,
+        evaluations=60,
+        propose=propose,
+        min_gain=1e-4,
+    )
     assert asked
     assert (res.chosen >= 2).any()
     assert res.share > 0.95
@@ -250,8 +309,15 @@ def _mirrored_set(zs: cap.ZoneSet, m: np.ndarray, flip_axes: np.ndarray) -> cap.
     """The mirror image of every zone (plane through the origin); arc axes reflected, and
     turned round where ``flip_axes``."""
     axis = zs.axis @ m.T * np.where(flip_axes, -1.0, 1.0)[:, None]
-    return cap.ZoneSet(zs.centre @ m.T, zs.radius, zs.shape @ m, zs.falloff, zs.is_arc,
-                       zs.pivot @ m.T, np.where(zs.is_arc[:, None], axis, zs.axis))
+    return cap.ZoneSet(
+        zs.centre @ m.T,
+        zs.radius,
+        zs.shape @ m,
+        zs.falloff,
+        zs.is_arc,
+        zs.pivot @ m.T,
+        np.where(zs.is_arc[:, None], axis, zs.axis),
+    )
 
 
 @pytest.mark.parametrize("flip", [False, True])
@@ -293,8 +359,9 @@ def grid_symmetry(cands: cap.ZoneSet) -> cap.Symmetry:
 def test_symmetry_checks_and_partners():
     cands = candidate_grid()
     sym = grid_symmetry(cands)
-    picked, start, own = _with_partners(sym, np.array([0, 1]), np.ones((2, cap.PARAM_SLOTS)),
-                                            np.zeros(0, np.int64), 10)
+    picked, start, own = _with_partners(
+        sym, np.array([0, 1]), np.ones((2, cap.PARAM_SLOTS)), np.zeros(0, np.int64), 10
+    )
     assert picked.tolist() == [0, 1, 24, 25] and own == 2 and not start[2:].any()
     assert sym.groups(np.array([0, 24, len(cands) - 1])) == [[0, 1], [2]]
     with pytest.raises(ValueError, match="mutual"):
@@ -317,14 +384,12 @@ def test_tied_fit_is_the_mirror_image_of_itself():
     truth[1] = cap.mirror_map(cands, i, j, m) @ truth[0]
     truth[2, cap.ANGLE] = 0.2
     y, _ = cap.warp_jacobian(x, cands.subset([i, j, arc]), truth, 6)
-    res = cap.fit_expression(x, y - x, cands, 6, max_zones=10, evaluations=80,
-                             symmetry=sym)
+    res = cap.fit_expression(x, y - x, cands, 6, max_zones=10, evaluations=80, symmetry=sym)
     chosen = res.chosen.tolist()
     assert res.share > 0.97
     assert len(chosen) <= 10
     # partners come along only while they fit in the room left
-    small = cap.fit_expression(x, y - x, cands, 6, max_zones=3, evaluations=40,
-                               symmetry=sym)
+    small = cap.fit_expression(x, y - x, cands, 6, max_zones=3, evaluations=40, symmetry=sym)
     assert len(small.chosen) <= 3
     assert all(int(sym.partner[c]) in small.chosen for c in small.chosen)
     for k, c in enumerate(chosen):
@@ -333,7 +398,9 @@ def test_tied_fit_is_the_mirror_image_of_itself():
         if partner != c:
             np.testing.assert_allclose(
                 res.params[chosen.index(partner)],
-                cap.mirror_map(cands, c, partner, m) @ res.params[k], atol=1e-9)
+                cap.mirror_map(cands, c, partner, m) @ res.params[k],
+                atol=1e-9,
+            )
         elif not cands.is_arc[c]:
             assert abs(res.params[k, 0]) < 1e-9 and abs(res.params[k, 4]) < 1e-9
     # so the warp is its own mirror image
@@ -356,7 +423,6 @@ def test_tie_holds_in_fit_zones_from_a_lopsided_start():
     start = np.zeros((2, cap.PARAM_SLOTS))
     start[0, :3] = [0.3, 0.0, 0.0]  # one side only
     tie = sym.tie(cands, idx)
-    res = cap.fit_zones(x, y, zs, 4, start, options=cap.FitOptions(max_iterations=40),
-                        tie=tie)
+    res = cap.fit_zones(x, y, zs, 4, start, options=cap.FitOptions(max_iterations=40), tie=tie)
     assert res.share > 0.99
     np.testing.assert_allclose(res.params[1], tie[1][1] @ res.params[0], atol=1e-9)

@@ -80,11 +80,11 @@ def test_invariant_under_rotation_translation_and_scale(seed):
     p_f = f.point_to_model(local * f.scale)
     p_g = g.point_to_model(local * g.scale)
     assert np.allclose(p_g, s * rot @ p_f + t, atol=1e-9)
-    assert np.allclose(g.to_model([0.0, 1.0, 0.0]), rot @ f.to_model([0.0, 1.0, 0.0]),
-                       atol=1e-12)
+    assert np.allclose(g.to_model([0.0, 1.0, 0.0]), rot @ f.to_model([0.0, 1.0, 0.0]), atol=1e-12)
     # Frame coordinates of the landmarks, in face units, do not change.
-    assert np.allclose(g.point_to_frame(moved) / g.scale, f.point_to_frame(pts) / f.scale,
-                       atol=1e-12)
+    assert np.allclose(
+        g.point_to_frame(moved) / g.scale, f.point_to_frame(pts) / f.scale, atol=1e-12
+    )
 
 
 def test_conversions_round_trip():
@@ -128,12 +128,12 @@ def test_coincident_eye_corners():
 
 
 def test_vertical_parallel_to_eye_line():
-    err = _raises_naming(("sn", "n"), EX_R, EX_L, np.array([-1.0, 0.0, 0.0]),
-                         np.array([2.0, 0.0, 0.0]))
+    err = _raises_naming(
+        ("sn", "n"), EX_R, EX_L, np.array([-1.0, 0.0, 0.0]), np.array([2.0, 0.0, 0.0])
+    )
     assert "parallel" in str(err)
     # Along the eye line, shifted off it: still parallel.
-    _raises_naming(("sn", "n"), EX_R, EX_L, np.array([-1.0, 2.0, 3.0]),
-                   np.array([5.0, 2.0, 3.0]))
+    _raises_naming(("sn", "n"), EX_R, EX_L, np.array([-1.0, 2.0, 3.0]), np.array([5.0, 2.0, 3.0]))
 
 
 def test_coincident_lower_and_upper():

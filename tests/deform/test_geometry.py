@@ -46,8 +46,7 @@ def _brute_force_closest(v, f, q):
     pts, tris = [], []
     for p in q:
         c = v[f]
-        bary = closest_points_on_triangles(np.repeat(p[None], len(f), 0), c[:, 0], c[:, 1],
-                                           c[:, 2])
+        bary = closest_points_on_triangles(np.repeat(p[None], len(f), 0), c[:, 0], c[:, 1], c[:, 2])
         cand = np.einsum("kc,kcx->kx", bary, c)
         d = np.sum((cand - p) ** 2, axis=1)
         k = int(np.argmin(d))
@@ -127,8 +126,9 @@ def test_closest_points_equal_a_brute_force_reference_on_a_random_mesh():
     q[0] = [9.0, 9.0, 9.1]
     ref_p, ref_t = _brute_force_closest(v, f, q)
     p, t, b = closest_points(v, f, q)
-    np.testing.assert_allclose(np.linalg.norm(p - q, axis=1), np.linalg.norm(ref_p - q, axis=1),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        np.linalg.norm(p - q, axis=1), np.linalg.norm(ref_p - q, axis=1), atol=1e-12
+    )
     np.testing.assert_allclose(p, np.einsum("kc,kcx->kx", b, v[f[t]]), atol=1e-12)
     assert np.all(b >= 0) and np.allclose(b.sum(axis=1), 1.0)
     index = surface_index(v, f)
@@ -139,8 +139,9 @@ def test_closest_points_equal_a_brute_force_reference_on_a_random_mesh():
     ps, _, _ = snap_points(v, f, q, index)
     assert np.all(np.linalg.norm(ps - q, axis=1) >= np.linalg.norm(p - q, axis=1) - 1e-12)
     ps, _, _ = snap_points(v, f, q, index, neighbours=len(v))
-    np.testing.assert_allclose(np.linalg.norm(ps - q, axis=1), np.linalg.norm(p - q, axis=1),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        np.linalg.norm(ps - q, axis=1), np.linalg.norm(p - q, axis=1), atol=1e-12
+    )
 
 
 def test_closest_points_check_their_input():

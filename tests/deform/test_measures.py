@@ -65,8 +65,9 @@ def test_polyline_length():
     assert polyline_length(np.array([[0, 0, 0], [0, 0, 0], [0, 0, 2]], dtype=float)) == 2.0
 
 
-@pytest.mark.parametrize("bad", [np.zeros((1, 3)), np.zeros((0, 3)), np.zeros((4, 2)),
-                                 np.zeros(3), np.zeros((2, 3, 1))])
+@pytest.mark.parametrize(
+    "bad", [np.zeros((1, 3)), np.zeros((0, 3)), np.zeros((4, 2)), np.zeros(3), np.zeros((2, 3, 1))]
+)
 def test_polyline_length_rejects_bad_shapes(bad):
     with pytest.raises(ValueError, match="polyline"):
         polyline_length(bad)
@@ -115,7 +116,8 @@ def test_angles_are_in_zero_to_pi():
         assert 0.0 <= val <= math.pi
         u, v = a - b, c - b
         assert val == pytest.approx(
-            math.acos(np.dot(u, v) / np.linalg.norm(u) / np.linalg.norm(v)), abs=1e-9)
+            math.acos(np.dot(u, v) / np.linalg.norm(u) / np.linalg.norm(v)), abs=1e-9
+        )
 
 
 def test_angle_of_a_zero_vector_is_refused():

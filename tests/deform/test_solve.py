@@ -24,8 +24,7 @@ def residual_for(truth, tol=1e-3):
 
 def test_recovers_parameters_of_a_nonlinear_problem():
     truth = np.array([2.0, 1.3, -0.5])
-    res = solve_parameters(residual_for(truth), [1.0, 0.5, 0.0], [0.0, 0.0, -2.0],
-                           [5.0, 5.0, 2.0])
+    res = solve_parameters(residual_for(truth), [1.0, 0.5, 0.0], [0.0, 0.0, -2.0], [5.0, 5.0, 2.0])
     assert isinstance(res, SolveResult)
     assert res.success
     assert np.allclose(res.x, truth, atol=1e-4)
@@ -58,8 +57,7 @@ def test_stays_at_x0_when_nothing_depends_on_the_parameters():
 def test_regularisation_pulls_an_underdetermined_problem_towards_x0():
     # Only the sum is observed: the solution is the point on x0 + x1 = 1 nearest to x0.
     x0 = np.array([0.8, 0.6])
-    res = solve_parameters(lambda x: np.array([(x[0] + x[1] - 1.0) / 1e-3]), x0,
-                           [-5, -5], [5, 5])
+    res = solve_parameters(lambda x: np.array([(x[0] + x[1] - 1.0) / 1e-3]), x0, [-5, -5], [5, 5])
     assert np.allclose(res.x, [0.6, 0.4], atol=1e-5)
 
 
@@ -87,8 +85,9 @@ def test_respects_bounds():
     assert res.x[0] == pytest.approx(1.5, abs=1e-6)
     assert res.x[2] == pytest.approx(-0.2, abs=1e-6)
     # A parameter fixed by equal bounds stays there.
-    res = solve_parameters(residual_for(truth), [1.0, 1.3, 0.0], [0.0, 1.3, -2.0],
-                           [5.0, 1.3 + 1e-12, 2.0])
+    res = solve_parameters(
+        residual_for(truth), [1.0, 1.3, 0.0], [0.0, 1.3, -2.0], [5.0, 1.3 + 1e-12, 2.0]
+    )
     assert abs(res.x[1] - 1.3) < 1e-9
 
 
@@ -118,8 +117,7 @@ def test_max_evaluations_is_honoured():
         calls.append(1)
         return residual_for([2.0, 1.3, -0.5])(x)
 
-    res = solve_parameters(residuals, [1.0, 0.5, 0.0], [0, 0, -2], [5, 5, 2],
-                           max_evaluations=5)
+    res = solve_parameters(residuals, [1.0, 0.5, 0.0], [0, 0, -2], [5, 5, 2], max_evaluations=5)
     # The Jacobian is by finite differences: each evaluation of the solver costs up to p + 1
     # calls, plus one for the final residuals.
     assert len(calls) == res.evaluations
@@ -139,8 +137,9 @@ def test_solves_a_zone_amount_from_a_stored_proportion():
         return proportion("distance", neutral, distance(p[0], p[1]), scale=1.0)
 
     target = measured(0.35)
-    res = solve_parameters(lambda x: np.array([(measured(x[0]) - target) / 1e-4]),
-                           [0.1], [0.0], [1.0])
+    res = solve_parameters(
+        lambda x: np.array([(measured(x[0]) - target) / 1e-4]), [0.1], [0.0], [1.0]
+    )
     assert res.x[0] == pytest.approx(0.35, abs=1e-4)
 
 
@@ -174,8 +173,9 @@ def test_batch_jacobian_never_steps_outside_the_bounds():
     truth = np.array([2.0, 1.3, -0.5])
     hi = np.array([1.5, 5.0, 2.0])
     seen = []
-    res = solve_parameters(None, [1.5, 5.0, 2.0], [0.0, 0.0, -2.0], hi,
-                           batch=_batch_for(truth, seen=seen))
+    res = solve_parameters(
+        None, [1.5, 5.0, 2.0], [0.0, 0.0, -2.0], hi, batch=_batch_for(truth, seen=seen)
+    )
     rows = np.concatenate(seen)
     assert (rows <= hi).all() and (rows >= [0.0, 0.0, -2.0]).all()
     assert res.x[0] == pytest.approx(1.5, abs=1e-6)

@@ -92,8 +92,11 @@ def _rot(x, pivot, axis, a):
     """Rodrigues rotation of one point, plain Python."""
     r = [x[k] - pivot[k] for k in range(3)]
     c, s = math.cos(a), math.sin(a)
-    cr = [axis[1] * r[2] - axis[2] * r[1], axis[2] * r[0] - axis[0] * r[2],
-          axis[0] * r[1] - axis[1] * r[0]]
+    cr = [
+        axis[1] * r[2] - axis[2] * r[1],
+        axis[2] * r[0] - axis[0] * r[2],
+        axis[0] * r[1] - axis[1] * r[0],
+    ]
     dot = sum(axis[k] * r[k] for k in range(3))
     return [pivot[k] + r[k] * c + cr[k] * s + axis[k] * dot * (1.0 - c) for k in range(3)]
 
@@ -102,8 +105,10 @@ def reference(points, zones, steps, weights=None):
     """Figure 6 generalised to every zone option (arc, falloffs, ellipsoids, weights)."""
     pts = [list(map(float, p)) for p in points]
     n = len(pts)
-    ws = [[1.0] * n if weights is None or weights[j] is None else list(map(float, weights[j]))
-          for j in range(len(zones))]
+    ws = [
+        [1.0] * n if weights is None or weights[j] is None else list(map(float, weights[j]))
+        for j in range(len(zones))
+    ]
     centres = [z.center.tolist() for z in zones]
     for _ in range(steps):
         disp = [[0.0, 0.0, 0.0] for _ in pts]
@@ -135,8 +140,7 @@ def reference(points, zones, steps, weights=None):
                 for k in range(3):
                     centres[j][k] += z.translation[k] / steps
             else:
-                centres[j] = _rot(centres[j], z.pivot.tolist(), z.axis.tolist(),
-                                  z.angle / steps)
+                centres[j] = _rot(centres[j], z.pivot.tolist(), z.axis.tolist(), z.angle / steps)
     return np.array(pts, dtype=np.float64).reshape(-1, 3)
 
 
@@ -174,8 +178,12 @@ def random_rich_zones(rng, count):
         falloff = ("linear", "smoothstep", "wendland")[j % 3]
         kw = {"falloff": falloff}
         if j % 2:
-            kw.update(motion="arc", pivot=c + rng.normal(size=3) * 2.0,
-                      axis=rng.normal(size=3), angle=rng.uniform(-0.8, 0.8))
+            kw.update(
+                motion="arc",
+                pivot=c + rng.normal(size=3) * 2.0,
+                axis=rng.normal(size=3),
+                angle=rng.uniform(-0.8, 0.8),
+            )
         else:
             v = rng.normal(size=3)
             kw["translation"] = v * rng.uniform(0.2, 1.5) / np.linalg.norm(v)
@@ -218,8 +226,12 @@ def test_rich_zones_equal_reference(seed, steps, engine):
     rng = np.random.default_rng(100 + seed)
     zones = random_rich_zones(rng, 4)
     pts = box(rng, 200, half=2.0)
-    weights = [rng.uniform(0, 1, len(pts)), None, np.where(rng.random(len(pts)) < 0.5, 0.0, 1.0),
-               None]
+    weights = [
+        rng.uniform(0, 1, len(pts)),
+        None,
+        np.where(rng.random(len(pts)) < 0.5, 0.0, 1.0),
+        None,
+    ]
     got = engine(pts, zones, steps, weights=weights)
     ref = reference(pts, zones, steps, weights)
     assert np.abs(got - ref).max() <= TOL
@@ -237,8 +249,10 @@ def test_generalised_reference_is_figure6_for_paper_zones():
 def test_a_zone_carries_points_into_another(engine):
     # Zone A carries points from x = -2 to x = 0, where zone B is waiting: B moves points that
     # start far outside its own swept region. This stresses the culling margins.
-    specs = [(np.array([-2.0, 0.0, 0.0]), 1.5, np.array([2.0, 0.0, 0.0])),
-             (np.array([0.0, -0.6, 0.0]), 0.5, np.array([0.0, 0.6, 0.0]))]
+    specs = [
+        (np.array([-2.0, 0.0, 0.0]), 1.5, np.array([2.0, 0.0, 0.0])),
+        (np.array([0.0, -0.6, 0.0]), 0.5, np.array([0.0, 0.6, 0.0])),
+    ]
     rng = np.random.default_rng(3)
     carried = rng.uniform([-2.3, -0.3, -0.3], [-1.7, 0.3, 0.3], (200, 3))
     pts = np.concatenate([carried, rng.uniform(-3, 3, (100, 3))])
@@ -259,8 +273,15 @@ def test_chained_line_and_arc_zones_equal_reference(engine):
     for j in range(4):
         c = start + rng.normal(size=3) * 0.2
         if j % 2:
-            z = Zone(c, 0.5, motion="arc", pivot=c + [0.0, 1.5, 0.0], axis=[0, 0, 1],
-                     angle=2.0, falloff="smoothstep")
+            z = Zone(
+                c,
+                0.5,
+                motion="arc",
+                pivot=c + [0.0, 1.5, 0.0],
+                axis=[0, 0, 1],
+                angle=2.0,
+                falloff="smoothstep",
+            )
         else:
             z = Zone(c, 0.6, rng.normal(size=3) * 1.5)
         zones.append(z)
@@ -444,8 +465,9 @@ def test_warp_sequential_equals_warp_for_one_zone(steps):
     for zone in random_rich_zones(rng, 4):
         w = rng.uniform(0, 1, len(pts))
         assert np.array_equal(warp_sequential(pts, [zone], steps), warp(pts, [zone], steps))
-        assert np.array_equal(warp_sequential(pts, [zone], steps, weights=[w]),
-                              warp(pts, [zone], steps, weights=[w]))
+        assert np.array_equal(
+            warp_sequential(pts, [zone], steps, weights=[w]), warp(pts, [zone], steps, weights=[w])
+        )
 
 
 def test_warp_sequential_is_composition_of_single_zone_warps():
@@ -469,8 +491,9 @@ def _sphere_mesh_vertices(n_lat=90, n_lon=120):
     th = np.linspace(0.02, np.pi - 0.02, n_lat)
     ph = np.linspace(0.0, 2 * np.pi, n_lon, endpoint=False)
     t, p = np.meshgrid(th, ph, indexing="ij")
-    return 2.0 * np.stack([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)],
-                          axis=-1).reshape(-1, 3)
+    return 2.0 * np.stack(
+        [np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)], axis=-1
+    ).reshape(-1, 3)
 
 
 @pytest.mark.parametrize("steps", [1, 8])
@@ -479,27 +502,42 @@ def test_landmarks_move_like_mesh_vertices(steps):
     verts = _sphere_mesh_vertices()
     assert len(verts) > 4096
     tree = cKDTree(verts)
-    zones = [Zone([2.0, 0.0, 0.0], 0.8, [0.5, 0.4, 0.0]),
-             Zone([0.0, 2.0, 0.3], 0.6, falloff="smoothstep", motion="arc",
-                  pivot=[0.0, 0.0, 0.0], axis=[1.0, 0.0, 0.0], angle=0.4),
-             Zone.ellipsoid([0.0, -1.4, 1.4], [1.0, 0.3, 0.5], falloff="wendland",
-                            translation=[0.0, 0.3, 0.3]),
-             Zone([1.2, 1.2, 1.0], 0.9, [-0.6, 0.0, 0.6])]
+    zones = [
+        Zone([2.0, 0.0, 0.0], 0.8, [0.5, 0.4, 0.0]),
+        Zone(
+            [0.0, 2.0, 0.3],
+            0.6,
+            falloff="smoothstep",
+            motion="arc",
+            pivot=[0.0, 0.0, 0.0],
+            axis=[1.0, 0.0, 0.0],
+            angle=0.4,
+        ),
+        Zone.ellipsoid(
+            [0.0, -1.4, 1.4], [1.0, 0.3, 0.5], falloff="wendland", translation=[0.0, 0.3, 0.3]
+        ),
+        Zone([1.2, 1.2, 1.0], 0.9, [-0.6, 0.0, 0.6]),
+    ]
     w_all = [None, rng.uniform(0, 1, len(verts)), None, (verts[:, 2] > 1.0).astype(float)]
     mesh = warp(verts, zones, steps, weights=w_all, tree=tree)
     assert np.abs(mesh - verts).max() > 0.2
     idx = rng.choice(len(verts), 40, replace=False)
     # Make sure some landmarks are in zones.
-    idx = np.unique(np.concatenate([idx, np.flatnonzero(np.abs(mesh - verts).max(axis=1) > 0)
-                                    [::200]]))
+    idx = np.unique(
+        np.concatenate([idx, np.flatnonzero(np.abs(mesh - verts).max(axis=1) > 0)[::200]])
+    )
     w_sub = [None if w is None else w[idx] for w in w_all]
     landmarks = warp(verts[idx], zones, steps, weights=w_sub)
     assert np.abs(landmarks - mesh[idx]).max() <= TOL
     assert (np.abs(landmarks - verts[idx]).max(axis=1) > 0).sum() >= 5
     # One landmark at a time, too.
     for i in idx[:10]:
-        one = warp(verts[i:i + 1], zones, steps,
-                   weights=[None if w is None else w[i:i + 1] for w in w_all])
+        one = warp(
+            verts[i : i + 1],
+            zones,
+            steps,
+            weights=[None if w is None else w[i : i + 1] for w in w_all],
+        )
         assert np.abs(one[0] - mesh[i]).max() <= TOL
 
 
@@ -517,8 +555,9 @@ def test_kdtree_path_equals_brute_force(steps, brute, monkeypatch):
     chunks = []
     for lo in range(0, len(pts), 3000):
         sl = slice(lo, lo + 3000)
-        chunks.append(warp(pts[sl], zones, steps, weights=[None if w is None else w[sl]
-                                                            for w in weights]))
+        chunks.append(
+            warp(pts[sl], zones, steps, weights=[None if w is None else w[sl] for w in weights])
+        )
     brute = np.concatenate(chunks)
     assert np.abs(with_tree - brute).max() <= TOL
     assert np.abs(auto_tree - brute).max() <= TOL
@@ -557,9 +596,15 @@ def test_converges_as_steps_grow(seed, engine):
 
 
 def _arc_zone(**kw):
-    base = {"center": [10.0, 0.0, 0.0], "radius": 1.0, "motion": "arc",
-            "pivot": [0.0, 0.0, 0.0], "axis": [0.0, 0.0, 2.0], "angle": 0.5,
-            "falloff": "smoothstep"}
+    base = {
+        "center": [10.0, 0.0, 0.0],
+        "radius": 1.0,
+        "motion": "arc",
+        "pivot": [0.0, 0.0, 0.0],
+        "axis": [0.0, 0.0, 2.0],
+        "angle": 0.5,
+        "falloff": "smoothstep",
+    }
     base.update(kw)
     return Zone(**base)
 
@@ -573,8 +618,13 @@ def test_arc_centre_point_rotates_by_the_full_angle(engine):
     assert abs(out[2]) <= TOL
     assert abs(np.arctan2(out[1], out[0]) - 0.5) < 0.01
     # Also for a negative angle and an axis through another pivot.
-    zone = _arc_zone(center=[1.0, 12.0, 5.0], pivot=[1.0, 2.0, 5.0], axis=[1.0, 0.0, 0.0],
-                     angle=-0.3, falloff="wendland")
+    zone = _arc_zone(
+        center=[1.0, 12.0, 5.0],
+        pivot=[1.0, 2.0, 5.0],
+        axis=[1.0, 0.0, 0.0],
+        angle=-0.3,
+        falloff="wendland",
+    )
     out = engine(np.array([[1.0, 12.0, 5.0]]), [zone], 200)[0]
     rel = out - [1.0, 2.0, 5.0]
     assert abs(out[0] - 1.0) <= TOL
@@ -603,8 +653,9 @@ def test_arc_points_outside_never_move(engine):
     assert moved.sum() > 10
     # Points move by rotation about the axis: height and distance from the axis are kept.
     rel = out - pivot
-    assert np.allclose(np.hypot(rel[:, 0], rel[:, 1]), np.hypot(local[:, 0], local[:, 1]),
-                       rtol=0, atol=1e-12)
+    assert np.allclose(
+        np.hypot(rel[:, 0], rel[:, 1]), np.hypot(local[:, 0], local[:, 1]), rtol=0, atol=1e-12
+    )
     assert np.allclose(out[:, 2], pts[:, 2], rtol=0, atol=1e-14)
 
 
@@ -631,9 +682,14 @@ def test_arc_converges_in_n(engine):
 def test_arc_motion_bound_holds(engine):
     rng = np.random.default_rng(9)
     for _ in range(5):
-        zone = Zone(center=rng.normal(size=3), radius=0.8, motion="arc",
-                    pivot=rng.normal(size=3), axis=rng.normal(size=3),
-                    angle=rng.uniform(-2, 2))
+        zone = Zone(
+            center=rng.normal(size=3),
+            radius=0.8,
+            motion="arc",
+            pivot=rng.normal(size=3),
+            axis=rng.normal(size=3),
+            angle=rng.uniform(-2, 2),
+        )
         pts = zone.center + rng.uniform(-1, 1, (300, 3))
         out = engine(pts, [zone], 7)
         assert np.linalg.norm(out - pts, axis=1).max() <= zone.motion_bound() + 1e-12
@@ -661,8 +717,9 @@ def test_smooth_falloffs_have_zero_slope_at_both_ends(kind):
         slope1 = (falloff_weight(kind, np.array([1.0 - h]))[0] - 0.0) / h
         assert abs(slope0) < 10 * h and abs(slope1) < 10 * h
     # Interior slope is not zero (the profile is not flat).
-    assert falloff_weight(kind, np.array([0.5]))[0] == pytest.approx(0.5 if kind == "smoothstep"
-                                                                     else 0.1875)
+    assert falloff_weight(kind, np.array([0.5]))[0] == pytest.approx(
+        0.5 if kind == "smoothstep" else 0.1875
+    )
 
 
 def test_linear_falloff_is_the_paper_cone():
@@ -732,9 +789,11 @@ def test_round_ellipsoid_equals_sphere(steps, engine):
     rng = np.random.default_rng(17)
     q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
     pts = box(rng, 500, half=2.0)
-    for kw in ({"translation": [0.5, -0.4, 0.3]},
-               {"motion": "arc", "pivot": [3.0, 0.0, 0.0], "axis": [0, 1, 1], "angle": 0.7},
-               {"translation": [0.0, 1.0, 0.0], "falloff": "wendland"}):
+    for kw in (
+        {"translation": [0.5, -0.4, 0.3]},
+        {"motion": "arc", "pivot": [3.0, 0.0, 0.0], "axis": [0, 1, 1], "angle": 0.7},
+        {"translation": [0.0, 1.0, 0.0], "falloff": "wendland"},
+    ):
         ell = Zone.ellipsoid([0.1, 0.2, 0.3], [1.1, 1.1, 1.1], axes=q.T, **kw)
         sph = Zone([0.1, 0.2, 0.3], 1.1, **kw)
         a, b = engine(pts, [ell], steps), engine(pts, [sph], steps)
@@ -744,8 +803,9 @@ def test_round_ellipsoid_equals_sphere(steps, engine):
 
 def test_ellipsoid_warp_of_space_subset():
     verts = _sphere_mesh_vertices()
-    zone = Zone.ellipsoid([0.0, 0.0, 2.0], [1.5, 0.3, 0.6], translation=[0.0, 0.4, 0.2],
-                          falloff="smoothstep")
+    zone = Zone.ellipsoid(
+        [0.0, 0.0, 2.0], [1.5, 0.3, 0.6], translation=[0.0, 0.4, 0.2], falloff="smoothstep"
+    )
     mesh = warp(verts, [zone], 6, tree=cKDTree(verts))
     moved = np.flatnonzero(np.abs(mesh - verts).max(axis=1) > 0)
     assert len(moved) > 50
@@ -906,8 +966,9 @@ def test_dense_batch_equals_separate_warps():
     zones = random_rich_zones(rng, 4)
     near = np.concatenate([z.center + rng.uniform(-0.3, 0.3, (20, 3)) for z in zones])
     pts = np.concatenate([box(rng, 60, half=2.0), near])
-    weights = np.stack([rng.uniform(0, 1, len(pts)) if j == 1 else np.ones(len(pts))
-                        for j in range(4)])
+    weights = np.stack(
+        [rng.uniform(0, 1, len(pts)) if j == 1 else np.ones(len(pts)) for j in range(4)]
+    )
     arrays = ZoneArrays.from_zones(zones)
     trans = arrays.translation[0] * rng.uniform(0.2, 2.0, (5, 4, 1))
     angles = arrays.angle[0] * rng.uniform(-1.0, 2.0, (5, 4))
@@ -916,8 +977,7 @@ def test_dense_batch_equals_separate_warps():
     for b in range(5):
         moved = []
         for j, z in enumerate(zones):
-            kw = {"center": z.center, "radius": z.radius, "falloff": z.falloff,
-                  "metric": z.metric}
+            kw = {"center": z.center, "radius": z.radius, "falloff": z.falloff, "metric": z.metric}
             if z.motion == "arc":
                 kw.update(motion="arc", pivot=z.pivot, axis=z.axis, angle=angles[b, j])
             else:

@@ -13,12 +13,22 @@ from app.deform.warp import Zone
 def _zones(rng):
     return [
         Zone(rng.normal(size=3) * 0.4, 0.7, translation=rng.normal(size=3) * 0.5),
-        Zone(rng.normal(size=3) * 0.4, 0.9, translation=rng.normal(size=3) * 0.3,
-             falloff="smoothstep"),
-        Zone(rng.normal(size=3) * 0.4, 0.8, motion="arc", pivot=[0, 0, -2.0],
-             axis=[1, 0.3, 0], angle=0.5, falloff="wendland"),
-        Zone.ellipsoid(rng.normal(size=3) * 0.4, [0.4, 0.9, 0.6],
-                       translation=[0.3, -0.2, 0.1]),
+        Zone(
+            rng.normal(size=3) * 0.4,
+            0.9,
+            translation=rng.normal(size=3) * 0.3,
+            falloff="smoothstep",
+        ),
+        Zone(
+            rng.normal(size=3) * 0.4,
+            0.8,
+            motion="arc",
+            pivot=[0, 0, -2.0],
+            axis=[1, 0.3, 0],
+            angle=0.5,
+            falloff="wendland",
+        ),
+        Zone.ellipsoid(rng.normal(size=3) * 0.4, [0.4, 0.9, 0.6], translation=[0.3, -0.2, 0.1]),
     ]
 
 
@@ -39,8 +49,7 @@ def test_margin_is_enlarged_when_points_travel_farther(monkeypatch):
     """Overlapping zones add up, so a point travels much farther than any one zone's
     motion: the first margin is too small, and the run is redone."""
     zones = [Zone([0.1 * k, 0, 0], 1.0, translation=[1.0, 0, 0]) for k in range(6)]
-    pts = np.array([[x, y, 0.0] for x in np.linspace(-1, 7, 200)
-                    for y in np.linspace(-1, 1, 30)])
+    pts = np.array([[x, y, 0.0] for x in np.linspace(-1, 7, 200) for y in np.linspace(-1, 1, 30)])
     margins = []
     real = W._candidates
 
@@ -59,10 +68,11 @@ def test_compiled_dense_kernel_matches_numpy_dense_over_a_batch():
     rng = np.random.default_rng(5)
     pts = rng.normal(size=(300, 3))
     arrays = W.ZoneArrays.from_zones(_zones(rng))
-    batch = arrays.with_motion(arrays.translation * rng.uniform(0.2, 2.0, size=(6, 1, 1)),
-                               arrays.angle * rng.uniform(0.2, 2.0, size=(6, 1)))
-    weights = np.stack([np.ones(300), rng.random(300), np.ones(300),
-                        (rng.random(300) > 0.4) * 1.0])
+    batch = arrays.with_motion(
+        arrays.translation * rng.uniform(0.2, 2.0, size=(6, 1, 1)),
+        arrays.angle * rng.uniform(0.2, 2.0, size=(6, 1)),
+    )
+    weights = np.stack([np.ones(300), rng.random(300), np.ones(300), (rng.random(300) > 0.4) * 1.0])
     fast = W.warp_dense(pts, batch, 11, weights, compiled=True)
     slow = W.warp_dense(pts, batch, 11, weights, compiled=False)
     assert fast.shape == (6, 300, 3)

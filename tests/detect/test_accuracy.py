@@ -31,8 +31,11 @@ def landmarker():
 
 def _errors(det, truth):
     iod = float(np.linalg.norm(truth["ex_r"].point - truth["ex_l"].point))
-    return {c: float(np.linalg.norm(sp.point - truth[c].point)) / iod
-            for c, sp in det.points.items() if c in truth}
+    return {
+        c: float(np.linalg.norm(sp.point - truth[c].point)) / iod
+        for c, sp in det.points.items()
+        if c in truth
+    }
 
 
 @pytest.mark.parametrize("stem", sorted(LIMITS))
@@ -48,8 +51,9 @@ def test_detection_accuracy_on_the_shipped_humans(landmarker, stem):
     assert "derived from the others" in det.message
     err, err_raw = _errors(det, truth), _errors(raw, truth)
     assert np.mean(list(err.values())) <= LIMITS[stem]
-    outline, outline_raw = (np.mean([e[c] for c in OUTLINE_CODES if c in e])
-                            for e in (err, err_raw))
+    outline, outline_raw = (
+        np.mean([e[c] for c in OUTLINE_CODES if c in e]) for e in (err, err_raw)
+    )
     assert outline <= 0.6 * outline_raw  # 0.17 -> 0.06 (base), 0.36 -> 0.13 (scan)
     # the hairline at the forehead-height norm: the scan's bald head 0.24 iod off before
     assert err["tr"] <= 0.1, err["tr"]

@@ -38,16 +38,16 @@ def test_backproject_matches_brute_force_and_hits_visible_vertices():
     np.testing.assert_allclose(pts[hit], ref[hit], atol=1e-9)
     # each hit is on its triangle, as barycentric weights say
     corners = mesh.vertices[mesh.faces[tri[hit]]]
-    np.testing.assert_allclose(np.einsum("kc,kcx->kx", bary[hit], corners), pts[hit],
-                               atol=1e-9)
+    np.testing.assert_allclose(np.einsum("kc,kcx->kx", bary[hit], corners), pts[hit], atol=1e-9)
     assert (tri[~hit] == -1).all()
 
 
 def test_backproject_off_image_and_nan_pixels_miss():
     mesh = read_mesh(CANONICAL)
     cam = Camera.look_at(mesh.vertices.mean(axis=0), [0, 0, 1], [0, 1, 0], 50.0, 30.0, 100)
-    pts, tri, _ = backproject(cam, np.array([[-5.0, 50], [50, 500], [np.nan, 3]]),
-                              mesh.vertices, mesh.faces)
+    pts, tri, _ = backproject(
+        cam, np.array([[-5.0, 50], [50, 500], [np.nan, 3]]), mesh.vertices, mesh.faces
+    )
     assert np.isnan(pts).all() and (tri == -1).all()
 
 

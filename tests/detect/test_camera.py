@@ -19,8 +19,7 @@ def test_project_then_unproject_and_rays_round_trip():
     np.testing.assert_allclose(cam.unproject(px, z), pts, atol=1e-10)
     d = cam.rays(px)
     along = pts - cam.position
-    np.testing.assert_allclose(d, along / np.linalg.norm(along, axis=1, keepdims=True),
-                               atol=1e-12)
+    np.testing.assert_allclose(d, along / np.linalg.norm(along, axis=1, keepdims=True), atol=1e-12)
 
 
 def test_focal_point_is_the_image_centre_and_up_is_up():

@@ -33,8 +33,20 @@ def moved_face(tmp_path):
 def test_proposals_from_picks_without_detection(moved_face, tmp_path, capsys):
     mesh, picks, truth = moved_face
     out, report = tmp_path / "out.json", tmp_path / "report.json"
-    code = main(["landmarks", "--mesh", str(mesh), "--picks", str(picks), "--no-detect",
-                 "--out", str(out), "--report", str(report)])
+    code = main(
+        [
+            "landmarks",
+            "--mesh",
+            str(mesh),
+            "--picks",
+            str(picks),
+            "--no-detect",
+            "--out",
+            str(out),
+            "--report",
+            str(report),
+        ]
+    )
     assert code == 0
     got = load_landmarks(out)
     assert len(got) >= 40
@@ -53,8 +65,17 @@ def test_proposals_from_picks_without_detection(moved_face, tmp_path, capsys):
 def test_detection_on_a_human_face(tmp_path, capsys):
     pytest.importorskip("mediapipe")
     out = tmp_path / "face.json"
-    code = main(["landmarks", "--mesh", str(MESHES / "mediapipe_canonical_face_model.obj"),
-                 "--out", str(out), "--min-confidence", "0.5"])
+    code = main(
+        [
+            "landmarks",
+            "--mesh",
+            str(MESHES / "mediapipe_canonical_face_model.obj"),
+            "--out",
+            str(out),
+            "--min-confidence",
+            "0.5",
+        ]
+    )
     assert code == 0
     captured = capsys.readouterr()
     assert "detected" in captured.err and "confidence" in captured.err
@@ -65,8 +86,9 @@ def test_detection_on_a_human_face(tmp_path, capsys):
 
 def test_not_detected_without_picks_is_a_one_line_error(tmp_path, capsys):
     pytest.importorskip("mediapipe")
-    code = main(["landmarks", "--mesh", str(MESHES / "suzanne.obj"), "--out",
-                 str(tmp_path / "x.json")])
+    code = main(
+        ["landmarks", "--mesh", str(MESHES / "suzanne.obj"), "--out", str(tmp_path / "x.json")]
+    )
     assert code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("error: suzanne.obj: the face was not detected")
@@ -75,12 +97,31 @@ def test_not_detected_without_picks_is_a_one_line_error(tmp_path, capsys):
 
 def test_bad_arguments_are_one_line_errors(moved_face, tmp_path, capsys):
     mesh, picks, _ = moved_face
-    assert main(["landmarks", "--mesh", str(mesh), "--no-detect", "--out",
-                 str(tmp_path / "x.json")]) == 2
+    assert (
+        main(["landmarks", "--mesh", str(mesh), "--no-detect", "--out", str(tmp_path / "x.json")])
+        == 2
+    )
     assert "place at least 4 landmarks" in capsys.readouterr().err
-    assert main(["landmarks", "--mesh", str(tmp_path / "nope.obj"), "--out",
-                 str(tmp_path / "x.json")]) == 2
-    assert main(["landmarks", "--mesh", str(mesh), "--picks", str(picks), "--no-detect",
-                 "--min-confidence", "2", "--out", str(tmp_path / "x.json")]) == 2
+    assert (
+        main(["landmarks", "--mesh", str(tmp_path / "nope.obj"), "--out", str(tmp_path / "x.json")])
+        == 2
+    )
+    assert (
+        main(
+            [
+                "landmarks",
+                "--mesh",
+                str(mesh),
+                "--picks",
+                str(picks),
+                "--no-detect",
+                "--min-confidence",
+                "2",
+                "--out",
+                str(tmp_path / "x.json"),
+            ]
+        )
+        == 2
+    )
     lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
     assert len(lines) == 2 and all(ln.startswith("error: ") for ln in lines)

@@ -18,8 +18,9 @@ def loaded_after(imports: str) -> list[str]:
         "print(','.join(sorted(m for m in sys.modules if m.split('.')[0] in "
         "('mediapipe', 'cv2', 'vtk', 'vtkmodules', 'pyvista', 'PySide6'))))\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
-                         text=True, check=True)
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True
+    )
     return [m for m in out.stdout.strip().split(",") if m]
 
 

@@ -50,10 +50,12 @@ def test_table_follows_landmarks_placed_on_the_base_face(tmp_path):
     doc = json.loads(TABLE_PATH.read_text())
     table = _from_base_landmarks(doc, path)
     assert table is not None and set(table.codes) == set(codes)
-    np.testing.assert_allclose(table.combine(mesh.vertices, codes), [pts[c] for c in codes],
-                               atol=1e-5)
+    np.testing.assert_allclose(
+        table.combine(mesh.vertices, codes), [pts[c] for c in codes], atol=1e-5
+    )
     # landmarks that are not on this face (another model's) are not taken
-    far = LandmarkSet(points={c: type(sp)(sp.point * 3.0 + 40.0)
-                              for c, sp in zip(codes, sps, strict=True)})
+    far = LandmarkSet(
+        points={c: type(sp)(sp.point * 3.0 + 40.0) for c, sp in zip(codes, sps, strict=True)}
+    )
     save_landmarks(path, far)
     assert _from_base_landmarks(doc, path) is None

@@ -73,11 +73,14 @@ def test_detects_the_canonical_face_accurately(canonical, upright):
         np.testing.assert_allclose(sp.barycentric @ corners, sp.point, atol=1e-9)
 
 
-@pytest.mark.parametrize("name, rotation", [
-    ("upside down", Rotation.from_euler("z", 180, degrees=True)),
-    ("on its side", Rotation.from_euler("z", -90, degrees=True)),
-    ("oblique", Rotation.from_euler("xyz", [40, 35, 20], degrees=True)),
-])
+@pytest.mark.parametrize(
+    "name, rotation",
+    [
+        ("upside down", Rotation.from_euler("z", 180, degrees=True)),
+        ("on its side", Rotation.from_euler("z", -90, degrees=True)),
+        ("oblique", Rotation.from_euler("xyz", [40, 35, 20], degrees=True)),
+    ],
+)
 def test_turned_face_is_correct_or_not_detected(canonical, landmarker, upright, name, rotation):
     """Correct = where the upright face's detection puts each landmark, turned along."""
     rot = rotation.as_matrix()
@@ -85,8 +88,11 @@ def test_turned_face_is_correct_or_not_detected(canonical, landmarker, upright, 
     det = _run(turned, landmarker)
     if det.detected:
         iod = np.linalg.norm(upright.points["ex_r"].point - upright.points["ex_l"].point)
-        err = {c: np.linalg.norm((sp.point - 5.0) @ rot - upright.points[c].point) / iod
-               for c, sp in det.points.items() if c in upright.points}
+        err = {
+            c: np.linalg.norm((sp.point - 5.0) @ rot - upright.points[c].point) / iod
+            for c, sp in det.points.items()
+            if c in upright.points
+        }
         assert len(err) >= 0.9 * len(upright.points)
         assert max(err.values()) < 0.15, (name, det.message, max(err, key=err.get))
         assert np.mean(list(err.values())) < 0.03, (name, det.message)

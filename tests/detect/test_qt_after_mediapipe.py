@@ -30,7 +30,13 @@ print(app.platformName())
 @pytest.mark.skipif(not os.environ.get("DISPLAY"), reason="needs an X server (make test runs Xvfb)")
 def test_qapplication_works_after_importing_mediapipe():
     env = {k: v for k, v in os.environ.items() if k != "QT_QPA_PLATFORM"}
-    out = subprocess.run([sys.executable, "-c", SCRIPT], cwd=ROOT, capture_output=True,
-                         text=True, env=env, timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-c", SCRIPT],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip().splitlines()[-1] == "xcb"

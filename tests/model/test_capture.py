@@ -51,8 +51,13 @@ def test_candidates_are_valid_rules_with_readable_ids():
     rules = candidate_rules()
     ids = [r.id for r in rules]
     assert len(ids) == len(set(ids))
-    doc = {"format": "expression-cloning/library", "version": 1, "name": "c", "measures": [],
-           "expressions": [{"name": "all", "steps": 10, "zones": [r.to_dict() for r in rules]}]}
+    doc = {
+        "format": "expression-cloning/library",
+        "version": 1,
+        "name": "c",
+        "measures": [],
+        "expressions": [{"name": "all", "steps": 10, "zones": [r.to_dict() for r in rules]}],
+    }
     lib = library_from_dict(doc, "candidates", default_catalog())  # schema + landmark codes
     assert len(lib.expressions[0].zones) == len(rules)
     kinds = {r.motion for r in rules}
@@ -70,21 +75,29 @@ def test_round_trip_of_library_expressions(base, small_library):
         moved = apply_expression(expr, base, small_library)
         res = capture_expression(setup, expr.name, moved, CaptureOptions(steps=expr.steps))
         assert res.quality.share >= (0.93 if expr.name == "jaw_open" else 0.95), (
-            expr.name, res.quality)
+            expr.name,
+            res.quality,
+        )
         assert res.expression.steps == expr.steps
         again = apply_expression(res.expression, base, small_library)
         np.testing.assert_allclose(again, res.vertices, atol=1e-9)
         # proportions recorded with the library's measures, like a hand-written expression
         # (a measure about zero long on the base is refused, never divided by)
         assert set(res.expression.proportions) | set(res.refused) == set(
-            small_library.measure_names())
+            small_library.measure_names()
+        )
         assert "corner_level" in res.refused
-        doc = {"format": "expression-cloning/library", "version": 1, "name": "t",
-               "measures": [m.to_dict() for m in small_library.measures],
-               "expressions": [res.expression.to_dict()]}
+        doc = {
+            "format": "expression-cloning/library",
+            "version": 1,
+            "name": "t",
+            "measures": [m.to_dict() for m in small_library.measures],
+            "expressions": [res.expression.to_dict()],
+        }
         lib2 = library_from_dict(json.loads(json.dumps(doc)), "captured", default_catalog())
-        np.testing.assert_allclose(apply_expression(lib2.expressions[0], base, lib2),
-                                   res.vertices, atol=1e-9)
+        np.testing.assert_allclose(
+            apply_expression(lib2.expressions[0], base, lib2), res.vertices, atol=1e-9
+        )
 
 
 @pytest.mark.parametrize("name", ["jaw_open", "eye_blink_left", "disgust"])
@@ -97,8 +110,9 @@ def test_round_trip_of_the_bundled_library(name):
     base = _bundled_base()
     expr = library.expression(name)
     moved = apply_expression(expr, base, library)
-    res = capture_expression(_bundled_setup(base, library), name, moved,
-                             CaptureOptions(steps=expr.steps))
+    res = capture_expression(
+        _bundled_setup(base, library), name, moved, CaptureOptions(steps=expr.steps)
+    )
     assert res.quality.share >= 0.95, res.quality
 
 
@@ -127,10 +141,12 @@ def test_captured_expression_clones_onto_another_model(base, face_mesh, small_li
     moved = apply_expression(expr, base, small_library)
     lib, results = capture_library(base, [("captured_smile", moved)], small_library)
     from .conftest import landmark_points
+
     pts = landmark_points(face_mesh)
     target_mesh = face_mesh.with_vertices(similarity(face_mesh.vertices))
-    target = make_character(target_mesh, {k: similarity(v[None])[0] for k, v in pts.items()},
-                            "similar")
+    target = make_character(
+        target_mesh, {k: similarity(v[None])[0] for k, v in pts.items()}, "similar"
+    )
     clone = clone_expression(lib.expression("captured_smile"), lib, target)
     np.testing.assert_allclose(clone.vertices, similarity(results[0].vertices), atol=1e-6)
 
@@ -192,16 +208,24 @@ def test_read_examples_folder_and_glb(tmp_path, ict):
 def test_capture_library_progress_cancel_and_bad_input(base, small_library):
     moved = apply_expression(small_library.expression("brow_up_r"), base, small_library)
     calls = []
-    lib, results = capture_library(base, [("brow", moved)], small_library,
-                                   CaptureOptions(steps=6),
-                                   progress=lambda d, t, label: calls.append((d, t, label)))
+    lib, results = capture_library(
+        base,
+        [("brow", moved)],
+        small_library,
+        CaptureOptions(steps=6),
+        progress=lambda d, t, label: calls.append((d, t, label)),
+    )
     assert calls[0][0] == 0 and calls[-1][0] == calls[-1][1]
     assert all(t == calls[0][1] for _, t, _ in calls)
     assert [c[0] for c in calls] == sorted(c[0] for c in calls)
     assert lib.expression_names() == ["brow"] and lib.base_name == base.name
     with pytest.raises(Cancelled):
-        capture_library(base, [("brow", moved)], small_library,
-                        progress=lambda d, t, label: False if d > 5 else None)
+        capture_library(
+            base,
+            [("brow", moved)],
+            small_library,
+            progress=lambda d, t, label: False if d > 5 else None,
+        )
     with pytest.raises(Exception, match="vertices"):
         capture_library(base, [("short", moved[:-1])], small_library)
     with pytest.raises(Exception, match="twice|two examples"):
@@ -210,8 +234,22 @@ def test_capture_library_progress_cancel_and_bad_input(base, small_library):
 
 def test_command_line_capture(tmp_path, capsys):
     out = tmp_path / "captured.json"
-    code = main(["capture", "--examples", str(ICT_GLB), "--landmarks", str(ICT_LANDMARKS),
-                 "--out", str(out), "--expression", "smile_L", "--max-zones", "16", "-q"])
+    code = main(
+        [
+            "capture",
+            "--examples",
+            str(ICT_GLB),
+            "--landmarks",
+            str(ICT_LANDMARKS),
+            "--out",
+            str(out),
+            "--expression",
+            "smile_L",
+            "--max-zones",
+            "16",
+            "-q",
+        ]
+    )
     assert code == 0
     lib = load_library(out)
     assert lib.expression_names() == ["smile_L"]
@@ -222,9 +260,23 @@ def test_command_line_capture(tmp_path, capsys):
     assert {"mean_error_iod", "max_error_iod", "zones", "seconds"} <= set(q)
     # a one-sided smile is not tied unless asked
     assert report["symmetry"] == "auto" and q["symmetric"] is False
-    code = main(["capture", "--examples", str(ICT_GLB), "--landmarks", str(ICT_LANDMARKS),
-                 "--out", str(out), "--expression", "smile_L", "--max-zones", "8",
-                 "--symmetry", "on"])
+    code = main(
+        [
+            "capture",
+            "--examples",
+            str(ICT_GLB),
+            "--landmarks",
+            str(ICT_LANDMARKS),
+            "--out",
+            str(out),
+            "--expression",
+            "smile_L",
+            "--max-zones",
+            "8",
+            "--symmetry",
+            "on",
+        ]
+    )
     assert code == 0
     table = capsys.readouterr().out
     assert "symmetric" in table and "smile_L" in table
@@ -239,15 +291,26 @@ def test_command_line_errors_are_one_line(tmp_path, capsys):
     assert code == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "--base" in err
-    code = main(["capture", "--examples", str(ICT_GLB), "--landmarks", str(ICT_LANDMARKS),
-                 "--out", str(tmp_path / "x.json"), "--expression", "nope"])
+    code = main(
+        [
+            "capture",
+            "--examples",
+            str(ICT_GLB),
+            "--landmarks",
+            str(ICT_LANDMARKS),
+            "--out",
+            str(tmp_path / "x.json"),
+            "--expression",
+            "nope",
+        ]
+    )
     assert code == 2
     assert "nope" in capsys.readouterr().err
 
 
-def test_residual_option_is_off_by_default_and_carried_through_landmarks(tmp_path, base,
-                                                                         face_mesh,
-                                                                         small_library):
+def test_residual_option_is_off_by_default_and_carried_through_landmarks(
+    tmp_path, base, face_mesh, small_library
+):
     """The per-vertex residual is not part of the rules: off by default; with it, the base
     gets the example back exactly, and a similar copy of the base gets it transformed alike."""
     from app.model.capture import load_residuals, save_residuals, transfer_residual
@@ -260,16 +323,18 @@ def test_residual_option_is_off_by_default_and_carried_through_landmarks(tmp_pat
     setup = CaptureSetup(base, small_library)
     plain = capture_expression(setup, "j", wobble, CaptureOptions(steps=expr.steps))
     assert plain.residual is None
-    res = capture_expression(setup, "j", wobble, CaptureOptions(steps=expr.steps,
-                                                                residual=True))
+    res = capture_expression(setup, "j", wobble, CaptureOptions(steps=expr.steps, residual=True))
     path = tmp_path / "lib.residuals.npz"
     save_residuals(path, base, {"j": res.residual})
     lms, fields = load_residuals(path)
     back = res.vertices + transfer_residual(fields["j"], lms, base)
     assert np.abs(back - wobble).max() < 1e-3 * base.frame.scale
     pts = landmark_points(face_mesh)
-    target = make_character(face_mesh.with_vertices(similarity(face_mesh.vertices)),
-                            {k: similarity(v[None])[0] for k, v in pts.items()}, "similar")
+    target = make_character(
+        face_mesh.with_vertices(similarity(face_mesh.vertices)),
+        {k: similarity(v[None])[0] for k, v in pts.items()},
+        "similar",
+    )
     carried = transfer_residual(fields["j"], lms, target)
     expected = similarity(wobble) - similarity(res.vertices)
     assert np.abs(carried - expected).max() < 2e-3 * target.frame.scale
@@ -305,8 +370,9 @@ def test_mouth_zones_are_written_in_the_mouths_measures(ict):
     base, targets = ict
     setup = CaptureSetup(base, load_default_or(None))
     local = capture_expression(setup, "smile_L", targets["smile_L"])
-    plain = capture_expression(setup, "smile_L", targets["smile_L"],
-                               CaptureOptions(feature_units=False))
+    plain = capture_expression(
+        setup, "smile_L", targets["smile_L"], CaptureOptions(feature_units=False)
+    )
     assert abs(local.quality.share - plain.quality.share) < 1e-3
     np.testing.assert_allclose(local.vertices, plain.vertices, atol=1e-4 * setup.iod)
     units = {z.id: z.radius.measure for z in local.expression.zones}
@@ -323,11 +389,20 @@ def test_mouth_zones_are_written_in_the_mouths_measures(ict):
     for res in (local, plain):
         # the units alone: both with the rules' directions (FREE_DIRECTIONS lets the solve
         # tilt the mouth corners, which also reaches the tilt from iod zones)
-        expr = dataclasses.replace(res.expression, zones=tuple(
-            dataclasses.replace(z, solve_direction=False) for z in res.expression.zones))
+        expr = dataclasses.replace(
+            res.expression,
+            zones=tuple(
+                dataclasses.replace(z, solve_direction=False) for z in res.expression.zones
+            ),
+        )
         clone = clone_expression(expr, lib, monkey)
-        errors.append({r.measure: abs(r.error) / r.tolerance for r in clone.residuals
-                       if r.role == "reached" and not r.refused})
+        errors.append(
+            {
+                r.measure: abs(r.error) / r.tolerance
+                for r in clone.residuals
+                if r.role == "reached" and not r.refused
+            }
+        )
     local_err, plain_err = errors
     # the tilt of the corner-to-corner line is what a half smile does: 0.8 -> 0.5 tolerances
     # (5.4 -> 0.8 while Suzanne's lower lip was only half on the lower side of her mouth)
@@ -343,16 +418,48 @@ def test_clone_adds_a_captured_residual_only_when_asked(tmp_path, capsys, ict):
     one-line error."""
     _, targets = ict
     lib_path = tmp_path / "captured.json"
-    assert main(["capture", "--examples", str(ICT_GLB), "--landmarks", str(ICT_LANDMARKS),
-                 "--out", str(lib_path), "--expression", "smile_L", "--max-zones", "16",
-                 "--residual", "-q"]) == 0
+    assert (
+        main(
+            [
+                "capture",
+                "--examples",
+                str(ICT_GLB),
+                "--landmarks",
+                str(ICT_LANDMARKS),
+                "--out",
+                str(lib_path),
+                "--expression",
+                "smile_L",
+                "--max-zones",
+                "16",
+                "--residual",
+                "-q",
+            ]
+        )
+        == 0
+    )
     npz = lib_path.with_name("captured.residuals.npz")
     assert npz.exists()
     errors = {}
     for label, extra in (("zones", []), ("residual", ["--residuals", str(npz)])):
         out = tmp_path / label
-        assert main(["clone", "--library", str(lib_path), "--mesh", str(ICT_GLB),
-                     "--landmarks", str(ICT_LANDMARKS), "--out", str(out), *extra]) == 0
+        assert (
+            main(
+                [
+                    "clone",
+                    "--library",
+                    str(lib_path),
+                    "--mesh",
+                    str(ICT_GLB),
+                    "--landmarks",
+                    str(ICT_LANDMARKS),
+                    "--out",
+                    str(out),
+                    *extra,
+                ]
+            )
+            == 0
+        )
         glb = next(out.glob("*.glb"))
         _, morphs = read_glb_targets(glb)
         verts = dict(morphs)["smile_L"]
@@ -369,9 +476,29 @@ def test_clone_adds_a_captured_residual_only_when_asked(tmp_path, capsys, ict):
     halves = []
     for extra in ([], ["--residuals", str(npz)]):
         path = tmp_path / f"half{len(extra)}.glb"
-        assert main(["apply", "--library", str(lib_path), "--mesh", str(ICT_GLB), "--landmarks",
-                     str(ICT_LANDMARKS), "--expression", "smile_L", "--intensity", "0.5",
-                     "--rules-only", "--out", str(path), "-q", *extra]) == 0
+        assert (
+            main(
+                [
+                    "apply",
+                    "--library",
+                    str(lib_path),
+                    "--mesh",
+                    str(ICT_GLB),
+                    "--landmarks",
+                    str(ICT_LANDMARKS),
+                    "--expression",
+                    "smile_L",
+                    "--intensity",
+                    "0.5",
+                    "--rules-only",
+                    "--out",
+                    str(path),
+                    "-q",
+                    *extra,
+                ]
+            )
+            == 0
+        )
         halves.append(dict(read_glb_targets(path)[1])["smile_L"])
     full = dict(read_glb_targets(next((tmp_path / "residual").glob("*.glb")))[1])["smile_L"]
     zones = dict(read_glb_targets(next((tmp_path / "zones").glob("*.glb")))[1])["smile_L"]
@@ -379,11 +506,24 @@ def test_clone_adds_a_captured_residual_only_when_asked(tmp_path, capsys, ict):
 
     other = tmp_path / "other.residuals.npz"
     from app.model.capture import ResidualField, save_residuals
+
     base, _ = ict
-    save_residuals(other, base, {"nothing_here": ResidualField(np.zeros((0, 3)),
-                                                               np.zeros((0, 3)))})
-    code = main(["clone", "--library", str(lib_path), "--mesh", str(ICT_GLB), "--landmarks",
-                 str(ICT_LANDMARKS), "--out", str(tmp_path / "x"), "--residuals", str(other)])
+    save_residuals(other, base, {"nothing_here": ResidualField(np.zeros((0, 3)), np.zeros((0, 3)))})
+    code = main(
+        [
+            "clone",
+            "--library",
+            str(lib_path),
+            "--mesh",
+            str(ICT_GLB),
+            "--landmarks",
+            str(ICT_LANDMARKS),
+            "--out",
+            str(tmp_path / "x"),
+            "--residuals",
+            str(other),
+        ]
+    )
     assert code == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "nothing_here" in err
@@ -392,8 +532,21 @@ def test_clone_adds_a_captured_residual_only_when_asked(tmp_path, capsys, ict):
     data = npz.read_bytes()
     cut = tmp_path / "cut.residuals.npz"
     cut.write_bytes(data[: len(data) // 2])
-    code = main(["clone", "--library", str(lib_path), "--mesh", str(ICT_GLB), "--landmarks",
-                 str(ICT_LANDMARKS), "--out", str(tmp_path / "y"), "--residuals", str(cut)])
+    code = main(
+        [
+            "clone",
+            "--library",
+            str(lib_path),
+            "--mesh",
+            str(ICT_GLB),
+            "--landmarks",
+            str(ICT_LANDMARKS),
+            "--out",
+            str(tmp_path / "y"),
+            "--residuals",
+            str(cut),
+        ]
+    )
     assert code == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "cut.residuals.npz" in err and "cannot read" in err
@@ -407,8 +560,9 @@ def _twin(rule, rules, catalog):
     want = mirror_ref(rule.centre, catalog)
     for other in rules:
         c = other.centre
-        if (c.landmarks != want.landmarks and c.landmarks != want.landmarks[::-1]) \
-                or other.motion != rule.motion:
+        if (
+            c.landmarks != want.landmarks and c.landmarks != want.landmarks[::-1]
+        ) or other.motion != rule.motion:
             continue
         if np.abs(np.subtract(c.offset, want.offset)).max() > 0.01:
             continue
@@ -417,10 +571,12 @@ def _twin(rule, rules, catalog):
         if rule.motion == "arc":
             if abs(other.angle_deg - rule.angle_deg) > 0.02 * abs(rule.angle_deg) + 1e-3:
                 continue
-        elif (abs(other.amount.factor - rule.amount.factor) > 0.02 * rule.amount.factor + 1e-6
-              or abs(other.direction.vector[0] + rule.direction.vector[0]) > 0.01
-              or np.abs(np.subtract(other.direction.vector[1:],
-                                    rule.direction.vector[1:])).max() > 0.01):
+        elif (
+            abs(other.amount.factor - rule.amount.factor) > 0.02 * rule.amount.factor + 1e-6
+            or abs(other.direction.vector[0] + rule.direction.vector[0]) > 0.01
+            or np.abs(np.subtract(other.direction.vector[1:], rule.direction.vector[1:])).max()
+            > 0.01
+        ):
             continue
         return other
     return None
@@ -455,12 +611,15 @@ def test_symmetric_examples_are_captured_with_mirror_image_zones(ict):
     got = {r.measure: r.achieved for r in clone.residuals}
     assert "eye_opening_r" in measure_mirrors(lib)
     assert abs(got["eye_opening_r"] - got["eye_opening_l"]) < 0.02
-    one_sided = capture_expression(setup, "smile_L", targets["smile_L"],
-                                   CaptureOptions(iterations=30))
+    one_sided = capture_expression(
+        setup, "smile_L", targets["smile_L"], CaptureOptions(iterations=30)
+    )
     assert not one_sided.symmetric
-    assert not capture_expression(setup, "blink", targets["blink"],
-                                  CaptureOptions(symmetry="off", iterations=20)).symmetric
-    assert capture_expression(setup, "smile_L", targets["smile_L"],
-                              CaptureOptions(symmetry="on", iterations=20)).symmetric
+    assert not capture_expression(
+        setup, "blink", targets["blink"], CaptureOptions(symmetry="off", iterations=20)
+    ).symmetric
+    assert capture_expression(
+        setup, "smile_L", targets["smile_L"], CaptureOptions(symmetry="on", iterations=20)
+    ).symmetric
     with pytest.raises(InputError, match="symmetry"):
         CaptureOptions(symmetry="both")

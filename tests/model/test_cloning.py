@@ -30,8 +30,9 @@ def _loop_subdivide(mesh: TriMesh) -> TriMesh:
     e = inv.reshape(3, -1).T + n  # edge-midpoint ids per face: (01, 12, 20)
     a, b, c = f.T
     ab, bc, ca = e.T
-    faces = np.concatenate([np.stack(x, axis=1) for x in
-                            ((a, ab, ca), (ab, b, bc), (ca, bc, c), (ab, bc, ca))])
+    faces = np.concatenate(
+        [np.stack(x, axis=1) for x in ((a, ab, ca), (ab, b, bc), (ca, bc, c), (ab, bc, ca))]
+    )
     return TriMesh(np.concatenate([mesh.vertices, mids]), faces, "subdivided")
 
 
@@ -93,7 +94,8 @@ def test_clone_onto_other_topology_and_shape_meets_tolerance(base, small_library
     # The probe used by the solve agrees with measuring the warped landmarks directly.
     probe = Probe(target, [lib.measure("mouth_width")])
     assert probe.values(probe.points)["mouth_width"] == pytest.approx(
-        NeutralValues(target, lib)["mouth_width"])
+        NeutralValues(target, lib)["mouth_width"]
+    )
 
 
 def test_restriction_keeps_upper_lip_still_while_jaw_opens(base, small_library):
@@ -110,8 +112,9 @@ def test_restriction_keeps_upper_lip_still_while_jaw_opens(base, small_library):
 
 def test_intensity_zero_is_neutral_and_scales_motion(base, small_library):
     expr = small_library.expression("brow_up_r")
-    np.testing.assert_array_equal(apply_expression(expr, base, small_library, 0.0),
-                                  base.mesh.vertices)
+    np.testing.assert_array_equal(
+        apply_expression(expr, base, small_library, 0.0), base.mesh.vertices
+    )
     full = apply_expression(expr, base, small_library, 1.0) - base.mesh.vertices
     half = apply_expression(expr, base, small_library, 0.5) - base.mesh.vertices
     assert 0.3 * np.abs(full).max() < np.abs(half).max() < 0.7 * np.abs(full).max()
@@ -131,8 +134,7 @@ def test_unrecorded_expression_cannot_be_cloned(base, small_library):
         clone_expression(small_library.expression("smile"), small_library, base)
 
 
-def test_a_radius_that_is_not_positive_on_the_target_names_the_zone(base, small_library,
-                                                                    face_mesh):
+def test_a_radius_that_is_not_positive_on_the_target_names_the_zone(base, small_library, face_mesh):
     """A radius written in a signed measure (mouth corner below the eye corner) on a target
     whose landmarks turn that measure round is a named error, not a warp of nonsense."""
     import dataclasses

@@ -47,8 +47,7 @@ def _lopsided(v):
     midline: an asymmetric target, like a scan."""
     v = np.asarray(v)
     w = np.clip(v[:, 0] / 3.0, 0.0, 1.0)
-    return v * np.stack([1.0 + 0.25 * w, 0.93 * (1.0 + 0.1 * w), np.full(len(v), 1.05)],
-                        axis=1)
+    return v * np.stack([1.0 + 0.25 * w, 0.93 * (1.0 + 0.1 * w), np.full(len(v), 1.05)], axis=1)
 
 
 @pytest.fixture()
@@ -58,8 +57,7 @@ def recorded(base, small_library):
 
 
 # The solve before the change: every zone's scale free.
-OLD_SOLVE = CloneOptions(mirror_tie=False, mirror_weight=0.0, smooth_weight=0.0,
-                         robust_scale=0.0)
+OLD_SOLVE = CloneOptions(mirror_tie=False, mirror_weight=0.0, smooth_weight=0.0, robust_scale=0.0)
 
 
 def _mirror_index(face_mesh):
@@ -72,8 +70,10 @@ def _mirror_index(face_mesh):
 def test_measure_mirrors_pair_the_sides(small_library):
     # corner_path_r and brow_height_r have no left partner in this library; mouth_width is
     # its own mirror image.
-    assert measure_mirrors(small_library) == {"corner_height_r": "corner_height_l",
-                                              "corner_height_l": "corner_height_r"}
+    assert measure_mirrors(small_library) == {
+        "corner_height_r": "corner_height_l",
+        "corner_height_l": "corner_height_r",
+    }
 
 
 def test_symmetry_of_an_expression_and_of_a_target(base, recorded, face_mesh):
@@ -111,8 +111,7 @@ def test_symmetric_expression_on_symmetric_target_stays_symmetric(recorded, face
     assert s_r == s_l
     assert lopsidedness(res) < 1e-9
     by = {r.measure: r for r in res.residuals}
-    assert by["corner_height_r"].achieved == pytest.approx(by["corner_height_l"].achieved,
-                                                           abs=1e-9)
+    assert by["corner_height_r"].achieved == pytest.approx(by["corner_height_l"].achieved, abs=1e-9)
     res_old = clone_expression(expr, recorded, target, options=OLD_SOLVE)
     assert abs(res_old.params[0][0] - res_old.params[1][0]) > 1e-3
     assert lopsidedness(res_old) > 1e-3
@@ -128,8 +127,9 @@ def test_asymmetric_target_keeps_a_scale_per_side(recorded, face_mesh):
     def cost(r):
         return sum((x.error / x.tolerance) ** 2 for x in r.residuals if x.role == "reached")
 
-    tied = clone_expression(expr, recorded, target,
-                            options=CloneOptions(tie_target_within=float("inf")))
+    tied = clone_expression(
+        expr, recorded, target, options=CloneOptions(tie_target_within=float("inf"))
+    )
     assert tied.params[0][0] == tied.params[1][0]
     assert cost(res) < cost(tied)
 
@@ -137,12 +137,26 @@ def test_asymmetric_target_keeps_a_scale_per_side(recorded, face_mesh):
 # The module constants the solve read before CloneOptions, and what they gave for the smile on
 # the lopsided target (printed at that commit): the defaults must reproduce both.
 FORMER_CONSTANTS = {
-    "held_weight": 0.3, "salient_change": 10.0, "scale_bounds": (0.0, 4.0), "tilt_bound": 1.0,
-    "pull_weight": 0.05, "smooth_weight": 2.0, "mirror_weight": 1.0, "near_symmetric": 5.0,
-    "mirror_tie": True, "tie_within": 1.0, "tie_target_within": 1.0, "mirror_match": 0.25,
-    "mirror_radius_ratio": 1.5, "mirror_direction": 0.2, "robust_scale": 2.0}
-FORMER_SMILE_ON_LOPSIDED = [(0.931428187208549, -0.13338072269256046, -0.2524830258585669),
-                            (0.92330530622325, -0.028159973166769083, 0.14784487942302849)]
+    "held_weight": 0.3,
+    "salient_change": 10.0,
+    "scale_bounds": (0.0, 4.0),
+    "tilt_bound": 1.0,
+    "pull_weight": 0.05,
+    "smooth_weight": 2.0,
+    "mirror_weight": 1.0,
+    "near_symmetric": 5.0,
+    "mirror_tie": True,
+    "tie_within": 1.0,
+    "tie_target_within": 1.0,
+    "mirror_match": 0.25,
+    "mirror_radius_ratio": 1.5,
+    "mirror_direction": 0.2,
+    "robust_scale": 2.0,
+}
+FORMER_SMILE_ON_LOPSIDED = [
+    (0.931428187208549, -0.13338072269256046, -0.2524830258585669),
+    (0.92330530622325, -0.028159973166769083, 0.14784487942302849),
+]
 
 
 def test_default_options_reproduce_the_former_solve_and_others_change_it(recorded, face_mesh):
@@ -155,13 +169,18 @@ def test_default_options_reproduce_the_former_solve_and_others_change_it(recorde
     target = _target(face_mesh, _lopsided)
     expr = recorded.expression("smile")
     res = clone_expression(expr, recorded, target)
-    np.testing.assert_allclose([(s, *t) for s, t in res.params], FORMER_SMILE_ON_LOPSIDED,
-                               rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(
+        [(s, *t) for s, t in res.params], FORMER_SMILE_ON_LOPSIDED, rtol=1e-9, atol=1e-12
+    )
     same = clone_expression(expr, recorded, target, options=CloneOptions())
     assert same.params == res.params
     np.testing.assert_array_equal(same.vertices, res.vertices)
-    for options in (CloneOptions(pull_weight=1.0), CloneOptions(scale_bounds=(0.95, 4.0)),
-                    CloneOptions(robust_scale=0.0), OLD_SOLVE):
+    for options in (
+        CloneOptions(pull_weight=1.0),
+        CloneOptions(scale_bounds=(0.95, 4.0)),
+        CloneOptions(robust_scale=0.0),
+        OLD_SOLVE,
+    ):
         other = clone_expression(expr, recorded, target, options=options)
         assert other.params != res.params, options
         assert not np.array_equal(other.vertices, res.vertices), options
@@ -179,15 +198,18 @@ def _doubled_zones(recorded, base):
     smile = recorded.expression("smile")
     zones = []
     for z in smile.zones:
-        zones += [replace(z, solve_direction=False, amount=Scaled(0.06, "mouth_width")),
-                  replace(z, id=z.id + "_b", solve_direction=False,
-                          amount=Scaled(0.01, "mouth_width"))]
-    lib, _ = record_library(recorded.with_expression(Expression("smile2", tuple(zones), 8)),
-                            base)
+        zones += [
+            replace(z, solve_direction=False, amount=Scaled(0.06, "mouth_width")),
+            replace(z, id=z.id + "_b", solve_direction=False, amount=Scaled(0.01, "mouth_width")),
+        ]
+    lib, _ = record_library(recorded.with_expression(Expression("smile2", tuple(zones), 8)), base)
     rec = lib.expression("smile2")
-    halved = replace(rec, zones=tuple(replace(z, amount=Scaled(z.amount.factor / 2,
-                                                               z.amount.measure))
-                                      for z in rec.zones))
+    halved = replace(
+        rec,
+        zones=tuple(
+            replace(z, amount=Scaled(z.amount.factor / 2, z.amount.measure)) for z in rec.zones
+        ),
+    )
     return lib, halved
 
 
@@ -211,8 +233,9 @@ def test_soft_l1_keeps_small_residuals_and_tames_large_ones(recorded, face_mesh)
     f = sv.options.robust_scale
     assert f > 0
     plain = _Solve(expr, target, recorded, CloneOptions(robust_scale=0.0)).residuals_batch(X)
-    np.testing.assert_allclose(robust ** 2, 2 * f * f * (np.sqrt(1 + (plain / f) ** 2) - 1),
-                               rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(
+        robust**2, 2 * f * f * (np.sqrt(1 + (plain / f) ** 2) - 1), rtol=1e-9, atol=1e-12
+    )
     np.testing.assert_array_equal(np.sign(robust), np.sign(plain))
     small = np.abs(plain) < 0.1
     np.testing.assert_allclose(robust[small], plain[small], rtol=1e-2, atol=1e-12)
@@ -222,8 +245,9 @@ ICT_LIBRARY = ROOT / "resources" / "blendshapes" / "ict_captured_library.json"
 SUZANNE = ROOT / "resources" / "models" / "suzanne.obj"
 
 
-@pytest.mark.skipif(not (ICT_LIBRARY.exists() and SUZANNE.exists()),
-                    reason="bundled content not present")
+@pytest.mark.skipif(
+    not (ICT_LIBRARY.exists() and SUZANNE.exists()), reason="bundled content not present"
+)
 def test_captured_expression_on_bundled_cartoon_keeps_its_zones_alike():
     """The captured ICT frown (48 zones, symmetric) on Suzanne (a symmetric target): mirror
     partners share their scale and overlapping zones stay alike (before the change, scales

@@ -44,8 +44,9 @@ def test_the_project_saves_and_reads_its_residuals_beside_it(small_library, base
     mesh_path = tmp_path / "face.obj"
     mesh_path.write_text((DATA / "mediapipe_canonical_face_model.obj").read_text())
     entry = ModelEntry("base", mesh_path, read_obj(mesh_path), base.landmarks)
-    proj = Project(entry, [], small_library, None, 0, _store(small_library, base,
-                                                               ["smile", "jaw_open"]))
+    proj = Project(
+        entry, [], small_library, None, 0, _store(small_library, base, ["smile", "jaw_open"])
+    )
     path = tmp_path / "p.json"
     save_project(path, proj)
     doc = json.loads(path.read_text())

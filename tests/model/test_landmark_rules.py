@@ -25,10 +25,15 @@ PICKS = {
 #: aim (0.10) for 6 picks; the plain transfer was 0.075 / 0.068 / 0.059 (scan), 0.154 / 0.156 /
 #: 0.177 (Suzanne), 0.140 / 0.125 / 0.126 (cat).
 LIMITS = {
-    ("lee_perry_smith", 4): 0.074, ("lee_perry_smith", 6): 0.056,
+    ("lee_perry_smith", 4): 0.074,
+    ("lee_perry_smith", 6): 0.056,
     ("lee_perry_smith", 8): 0.060,
-    ("suzanne", 4): 0.116, ("suzanne", 6): 0.100, ("suzanne", 8): 0.128,
-    ("cat_head", 4): 0.120, ("cat_head", 6): 0.100, ("cat_head", 8): 0.113,
+    ("suzanne", 4): 0.116,
+    ("suzanne", 6): 0.100,
+    ("suzanne", 8): 0.128,
+    ("cat_head", 4): 0.120,
+    ("cat_head", 6): 0.100,
+    ("cat_head", 8): 0.113,
 }
 
 
@@ -49,11 +54,13 @@ def template(models):
 
 def _errors(mesh, truth, template, codes, **kw):
     picks = LandmarkSet(points={c: truth[c] for c in codes})
-    props = propose_from_picks(mesh, picks, template,
-                               codes=[c for c in truth if c not in picks], **kw)
+    props = propose_from_picks(
+        mesh, picks, template, codes=[c for c in truth if c not in picks], **kw
+    )
     iod = float(np.linalg.norm(truth["ex_r"].point - truth["ex_l"].point))
-    return {c: float(np.linalg.norm(p.point.point - truth[c].point)) / iod
-            for c, p in props.items()}, props
+    return {
+        c: float(np.linalg.norm(p.point.point - truth[c].point)) / iod for c, p in props.items()
+    }, props
 
 
 def test_the_bundled_template_is_recognised(models, template):
@@ -74,8 +81,11 @@ def test_a_rotated_scaled_copy_of_the_base_is_exact(models, template):
     mesh, truth = models["base_face"]
     copy = TriMesh(similarity(mesh.vertices), mesh.faces, "copy")
     moved = {c: similarity(sp.point[None])[0] for c, sp in truth.items()}
-    picks = LandmarkSet(points={c: SurfacePoint(moved[c], truth[c].triangle,
-                                                truth[c].barycentric) for c in PICKS[6]})
+    picks = LandmarkSet(
+        points={
+            c: SurfacePoint(moved[c], truth[c].triangle, truth[c].barycentric) for c in PICKS[6]
+        }
+    )
     props = propose_from_picks(copy, picks, template)
     iod = float(np.linalg.norm(moved["ex_r"] - moved["ex_l"]))
     assert len(props) == len(truth) - 6
@@ -128,8 +138,9 @@ def test_individual_rules_on_the_targets(models, template):
 
 def test_a_template_without_its_mesh_gets_the_plain_transfer(models, template):
     mesh, truth = models["suzanne"]
-    other = LandmarkSet(points={c: SurfacePoint(sp.point) for c, sp in template.items()
-                                if c != "tr"})
+    other = LandmarkSet(
+        points={c: SurfacePoint(sp.point) for c, sp in template.items() if c != "tr"}
+    )
     picks = LandmarkSet(points={c: truth[c] for c in PICKS[6]})
     a = propose_from_picks(mesh, picks, other)
     b = propose_from_picks(mesh, picks, other, refine=False)
@@ -208,9 +219,13 @@ def test_from_the_front_moves_far_points_along_the_depth_axis():
     xs = np.linspace(0.0, 1.0, 21)
     # A front (z = 0 for x < 0) and a side curving back at 1.5 : 1 (a cat's head beside the eye)
     mesh = _profile_strip(np.r_[-1.0, xs], np.r_[0.0, -1.5 * xs])
-    q = np.array([[0.2, 0.0, -0.2],  # in front of the side, 0.055 from it: moved along z
-                  [-0.5, 0.0, 0.02],  # near the front: keeps its closest point
-                  [0.2, 0.0, 0.6]])  # far in front: the crossing is beyond the reach
+    q = np.array(
+        [
+            [0.2, 0.0, -0.2],  # in front of the side, 0.055 from it: moved along z
+            [-0.5, 0.0, 0.02],  # near the front: keeps its closest point
+            [0.2, 0.0, 0.6],
+        ]
+    )  # far in front: the crossing is beyond the reach
     closest = np.array([on_slope(q[0], 1.5), [-0.5, 0.0, 0.0], [0.0, 0.0, 0.0]])
     assert np.linalg.norm(closest[0] - q[0]) > FRONTAL_GAP
     out = from_the_front(mesh, frame, q, closest)

@@ -414,11 +414,11 @@ def test_vertex_faces_and_faces_around():
     mesh = bumpy_grid(5)
     indptr, faces = mesh.vertex_faces
     for v in range(mesh.n_vertices):  # each vertex's run lists exactly the faces using it
-        around = set(faces[indptr[v]:indptr[v + 1]].tolist())
+        around = set(faces[indptr[v] : indptr[v + 1]].tolist())
         assert around == set(np.flatnonzero((mesh.faces == v).any(axis=1)).tolist())
     picked = [3, 7, 3, 12]
     got = mesh.faces_around(picked)
-    want = np.concatenate([faces[indptr[v]:indptr[v + 1]] for v in picked])
+    want = np.concatenate([faces[indptr[v] : indptr[v + 1]] for v in picked])
     np.testing.assert_array_equal(got, want)
     assert len(mesh.faces_around([])) == 0
     edges = np.concatenate([mesh.faces[:, [0, 1]], mesh.faces[:, [1, 2]], mesh.faces[:, [2, 0]]])

@@ -39,27 +39,54 @@ def _set(doc, path, value):
         node[path[-1]] = value
 
 
-@pytest.mark.parametrize("path, value, where, what", [
-    (("measures", 0, "landmarks", 1), "xx_q", "$.measures[0].landmarks[1]", "unknown landmark"),
-    (("expressions", 0, "zones", 0, "radius", "measure"), "nose_len",
-     "$.expressions[0].zones[0].radius.measure", "no measure named 'nose_len'"),
-    (("expressions", 0, "zones", 0, "radius", "factor"), -0.2,
-     "$.expressions[0].zones[0].radius.factor", "less than or equal to the minimum"),
-    (("expressions", 0, "steps"), "ten", "$.expressions[0].steps", "not of type 'integer'"),
-    (("expressions", 0, "steps"), 0, "$.expressions[0].steps", "minimum"),
-    (("expressions", 1, "zones", 0, "motion", "angle_deg"), "15",
-     "$.expressions[1].zones[0].motion.angle_deg", "not of type 'number'"),
-    (("expressions", 0, "zones", 0, "centre", "landmark"), "chin",
-     "$.expressions[0].zones[0].centre.landmark", "unknown landmark 'chin'"),
-    (("expressions", 2, "zones", 0, "motion", "direction", "away_from"), "nope",
-     "$.expressions[2].zones[0].motion.direction.away_from", "unknown landmark"),
-    (("measures", 2, "axis"), KeyError, "$.measures[2]", "an axis"),
-    (("measures", 1, "name"), "mouth_width", "$.measures[1].name", "duplicate"),
-    (("format",), "something/else", "$.format", ""),
-    (("version",), 99, "$.version", ""),
-    (("expressions", 0, "zones", 0, "falloff"), "cubic", "$.expressions[0].zones[0].falloff",
-     ""),
-])
+@pytest.mark.parametrize(
+    "path, value, where, what",
+    [
+        (("measures", 0, "landmarks", 1), "xx_q", "$.measures[0].landmarks[1]", "unknown landmark"),
+        (
+            ("expressions", 0, "zones", 0, "radius", "measure"),
+            "nose_len",
+            "$.expressions[0].zones[0].radius.measure",
+            "no measure named 'nose_len'",
+        ),
+        (
+            ("expressions", 0, "zones", 0, "radius", "factor"),
+            -0.2,
+            "$.expressions[0].zones[0].radius.factor",
+            "less than or equal to the minimum",
+        ),
+        (("expressions", 0, "steps"), "ten", "$.expressions[0].steps", "not of type 'integer'"),
+        (("expressions", 0, "steps"), 0, "$.expressions[0].steps", "minimum"),
+        (
+            ("expressions", 1, "zones", 0, "motion", "angle_deg"),
+            "15",
+            "$.expressions[1].zones[0].motion.angle_deg",
+            "not of type 'number'",
+        ),
+        (
+            ("expressions", 0, "zones", 0, "centre", "landmark"),
+            "chin",
+            "$.expressions[0].zones[0].centre.landmark",
+            "unknown landmark 'chin'",
+        ),
+        (
+            ("expressions", 2, "zones", 0, "motion", "direction", "away_from"),
+            "nope",
+            "$.expressions[2].zones[0].motion.direction.away_from",
+            "unknown landmark",
+        ),
+        (("measures", 2, "axis"), KeyError, "$.measures[2]", "an axis"),
+        (("measures", 1, "name"), "mouth_width", "$.measures[1].name", "duplicate"),
+        (("format",), "something/else", "$.format", ""),
+        (("version",), 99, "$.version", ""),
+        (
+            ("expressions", 0, "zones", 0, "falloff"),
+            "cubic",
+            "$.expressions[0].zones[0].falloff",
+            "",
+        ),
+    ],
+)
 def test_faults_name_their_json_path(path, value, where, what):
     doc = small_library_doc()
     _set(doc, path, value)
@@ -126,14 +153,17 @@ def test_project_round_trip_and_missing_mesh(tmp_path, base, small_library, face
     with pytest.raises(MissingMeshError) as info:
         load_project(tmp_path / "p" / "project.json")
     assert info.value.json_path == "$.base.mesh"
-    again = load_project(tmp_path / "p" / "project.json",
-                         relocated={"$.base.mesh": tmp_path / "face_moved.obj",
-                                    "$.targets[0].mesh": tmp_path / "face_moved.obj"})
+    again = load_project(
+        tmp_path / "p" / "project.json",
+        relocated={
+            "$.base.mesh": tmp_path / "face_moved.obj",
+            "$.targets[0].mesh": tmp_path / "face_moved.obj",
+        },
+    )
     assert again.base.mesh_path == tmp_path / "face_moved.obj"
 
 
-def test_project_reports_embedded_faults_at_project_path(tmp_path, base, small_library,
-                                                         face_mesh):
+def test_project_reports_embedded_faults_at_project_path(tmp_path, base, small_library, face_mesh):
     write_obj(tmp_path / "face.obj", face_mesh)
     entry = ModelEntry("face", tmp_path / "face.obj", face_mesh, base.landmarks)
     save_project(tmp_path / "project.json", Project(entry, [], small_library))
@@ -151,14 +181,16 @@ def test_project_reports_embedded_faults_at_project_path(tmp_path, base, small_l
     assert info.value.path == "$.base.landmarks.landmarks.ex_r.triangle"
 
 
-def test_project_keeps_proposals_apart_from_confirmed_landmarks(tmp_path, base, small_library,
-                                                                face_mesh):
+def test_project_keeps_proposals_apart_from_confirmed_landmarks(
+    tmp_path, base, small_library, face_mesh
+):
     from app.model.landmarks import LandmarkSet
     from app.model.proposals import Proposal, propose_from_picks
 
     write_obj(tmp_path / "face.obj", face_mesh)
-    picks = LandmarkSet(points={c: base.landmarks[c]
-                                for c in ("ex_r", "ex_l", "prn", "ch_r", "ch_l", "gn")})
+    picks = LandmarkSet(
+        points={c: base.landmarks[c] for c in ("ex_r", "ex_l", "prn", "ch_r", "ch_l", "gn")}
+    )
     props = propose_from_picks(face_mesh, picks, base.landmarks)
     props["tr"] = Proposal("tr", props["tr"].point, 0.25, "detected")
     entry = ModelEntry("face", tmp_path / "face.obj", face_mesh, picks, props)

@@ -25,7 +25,7 @@ def test_a_lower_lip_is_wholly_lower_wherever_li_sits():
     kept."""
     char, corners, upper, lower = _sheet_character(li_y=0.12)
     landmarks_only = char._side_from(char._distance_to("li"), char._distance_to("ls"))
-    middle = lambda ids: ids[len(ids) // 4: -(len(ids) // 4)]  # noqa: E731
+    middle = lambda ids: ids[len(ids) // 4 : -(len(ids) // 4)]  # noqa: E731
     assert landmarks_only[middle(lower)].max() < 0.0  # the case mended: the wrong side
     q = char.surface_side("li", "ls")
     assert q[middle(lower)].min() > 0.3 and q[lower].max() == 1.0
@@ -36,8 +36,9 @@ def test_a_lower_lip_is_wholly_lower_wherever_li_sits():
     assert np.all(q[far] > 0.5)
     # the restriction built on it: a softness of 0.3 moves the whole middle of the lower lip
     res = Restriction("surface", ("li", "ls"), softness=0.3)
-    w = char.restriction_weight(res, char.mesh.vertices, {},
-                                vertex_ids=np.arange(char.mesh.n_vertices))
+    w = char.restriction_weight(
+        res, char.mesh.vertices, {}, vertex_ids=np.arange(char.mesh.n_vertices)
+    )
     assert w[middle(lower)].min() == 1.0 and w[middle(upper)].max() == 0.0
     assert w[corners[0]] < 1.0
 
@@ -50,4 +51,5 @@ def test_without_an_opening_between_them_the_landmarks_decide():
     assert char.opening_margins("li", "ls") is None
     np.testing.assert_array_equal(
         char.surface_side("li", "ls"),
-        char._side_from(char._distance_to("li"), char._distance_to("ls")))
+        char._side_from(char._distance_to("li"), char._distance_to("ls")),
+    )

@@ -66,8 +66,9 @@ def test_more_picks_give_better_proposals(base):
     errors = {}
     for codes in (FIVE[:4], FIVE + ["sn"], FIVE + ["sn", "gn", "n"]):
         props = propose_from_picks(target, _picks(target, truth, codes), base.landmarks)
-        errors[len(codes)] = np.mean([np.linalg.norm(p.point.point - truth[c]) / iod
-                                      for c, p in props.items()])
+        errors[len(codes)] = np.mean(
+            [np.linalg.norm(p.point.point - truth[c]) / iod for c, p in props.items()]
+        )
     assert errors[8] < errors[4]
     assert errors[8] < 0.1
 
@@ -77,8 +78,7 @@ def test_proposals_refuse_too_few_or_coplanar_picks(base):
     few = LandmarkSet(points={c: lms[c] for c in ("ex_r", "ex_l", "prn")})
     with pytest.raises(InputError, match="at least 4"):
         propose_from_picks(base.mesh, few, lms)
-    flat = LandmarkSet(points={c: SurfacePoint(lms[c].point * np.array([1.0, 1, 0]))
-                               for c in FIVE})
+    flat = LandmarkSet(points={c: SurfacePoint(lms[c].point * np.array([1.0, 1, 0])) for c in FIVE})
     with pytest.raises(InputError, match="coplanar"):
         propose_from_picks(base.mesh, flat, lms)
 
@@ -115,8 +115,7 @@ def test_mirror_one_landmark_and_a_whole_side(base):
         assert np.linalg.norm(p.point.point - lms[c].point) / iod < 0.05, c
     # partners already placed are left alone unless asked
     assert mirror_landmarks(base.mesh, lms, plane, codes=["ex_r"]) == {}
-    assert set(mirror_landmarks(base.mesh, lms, plane, codes=["ex_r"], overwrite=True)) == \
-        {"ex_l"}
+    assert set(mirror_landmarks(base.mesh, lms, plane, codes=["ex_r"], overwrite=True)) == {"ex_l"}
     with pytest.raises(InputError, match="not placed"):
         mirror_landmarks(base.mesh, only_right, plane, codes=["ex_l"])
 
@@ -129,8 +128,7 @@ def test_snap_midline_landmark_onto_the_plane(base):
     snapped = snap_to_midline(base.mesh, lms, plane, codes=["prn"])["prn"]
     assert abs(plane.signed_distance(snapped.point.point)) < 1e-9
     corners = base.mesh.vertices[base.mesh.faces[snapped.point.triangle]]
-    np.testing.assert_allclose(snapped.point.barycentric @ corners, snapped.point.point,
-                               atol=1e-9)
+    np.testing.assert_allclose(snapped.point.barycentric @ corners, snapped.point.point, atol=1e-9)
     assert np.linalg.norm(snapped.point.point - base.landmarks["prn"].point) < 0.3
     with pytest.raises(InputError, match="not a midline"):
         snap_to_midline(base.mesh, lms, plane, codes=["ex_r"])
@@ -142,9 +140,13 @@ def _proposal(code, base, conf):
 
 def test_review_accept_reject_place_and_immutability(base):
     confirmed = LandmarkSet(points={c: base.landmarks[c] for c in FIVE})
-    review = Review(confirmed).with_proposals({
-        "sn": _proposal("sn", base, 0.9), "gn": _proposal("gn", base, 0.3),
-        "ex_r": _proposal("ex_r", base, 0.99)})  # never over a confirmed landmark
+    review = Review(confirmed).with_proposals(
+        {
+            "sn": _proposal("sn", base, 0.9),
+            "gn": _proposal("gn", base, 0.3),
+            "ex_r": _proposal("ex_r", base, 0.99),
+        }
+    )  # never over a confirmed landmark
     assert set(review.proposals) == {"sn", "gn"}
     assert review.is_proposed("sn") and not review.is_confirmed("sn")
     assert review.confidence("ex_r") == 1.0 and review.confidence("gn") == 0.3
@@ -164,9 +166,12 @@ def test_review_accept_reject_place_and_immutability(base):
 
 def test_review_with_landmarks_and_carrying_again(base):
     confirmed = LandmarkSet(points={c: base.landmarks[c] for c in FIVE})
-    review = Review(confirmed).with_proposals({
-        "sn": _proposal("sn", base, 0.9),
-        "gn": Proposal("gn", base.landmarks["gn"], 0.3, "detected")})
+    review = Review(confirmed).with_proposals(
+        {
+            "sn": _proposal("sn", base, 0.9),
+            "gn": Proposal("gn", base.landmarks["gn"], 0.3, "detected"),
+        }
+    )
     assert review.carried_codes() == ["sn"]
     moved = review.with_landmarks({"sn": base.landmarks["prn"], "ch_l": None})
     assert moved.confirmed["sn"] == base.landmarks["prn"] and "ch_l" not in moved.confirmed
@@ -204,8 +209,7 @@ def test_snap_to_surface_agrees_with_the_exact_projection(base):
     fast = snap_to_surface(base.mesh, pts)
     exact = project_to_surface(base.mesh, pts)
     for a, b, p in zip(fast, exact, pts, strict=True):
-        assert np.linalg.norm(a.point - p) == pytest.approx(np.linalg.norm(b.point - p),
-                                                            abs=1e-9)
+        assert np.linalg.norm(a.point - p) == pytest.approx(np.linalg.norm(b.point - p), abs=1e-9)
 
 
 def test_snap_to_surface_near_only_stray_vertices_falls_back_to_the_exact_search(base):

@@ -35,16 +35,25 @@ def make_project(folder: Path, with_target: bool = True) -> Project:
     base_path = folder / "base_face.obj"
     write_obj(base_path, src)
     base_mesh = read_mesh(base_path)
-    base = ModelEntry("base", base_path, base_mesh, _landmarks(base_mesh,
-                                                               landmark_points(base_mesh)))
+    base = ModelEntry(
+        "base", base_path, base_mesh, _landmarks(base_mesh, landmark_points(base_mesh))
+    )
     targets = []
     if with_target:
         t_path = folder / "moved_face.obj"
-        write_obj(t_path, TriMesh(similarity(src.vertices, scale=1.6, angle=0.5,
-                                             shift=(40.0, 5.0, -10.0)), src.faces, "moved"))
+        write_obj(
+            t_path,
+            TriMesh(
+                similarity(src.vertices, scale=1.6, angle=0.5, shift=(40.0, 5.0, -10.0)),
+                src.faces,
+                "moved",
+            ),
+        )
         t_mesh = read_mesh(t_path)
-        pts = {k: similarity(v[None], scale=1.6, angle=0.5, shift=(40.0, 5.0, -10.0))[0]
-               for k, v in landmark_points(base_mesh).items()}
+        pts = {
+            k: similarity(v[None], scale=1.6, angle=0.5, shift=(40.0, 5.0, -10.0))[0]
+            for k, v in landmark_points(base_mesh).items()
+        }
         targets.append(ModelEntry("moved", t_path, t_mesh, _landmarks(t_mesh, pts)))
     lib = library_from_dict(small_library_doc(), "test library", default_catalog())
     return Project(base, targets, lib, None, 0)
@@ -75,8 +84,13 @@ def window_factory(qtbot, tmp_path, settings):
     made = []
 
     def make(project, thumbnails=False, show=True, **kw):
-        win = MainWindow(project, settings=settings, recovery_dir=tmp_path / "recovery",
-                         thumbnails=thumbnails, **kw)
+        win = MainWindow(
+            project,
+            settings=settings,
+            recovery_dir=tmp_path / "recovery",
+            thumbnails=thumbnails,
+            **kw,
+        )
         qtbot.addWidget(win, before_close_func=_discard_and_shut)
         if show:
             win.show()

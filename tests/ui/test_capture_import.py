@@ -27,8 +27,9 @@ FIXTURE = Path(__file__).resolve().parents[1] / "data" / "blendshapes"
 ICT_GLB = FIXTURE / "ict_face.glb"
 ICT_LANDMARKS = FIXTURE / "ict_face.landmarks.json"
 # a coarse fit: the whole fixture (4 expressions) in well under a second
-FAST = CaptureOptions(sample=400, iterations=20, max_zones=8, extra_zones=False,
-                      fit_radius=False, fit_centre=False)
+FAST = CaptureOptions(
+    sample=400, iterations=20, max_zones=8, extra_zones=False, fit_radius=False, fit_centre=False
+)
 
 
 @pytest.fixture(scope="module")
@@ -65,8 +66,7 @@ def test_glb_import_adds_every_expression_as_one_undo_step(win, qtbot, ict):
     job = finish(qtbot, lib.import_blendshapes(ICT_GLB, FAST))
     assert job.outcome == "ok", job.error
     # appended in the file's order; the clashing name got a number, nothing was overwritten
-    assert lib.names() == ["smile", "jaw_open", "blink", "blink 2", "jawOpen", "smile_L",
-                           "browsUp"]
+    assert lib.names() == ["smile", "jaw_open", "blink", "blink 2", "jawOpen", "smile_L", "browsUp"]
     assert doc.library.expression("blink") == old_blink
     assert doc.stack.count() == count + 1
     assert "Import 4 expressions from ict_face.glb" in doc.stack.text(count)
@@ -85,8 +85,9 @@ def test_glb_import_adds_every_expression_as_one_undo_step(win, qtbot, ict):
     iod = char.frame.scale
     for row in rows:
         expr = doc.library.expression(row[1])
-        q = fit.quality(neutral.vertices, targets[row[0]],
-                        apply_expression(expr, char, doc.library), iod)
+        q = fit.quality(
+            neutral.vertices, targets[row[0]], apply_expression(expr, char, doc.library), iod
+        )
         assert row[3] == f"{q.share:.1%}"
         assert row[4] == f"{q.mean_error:.4f}" and row[5] == f"{q.max_error:.4f}"
         assert 0.3 < q.share <= 1.0  # a coarse fit, but a fit
@@ -109,9 +110,10 @@ def test_glb_import_adds_every_expression_as_one_undo_step(win, qtbot, ict):
     doc.rename_expression("smile_L", "smile left")
     assert "captured" in lib.row("smile left").state.text()
     e = doc.library.expression("smile left")
-    doc.edit_library(edits.replace_expression(doc.library, e.name,
-                                              type(e)(e.name, e.zones[:-1], e.steps)),
-                     "drop a zone")
+    doc.edit_library(
+        edits.replace_expression(doc.library, e.name, type(e)(e.name, e.zones[:-1], e.steps)),
+        "drop a zone",
+    )
     assert "captured" not in lib.row("smile left").state.text()
     report.close()
 
@@ -168,9 +170,14 @@ def test_cancel_leaves_the_library_untouched_and_the_window_responsive(win, qtbo
     timer.start(20)
     job = lib.import_blendshapes(ICT_GLB, CaptureOptions())  # the full fit: seconds each
     job.dialog.setMinimumDuration(0)
-    qtbot.waitUntil(lambda: job.dialog is not None and job.dialog.value() > 0
-                    and job.dialog.labelText().startswith("Fitting blink (1 of 4)"),
-                    timeout=30000)
+    qtbot.waitUntil(
+        lambda: (
+            job.dialog is not None
+            and job.dialog.value() > 0
+            and job.dialog.labelText().startswith("Fitting blink (1 of 4)")
+        ),
+        timeout=30000,
+    )
     button = job.dialog.findChild(QPushButton)
     assert button.text() == "Cancel"
     qtbot.mouseClick(button, Qt.MouseButton.LeftButton)
@@ -185,8 +192,10 @@ def test_cancel_leaves_the_library_untouched_and_the_window_responsive(win, qtbo
 def test_closing_the_window_stops_a_running_import(win, qtbot):
     before = win.doc.library.to_dict()
     job = win.library.import_blendshapes(ICT_GLB, CaptureOptions())
-    qtbot.waitUntil(lambda: job.dialog is not None
-                    and job.dialog.labelText().startswith("Fitting"), timeout=30000)
+    qtbot.waitUntil(
+        lambda: job.dialog is not None and job.dialog.labelText().startswith("Fitting"),
+        timeout=30000,
+    )
     win.shutdown()  # what closing the window does, after the save prompt
     assert job.thread.isFinished()
     finish(qtbot, job, 10000)
@@ -252,8 +261,7 @@ def test_a_neutral_that_is_not_the_base_is_refused(ict):
     with pytest.raises(ValueError, match="ict_face.glb: the neutral mesh differs"):
         check_examples(base, ICT_GLB, moved, examples, origins)
     with pytest.raises(ValueError, match=r"morph target 'blink': 10 vertices"):
-        check_examples(base, ICT_GLB, None, [("blink", targets["blink"][:10])],
-                                      origins)
+        check_examples(base, ICT_GLB, None, [("blink", targets["blink"][:10])], origins)
 
 
 def test_import_dialog_refuses_what_it_cannot_read(qtbot, tmp_path):
@@ -275,8 +283,7 @@ def test_import_dialog_refuses_what_it_cannot_read(qtbot, tmp_path):
     assert d.options().symmetry == "off"
 
 
-def test_a_kept_residual_is_previewed_exported_and_saved_only_when_asked(win, qtbot, ict,
-                                                                          tmp_path):
+def test_a_kept_residual_is_previewed_exported_and_saved_only_when_asked(win, qtbot, ict, tmp_path):
     """With 'keep the residual', the import keeps what the zones leave over. The preview adds
     it only with 'Add captured residuals' on (the base then shows the example itself), a
     rename keeps it, a rule edit ends it, the project saves it beside its file, and the
@@ -287,8 +294,7 @@ def test_a_kept_residual_is_previewed_exported_and_saved_only_when_asked(win, qt
 
     doc, lib, preview = win.doc, win.library, win.preview
     assert not lib.residuals.isEnabled()  # nothing kept yet
-    job = finish(qtbot, lib.import_blendshapes(ICT_GLB, dataclasses.replace(FAST,
-                                                                            residual=True)))
+    job = finish(qtbot, lib.import_blendshapes(ICT_GLB, dataclasses.replace(FAST, residual=True)))
     assert job.outcome == "ok", job.error
     store = doc.project.residuals
     assert store.names(doc.library) == ["blink 2", "jawOpen", "smile_L", "browsUp"]
@@ -311,9 +317,10 @@ def test_a_kept_residual_is_previewed_exported_and_saved_only_when_asked(win, qt
     doc.rename_expression("jawOpen", "jaw open captured")
     assert preview.source(doc.base, "jaw open captured") == "rules + residual"
     e = doc.library.expression("smile_L")
-    doc.edit_library(edits.replace_expression(doc.library, e.name,
-                                              type(e)(e.name, e.zones[:-1], e.steps)),
-                     "drop a zone")
+    doc.edit_library(
+        edits.replace_expression(doc.library, e.name, type(e)(e.name, e.zones[:-1], e.steps)),
+        "drop a zone",
+    )
     assert preview.source(doc.base, "smile_L") == "rules"  # its zones are no longer captured
     doc.stack.undo()
     assert preview.source(doc.base, "smile_L") == "rules + residual"
@@ -323,8 +330,12 @@ def test_a_kept_residual_is_previewed_exported_and_saved_only_when_asked(win, qt
     save_project(path, doc.project)
     assert residuals_file(path).exists()
     back = load_project(path)
-    assert back.residuals.names(back.library) == ["blink 2", "jaw open captured", "smile_L",
-                                                  "browsUp"]
+    assert back.residuals.names(back.library) == [
+        "blink 2",
+        "jaw open captured",
+        "smile_L",
+        "browsUp",
+    ]
     got = back.residuals.of(back.library.expression("browsUp")).field
     want = store.of(doc.library.expression("browsUp")).field
     np.testing.assert_array_equal(got.points, want.points)
@@ -333,8 +344,15 @@ def test_a_kept_residual_is_previewed_exported_and_saved_only_when_asked(win, qt
     # the export adds it only when asked: a target that is the base itself
     doc.add_target(ModelEntry("copy", ICT_GLB, doc.base.mesh, doc.base.landmarks.copy()))
     for on in (False, True):
-        job = win.export(["copy"], ["browsUp"], tmp_path / f"out_{on}", glb=False, obj=True,
-                         library=False, residuals=on)
+        job = win.export(
+            ["copy"],
+            ["browsUp"],
+            tmp_path / f"out_{on}",
+            glb=False,
+            obj=True,
+            library=False,
+            residuals=on,
+        )
         finish(qtbot, job)
         assert job.outcome == "ok", job.error
     plain = read_mesh(tmp_path / "out_False" / "copy_browsUp.obj").vertices

@@ -30,8 +30,9 @@ def test_export_writes_a_glb_whose_morph_targets_read_back(window, qtbot, tmp_pa
     from app.model.cloning import clone_expression
 
     for name, positions in targets:
-        expected = clone_expression(win.doc.library.expression(name), win.doc.library,
-                                    win.doc.character(target)).vertices
+        expected = clone_expression(
+            win.doc.library.expression(name), win.doc.library, win.doc.character(target)
+        ).vertices
         assert np.allclose(positions, expected, atol=1e-4)  # float32 storage
         assert np.abs(positions - neutral.vertices).max() > 1e-3  # it does move
     obj = read_mesh(out / "moved_smile.obj")

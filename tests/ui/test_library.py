@@ -15,8 +15,9 @@ def test_slider_blends_baked_displacements_exactly(window):
     lib.row("brow_up_r").slider.setValue(100)
     win.flush()
     mixer = win.preview.mixer(win.doc.base)
-    expected = (mixer.neutral + 0.5 * mixer.displacement("smile")
-                + 1.0 * mixer.displacement("brow_up_r"))
+    expected = (
+        mixer.neutral + 0.5 * mixer.displacement("smile") + 1.0 * mixer.displacement("brow_up_r")
+    )
     assert np.array_equal(win.base_view.displayed_vertices(), expected)
     # the baked displacement is the expression itself
     full = win.preview.expression_vertices(win.doc.base, "smile")
@@ -70,8 +71,12 @@ def test_thumbnails_are_rendered(window_factory, project, qtbot):
     win = window_factory(project, thumbnails=True)
     qtbot.waitUntil(lambda: not win.library.thumbnails_pending(), timeout=20000)
     img: QImage = win.library.row("smile").thumb.pixmap().toImage()
-    arr = np.array([[img.pixelColor(x, y).red() for x in range(0, img.width(), 4)]
-                    for y in range(0, img.height(), 4)])
+    arr = np.array(
+        [
+            [img.pixelColor(x, y).red() for x in range(0, img.width(), 4)]
+            for y in range(0, img.height(), 4)
+        ]
+    )
     assert arr.std() > 10  # a rendered face, not a flat placeholder
 
 
@@ -98,8 +103,9 @@ def test_clone_to_target_shows_residuals_and_previews_the_clone(window, qtbot):
     qtbot.waitUntil(lambda: job.done, timeout=30000)
     assert job.outcome == "ok"
     table = win.residuals.table
-    assert table.rowCount() == len(win.doc.library.expression("smile").reached
-                                   + win.doc.library.expression("smile").held)
+    assert table.rowCount() == len(
+        win.doc.library.expression("smile").reached + win.doc.library.expression("smile").held
+    )
     assert table.rowCount() > 0
     assert win.preview.source(win.doc.target, "smile") == "clone"
     win.flush()
@@ -130,8 +136,9 @@ def test_large_meshes_bake_in_a_worker_without_blocking(window, qtbot):
     qtbot.waitUntil(lambda: not win.preview.busy(), timeout=20000)
     win.flush()
     assert not np.array_equal(win.base_view.displayed_vertices(), shown)
-    assert np.array_equal(win.base_view.displayed_vertices(),
-                          mixer.neutral + mixer.displacement("smile"))
+    assert np.array_equal(
+        win.base_view.displayed_vertices(), mixer.neutral + mixer.displacement("smile")
+    )
     win.doc.stack.undo()  # the earlier bake is in the cache: back at once, exactly
     win.flush()
     assert not win.preview.busy()

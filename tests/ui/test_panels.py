@@ -33,7 +33,7 @@ def test_next_unplaced_shortcut(window, qtbot):
     first = win.landmarks.selected()
     assert first not in win.doc.base.landmarks
     codes = list(win.doc.catalog.codes)
-    assert all(c in win.doc.base.landmarks for c in codes[1:codes.index(first)])
+    assert all(c in win.doc.base.landmarks for c in codes[1 : codes.index(first)])
     QTest.keyClick(win, Qt.Key.Key_N)
     assert codes.index(win.landmarks.selected()) > codes.index(first)
 

@@ -52,12 +52,10 @@ def test_save_and_reopen_gives_the_same_project(window, tmp_path):
 def test_close_prompt_cancel_keeps_the_window(window, monkeypatch):
     win = window
     edit_something(win)
-    monkeypatch.setattr(QMessageBox, "question",
-                        lambda *a, **k: QMessageBox.StandardButton.Cancel)
+    monkeypatch.setattr(QMessageBox, "question", lambda *a, **k: QMessageBox.StandardButton.Cancel)
     assert not win.close()
     assert win.isVisible()
-    monkeypatch.setattr(QMessageBox, "question",
-                        lambda *a, **k: QMessageBox.StandardButton.Discard)
+    monkeypatch.setattr(QMessageBox, "question", lambda *a, **k: QMessageBox.StandardButton.Discard)
     assert win.close()
 
 

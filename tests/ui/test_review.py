@@ -78,7 +78,8 @@ def confirmed_points(entry) -> dict:
 
 
 def test_propose_from_picks_lists_and_draws_proposals_and_keeps_the_confirmed(
-        suzanne_window, qtbot):
+    suzanne_window, qtbot
+):
     win = suzanne_window
     t = win.doc.target
     panel = win.landmarks
@@ -99,8 +100,7 @@ def test_propose_from_picks_lists_and_draws_proposals_and_keeps_the_confirmed(
         p = t.proposals[code]
         assert panel._items[code].text(2) == f"proposed {p.confidence:.2f}"
         assert p.source == "picks" and 0.0 < p.confidence <= 1.0
-    assert "of 53 landmarks confirmed" in panel.count.text() and "47 proposed" in \
-        panel.count.text()
+    assert "of 53 landmarks confirmed" in panel.count.text() and "47 proposed" in panel.count.text()
 
     # drawn as rings, one per proposal, coloured by confidence; the confirmed stay spheres
     view = win.target_view
@@ -121,7 +121,7 @@ def test_propose_from_picks_lists_and_draws_proposals_and_keeps_the_confirmed(
     x, y, _ = view.project(t.proposals[code].point.point[None])[0]
     h = img.shape[0]
     row, col = int(round(h - 1 - y)), int(round(x))
-    patch = img[max(row - 12, 0):row + 13, max(col - 12, 0):col + 13].reshape(-1, 3)
+    patch = img[max(row - 12, 0) : row + 13, max(col - 12, 0) : col + 13].reshape(-1, 3)
     ring = np.array(confidence_colour(t.proposals[code].confidence)) * 255
     assert np.min(np.abs(patch - ring).max(axis=1)) < 40, "the ring is not drawn there"
 
@@ -299,7 +299,8 @@ def _detect(win, qtbot):
 
 
 def test_detection_says_not_detected_on_suzanne_and_proposes_on_the_base_face(
-        window_factory, project, qtbot):
+    window_factory, project, qtbot
+):
     pytest.importorskip("mediapipe")
     project.targets = [shipped("suzanne"), shipped("base_face", keep=KEEP, as_name="face")]
     win = window_factory(project)
@@ -327,8 +328,10 @@ def test_detection_says_not_detected_on_suzanne_and_proposes_on_the_base_face(
     # the detected landmarks are where the base face's shipped file has them (roughly)
     truth = entry_from_mesh(MODELS / "base_face.obj", face.mesh).landmarks
     iod = np.linalg.norm(truth["ex_r"].point - truth["ex_l"].point)
-    err = [np.linalg.norm(face.proposals[c].point.point - truth[c].point) / iod
-           for c in ("n", "sn", "ls", "li", "en_r", "en_l")]
+    err = [
+        np.linalg.norm(face.proposals[c].point.point - truth[c].point) / iod
+        for c in ("n", "sn", "ls", "li", "en_r", "en_l")
+    ]
     assert np.median(err) < 0.1
     win.doc.stack.undo()  # one step
     assert not face.proposals

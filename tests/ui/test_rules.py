@@ -41,15 +41,18 @@ def test_zone_edit_changes_the_preview_and_undo_restores_it_exactly(smile):
     assert np.array_equal(shown(win)[0], base1)
 
 
-@pytest.mark.parametrize("field, text, reason", [
-    ("radius_factor", "-1", "radius.factor"),
-    ("radius_factor", "abc", "not a number"),
-    ("radius_factor", "nan", "not a finite number"),
-    ("centre", "zz_q", "unknown landmark 'zz_q'"),
-    ("radius_measure", "no_such", "no measure named 'no_such'"),
-    ("shape", "1, 2", "expected 3 numbers"),
-    ("direction", "0, 0, 0", "zero vector"),
-])
+@pytest.mark.parametrize(
+    "field, text, reason",
+    [
+        ("radius_factor", "-1", "radius.factor"),
+        ("radius_factor", "abc", "not a number"),
+        ("radius_factor", "nan", "not a finite number"),
+        ("centre", "zz_q", "unknown landmark 'zz_q'"),
+        ("radius_measure", "no_such", "no measure named 'no_such'"),
+        ("shape", "1, 2", "expected 3 numbers"),
+        ("direction", "0, 0, 0", "zero vector"),
+    ],
+)
 def test_bad_values_are_refused_inline(smile, field, text, reason):
     win = smile
     before = win.doc.library
@@ -61,10 +64,18 @@ def test_bad_values_are_refused_inline(smile, field, text, reason):
     win.flush()
     assert np.array_equal(shown(win)[0], base0)
     assert "ffd6d6" in win.rules.fields[field].styleSheet()  # the field is marked
-    assert win.rules.set_field(field, win.rules.fields[field].text() if False else
-                               {"radius_factor": "0.45", "centre": "ch_r",
-                                "radius_measure": "mouth_width", "shape": "",
-                                "direction": "-0.5, 0.8, -0.2"}[field]) in (True, False)
+    assert win.rules.set_field(
+        field,
+        win.rules.fields[field].text()
+        if False
+        else {
+            "radius_factor": "0.45",
+            "centre": "ch_r",
+            "radius_measure": "mouth_width",
+            "shape": "",
+            "direction": "-0.5, 0.8, -0.2",
+        }[field],
+    ) in (True, False)
     assert win.rules.error.text() == ""
 
 

@@ -18,16 +18,19 @@ def test_landmarks_ride_the_displayed_corners_of_their_triangle():
     faces = np.array([[0, 1, 2]])
     shown = np.array([[0.0, 0, 0], [2, 0, 0], [0, 2, 0]])
     normals = np.array([[0.0, 0, 1], [0, 0, 1], [0, 1, 0]])
-    lms = {"a": SurfacePoint(np.array([9.0, 9, 9]), 0, np.array([0.5, 0.25, 0.25])),
-           "b": SurfacePoint(np.array([1.0, 2, 3]), None, None)}
+    lms = {
+        "a": SurfacePoint(np.array([9.0, 9, 9]), 0, np.array([0.5, 0.25, 0.25])),
+        "b": SurfacePoint(np.array([1.0, 2, 3]), None, None),
+    }
     codes, pts, nrm = scene.landmark_frame(lms, faces, shown, normals)
     assert codes == ["a", "b"]
     np.testing.assert_allclose(pts[0], [0.5, 0.5, 0.0])
     np.testing.assert_allclose(nrm[0], [0.0, 0.25, 0.75])
     np.testing.assert_allclose(pts[1], [1.0, 2.0, 3.0])  # off the surface: where it is
     np.testing.assert_allclose(nrm[1], 0.0)
-    np.testing.assert_allclose(scene.unit_rows(np.array([[0.0, 3, 4], [0, 0, 0]])),
-                               [[0, 0.6, 0.8], [0, 0, 0]])
+    np.testing.assert_allclose(
+        scene.unit_rows(np.array([[0.0, 3, 4], [0, 0, 0]])), [[0, 0.6, 0.8], [0, 0, 0]]
+    )
 
 
 def test_arc_runs_from_one_direction_to_the_other_at_the_radius():
@@ -50,8 +53,9 @@ def test_cameras_face_the_front_and_link_in_each_frame():
     turn = np.array([[0.0, 1, 0], [-1, 0, 0], [0, 0, 1]])  # rows: the other face's axes
     src = (np.zeros(3), axes, 1.0)
     dst = (np.array([10.0, 0, 0]), turn, 2.0)
-    p, f, u, a = scene.linked_camera(src, dst, (np.array([0.0, 0, 4]), np.zeros(3),
-                                                np.array([0.0, 1, 0]), 30.0))
+    p, f, u, a = scene.linked_camera(
+        src, dst, (np.array([0.0, 0, 4]), np.zeros(3), np.array([0.0, 1, 0]), 30.0)
+    )
     np.testing.assert_allclose(f, [10, 0, 0])
     np.testing.assert_allclose(p, [10, 0, 8])  # twice as far from a face twice the size
     np.testing.assert_allclose(u, turn[1])  # "up" is the other face's up
@@ -67,6 +71,8 @@ def test_no_reach_into_another_objects_private_members():
             code = line.split("#", 1)[0]
             for m in reach.finditer(code):
                 found.append(f"{path.relative_to(UI)}:{n}: {m.group(0)}")
-            found += [f"{path.relative_to(UI)}:{n}: {m}" for m in
-                      re.findall(r"\bself\.\w+\._[a-z]\w*", code)]
+            found += [
+                f"{path.relative_to(UI)}:{n}: {m}"
+                for m in re.findall(r"\bself\.\w+\._[a-z]\w*", code)
+            ]
     assert not found, "\n".join(found)

@@ -15,9 +15,12 @@ from tests.ui.conftest import DATA
 
 def snapshot(doc: Document, preview: Preview | None = None) -> dict:
     """Everything a command may change, as plain arrays and documents."""
-    out = {"library": doc.library.to_dict(),
-           "targets": [id(t) for t in doc.project.targets],
-           "current": doc.project.current_target, "base": id(doc.base)}
+    out = {
+        "library": doc.library.to_dict(),
+        "targets": [id(t) for t in doc.project.targets],
+        "current": doc.project.current_target,
+        "base": id(doc.base),
+    }
     for k, e in enumerate(doc.entries()):
         lms = e.landmarks
         out[f"codes{k}"] = list(lms)
@@ -153,11 +156,15 @@ def test_adding_several_expressions_is_one_step_and_renames_clashes(doc, preview
     from dataclasses import replace
 
     smile = doc.library.expression("smile")
-    new = [replace(smile, name="smile", description="imported"),
-           replace(smile, name="smile 2"), replace(smile, name="grin")]
+    new = [
+        replace(smile, name="smile", description="imported"),
+        replace(smile, name="smile 2"),
+        replace(smile, name="grin"),
+    ]
     given = {}
-    before, after = round_trip(doc, preview,
-                               lambda: given.update(doc.add_expressions(new, "Import 3")))
+    before, after = round_trip(
+        doc, preview, lambda: given.update(doc.add_expressions(new, "Import 3"))
+    )
     names = [e["name"] for e in after["library"]["expressions"]]
     # nothing overwritten: the first clash takes the next free number, past "smile 2"
     assert names == ["smile", "jaw_open", "brow_up_r", "smile 3", "smile 2", "grin"]
@@ -194,11 +201,13 @@ def test_measure_edits(doc, preview, op):
     if op == "add":
         new = edits.add_measure(lib, MeasureDef("nose_width", "distance", ("al_r", "al_l")))
     elif op == "edit":
-        new = edits.replace_measure(lib, "mouth_width",
-                                    MeasureDef("mouth_width", "distance", ("cph_r", "cph_l")))
+        new = edits.replace_measure(
+            lib, "mouth_width", MeasureDef("mouth_width", "distance", ("cph_r", "cph_l"))
+        )
     elif op == "rename":
-        new = edits.replace_measure(lib, "mouth_width",
-                                    MeasureDef("lip_width", "distance", ("ch_r", "ch_l")))
+        new = edits.replace_measure(
+            lib, "mouth_width", MeasureDef("lip_width", "distance", ("ch_r", "ch_l"))
+        )
         # the zones that used it follow the new name
         assert new.expression("smile").zones[0].radius.measure == "lip_width"
     else:

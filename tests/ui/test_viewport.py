@@ -118,6 +118,7 @@ def test_camera_link_turns_the_target_in_its_own_face_frame(window, qtbot):
 
 def test_labels_follow_the_toggle(window):
     win = window
+
     def labelled():
         return "labels" in win.base_view.plotter.actors
 

@@ -13,22 +13,32 @@ from app.render.sheets import compose, expression_images, render_contact_sheet
 from ..conftest import landmark_points, make_character, similarity
 
 
-def test_contact_sheet_has_a_cell_per_model_and_expression(base, small_library, face_mesh,
-                                                           tmp_path):
+def test_contact_sheet_has_a_cell_per_model_and_expression(
+    base, small_library, face_mesh, tmp_path
+):
     lib, _ = record_library(small_library, base)
     pts = {c: similarity(p) for c, p in landmark_points(face_mesh).items()}
-    target = make_character(TriMesh(similarity(face_mesh.vertices), face_mesh.faces, "t"),
-                            pts, "copy")
+    target = make_character(
+        TriMesh(similarity(face_mesh.vertices), face_mesh.faces, "t"), pts, "copy"
+    )
     out = tmp_path / "sheet.png"
-    files = render_contact_sheet(lib, base, [target], lib.expression_names(), out, size=96,
-                                 quiet=True)
+    files = render_contact_sheet(
+        lib, base, [target], lib.expression_names(), out, size=96, quiet=True
+    )
     assert out in files and len(files) == 3  # the sheet and one image per model
     img = np.asarray(Image.open(out).convert("L"), dtype=float)
     label_w, head_h, size = 150, 28, 96
     assert img.shape == (head_h + 2 * size, label_w + 4 * size)
-    cells = [[img[head_h + r * size:head_h + (r + 1) * size,
-                  label_w + c * size:label_w + (c + 1) * size] for c in range(4)]
-             for r in range(2)]
+    cells = [
+        [
+            img[
+                head_h + r * size : head_h + (r + 1) * size,
+                label_w + c * size : label_w + (c + 1) * size,
+            ]
+            for c in range(4)
+        ]
+        for r in range(2)
+    ]
     for row in cells:
         for cell in row:
             assert cell.std() > 10  # a shaded face, not an empty or black frame
@@ -42,8 +52,10 @@ def test_contact_sheet_has_a_cell_per_model_and_expression(base, small_library, 
 
 
 def test_compose_labels_and_layout():
-    cells = [("neutral", np.zeros((20, 20, 3), np.uint8)), ("smile", np.full((20, 20, 3), 255,
-                                                                              np.uint8))]
+    cells = [
+        ("neutral", np.zeros((20, 20, 3), np.uint8)),
+        ("smile", np.full((20, 20, 3), 255, np.uint8)),
+    ]
     sheet = compose([("model", cells)], 20)
     assert sheet.size == (150 + 40, 28 + 20)
 
@@ -85,16 +97,20 @@ def test_region_close_up_names_the_model_lacking_its_landmarks(base, small_libra
     from app.core.errors import InputError
     from app.model.landmarks import LandmarkSet
 
-    bare = type(base)(base.mesh, LandmarkSet(points={c: base.landmarks[c] for c in
-                                                     ("ex_r", "ex_l", "sn", "n", "prn")}),
-                      "bare")
+    bare = type(base)(
+        base.mesh,
+        LandmarkSet(points={c: base.landmarks[c] for c in ("ex_r", "ex_l", "sn", "n", "prn")}),
+        "bare",
+    )
     with pytest.raises(InputError, match="bare: too few landmarks for a close-up of the mouth"):
-        render_contact_sheet(small_library, bare, [], ["smile"], tmp_path / "s.png",
-                             quiet=True, region="mouth")
+        render_contact_sheet(
+            small_library, bare, [], ["smile"], tmp_path / "s.png", quiet=True, region="mouth"
+        )
     assert not (tmp_path / "s.png").exists()
     with pytest.raises(InputError, match="unknown region 'nose'"):
-        render_contact_sheet(small_library, base, [], ["smile"], tmp_path / "s.png",
-                             quiet=True, region="nose")
+        render_contact_sheet(
+            small_library, base, [], ["smile"], tmp_path / "s.png", quiet=True, region="nose"
+        )
 
 
 def test_render_command_writes_a_mouth_sheet(base, small_library, tmp_path, capsys):
@@ -107,8 +123,18 @@ def test_render_command_writes_a_mouth_sheet(base, small_library, tmp_path, caps
     save_library(tmp_path / "lib.json", lib)
     write_obj(tmp_path / "base.obj", base.mesh)
     save_landmarks(tmp_path / "base.landmarks.json", base.landmarks, "base.obj")
-    args = ["render", "--library", str(tmp_path / "lib.json"), "--base", str(tmp_path / "base.obj"),
-            "--base-only", "--cell", "64", "--no-per-model", "-q"]
+    args = [
+        "render",
+        "--library",
+        str(tmp_path / "lib.json"),
+        "--base",
+        str(tmp_path / "base.obj"),
+        "--base-only",
+        "--cell",
+        "64",
+        "--no-per-model",
+        "-q",
+    ]
     assert main(args + ["--region", "mouth", "--out", str(tmp_path / "mouth.png")]) == 0
     assert main(args + ["--out", str(tmp_path / "face.png")]) == 0
     mouth = np.asarray(Image.open(tmp_path / "mouth.png").convert("L"), dtype=float)
@@ -120,8 +146,9 @@ def test_render_command_writes_a_mouth_sheet(base, small_library, tmp_path, caps
     assert "invalid choice: 'nose'" in capsys.readouterr().err
 
 
-def test_a_captured_residual_is_added_to_the_sheet_only_when_given(base, small_library,
-                                                                 tmp_path, capsys):
+def test_a_captured_residual_is_added_to_the_sheet_only_when_given(
+    base, small_library, tmp_path, capsys
+):
     """``render --residuals``: the cells of an expression with a residual field change, the
     others do not; a file matching no expression is a one-line error."""
     from app.cli import main
@@ -140,8 +167,9 @@ def test_a_captured_residual_is_added_to_the_sheet_only_when_given(base, small_l
     save_residuals(npz, base, {"smile": field})
     residuals = load_residuals(npz)
     plain = expression_images(lib, base, ["smile", "brow_up_r"], True, 96, region="mouth")
-    extra = expression_images(lib, base, ["smile", "brow_up_r"], True, 96, region="mouth",
-                              residuals=residuals)
+    extra = expression_images(
+        lib, base, ["smile", "brow_up_r"], True, 96, region="mouth", residuals=residuals
+    )
 
     def gray(cell):
         return np.asarray(cell[1][:, :, :3], float).mean(axis=2)
@@ -153,8 +181,19 @@ def test_a_captured_residual_is_added_to_the_sheet_only_when_given(base, small_l
     save_library(tmp_path / "lib.json", lib)
     write_obj(tmp_path / "base.obj", base.mesh)
     save_landmarks(tmp_path / "base.landmarks.json", base.landmarks, "base.obj")
-    args = ["render", "--library", str(tmp_path / "lib.json"), "--base", str(tmp_path / "base.obj"),
-            "--base-only", "--cell", "64", "--no-per-model", "--out", str(tmp_path / "s.png")]
+    args = [
+        "render",
+        "--library",
+        str(tmp_path / "lib.json"),
+        "--base",
+        str(tmp_path / "base.obj"),
+        "--base-only",
+        "--cell",
+        "64",
+        "--no-per-model",
+        "--out",
+        str(tmp_path / "s.png"),
+    ]
     assert main(args + ["--residuals", str(npz)]) == 0
     assert "per-vertex residual (not rules) added to: smile" in capsys.readouterr().err
     save_residuals(npz, base, {"nothing_like_it": field})
@@ -178,10 +217,21 @@ def test_closed_lips_meet_at_a_drawn_line_that_follows_the_expression():
         for margin in cat.opening_margins(a, b):
             assert set(margin.tolist()) <= drawn
     # a sheet with no opening (a closed grid) draws nothing
-    grid = TriMesh(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0.]]),
-                   np.array([[0, 1, 3], [0, 3, 2]]), "grid")
-    assert len(opening_lines(make_character(grid, {"li": np.array([0.5, 0.2, 0]),
-                                                   "ls": np.array([0.5, 0.8, 0])}, "g"))) == 0
+    grid = TriMesh(
+        np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0.0]]),
+        np.array([[0, 1, 3], [0, 3, 2]]),
+        "grid",
+    )
+    assert (
+        len(
+            opening_lines(
+                make_character(
+                    grid, {"li": np.array([0.5, 0.2, 0]), "ls": np.array([0.5, 0.8, 0])}, "g"
+                )
+            )
+        )
+        == 0
+    )
 
     r = Renderer(cat, 160, region="mouth")
     try:

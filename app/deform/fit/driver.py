@@ -32,15 +32,31 @@ class ExpressionFit:
     evaluations: int
     rounds: list = field(default_factory=list)  # per round: zones and sample share
 
-def fit_expression(points, displacement, candidates: ZoneSet, steps: int, weights=None,
-                   point_weights=None, max_zones: int = 40, first_round: int | None = None,
-                   per_round: int | None = None, min_gain: float = 0.002,
-                   min_share: float = 0.002, evaluations: int = 60, target: float = 0.98,
-                   coarse: float = 1.0, polish: float = 0.0, coarse_steps: int | None = None,
-                   options: FitOptions | None = None,
-                   progress: Callable[[int, int], bool | None] | None = None,
-                   propose: Callable | None = None, executor=None,
-                   workers: int = 2, symmetry: Symmetry | None = None) -> ExpressionFit:
+
+def fit_expression(
+    points,
+    displacement,
+    candidates: ZoneSet,
+    steps: int,
+    weights=None,
+    point_weights=None,
+    max_zones: int = 40,
+    first_round: int | None = None,
+    per_round: int | None = None,
+    min_gain: float = 0.002,
+    min_share: float = 0.002,
+    evaluations: int = 60,
+    target: float = 0.98,
+    coarse: float = 1.0,
+    polish: float = 0.0,
+    coarse_steps: int | None = None,
+    options: FitOptions | None = None,
+    progress: Callable[[int, int], bool | None] | None = None,
+    propose: Callable | None = None,
+    executor=None,
+    workers: int = 2,
+    symmetry: Symmetry | None = None,
+) -> ExpressionFit:
     """Choose zones among candidates and fit them to one example, in rounds.
 
     Round 0 picks up to ``first_round`` zones for the displacement with the linearised model
@@ -86,8 +102,7 @@ def fit_expression(points, displacement, candidates: ZoneSet, steps: int, weight
     opt = options or FitOptions()
     x_all = check_points(points)
     d_all = check_points(displacement, "displacement")
-    pw_all = (np.ones(len(x_all)) if point_weights is None
-              else np.asarray(point_weights, np.float64))
+    pw_all = np.ones(len(x_all)) if point_weights is None else np.asarray(point_weights, np.float64)
     w_full = None if weights is None else np.asarray(weights, np.float64)
     first_round = first_round or max(1, max_zones // 2)
     per_round = per_round or max(1, max_zones // 6)
@@ -100,16 +115,16 @@ def fit_expression(points, displacement, candidates: ZoneSet, steps: int, weight
         w_full = np.ones((len(candidates), len(x_all)))
     coarse = float(np.clip(coarse, 0.0, 1.0))
     if coarse < 1.0 and coarse * len(x_all) >= 500:  # fewer points could not choose well
-        view = np.sort(np.random.default_rng(0).permutation(len(x_all))[
-            :int(coarse * len(x_all))])
+        view = np.sort(np.random.default_rng(0).permutation(len(x_all))[: int(coarse * len(x_all))])
         scale_w = np.sqrt(len(x_all) / len(view))
         round_budget = int(evaluations * (1.0 - polish))
     else:
         view, scale_w, round_budget = np.arange(len(x_all)), 1.0, evaluations
     x, d, pw = x_all[view], d_all[view], pw_all[view] * scale_w
     target = x + d
-    round_steps = steps if coarse_steps is None or len(view) == len(x_all) else int(
-        max(1, coarse_steps))
+    round_steps = (
+        steps if coarse_steps is None or len(view) == len(x_all) else int(max(1, coarse_steps))
+    )
     total = float(np.sqrt(((d * pw[:, None]) ** 2).sum()))
 
     def sub_weights(idx, full=False):
@@ -122,8 +137,9 @@ def fit_expression(points, displacement, candidates: ZoneSet, steps: int, weight
         xx, tt, ww = (x_all, x_all + d_all, pw_all) if full else (x, target, pw)
         n_steps = steps if full else round_steps
         if budget < 2:
-            y, _ = warp_jacobian(xx, candidates.subset(idx), p0, n_steps,
-                                 sub_weights(idx, full), jacobian=False)
+            y, _ = warp_jacobian(
+                xx, candidates.subset(idx), p0, n_steps, sub_weights(idx, full), jacobian=False
+            )
             return p0, y
 
         def tick(k):
@@ -131,9 +147,20 @@ def fit_expression(points, displacement, candidates: ZoneSet, steps: int, weight
                 return False
             return None
 
-        res = fit_zones(xx, tt, candidates.subset(idx), n_steps, p0, sub_weights(idx, full), ww,
-                        replace(opt, max_iterations=budget), progress=tick,
-                        executor=executor, workers=workers, tie=tie_of(idx))
+        res = fit_zones(
+            xx,
+            tt,
+            candidates.subset(idx),
+            n_steps,
+            p0,
+            sub_weights(idx, full),
+            ww,
+            replace(opt, max_iterations=budget),
+            progress=tick,
+            executor=executor,
+            workers=workers,
+            tie=tie_of(idx),
+        )
         used += res.evaluations
         if res.message == "stopped":
             raise FitStopped()
@@ -160,20 +187,34 @@ def fit_expression(points, displacement, candidates: ZoneSet, steps: int, weight
         if extra is None or not len(extra):
             return False
         if symmetry is not None:
-            symmetry = symmetry.extended(rest[0] if rest and rest[0] is not None
-                                         else np.full(len(extra), -1))
+            symmetry = symmetry.extended(
+                rest[0] if rest and rest[0] is not None else np.full(len(extra), -1)
+            )
         candidates = ZoneSet.concat([candidates, extra])
-        w_full = np.vstack([w_full, np.ones((len(extra), len(x_all))) if extra_w is None
-                            else np.asarray(extra_w, np.float64)])
+        w_full = np.vstack(
+            [
+                w_full,
+                np.ones((len(extra), len(x_all)))
+                if extra_w is None
+                else np.asarray(extra_w, np.float64),
+            ]
+        )
         return True
 
     def pick(k):
         free_c = np.setdiff1d(np.arange(len(candidates)), chosen)
         # The linear model's share target for the residual: what takes the fit to ``good``.
         goal = 1.0 - (1.0 - good) / max(1.0 - share_of(y), 1e-12)
-        return free_c, select_zones(x, target - y, candidates.subset(free_c),
-                                    sub_weights(free_c), pw, max_zones=k,
-                                    min_gain=min_gain / 2, goal=goal)
+        return free_c, select_zones(
+            x,
+            target - y,
+            candidates.subset(free_c),
+            sub_weights(free_c),
+            pw,
+            max_zones=k,
+            min_gain=min_gain / 2,
+            goal=goal,
+        )
 
     while len(chosen) < max_zones and used < round_budget - 2:
         proposed = False
@@ -188,8 +229,9 @@ def fit_expression(points, displacement, candidates: ZoneSet, steps: int, weight
         before = (chosen, params, y)
         picked, start = free_c[sel.chosen], sel.params
         if symmetry is not None:  # bring the mirror partners along, started mirrored
-            picked, start, n_own = _with_partners(symmetry, picked, start, chosen,
-                                                  max_zones - len(chosen))
+            picked, start, n_own = _with_partners(
+                symmetry, picked, start, chosen, max_zones - len(chosen)
+            )
             if not len(picked):  # only pairs were left, and one zone of room
                 break
             partner, maps = symmetry.tie(candidates, picked)
@@ -198,8 +240,16 @@ def fit_expression(points, displacement, candidates: ZoneSet, steps: int, weight
                     start[k] = maps[k] @ start[partner[k]]
             start = symmetric_params(start, partner, maps)
         chosen = np.concatenate([chosen, picked])
-        new = _damped_start(x, target, candidates.subset(chosen), params, start, round_steps,
-                            sub_weights(chosen), pw)
+        new = _damped_start(
+            x,
+            target,
+            candidates.subset(chosen),
+            params,
+            start,
+            round_steps,
+            sub_weights(chosen),
+            pw,
+        )
         used += 2
         params = np.vstack([params, new])
         left = round_budget - used
@@ -216,8 +266,14 @@ def fit_expression(points, displacement, candidates: ZoneSet, steps: int, weight
     full = len(view) < len(x_all)
     if full and len(chosen):  # polish on every point
         params, y = run_fit(chosen, params, max(2, evaluations - used - 4), full=True)
-        rounds.append({"zones": int(len(chosen)), "share": share_of(y, True),
-                       "evaluations": used, "polish": True})
+        rounds.append(
+            {
+                "zones": int(len(chosen)),
+                "share": share_of(y, True),
+                "evaluations": used,
+                "polish": True,
+            }
+        )
     xx, tt, ww = (x_all, x_all + d_all, pw_all) if full else (x, target, pw)
     # Drop the zones the others can stand in for. To first order (the Jacobian of the
     # motions), forcing zone j's motion to 0 while the others adapt costs
@@ -238,8 +294,7 @@ def fit_expression(points, displacement, candidates: ZoneSet, steps: int, weight
         inv = np.linalg.inv(gram)
         cols = np.cumsum(np.r_[0, motion.sum(1)])
         # mirror partners are dropped together (the cost of forcing both to 0)
-        groups = ([[j] for j in range(len(chosen))] if symmetry is None
-                  else symmetry.groups(chosen))
+        groups = [[j] for j in range(len(chosen))] if symmetry is None else symmetry.groups(chosen)
         cost = np.empty(len(groups))
         for g, members in enumerate(groups):
             c = np.concatenate([np.arange(cols[j], cols[j + 1]) for j in members])
@@ -263,14 +318,22 @@ def fit_expression(points, displacement, candidates: ZoneSet, steps: int, weight
             if share_of(y, full) < unpruned_share - 1.5 * loss_ok:
                 chosen, params, y = unpruned
                 keep[:] = True
-        rounds.append({"zones": int(len(chosen)), "share": share_of(y, full), "evaluations": used,
-                       "pruned": int((~keep).sum())})
+        rounds.append(
+            {
+                "zones": int(len(chosen)),
+                "share": share_of(y, full),
+                "evaluations": used,
+                "pruned": int((~keep).sum()),
+            }
+        )
     elif full and len(chosen) == 0:
         y = x_all.copy()
     return ExpressionFit(chosen, params, share_of(y, full), used, rounds)
 
-def _with_partners(symmetry: Symmetry, picked: np.ndarray, start: np.ndarray,
-                   chosen: np.ndarray, room: int) -> tuple[np.ndarray, np.ndarray, int]:
+
+def _with_partners(
+    symmetry: Symmetry, picked: np.ndarray, start: np.ndarray, chosen: np.ndarray, room: int
+) -> tuple[np.ndarray, np.ndarray, int]:
     """The picked candidates with their mirror partners appended (their starts 0, to be
     mirrored), pair by pair in the order picked as long as they fit in ``room`` zones; also
     how many of them were picked (the rest are partners)."""
@@ -291,6 +354,7 @@ def _with_partners(symmetry: Symmetry, picked: np.ndarray, start: np.ndarray,
     out = np.array([int(picked[k]) for k in keep] + extra, dtype=np.int64)
     pad = np.zeros((len(extra), PARAM_SLOTS))
     return out, np.vstack([start[keep], pad]), len(keep)
+
 
 def _damped_start(x, target, zs: ZoneSet, params, new, steps, weights, pw) -> np.ndarray:
     """Initial motions of newly added zones: the linear model's, or half of them if that is

@@ -49,8 +49,11 @@ class WarpJacobian:
         ``columns`` is a boolean ``(Z, 7)`` mask of the free parameters (flattened in C order);
         ``row_weights`` ``(P,)`` multiplies each point's three rows.
         """
-        mask = (np.ones((self.n_zones, PARAM_SLOTS), dtype=bool) if columns is None
-                else np.asarray(columns, dtype=bool))
+        mask = (
+            np.ones((self.n_zones, PARAM_SLOTS), dtype=bool)
+            if columns is None
+            else np.asarray(columns, dtype=bool)
+        )
         col_id = np.full(mask.shape, -1, dtype=np.int64)
         col_id[mask] = np.arange(int(mask.sum()))
         ids = col_id[self.pair_zone]  # (E, 7)
@@ -61,30 +64,36 @@ class WarpJacobian:
             vals = vals * np.asarray(row_weights)[self.pair_point[e_idx], None]
         rows = 3 * self.pair_point[e_idx, None] + np.arange(3)[None, :]
         cols = np.broadcast_to(ids[e_idx, k_idx][:, None], rows.shape)
-        return sparse.csr_matrix((vals.ravel(), (rows.ravel(), cols.ravel())),
-                                 shape=(3 * self.n_points, int(mask.sum())))
+        return sparse.csr_matrix(
+            (vals.ravel(), (rows.ravel(), cols.ravel())), shape=(3 * self.n_points, int(mask.sum()))
+        )
 
-def _centre_paths(zs: ZoneSet, params: np.ndarray, steps: int, pivots: np.ndarray
-                  ) -> np.ndarray:
+
+def _centre_paths(zs: ZoneSet, params: np.ndarray, steps: int, pivots: np.ndarray) -> np.ndarray:
     """Centres at the start of each step and at the end: ``(N + 1, Z, 3)``."""
     c0 = zs.centre + params[:, OFF]
     frac = np.arange(steps + 1) / steps
     paths = c0[None] + frac[:, None, None] * params[None, :, T]
     arcs = np.flatnonzero(zs.is_arc)
     if len(arcs):
-        rot = _rotation_matrices(np.broadcast_to(zs.axis[arcs], (steps + 1, len(arcs), 3)),
-                                 frac[:, None] * params[None, arcs, ANGLE])
+        rot = _rotation_matrices(
+            np.broadcast_to(zs.axis[arcs], (steps + 1, len(arcs), 3)),
+            frac[:, None] * params[None, arcs, ANGLE],
+        )
         rel = c0[arcs] - pivots[arcs]
         paths[:, arcs] = pivots[arcs] + np.einsum("kzij,zj->kzi", rot, rel)
     return paths
+
 
 def _matvec(m: np.ndarray, v: np.ndarray) -> np.ndarray:
     """``m @ v`` for stacks ``(E, 3, 3)`` and ``(E, 3)`` (faster than einsum here)."""
     return m[:, :, 0] * v[:, 0, None] + m[:, :, 1] * v[:, 1, None] + m[:, :, 2] * v[:, 2, None]
 
+
 def _vecmat(v: np.ndarray, m: np.ndarray) -> np.ndarray:
     """``v^T @ m`` for stacks ``(E, 3)`` and ``(E, 3, 3)``."""
     return m[:, 0, :] * v[:, 0, None] + m[:, 1, :] * v[:, 1, None] + m[:, 2, :] * v[:, 2, None]
+
 
 class _Pairs:
     """Per-pair data of one warp, gathered once for all steps.
@@ -94,8 +103,16 @@ class _Pairs:
     holds for all pairs without masks.
     """
 
-    def __init__(self, zs: ZoneSet, params: np.ndarray, steps: int, pp: np.ndarray,
-                 pz: np.ndarray, weights, n_pts: int):
+    def __init__(
+        self,
+        zs: ZoneSet,
+        params: np.ndarray,
+        steps: int,
+        pp: np.ndarray,
+        pz: np.ndarray,
+        weights,
+        n_pts: int,
+    ):
         order = np.argsort(zs.is_arc[pz], kind="stable")
         self.order = order
         pp, pz = pp[order], pz[order]
@@ -115,8 +132,9 @@ class _Pairs:
         self.paths = _centre_paths(zs, params, steps, pivots)
         self.inv_n = 1.0 / steps
         # Sums over the pairs of each point.
-        self.gather = sparse.csr_matrix((np.ones(len(pp)), (pp, np.arange(len(pp)))),
-                                        shape=(n_pts, len(pp)))
+        self.gather = sparse.csr_matrix(
+            (np.ones(len(pp)), (pp, np.arange(len(pp)))), shape=(n_pts, len(pp))
+        )
 
     def falloff(self, s: np.ndarray, slope: bool):
         """Weighted falloff ``w f(s)`` and (with ``slope``) ``w df/ds`` of the pairs, ``(E,)``;
@@ -133,6 +151,7 @@ class _Pairs:
         if df is not None:
             df *= self.w
         return f, df
+
 
 def _step(y, pd: _Pairs, k: int, jacobian: bool):
     """One step on the pairs: displacements, and (with ``jacobian``) their derivatives."""
@@ -180,14 +199,19 @@ def _step(y, pd: _Pairs, k: int, jacobian: bool):
         # d c_k / d o = R_k (the offset is carried along the arc).
         E[A, :, 4:7] = -h[:, :, None] * (dfa[:, None] * _vecmat(ga, rot_k))[:, None, :]
         # The pivot: z = y - q moves, and c_k = q + R_k (c_0 - q) with it.
-        dq = np.eye(3) - rot - h[:, :, None] * (
-            dfa[:, None] * _vecmat(ga, np.eye(3) - rot_k))[:, None, :]
+        dq = (
+            np.eye(3)
+            - rot
+            - h[:, :, None] * (dfa[:, None] * _vecmat(ga, np.eye(3) - rot_k))[:, None, :]
+        )
         E[A, :, 1] = _matvec(dq, pd.basis[A, 0])
         E[A, :, 2] = _matvec(dq, pd.basis[A, 1])
     return delta, inside, dd_dy, E
 
-def interacting_pairs(points, zones: ZoneSet, params, steps: int, weights=None,
-                      guess: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+
+def interacting_pairs(
+    points, zones: ZoneSet, params, steps: int, weights=None, guess: float | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Run the warp and find the (point, zone) pairs that interact at some step.
 
     At every step each point is tested against each zone's current centre with the bounding
@@ -252,8 +276,16 @@ def interacting_pairs(points, zones: ZoneSet, params, steps: int, weights=None,
     code = np.unique(np.concatenate(seen)) if seen else np.zeros(0, np.int64)
     return y, code // n_zones, code % n_zones
 
-def warp_jacobian(points, zs: ZoneSet, params, steps: int, weights=None,
-                  jacobian: bool = True, pairs: tuple[np.ndarray, np.ndarray] | None = None):
+
+def warp_jacobian(
+    points,
+    zs: ZoneSet,
+    params,
+    steps: int,
+    weights=None,
+    jacobian: bool = True,
+    pairs: tuple[np.ndarray, np.ndarray] | None = None,
+):
     """Warp ``points`` with the zones of ``zs`` at ``params``, and the exact derivatives.
 
     Parameters
@@ -287,8 +319,7 @@ def warp_jacobian(points, zs: ZoneSet, params, steps: int, weights=None,
     if weights is not None:
         weights = np.asarray(weights, dtype=np.float64)
         if weights.shape != (n_zones, n_pts):
-            raise ValueError(f"weights must have shape ({n_zones}, {n_pts}), "
-                             f"got {weights.shape}")
+            raise ValueError(f"weights must have shape ({n_zones}, {n_pts}), got {weights.shape}")
     if pairs is None:
         y_fwd, pp, pz = interacting_pairs(x, zs, params, steps, weights)
         if not jacobian:

@@ -26,10 +26,21 @@ class FitResult:
     message: str = ""
     history: list = field(default_factory=list)
 
-def fit_zones(points, targets, zs: ZoneSet, steps: int, params0=None, weights=None,
-              point_weights=None, options: FitOptions | None = None,
-              progress: Callable[[int], bool | None] | None = None,
-              executor=None, workers: int = 2, tie=None) -> FitResult:
+
+def fit_zones(
+    points,
+    targets,
+    zs: ZoneSet,
+    steps: int,
+    params0=None,
+    weights=None,
+    point_weights=None,
+    options: FitOptions | None = None,
+    progress: Callable[[int], bool | None] | None = None,
+    executor=None,
+    workers: int = 2,
+    tie=None,
+) -> FitResult:
     """Refine zone parameters so that the warp of ``points`` reaches ``targets``.
 
     Minimises ``sum_p pw_p^2 |warp(x_p) - target_p|^2`` plus a small pull of radius scales,
@@ -65,8 +76,11 @@ def fit_zones(points, targets, zs: ZoneSet, steps: int, params0=None, weights=No
     if y_target.shape != x.shape:
         raise ValueError("points and targets must have the same shape")
     n_zones = len(zs)
-    p0 = np.zeros((n_zones, PARAM_SLOTS)) if params0 is None else _check_params(params0,
-                                                                                 n_zones).copy()
+    p0 = (
+        np.zeros((n_zones, PARAM_SLOTS))
+        if params0 is None
+        else _check_params(params0, n_zones).copy()
+    )
     pw = np.ones(len(x)) if point_weights is None else np.asarray(point_weights, np.float64)
     disp = (y_target - x) * pw[:, None]
     total = float(np.sqrt((disp * disp).sum()))
@@ -109,8 +123,9 @@ def fit_zones(points, targets, zs: ZoneSet, steps: int, params0=None, weights=No
     reg_scale[zs.is_arc, ANGLE] = opt.reg_motion * rms
     reg_rows = np.flatnonzero(reg_scale[free] > 0)
     reg_diag = reg_scale[free][reg_rows]
-    reg_matrix = sparse.csr_matrix((reg_diag, (np.arange(len(reg_rows)), reg_rows)),
-                                   shape=(len(reg_rows), int(free.sum())))
+    reg_matrix = sparse.csr_matrix(
+        (reg_diag, (np.arange(len(reg_rows)), reg_rows)), shape=(len(reg_rows), int(free.sum()))
+    )
 
     state: dict[str, Any] = {"key": None}
     count = [0]
@@ -151,12 +166,12 @@ def fit_zones(points, targets, zs: ZoneSet, steps: int, params0=None, weights=No
     def chunk_jacobians(v):
         forward(v)
         p = unpack(v)
-        pairs = dict(zip([c[0] if len(c) else -1 for c in chunks], state["pairs"],
-                         strict=True))
+        pairs = dict(zip([c[0] if len(c) else -1 for c in chunks], state["pairs"], strict=True))
 
         def one(idx):
-            _, j = warp_jacobian(x[idx], zs, p, steps, chunk_weights(idx),
-                                 pairs=pairs[idx[0] if len(idx) else -1])
+            _, j = warp_jacobian(
+                x[idx], zs, p, steps, chunk_weights(idx), pairs=pairs[idx[0] if len(idx) else -1]
+            )
             return j.matrix(free, pw[idx])
 
         return each(one)
@@ -167,15 +182,18 @@ def fit_zones(points, targets, zs: ZoneSet, steps: int, params0=None, weights=No
     def normal(v):
         """``J^T J`` (dense) and ``J^T r`` at ``v``, regularisation included."""
         y = forward(v)
-        r = ((y - y_target) * pw[:, None])
+        r = (y - y_target) * pw[:, None]
         mats = chunk_jacobians(v)
 
         def prod(args):
             jm, idx = args
             return (jm.T @ jm).toarray(), jm.T @ r[idx].ravel()
 
-        parts = (list(executor.map(prod, zip(mats, chunks, strict=True))) if n_chunks > 1
-                 else [prod((mats[0], chunks[0]))])
+        parts = (
+            list(executor.map(prod, zip(mats, chunks, strict=True)))
+            if n_chunks > 1
+            else [prod((mats[0], chunks[0]))]
+        )
         a = sum(q[0] for q in parts)
         g = sum(q[1] for q in parts)
         reg_full = np.zeros(a.shape[0])
@@ -205,26 +223,42 @@ def fit_zones(points, targets, zs: ZoneSet, steps: int, params0=None, weights=No
 
     try:
         if opt.solver == "least_squares":
-            sol = least_squares(solve_fun, v0, jac=solve_jac, bounds=(v_lo, v_hi),
-                                method="trf", tr_solver="lsmr", tr_options={"maxiter": 30},
-                                x_scale="jac", max_nfev=opt.max_iterations,
-                                ftol=opt.tolerance, xtol=1e-8, gtol=1e-8)
+            sol = least_squares(
+                solve_fun,
+                v0,
+                jac=solve_jac,
+                bounds=(v_lo, v_hi),
+                method="trf",
+                tr_solver="lsmr",
+                tr_options={"maxiter": 30},
+                x_scale="jac",
+                max_nfev=opt.max_iterations,
+                ftol=opt.tolerance,
+                xtol=1e-8,
+                gtol=1e-8,
+            )
             v, message = sol.x, str(sol.message)
         else:
-            v, message = _levenberg_marquardt(solve_fun, solve_normal, v0, v_lo, v_hi,
-                                              opt.max_iterations, opt.tolerance, count)
+            v, message = _levenberg_marquardt(
+                solve_fun, solve_normal, v0, v_lo, v_hi, opt.max_iterations, opt.tolerance, count
+            )
         if tmat is not None:
             v = tmat @ v
     except _Stop as stop:
         v, message = stop.v, "stopped"
-    y = forward(v) if message != "stopped" else warp_jacobian(
-        x, zs, unpack(v), steps, weights, jacobian=False)[0]
+    y = (
+        forward(v)
+        if message != "stopped"
+        else warp_jacobian(x, zs, unpack(v), steps, weights, jacobian=False)[0]
+    )
     r = (y - y_target) * pw[:, None]
     share = 1.0 - float(np.sqrt((r * r).sum())) / total
     return FitResult(unpack(v), y, share, count[0], message)
 
+
 class FitStopped(Exception):
     """The progress callback asked to stop."""
+
 
 def _levenberg_marquardt(fun, normal, v0, lo, hi, budget: int, tol: float, count: list):
     """Minimise ``|fun(v)|^2`` within box bounds (projected Levenberg-Marquardt).
@@ -273,9 +307,11 @@ def _levenberg_marquardt(fun, normal, v0, lo, hi, budget: int, tol: float, count
     fun(v)
     return v, message
 
+
 class _Stop(Exception):
     def __init__(self, v):
         self.v = v
+
 
 def with_params(result: FitResult, params: np.ndarray) -> FitResult:
     return replace(result, params=params)

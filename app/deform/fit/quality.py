@@ -25,12 +25,17 @@ class Quality:
     moving: int  # vertices the example moves by more than the threshold
 
     def to_dict(self) -> dict:
-        return {"mean_error": self.mean_error, "max_error": self.max_error,
-                "mean_error_moving": self.mean_error_moving, "share": self.share,
-                "rms_displacement": self.displacement, "moving_vertices": self.moving}
+        return {
+            "mean_error": self.mean_error,
+            "max_error": self.max_error,
+            "mean_error_moving": self.mean_error_moving,
+            "share": self.share,
+            "rms_displacement": self.displacement,
+            "moving_vertices": self.moving,
+        }
 
-def quality(neutral, example, fitted, unit: float = 1.0, moving_threshold: float = 1e-3
-            ) -> Quality:
+
+def quality(neutral, example, fitted, unit: float = 1.0, moving_threshold: float = 1e-3) -> Quality:
     """Per-vertex error of ``fitted`` against ``example``, divided by ``unit`` (e.g. the
     inter-ocular distance); "moving" vertices are those the example moves by more than
     ``moving_threshold * unit``."""
@@ -45,9 +50,16 @@ def quality(neutral, example, fitted, unit: float = 1.0, moving_threshold: float
     disp = np.linalg.norm(ex - x0, axis=1) / unit
     moving = disp > moving_threshold
     dn = float(np.sqrt((disp**2).sum()))
-    share = 1.0 - float(np.sqrt((err**2).sum())) / dn if dn > 0 else (
-        1.0 if err.max() == 0 else -np.inf)
-    return Quality(float(err.mean()), float(err.max()),
-                   float(err[moving].mean()) if moving.any() else 0.0, share,
-                   float(np.sqrt((disp[moving] ** 2).mean())) if moving.any() else 0.0,
-                   int(moving.sum()))
+    share = (
+        1.0 - float(np.sqrt((err**2).sum())) / dn
+        if dn > 0
+        else (1.0 if err.max() == 0 else -np.inf)
+    )
+    return Quality(
+        float(err.mean()),
+        float(err.max()),
+        float(err[moving].mean()) if moving.any() else 0.0,
+        share,
+        float(np.sqrt((disp[moving] ** 2).mean())) if moving.any() else 0.0,
+        int(moving.sum()),
+    )

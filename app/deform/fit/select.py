@@ -24,8 +24,9 @@ def zone_fields(points, zs: ZoneSet, weights=None) -> np.ndarray:
     diff = x[None] - zs.centre[:, None]
     q = np.einsum("zij,zpj->zpi", zs.shape / zs.radius[:, None, None], diff)
     s = np.sqrt((q * q).sum(-1))
-    f, _ = weight_and_slope(np.broadcast_to(zs.falloff[:, None], s.shape).ravel(),
-                            s.ravel(), slope=False)
+    f, _ = weight_and_slope(
+        np.broadcast_to(zs.falloff[:, None], s.shape).ravel(), s.ravel(), slope=False
+    )
     f = f.reshape(s.shape)
     if weights is not None:
         f = f * np.asarray(weights)
@@ -38,6 +39,7 @@ def zone_fields(points, zs: ZoneSet, weights=None) -> np.ndarray:
         out[arcs, :, :, 0] = f[arcs, :, None] * rot_field
     return out
 
+
 @dataclass
 class Selection:
     """Result of :func:`select_zones`."""
@@ -46,9 +48,18 @@ class Selection:
     params: np.ndarray  # (len(chosen), 7) initial motions from the linear model
     explained: list[float]  # share of the (weighted) displacement explained after each pick
 
-def select_zones(points, displacement, zs: ZoneSet, weights=None, point_weights=None,
-                 max_zones: int = 40, min_gain: float = 0.002, ridge: float = 1e-6,
-                 goal: float = 1.0) -> Selection:
+
+def select_zones(
+    points,
+    displacement,
+    zs: ZoneSet,
+    weights=None,
+    point_weights=None,
+    max_zones: int = 40,
+    min_gain: float = 0.002,
+    ridge: float = 1e-6,
+    goal: float = 1.0,
+) -> Selection:
     """Greedy group orthogonal matching pursuit over candidate zones (linearised model).
 
     At each round the candidate whose columns (3 for a line zone, 1 for an arc), made
@@ -110,7 +121,7 @@ def select_zones(points, displacement, zs: ZoneSet, weights=None, point_weights=
         for j in order:
             if rough[j] <= 0:
                 break
-            cols = blocks[j][:, :ncol[j]]
+            cols = blocks[j][:, : ncol[j]]
             if basis.shape[1]:
                 cols = cols - basis @ (basis.T @ cols)
             u, sv, _ = np.linalg.svd(cols, full_matrices=False)
@@ -134,7 +145,7 @@ def select_zones(points, displacement, zs: ZoneSet, weights=None, point_weights=
         last = share
     params = np.zeros((len(chosen), PARAM_SLOTS))
     if chosen:
-        basis = np.hstack([blocks[j][:, :ncol[j]] for j in chosen])
+        basis = np.hstack([blocks[j][:, : ncol[j]] for j in chosen])
         lhs = basis.T @ basis
         lhs += ridge * np.trace(lhs) / len(lhs) * np.eye(len(lhs))
         coef = np.linalg.solve(lhs, basis.T @ rhs)
@@ -143,6 +154,6 @@ def select_zones(points, displacement, zs: ZoneSet, weights=None, point_weights=
             if zs.is_arc[j]:
                 params[i, ANGLE] = coef[k]
             else:
-                params[i, T] = coef[k:k + 3]
+                params[i, T] = coef[k : k + 3]
             k += ncol[j]
     return Selection(np.array(chosen, dtype=np.int64), params, explained)

@@ -31,6 +31,7 @@ def mirror_map(zs: ZoneSet, i: int, j: int, mirror: np.ndarray) -> np.ndarray:
         out[T, T] = m
     return out
 
+
 @dataclass(frozen=True)
 class Symmetry:
     """Left/right ties of a candidate set, for examples that are their own mirror image.
@@ -92,6 +93,7 @@ class Symmetry:
             out.append(g)
         return out
 
+
 def symmetric_params(params: np.ndarray, partner: np.ndarray, maps: np.ndarray) -> np.ndarray:
     """The nearest parameters that satisfy the ties ``(partner, maps)`` of :meth:`Symmetry.tie`:
     each pair gets the mean of its two (one mirrored), a midline zone its symmetric part."""
@@ -107,8 +109,10 @@ def symmetric_params(params: np.ndarray, partner: np.ndarray, maps: np.ndarray) 
             p[j] = maps[j] @ p[i]
     return p
 
-def _tie_basis(free: np.ndarray, partner: np.ndarray, maps: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray]:
+
+def _tie_basis(
+    free: np.ndarray, partner: np.ndarray, maps: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """``T (n_free, n_tied)`` with ``v = T u`` for the free parameters ``v`` of tied zones,
     and per column of ``T`` the free parameter it stands for (for its bounds)."""
     n_zones, n_free = free.shape[0], int(free.sum())

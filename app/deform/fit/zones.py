@@ -24,16 +24,24 @@ PARAM_SLOTS = 7
 T, RHO, OFF = slice(0, 3), 3, slice(4, 7)
 ANGLE = 0
 
+
 def _rotation_matrices(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
     """Rotation matrices ``(..., 3, 3)`` about unit axes ``(..., 3)`` by ``angle (...)``."""
     c = np.cos(angle)[..., None, None]
     s = np.sin(angle)[..., None, None]
     ux, uy, uz = axis[..., 0], axis[..., 1], axis[..., 2]
     zero = np.zeros_like(ux)
-    k = np.stack([np.stack([zero, -uz, uy], -1), np.stack([uz, zero, -ux], -1),
-                  np.stack([-uy, ux, zero], -1)], -2)
+    k = np.stack(
+        [
+            np.stack([zero, -uz, uy], -1),
+            np.stack([uz, zero, -ux], -1),
+            np.stack([-uy, ux, zero], -1),
+        ],
+        -2,
+    )
     uu = axis[..., :, None] * axis[..., None, :]
     return c * np.eye(3) + s * k + (1.0 - c) * uu
+
 
 @dataclass(frozen=True)
 class ZoneSet:
@@ -70,8 +78,15 @@ class ZoneSet:
 
     def __post_init__(self):
         z = len(self.centre)
-        checks = {"centre": (z, 3), "radius": (z,), "shape": (z, 3, 3), "falloff": (z,),
-                  "is_arc": (z,), "pivot": (z, 3), "axis": (z, 3)}
+        checks = {
+            "centre": (z, 3),
+            "radius": (z,),
+            "shape": (z, 3, 3),
+            "falloff": (z,),
+            "is_arc": (z,),
+            "pivot": (z, 3),
+            "axis": (z, 3),
+        }
         for name, shape in checks.items():
             arr = np.asarray(getattr(self, name))
             if arr.shape != shape:
@@ -83,16 +98,21 @@ class ZoneSet:
         if z:
             sv_min = np.linalg.svd(np.asarray(self.shape, np.float64), compute_uv=False).min(1)
             if (np.abs(sv_min - 1.0) > 1e-9).any():
-                raise ValueError("ZoneSet.shape must have smallest singular value 1 (the "
-                                 "radius is the largest semi-axis)")
+                raise ValueError(
+                    "ZoneSet.shape must have smallest singular value 1 (the "
+                    "radius is the largest semi-axis)"
+                )
         arc = np.asarray(self.is_arc, dtype=bool)
         if arc.any():
             n = np.linalg.norm(np.asarray(self.axis)[arc], axis=1)
             if (n < 1e-12).any():
                 raise ValueError("every arc zone needs a non-zero axis")
         object.__setattr__(self, "is_arc", arc)
-        fixed = (np.zeros(z, dtype=bool) if self.pivot_fixed is None
-                 else np.asarray(self.pivot_fixed, dtype=bool))
+        fixed = (
+            np.zeros(z, dtype=bool)
+            if self.pivot_fixed is None
+            else np.asarray(self.pivot_fixed, dtype=bool)
+        )
         if fixed.shape != (z,):
             raise ValueError(f"ZoneSet.pivot_fixed must have shape {(z,)}, got {fixed.shape}")
         object.__setattr__(self, "pivot_fixed", fixed)
@@ -119,27 +139,50 @@ class ZoneSet:
         return cls(
             centre=np.array([z.center for z in zones]).reshape(-1, 3),
             radius=np.array([z.radius for z in zones], dtype=np.float64),
-            shape=np.array([np.eye(3) if z.metric is None else z.metric * z.radius
-                            for z in zones]).reshape(-1, 3, 3),
+            shape=np.array(
+                [np.eye(3) if z.metric is None else z.metric * z.radius for z in zones]
+            ).reshape(-1, 3, 3),
             falloff=np.array([FALLOFF_CODES[z.falloff] for z in zones], dtype=np.int64),
             is_arc=np.array([z.motion == "arc" for z in zones], dtype=bool),
-            pivot=np.array([z.pivot if z.motion == "arc" else np.zeros(3)
-                            for z in zones]).reshape(-1, 3),
-            axis=np.array([z.axis if z.motion == "arc" else np.zeros(3)
-                           for z in zones]).reshape(-1, 3),
+            pivot=np.array([z.pivot if z.motion == "arc" else np.zeros(3) for z in zones]).reshape(
+                -1, 3
+            ),
+            axis=np.array([z.axis if z.motion == "arc" else np.zeros(3) for z in zones]).reshape(
+                -1, 3
+            ),
         )
 
     @staticmethod
     def concat(sets: list[ZoneSet]) -> ZoneSet:
         """The zones of several sets, in order."""
-        return ZoneSet(*(np.concatenate([getattr(z, f) for z in sets])
-                         for f in ("centre", "radius", "shape", "falloff", "is_arc", "pivot",
-                                   "axis", "pivot_fixed")))
+        return ZoneSet(
+            *(
+                np.concatenate([getattr(z, f) for z in sets])
+                for f in (
+                    "centre",
+                    "radius",
+                    "shape",
+                    "falloff",
+                    "is_arc",
+                    "pivot",
+                    "axis",
+                    "pivot_fixed",
+                )
+            )
+        )
 
     def subset(self, idx) -> ZoneSet:
         idx = np.asarray(idx, dtype=np.int64)
-        return ZoneSet(self.centre[idx], self.radius[idx], self.shape[idx], self.falloff[idx],
-                       self.is_arc[idx], self.pivot[idx], self.axis[idx], self.pivot_fixed[idx])
+        return ZoneSet(
+            self.centre[idx],
+            self.radius[idx],
+            self.shape[idx],
+            self.falloff[idx],
+            self.is_arc[idx],
+            self.pivot[idx],
+            self.axis[idx],
+            self.pivot_fixed[idx],
+        )
 
     def zones(self, params: np.ndarray) -> list[Zone]:
         """Ordinary :class:`~app.deform.warp.Zone` objects for parameters ``(Z, 7)``."""
@@ -150,13 +193,17 @@ class ZoneSet:
             p = params[j]
             r = self.radius[j] * np.exp(p[RHO])
             c = self.centre[j] + p[OFF]
-            motion = (dict(motion="arc", pivot=pivots[j], axis=self.axis[j],
-                           angle=float(p[ANGLE])) if self.is_arc[j]
-                      else dict(translation=p[T]))
+            motion = (
+                dict(motion="arc", pivot=pivots[j], axis=self.axis[j], angle=float(p[ANGLE]))
+                if self.is_arc[j]
+                else dict(translation=p[T])
+            )
             metric = None if np.allclose(self.shape[j], np.eye(3)) else self.shape[j] / r
-            out.append(Zone(center=c, radius=r, falloff=FALLOFFS[self.falloff[j]],
-                            metric=metric, **motion))
+            out.append(
+                Zone(center=c, radius=r, falloff=FALLOFFS[self.falloff[j]], metric=metric, **motion)
+            )
         return out
+
 
 def params_from_zones(zones: list[Zone]) -> np.ndarray:
     """Parameters ``(Z, 7)`` that reproduce ordinary zones on ``ZoneSet.from_zones(zones)``."""
@@ -168,14 +215,17 @@ def params_from_zones(zones: list[Zone]) -> np.ndarray:
             p[j, T] = z.translation
     return p
 
+
 def _check_params(params, n_zones: int) -> np.ndarray:
     p = np.asarray(params, dtype=np.float64)
     if p.shape != (n_zones, PARAM_SLOTS):
-        raise ValueError(f"zone parameters must have shape ({n_zones}, {PARAM_SLOTS}), "
-                         f"got {p.shape}")
+        raise ValueError(
+            f"zone parameters must have shape ({n_zones}, {PARAM_SLOTS}), got {p.shape}"
+        )
     if not np.isfinite(p).all():
         raise ValueError("zone parameters are not finite")
     return p
+
 
 def _pivots(zs: ZoneSet, params: np.ndarray) -> np.ndarray:
     """Arc pivots moved by the parameters (slots 1, 2: along the two axes normal to the arc

@@ -33,10 +33,17 @@ def _mid(a, b, offset=None) -> PointRef:
     return PointRef((a, b), tuple(offset) if offset else (0.0, 0.0, 0.0))
 
 
-def _surface(closer, than, centre: PointRef, within: float, ramp: float,
-             softness: float) -> Restriction:
-    return Restriction("surface", (closer, than), within=Scaled(within), ramp=ramp,
-                       centre=centre, softness=softness)
+def _surface(
+    closer, than, centre: PointRef, within: float, ramp: float, softness: float
+) -> Restriction:
+    return Restriction(
+        "surface",
+        (closer, than),
+        within=Scaled(within),
+        ramp=ramp,
+        centre=centre,
+        softness=softness,
+    )
 
 
 def upper_lid(s: str) -> Restriction:
@@ -50,22 +57,35 @@ def lower_lid(s: str) -> Restriction:
 
 def upper_lip(within: float = 0.42, softness: float | None = None) -> Restriction:
     """Points on the upper lip's side of the mouth opening, around the mouth."""
-    return _surface("ls", "li", _lm("sto"), within, 0.6,
-                    LIP_SOFTNESS if softness is None else softness)
+    return _surface(
+        "ls", "li", _lm("sto"), within, 0.6, LIP_SOFTNESS if softness is None else softness
+    )
 
 
 def lower_lip(within: float = 0.42, softness: float | None = None) -> Restriction:
-    return _surface("li", "ls", _lm("sto"), within, 0.6,
-                    LIP_SOFTNESS if softness is None else softness)
+    return _surface(
+        "li", "ls", _lm("sto"), within, 0.6, LIP_SOFTNESS if softness is None else softness
+    )
 
 
-def _rule(zid, centre, radius, shape=None, falloff="smoothstep", restriction=None,
-          arc=None) -> ZoneRule:
-    common = dict(id=zid, centre=centre, radius=Scaled(radius), falloff=falloff,
-                  shape=tuple(shape) if shape else None, restriction=restriction)
+def _rule(
+    zid, centre, radius, shape=None, falloff="smoothstep", restriction=None, arc=None
+) -> ZoneRule:
+    common = dict(
+        id=zid,
+        centre=centre,
+        radius=Scaled(radius),
+        falloff=falloff,
+        shape=tuple(shape) if shape else None,
+        restriction=restriction,
+    )
     if arc is None:
-        return ZoneRule(motion="line", direction=Direction("frame", (0.0, 1.0, 0.0)),
-                        amount=Scaled(0.0), **common)
+        return ZoneRule(
+            motion="line",
+            direction=Direction("frame", (0.0, 1.0, 0.0)),
+            amount=Scaled(0.0),
+            **common,
+        )
     pivot, axis = arc
     return ZoneRule(motion="arc", pivot=pivot, axis=tuple(axis), angle_deg=0.0, **common)
 
@@ -94,17 +114,36 @@ def candidate_rules() -> list[ZoneRule]:
         # The upper lid has no small zones of its own: it turns over the eye as a whole
         # (the arc below). Small zones along it fitted a sculpt's lid a little closer, but
         # on a face with another eyeball they moved the lid into the ball or creased it.
-        for name, centre in (("mid", _lm(f"pi_{s}")), ("in", _mid(f"pi_{s}", f"en_{s}")),
-                             ("out", _mid(f"pi_{s}", f"ex_{s}"))):
+        for name, centre in (
+            ("mid", _lm(f"pi_{s}")),
+            ("in", _mid(f"pi_{s}", f"en_{s}")),
+            ("out", _mid(f"pi_{s}", f"ex_{s}")),
+        ):
             add(_rule(f"lid_lower_{name}_{s}_arc", centre, 0.12, lid, restriction=ll, arc=eye))
             add(_rule(f"lid_lower_{name}_{s}", centre, 0.12, lid, restriction=ll))
         # the whole lid turning over the eye, as the default library's blink does (written in
         # the eye's width, see FEATURE_UNITS)
         hinge = (_mid(f"ps_{s}", f"pi_{s}", LID_PIVOT_OFFSET), (1.0, 0.0, 0.0))
-        add(_rule(f"eyelid_upper_{s}_arc", _lm(f"ps_{s}"), 0.3, (1.0, 0.7, 0.8),
-                  restriction=ul, arc=hinge))
-        add(_rule(f"eyelid_lower_{s}_arc", _lm(f"pi_{s}"), 0.24, (1.0, 0.7, 0.8),
-                  restriction=ll, arc=hinge))
+        add(
+            _rule(
+                f"eyelid_upper_{s}_arc",
+                _lm(f"ps_{s}"),
+                0.3,
+                (1.0, 0.7, 0.8),
+                restriction=ul,
+                arc=hinge,
+            )
+        )
+        add(
+            _rule(
+                f"eyelid_lower_{s}_arc",
+                _lm(f"pi_{s}"),
+                0.24,
+                (1.0, 0.7, 0.8),
+                restriction=ll,
+                arc=hinge,
+            )
+        )
         add(_rule(f"eye_inner_{s}", _lm(f"en_{s}"), 0.1))
         add(_rule(f"eye_outer_{s}", _lm(f"ex_{s}"), 0.12))
         add(_rule(f"orbit_upper_{s}", _lm(f"os_{s}"), 0.18, (1.0, 0.7, 1.0), restriction=ul))
@@ -130,15 +169,19 @@ def candidate_rules() -> list[ZoneRule]:
         add(_rule(f"masseter_{s}", _mid(f"zy_{s}", f"go_{s}"), 0.35))
         add(_rule(f"lip_upper_peak_{s}", _lm(f"cph_{s}"), 0.1, restriction=upper_lip()))
         add(_rule(f"lip_upper_side_{s}", _lm(f"lsl_{s}"), 0.1, restriction=upper_lip()))
-        add(_rule(f"lip_upper_corner_{s}", _mid(f"lsl_{s}", f"ch_{s}"), 0.1,
-                  restriction=upper_lip()))
+        add(
+            _rule(
+                f"lip_upper_corner_{s}", _mid(f"lsl_{s}", f"ch_{s}"), 0.1, restriction=upper_lip()
+            )
+        )
         add(_rule(f"lip_lower_side_{s}", _lm(f"lil_{s}"), 0.1, restriction=lower_lip()))
-        add(_rule(f"lip_lower_corner_{s}", _mid(f"lil_{s}", f"ch_{s}"), 0.1,
-                  restriction=lower_lip()))
-        add(_rule(f"lip_upper_broad_{s}", _lm(f"cph_{s}"), 0.25,
-                  restriction=upper_lip(0.6, 0.15)))
-        add(_rule(f"lip_lower_broad_{s}", _lm(f"lil_{s}"), 0.25,
-                  restriction=lower_lip(0.6, 0.15)))
+        add(
+            _rule(
+                f"lip_lower_corner_{s}", _mid(f"lil_{s}", f"ch_{s}"), 0.1, restriction=lower_lip()
+            )
+        )
+        add(_rule(f"lip_upper_broad_{s}", _lm(f"cph_{s}"), 0.25, restriction=upper_lip(0.6, 0.15)))
+        add(_rule(f"lip_lower_broad_{s}", _lm(f"lil_{s}"), 0.25, restriction=lower_lip(0.6, 0.15)))
         add(_rule(f"mouth_corner_{s}", _lm(f"ch_{s}"), 0.13))
         add(_rule(f"mouth_corner_wide_{s}", _lm(f"ch_{s}", (0.1 * sx, 0.0, -0.04)), 0.25))
         add(_rule(f"jaw_side_{s}", _mid(f"go_{s}", "pg"), 0.35, restriction=lower_lip(0.5)))
@@ -150,8 +193,15 @@ def candidate_rules() -> list[ZoneRule]:
         add(_rule(f"behind_ear_{s}", _lm(f"t_{s}", (0.0, -0.05, -0.3)), 0.45))
         add(_rule(f"neck_side_{s}", _lm(f"go_{s}", (-0.05 * sx, -0.4, -0.1)), 0.45))
         add(_rule(f"cheek_broad_{s}", _mid(f"zy_{s}", f"ch_{s}"), 0.55))
-        add(_rule(f"jaw_side_{s}_arc", _mid(f"go_{s}", "pg"), 0.45, restriction=lower_lip(0.5),
-                  arc=(jaw_hinge(), (1.0, 0.0, 0.0))))
+        add(
+            _rule(
+                f"jaw_side_{s}_arc",
+                _mid(f"go_{s}", "pg"),
+                0.45,
+                restriction=lower_lip(0.5),
+                arc=(jaw_hinge(), (1.0, 0.0, 0.0)),
+            )
+        )
     add(_rule("glabella", _lm("g"), 0.2))
     add(_rule("forehead", _mid("g", "tr"), 0.35))
     add(_rule("nasion", _lm("n"), 0.15))

@@ -39,8 +39,14 @@ def opening_loop(base: Character, corner_a: str, corner_b: str) -> np.ndarray | 
     return best
 
 
-def opening_gap(base: Character, vertices: np.ndarray, corner_a: str, corner_b: str,
-                rings=(1, 2, 3), inner: float = 0.8) -> tuple[float, float] | None:
+def opening_gap(
+    base: Character,
+    vertices: np.ndarray,
+    corner_a: str,
+    corner_b: str,
+    rings=(1, 2, 3),
+    inner: float = 0.8,
+) -> tuple[float, float] | None:
     """How far an opening's two margins are apart on a deformed mesh: ``(crossing, open)``.
 
     Around the boundary loop of the opening (:func:`opening_loop`) the margin is the band of
@@ -86,8 +92,9 @@ def opening_gap(base: Character, vertices: np.ndarray, corner_a: str, corner_b: 
         rel = verts[ring] - a
         t, h = rel @ u, rel @ up
         ou, ol = np.argsort(t[upper]), np.argsort(t[~upper])
-        gap = (np.interp(ts, t[upper][ou], h[upper][ou])
-               - np.interp(ts, t[~upper][ol], h[~upper][ol])) / fr.scale
+        gap = (
+            np.interp(ts, t[upper][ou], h[upper][ou]) - np.interp(ts, t[~upper][ol], h[~upper][ol])
+        ) / fr.scale
         lows.append(gap.min())
         highs.append(gap.max())
     if not lows:

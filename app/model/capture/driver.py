@@ -26,10 +26,14 @@ from app.model.library import Library
 from app.model.rules import Expression
 
 
-def capture_expression(setup: CaptureSetup, name: str, example: np.ndarray,
-                       options: CaptureOptions | None = None,
-                       progress: Callable[[int, int], bool | None] | None = None,
-                       description: str = "") -> CaptureResult:
+def capture_expression(
+    setup: CaptureSetup,
+    name: str,
+    example: np.ndarray,
+    options: CaptureOptions | None = None,
+    progress: Callable[[int, int], bool | None] | None = None,
+    description: str = "",
+) -> CaptureResult:
     """Fit one example and return it as a recorded library expression.
 
     Parameters
@@ -56,8 +60,10 @@ def capture_expression(setup: CaptureSetup, name: str, example: np.ndarray,
     neutral = base.mesh.vertices
     ex = np.asarray(example, dtype=np.float64)
     if ex.shape != neutral.shape:
-        raise InputError(f"{name}: the example has {len(ex)} vertices, the base "
-                         f"{len(neutral)}: examples must have the base's topology and order")
+        raise InputError(
+            f"{name}: the example has {len(ex)} vertices, the base "
+            f"{len(neutral)}: examples must have the base's topology and order"
+        )
     if not np.isfinite(ex).all():
         raise InputError(f"{name}: the example has non-finite coordinates")
     disp = ex - neutral
@@ -78,24 +84,43 @@ def capture_expression(setup: CaptureSetup, name: str, example: np.ndarray,
     if tick(0, budget) is False:
         raise Cancelled()
     symmetric = opt.symmetry == "on" or (
-        opt.symmetry == "auto" and setup.asymmetry(disp) <= SYMMETRIC_WITHIN)
+        opt.symmetry == "auto" and setup.asymmetry(disp) <= SYMMETRIC_WITHIN
+    )
     pool = list(setup.rules)
-    proposer = (_Proposer(setup, sample, pw, pool, mirrored=symmetric) if opt.extra_zones
-                else None)
+    proposer = _Proposer(setup, sample, pw, pool, mirrored=symmetric) if opt.extra_zones else None
     workers = max(1, min(4, os.cpu_count() or 1))
     try:
-        with SingleThreadBlas(), ThreadPoolExecutor(
-                workers, initializer=SingleThreadBlas().__enter__) as threads:
+        with (
+            SingleThreadBlas(),
+            ThreadPoolExecutor(workers, initializer=SingleThreadBlas().__enter__) as threads,
+        ):
             res = fit.fit_expression(
-                x, d, zs, opt.steps, w_all, pw, max_zones=opt.max_zones,
-                min_gain=opt.min_share, min_share=opt.min_share, evaluations=budget,
-                coarse=opt.coarse, polish=opt.polish,
-                coarse_steps=(opt.coarse_steps if opt.coarse_steps is not None
-                              else max(2, opt.steps // 2)),
-                options=fit.FitOptions(fit_radius=opt.fit_radius, fit_centre=opt.fit_centre,
-                                       reg_motion=opt.motion_penalty),
-                progress=tick, propose=proposer, executor=threads if workers > 1 else None,
-                workers=workers, symmetry=setup.symmetry() if symmetric else None)
+                x,
+                d,
+                zs,
+                opt.steps,
+                w_all,
+                pw,
+                max_zones=opt.max_zones,
+                min_gain=opt.min_share,
+                min_share=opt.min_share,
+                evaluations=budget,
+                coarse=opt.coarse,
+                polish=opt.polish,
+                coarse_steps=(
+                    opt.coarse_steps if opt.coarse_steps is not None else max(2, opt.steps // 2)
+                ),
+                options=fit.FitOptions(
+                    fit_radius=opt.fit_radius,
+                    fit_centre=opt.fit_centre,
+                    reg_motion=opt.motion_penalty,
+                ),
+                progress=tick,
+                propose=proposer,
+                executor=threads if workers > 1 else None,
+                workers=workers,
+                symmetry=setup.symmetry() if symmetric else None,
+            )
     except fit.FitStopped:
         raise Cancelled() from None
     chosen, params = res.chosen, res.params
@@ -104,10 +129,18 @@ def capture_expression(setup: CaptureSetup, name: str, example: np.ndarray,
     rules = _unique_ids(rules)
     if opt.feature_units:
         rules = [in_feature_units(r, setup.values) for r in rules]
-    rules = [replace(r, solve_direction=True) if r.id.startswith(FREE_DIRECTIONS)
-             and r.motion == "line" else r for r in rules]
-    expr = Expression(name, tuple(rules), opt.steps, description or
-                      f"Captured from an example mesh ({len(rules)} zones).")
+    rules = [
+        replace(r, solve_direction=True)
+        if r.id.startswith(FREE_DIRECTIONS) and r.motion == "line"
+        else r
+        for r in rules
+    ]
+    expr = Expression(
+        name,
+        tuple(rules),
+        opt.steps,
+        description or f"Captured from an example mesh ({len(rules)} zones).",
+    )
     rec = record_expression(expr, base, setup.library)
     expr = rec.expression
     lap("record")
@@ -115,16 +148,29 @@ def capture_expression(setup: CaptureSetup, name: str, example: np.ndarray,
     q = fit.quality(neutral, ex, verts, setup.iod)
     lap("apply")
     tick(budget, budget)
-    quality = CaptureQuality(name, q.mean_error, q.max_error, q.mean_error_moving, q.share,
-                             q.displacement, q.moving, len(rules), sum(timings.values()))
+    quality = CaptureQuality(
+        name,
+        q.mean_error,
+        q.max_error,
+        q.mean_error_moving,
+        q.share,
+        q.displacement,
+        q.moving,
+        len(rules),
+        sum(timings.values()),
+    )
     field_ = residual_field(base, ex, verts) if opt.residual else None
-    return CaptureResult(expr, quality, verts, rec.refused, timings, res.rounds, field_,
-                         symmetric)
+    return CaptureResult(expr, quality, verts, rec.refused, timings, res.rounds, field_, symmetric)
 
 
-def capture_library(base: Character, examples: list[tuple[str, np.ndarray]], library: Library,
-                    options: CaptureOptions | None = None, progress: Progress | None = None,
-                    name: str = "captured") -> tuple[Library, list[CaptureResult]]:
+def capture_library(
+    base: Character,
+    examples: list[tuple[str, np.ndarray]],
+    library: Library,
+    options: CaptureOptions | None = None,
+    progress: Progress | None = None,
+    name: str = "captured",
+) -> tuple[Library, list[CaptureResult]]:
     """Capture every example; return a library and the per-expression results.
 
     The library has ``library``'s measures and one captured expression per example (in the
@@ -149,6 +195,7 @@ def capture_library(base: Character, examples: list[tuple[str, np.ndarray]], lib
     total = len(examples) * per
     results = []
     for i, (n, verts) in enumerate(examples):
+
         def inner(k, _budget, i=i, n=n):
             if progress is None:
                 return None
@@ -159,8 +206,13 @@ def capture_library(base: Character, examples: list[tuple[str, np.ndarray]], lib
         results.append(capture_expression(setup, n, verts, opt, inner))
     if progress is not None:
         progress(total, total, "done")
-    lib = Library(measures=library.measures, expressions=tuple(r.expression for r in results),
-                  name=name, base_name=base.name,
-                  base_neutral={m.name: setup.values[m.name] for m in library.measures
-                                if not base.missing(m.landmarks)})
+    lib = Library(
+        measures=library.measures,
+        expressions=tuple(r.expression for r in results),
+        name=name,
+        base_name=base.name,
+        base_neutral={
+            m.name: setup.values[m.name] for m in library.measures if not base.missing(m.landmarks)
+        },
+    )
     return lib, results

@@ -23,8 +23,7 @@ def read_examples(path, base_vertices: int | None = None) -> tuple[object, list]
 
     p = Path(path)
     if p.is_dir():
-        files = sorted(f for f in p.iterdir()
-                       if f.is_file() and f.suffix.lower() in SUPPORTED_READ)
+        files = sorted(f for f in p.iterdir() if f.is_file() and f.suffix.lower() in SUPPORTED_READ)
         if not files:
             raise InputError(f"{p}: no mesh files ({', '.join(SUPPORTED_READ)}) in the folder")
         neutral, out = None, []
@@ -54,14 +53,18 @@ def example_origins(source, names) -> dict[str, str]:
 
     source = Path(source)
     if source.is_dir():
-        files = {f.stem: f.name for f in sorted(source.iterdir())
-                 if f.is_file() and f.suffix.lower() in SUPPORTED_READ}
+        files = {
+            f.stem: f.name
+            for f in sorted(source.iterdir())
+            if f.is_file() and f.suffix.lower() in SUPPORTED_READ
+        }
         return {n: files.get(n, n) for n in names}
     return {n: f"{source.name}, morph target {n!r}" for n in names}
 
 
-def check_examples(base: Character, source, neutral, examples,
-                   origins: dict[str, str] | None = None) -> None:
+def check_examples(
+    base: Character, source, neutral, examples, origins: dict[str, str] | None = None
+) -> None:
     """Refuse examples that are not shapes of ``base`` (vertex count; the file's own neutral,
     when it has one, must be the base), naming the file at fault.
 
@@ -83,19 +86,31 @@ def check_examples(base: Character, source, neutral, examples,
     if neutral is not None:
         where = source.name
         if source.is_dir():
-            where = next((f.name for f in sorted(source.iterdir())
-                          if f.is_file() and f.stem.lower() == "neutral"), "neutral")
+            where = next(
+                (
+                    f.name
+                    for f in sorted(source.iterdir())
+                    if f.is_file() and f.stem.lower() == "neutral"
+                ),
+                "neutral",
+            )
         if neutral.n_vertices != n:
-            raise InputError(f"{where}: the neutral mesh has {neutral.n_vertices} vertices but "
-                             f"the base {base.name!r} has {n}: the blendshapes must be of the "
-                             "base's mesh (same vertices, same order)")
+            raise InputError(
+                f"{where}: the neutral mesh has {neutral.n_vertices} vertices but "
+                f"the base {base.name!r} has {n}: the blendshapes must be of the "
+                "base's mesh (same vertices, same order)"
+            )
         gap = float(np.abs(neutral.vertices - base.mesh.vertices).max())
         if gap > 1e-4 * base.frame.scale:
-            raise InputError(f"{where}: the neutral mesh differs from the base {base.name!r} "
-                             f"(vertices up to {gap:.3g} apart): these are blendshapes of "
-                             "another mesh")
+            raise InputError(
+                f"{where}: the neutral mesh differs from the base {base.name!r} "
+                f"(vertices up to {gap:.3g} apart): these are blendshapes of "
+                "another mesh"
+            )
     for name, verts in examples:
         if len(verts) != n:
-            raise InputError(f"{origins.get(name, name)}: {len(verts)} vertices but the base "
-                             f"{base.name!r} has {n}: every example must have the base's "
-                             "vertices, in the same order")
+            raise InputError(
+                f"{origins.get(name, name)}: {len(verts)} vertices but the base "
+                f"{base.name!r} has {n}: every example must have the base's "
+                "vertices, in the same order"
+            )

@@ -85,5 +85,6 @@ class CaptureOptions:
         if self.sample < 50:
             raise InputError(f"sample must be >= 50 vertices, got {self.sample!r}")
         if self.symmetry not in SYMMETRY_MODES:
-            raise InputError(f"symmetry must be one of {', '.join(SYMMETRY_MODES)}, got "
-                             f"{self.symmetry!r}")
+            raise InputError(
+                f"symmetry must be one of {', '.join(SYMMETRY_MODES)}, got {self.symmetry!r}"
+            )

@@ -18,8 +18,11 @@ def mirror_restriction(res: Restriction | None, catalog) -> Restriction | None:
     """A restriction's mirror image (its landmarks and centre mirrored, :func:`mirror_ref`)."""
     if res is None:
         return None
-    return replace(res, landmarks=tuple(mirror_code(c, catalog) for c in res.landmarks),
-                   centre=None if res.centre is None else mirror_ref(res.centre, catalog))
+    return replace(
+        res,
+        landmarks=tuple(mirror_code(c, catalog) for c in res.landmarks),
+        centre=None if res.centre is None else mirror_ref(res.centre, catalog),
+    )
 
 
 class _Proposer:
@@ -34,8 +37,14 @@ class _Proposer:
     PEAKS = 6
     RADII = (0.09, 0.18)
 
-    def __init__(self, setup: CaptureSetup, sample: np.ndarray, pw: np.ndarray,
-                 pool: list[ZoneRule], mirrored: bool = False):
+    def __init__(
+        self,
+        setup: CaptureSetup,
+        sample: np.ndarray,
+        pw: np.ndarray,
+        pool: list[ZoneRule],
+        mirrored: bool = False,
+    ):
         from scipy.spatial import cKDTree
 
         self.mirrored = mirrored
@@ -57,7 +66,8 @@ class _Proposer:
         sides = []
         for res in _side_restrictions():
             if not base.missing(res.landmarks) and (
-                    res.centre is None or not base.missing(res.centre.landmarks)):
+                res.centre is None or not base.missing(res.centre.landmarks)
+            ):
                 sides.append(res)
         self.sides = sides
 
@@ -100,8 +110,14 @@ class _Proposer:
                 rules.append(_rule(f"extra_{code}", ref, r, restriction=res))
                 partner.append(-1 if mc is None else len(rules) - 1 if own else len(rules))
                 if mc is not None and not own:
-                    rules.append(_rule(f"extra_{mref.landmarks[0]}", mref, r,
-                                       restriction=mirror_restriction(res, catalog)))
+                    rules.append(
+                        _rule(
+                            f"extra_{mref.landmarks[0]}",
+                            mref,
+                            r,
+                            restriction=mirror_restriction(res, catalog),
+                        )
+                    )
                     partner.append(len(rules) - 2)
             if mc is not None and not own:  # its mirror image is proposed with it
                 self.done.append(mc)
@@ -116,8 +132,11 @@ class _Proposer:
             if rw is not None:
                 w[i] = rw[self.sample]
         self.pool.extend(rules)
-        return (fit.ZoneSet.from_zones(zones), w,
-                np.array(partner, dtype=np.int64) if self.mirrored else None)
+        return (
+            fit.ZoneSet.from_zones(zones),
+            w,
+            np.array(partner, dtype=np.int64) if self.mirrored else None,
+        )
 
 
 def sparse_identity(n: int):

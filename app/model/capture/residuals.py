@@ -76,8 +76,9 @@ class ResidualField:
     vectors: np.ndarray
 
 
-def residual_field(base: Character, example: np.ndarray, fitted: np.ndarray,
-                   threshold: float = 2e-4) -> ResidualField:
+def residual_field(
+    base: Character, example: np.ndarray, fitted: np.ndarray, threshold: float = 2e-4
+) -> ResidualField:
     """The residual ``example - fitted`` on the base vertices that move by more than
     ``threshold`` iod, in the base's face frame."""
     fr = base.frame
@@ -93,8 +94,11 @@ def library_residuals(base: Character, library: Library, examples) -> CaptureRes
     ``capture --residual`` computes them; ``(base landmarks, fields)`` as
     :func:`load_residuals` returns them. Examples without an expression are skipped."""
     names = set(library.expression_names())
-    fields = {n: residual_field(base, ex, apply_expression(library.expression(n), base, library))
-              for n, ex in examples if n in names}
+    fields = {
+        n: residual_field(base, ex, apply_expression(library.expression(n), base, library))
+        for n, ex in examples
+        if n in names
+    }
     return CaptureResiduals(landmarks_in_frame(base), fields)
 
 
@@ -113,8 +117,13 @@ def _tps(src: np.ndarray, dst: np.ndarray):
     return RBFInterpolator(src, dst, kernel="linear", degree=1)
 
 
-def transfer_residual(field: ResidualField, base_landmarks: dict, target: Character,
-                      neighbours: int = 4, reach: float = 0.03) -> np.ndarray:
+def transfer_residual(
+    field: ResidualField,
+    base_landmarks: dict,
+    target: Character,
+    neighbours: int = 4,
+    reach: float = 0.03,
+) -> np.ndarray:
     """The residual displacement ``(n, 3)`` for the target's vertices.
 
     ``base_landmarks`` maps codes to the base's landmarks in its face frame / iod (as stored
@@ -125,8 +134,10 @@ def transfer_residual(field: ResidualField, base_landmarks: dict, target: Charac
 
     codes = [c for c in base_landmarks if target.has(c)]
     if len(codes) < 8:
-        raise InputError(f"{target.name}: the residual needs at least 8 of the base's "
-                         "landmarks placed on the target")
+        raise InputError(
+            f"{target.name}: the residual needs at least 8 of the base's "
+            "landmarks placed on the target"
+        )
     src = frame_landmarks(target, codes)
     dst = np.array([base_landmarks[c] for c in codes])
     fr = target.frame
@@ -156,8 +167,9 @@ def landmarks_in_frame(base: Character) -> dict[str, np.ndarray]:
 
 def zones_key(expr: Expression) -> str:
     """What a kept residual is tied to: the expression's step count and zones (not its name)."""
-    doc = json.dumps({"steps": expr.steps, "zones": [z.to_dict() for z in expr.zones]},
-                     sort_keys=True)
+    doc = json.dumps(
+        {"steps": expr.steps, "zones": [z.to_dict() for z in expr.zones]}, sort_keys=True
+    )
     return hashlib.sha256(doc.encode()).hexdigest()
 
 
@@ -210,8 +222,9 @@ class CaptureResiduals(NamedTuple):
 
     def to_bytes(self) -> bytes:
         """The NPZ of every field (:func:`residuals_to_bytes`)."""
-        return residuals_to_bytes(RESIDUAL_FORMAT, {n: KeptResidual(f, self.landmarks)
-                                                    for n, f in self.fields.items()})
+        return residuals_to_bytes(
+            RESIDUAL_FORMAT, {n: KeptResidual(f, self.landmarks) for n, f in self.fields.items()}
+        )
 
 
 class ResidualStore:
@@ -241,8 +254,9 @@ class ResidualStore:
     # -- files ----------------------------------------------------------------------------------
     def to_bytes(self, library: Library) -> bytes | None:
         """The NPZ of the residuals the library's expressions still have, or None if none."""
-        keys = [k for k in dict.fromkeys(zones_key(e) for e in library.expressions)
-                if k in self._items]
+        keys = [
+            k for k in dict.fromkeys(zones_key(e) for e in library.expressions) if k in self._items
+        ]
         if not keys:
             return None
         return residuals_to_bytes(STORE_FORMAT, {k: self._items[k] for k in keys})
@@ -278,8 +292,9 @@ def residuals_to_bytes(fmt: str, items: dict[str, KeptResidual]) -> bytes:
         lms = next(iter(items.values())).landmarks if items else {}  # shared by every item
         codes = list(lms)
         arrays["landmark_codes"] = np.array(codes)
-        arrays["landmark_points"] = np.array([lms[c] for c in codes],
-                                             dtype=np.float64).reshape(-1, 3)
+        arrays["landmark_points"] = np.array([lms[c] for c in codes], dtype=np.float64).reshape(
+            -1, 3
+        )
         for i, (name, kept) in enumerate(items.items()):
             arrays[f"name_{i}"] = np.array(name)
             arrays[f"points_{i}"] = kept.field.points
@@ -292,8 +307,9 @@ def residuals_to_bytes(fmt: str, items: dict[str, KeptResidual]) -> bytes:
             arrays[f"points_{i}"] = np.asarray(kept.field.points, dtype=np.float64)
             arrays[f"vectors_{i}"] = np.asarray(kept.field.vectors, dtype=np.float64)
             arrays[f"codes_{i}"] = np.array(codes)
-            arrays[f"landmarks_{i}"] = np.array([kept.landmarks[c] for c in codes],
-                                                dtype=np.float64).reshape(-1, 3)
+            arrays[f"landmarks_{i}"] = np.array(
+                [kept.landmarks[c] for c in codes], dtype=np.float64
+            ).reshape(-1, 3)
     else:
         raise ValueError(f"unknown residual format {fmt!r}")
     buf = io.BytesIO()
@@ -315,15 +331,22 @@ def read_residuals(path, fmt: str | None = None) -> CaptureResiduals | ResidualS
                 raise InputError(f"{p}: not {_WHAT.get(fmt, 'a residuals file')}")
 
             def field(i):
-                f = ResidualField(np.asarray(z[f"points_{i}"], dtype=np.float64),
-                                  np.asarray(z[f"vectors_{i}"], dtype=np.float64))
+                f = ResidualField(
+                    np.asarray(z[f"points_{i}"], dtype=np.float64),
+                    np.asarray(z[f"vectors_{i}"], dtype=np.float64),
+                )
                 if f.points.shape != f.vectors.shape or f.points.ndim != 2:
                     raise InputError(f"{p}: residual {i}: points and vectors differ in shape")
                 return f
 
             if found == RESIDUAL_FORMAT:
-                lms = dict(zip([str(c) for c in z["landmark_codes"]],
-                               np.asarray(z["landmark_points"], dtype=np.float64), strict=True))
+                lms = dict(
+                    zip(
+                        [str(c) for c in z["landmark_codes"]],
+                        np.asarray(z["landmark_points"], dtype=np.float64),
+                        strict=True,
+                    )
+                )
                 fields = {}
                 i = 0
                 while f"name_{i}" in z:
@@ -332,8 +355,13 @@ def read_residuals(path, fmt: str | None = None) -> CaptureResiduals | ResidualS
                 return CaptureResiduals(lms, fields)
             items = {}
             for i in range(int(z["count"])):
-                lms = dict(zip([str(c) for c in z[f"codes_{i}"]],
-                               np.asarray(z[f"landmarks_{i}"], dtype=np.float64), strict=True))
+                lms = dict(
+                    zip(
+                        [str(c) for c in z[f"codes_{i}"]],
+                        np.asarray(z[f"landmarks_{i}"], dtype=np.float64),
+                        strict=True,
+                    )
+                )
                 items[str(z[f"key_{i}"])] = KeptResidual(field(i), lms)
             return ResidualStore(items)
     except InputError:

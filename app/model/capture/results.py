@@ -29,12 +29,17 @@ class CaptureQuality:
     seconds: float
 
     def to_dict(self) -> dict:
-        return {"expression": self.expression, "share": self.share,
-                "mean_error_iod": self.mean_error, "max_error_iod": self.max_error,
-                "mean_error_moving_iod": self.mean_error_moving,
-                "rms_displacement_iod": self.rms_displacement,
-                "moving_vertices": self.moving_vertices, "zones": self.zones,
-                "seconds": self.seconds}
+        return {
+            "expression": self.expression,
+            "share": self.share,
+            "mean_error_iod": self.mean_error,
+            "max_error_iod": self.max_error,
+            "mean_error_moving_iod": self.mean_error_moving,
+            "rms_displacement_iod": self.rms_displacement,
+            "moving_vertices": self.moving_vertices,
+            "zones": self.zones,
+            "seconds": self.seconds,
+        }
 
 
 @dataclass

@@ -57,12 +57,18 @@ class CaptureSetup:
         rules = candidate_rules() if rules is None else list(rules)
         self.rules = [r for r in rules if not base.missing(r.landmarks_used())]
         if not self.rules:
-            raise InputError(f"{base.name}: no candidate zone has all its landmarks placed; "
-                             "place at least the eye, nose and mouth landmarks")
+            raise InputError(
+                f"{base.name}: no candidate zone has all its landmarks placed; "
+                "place at least the eye, nose and mouth landmarks"
+            )
         self.skipped = [r.id for r in rules if base.missing(r.landmarks_used())]
         zones = [base.build_zone(r, self.values) for r in self.rules]
-        self.zoneset = replace(fit.ZoneSet.from_zones(zones), pivot_fixed=np.array(
-            [r.motion == "arc" and r.id.startswith(FIXED_PIVOTS) for r in self.rules], bool))
+        self.zoneset = replace(
+            fit.ZoneSet.from_zones(zones),
+            pivot_fixed=np.array(
+                [r.motion == "arc" and r.id.startswith(FIXED_PIVOTS) for r in self.rules], bool
+            ),
+        )
         self._restriction_cache: dict = {}
         verts = base.mesh.vertices
         # Vertices any candidate can reach (with the largest radius the fit allows).
@@ -88,7 +94,8 @@ class CaptureSetup:
         if key not in self._restriction_cache:
             verts = self.base.mesh.vertices
             self._restriction_cache[key] = self.base.restriction_weight(
-                res, verts, self.values, vertex_ids=np.arange(len(verts)))
+                res, verts, self.values, vertex_ids=np.arange(len(verts))
+            )
         return self._restriction_cache[key]
 
     def mirror(self) -> tuple[np.ndarray, np.ndarray | None]:
@@ -142,27 +149,31 @@ class CaptureSetup:
         return out
 
 
-def candidate_partners(base: Character, rules: list[ZoneRule], zoneset: fit.ZoneSet,
-                       values) -> np.ndarray:
+def candidate_partners(
+    base: Character, rules: list[ZoneRule], zoneset: fit.ZoneSet, values
+) -> np.ndarray:
     """Per candidate, the candidate that is its mirror image on the base, itself when it
     sits on the midline (its mirrored centre within ``mirror_match`` of its radius of its
     own), ``-1`` for none: the pairing the clone uses (:func:`app.model.cloning.mirror_partners`,
     by where the zones act and how they move), so a tied capture clones tied."""
     holder = SimpleNamespace(zones=tuple(rules))
     mirrored = mirrored_centres(holder, base, values)
-    pairs = mirror_partners(holder, zoneset.centre, zoneset.radius, mirrored,
-                            _catalog_of(base))
+    pairs = mirror_partners(holder, zoneset.centre, zoneset.radius, mirrored, _catalog_of(base))
     out = np.array([-1 if p is None else p for p in pairs], dtype=np.int64)
     for i in np.flatnonzero(out < 0):
         at = mirrored[i]
-        if (np.isfinite(at).all() and np.linalg.norm(at - zoneset.centre[i])
-                < DEFAULT_OPTIONS.mirror_match * zoneset.radius[i]):
+        if (
+            np.isfinite(at).all()
+            and np.linalg.norm(at - zoneset.centre[i])
+            < DEFAULT_OPTIONS.mirror_match * zoneset.radius[i]
+        ):
             out[i] = i
     return out
 
 
-def sample_vertices(displacement: np.ndarray, region: np.ndarray, count: int,
-                    rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def sample_vertices(
+    displacement: np.ndarray, region: np.ndarray, count: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
     """A vertex sample standing for every vertex: (indices, weights).
 
     Half the inclusion probability is uniform over ``region`` plus the moving vertices, half
@@ -174,8 +185,9 @@ def sample_vertices(displacement: np.ndarray, region: np.ndarray, count: int,
     if len(pool) <= count:
         return pool, np.ones(len(pool))
     m = mag[pool]
-    prob = 0.5 * count / len(pool) + (0.5 * count * m / m.sum() if m.sum() > 0 else
-                                      0.5 * count / len(pool))
+    prob = 0.5 * count / len(pool) + (
+        0.5 * count * m / m.sum() if m.sum() > 0 else 0.5 * count / len(pool)
+    )
     # Cap at 1 and give the spare probability to the others (a few rounds suffice).
     for _ in range(5):
         over = prob > 1

@@ -89,8 +89,13 @@ def in_feature_units(rule: ZoneRule, values) -> ZoneRule:
     res = rule.restriction
     if res is not None and res.within is not None:
         res = replace(res, within=scaled(res.within), centre=point(res.centre))
-    return replace(rule, radius=scaled(rule.radius), amount=scaled(rule.amount),
-                   centre=point(rule.centre), restriction=res)
+    return replace(
+        rule,
+        radius=scaled(rule.radius),
+        amount=scaled(rule.amount),
+        centre=point(rule.centre),
+        restriction=res,
+    )
 
 
 def _round(v: float, digits: int = 5) -> float:
@@ -112,14 +117,27 @@ def _to_rule(setup: CaptureSetup, template: ZoneRule, p: np.ndarray) -> ZoneRule
         zs1 = fit.ZoneSet.from_zones([setup.base.build_zone(template, setup.values)])
         shift = frame.to_frame(p[1] * zs1.pivot_basis[0, 0] + p[2] * zs1.pivot_basis[0, 1])
         pv = template.pivot
-        pivot = PointRef(pv.landmarks, tuple(_round(a + b / iod) for a, b in
-                                             zip(pv.offset, shift, strict=True)), "iod")
-        return replace(template, centre=centre, radius=radius, pivot=pivot,
-                       angle_deg=_round(np.degrees(p[fit.ANGLE]), 4))
+        pivot = PointRef(
+            pv.landmarks,
+            tuple(_round(a + b / iod) for a, b in zip(pv.offset, shift, strict=True)),
+            "iod",
+        )
+        return replace(
+            template,
+            centre=centre,
+            radius=radius,
+            pivot=pivot,
+            angle_deg=_round(np.degrees(p[fit.ANGLE]), 4),
+        )
     t = frame.to_frame(p[fit.T]) / iod
     amount = float(np.linalg.norm(t))
     direction = tuple(_round(v) for v in (t / amount if amount > 0 else np.array([0, 1.0, 0])))
     if not any(direction):
         direction = (0.0, 1.0, 0.0)
-    return replace(template, centre=centre, radius=radius,
-                   direction=Direction("frame", direction), amount=Scaled(_round(amount, 6)))
+    return replace(
+        template,
+        centre=centre,
+        radius=radius,
+        direction=Direction("frame", direction),
+        amount=Scaled(_round(amount, 6)),
+    )

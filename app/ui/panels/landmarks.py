@@ -49,9 +49,12 @@ CONFIRMED = "confirmed"
 MISSING = "missing"
 PROPOSED = "proposed"
 INFO_STYLE = "color: #333;"
-SOURCE_TEXT = {"picks": "carried from the confirmed landmarks (propose from picks)",
-               "detected": "detected on the rendered face (MediaPipe)",
-               "mirrored": "mirrored from the other side", "midline": "snapped to the midline"}
+SOURCE_TEXT = {
+    "picks": "carried from the confirmed landmarks (propose from picks)",
+    "detected": "detected on the rendered face (MediaPipe)",
+    "mirrored": "mirrored from the other side",
+    "midline": "snapped to the midline",
+}
 
 
 def _hex(rgb, darken: float = 1.0) -> str:
@@ -75,8 +78,9 @@ class LandmarkPanel(QWidget):
     entry_chosen = Signal(int)  # index into doc.entries()
     labels_toggled = Signal(bool)
 
-    def __init__(self, doc: Document, parent: QWidget | None = None,
-                 start_job: Callable | None = None):
+    def __init__(
+        self, doc: Document, parent: QWidget | None = None, start_job: Callable | None = None
+    ):
         super().__init__(parent)
         self.doc = doc
         self.entry: ModelEntry | None = None
@@ -128,29 +132,46 @@ class LandmarkPanel(QWidget):
         self.description.setMaximumHeight(48)
         lay.addWidget(self.description)
 
-        row, (self.next_button, self.delete_button, self.mirror_rl, self.mirror_lr) = \
-            button_row(("Next unplaced", self.select_next_unplaced),
-                       ("Delete", self.delete_selected),
-                       ("Mirror R→L", lambda: self.mirror("right")),
-                       ("Mirror L→R", lambda: self.mirror("left")))
+        row, (self.next_button, self.delete_button, self.mirror_rl, self.mirror_lr) = button_row(
+            ("Next unplaced", self.select_next_unplaced),
+            ("Delete", self.delete_selected),
+            ("Mirror R→L", lambda: self.mirror("right")),
+            ("Mirror L→R", lambda: self.mirror("left")),
+        )
         self.next_button.setToolTip("Select the next landmark that is not confirmed (N)")
-        self.delete_button.setToolTip("Remove the selected landmark from the model (a proposed "
-                                      "one is rejected)")
-        self.mirror_rl.setToolTip("Copy the subject's right-side landmarks onto the left, "
-                                  "reflected across the face's mid-plane")
+        self.delete_button.setToolTip(
+            "Remove the selected landmark from the model (a proposed one is rejected)"
+        )
+        self.mirror_rl.setToolTip(
+            "Copy the subject's right-side landmarks onto the left, "
+            "reflected across the face's mid-plane"
+        )
         self.mirror_lr.setToolTip("Copy the subject's left-side landmarks onto the right")
         lay.addLayout(row)
 
         # -- review of proposals
         row, (self.detect_button, self.propose_button) = button_row(
-            ("Detect landmarks", self.detect), ("Propose from picks", self.propose))
-        self.detect_button.setToolTip("Find the landmarks on a human-like face (MediaPipe on "
-                                      "renders of the model); they are proposed, not confirmed")
+            ("Detect landmarks", self.detect), ("Propose from picks", self.propose)
+        )
+        self.detect_button.setToolTip(
+            "Find the landmarks on a human-like face (MediaPipe on "
+            "renders of the model); they are proposed, not confirmed"
+        )
         lay.addLayout(row)
-        row, (self.accept_button, self.accept_all_button, self.reject_button,
-              self.reject_all_button) = button_row(
-            ("Accept", self.accept_selected), ("Accept all", self.accept_all),
-            ("Reject", self.reject_selected), ("Reject all", self.reject_all))
+        (
+            row,
+            (
+                self.accept_button,
+                self.accept_all_button,
+                self.reject_button,
+                self.reject_all_button,
+            ),
+        ) = button_row(
+            ("Accept", self.accept_selected),
+            ("Accept all", self.accept_all),
+            ("Reject", self.reject_selected),
+            ("Reject all", self.reject_all),
+        )
         self.accept_button.setShortcut(QKeySequence("A"))
         self.accept_button.setToolTip("Confirm the selected proposed landmark where it is (A)")
         self.accept_all_button.setToolTip("Confirm every proposed landmark (one undo step)")
@@ -160,8 +181,10 @@ class LandmarkPanel(QWidget):
         self.review = QLabel("")
         self.review.setWordWrap(True)
         self.review.setTextFormat(Qt.TextFormat.RichText)
-        self.review.setToolTip("Accept a proposal (A), reject it, or drag its ring on the model "
-                               "to confirm it where you drop it")
+        self.review.setToolTip(
+            "Accept a proposal (A), reject it, or drag its ring on the model "
+            "to confirm it where you drop it"
+        )
         lay.addWidget(self.review)
 
         self.count = QLabel("")
@@ -245,9 +268,12 @@ class LandmarkPanel(QWidget):
                 brush = QBrush(QColor(_hex(confidence_colour(p.confidence), 0.8)))
                 item.setForeground(2, brush)
                 item.setForeground(0, brush)
-                item.setToolTip(2, f"Proposed, confidence {p.confidence:.2f}: "
-                                f"{SOURCE_TEXT.get(p.source, p.source)}. Accept (A), reject, or "
-                                "drag its ring to confirm it elsewhere.")
+                item.setToolTip(
+                    2,
+                    f"Proposed, confidence {p.confidence:.2f}: "
+                    f"{SOURCE_TEXT.get(p.source, p.source)}. Accept (A), reject, or "
+                    "drag its ring to confirm it elsewhere.",
+                )
                 item.setFont(0, italic)
             else:
                 item.setForeground(2, ok_brush if code in placed else missing_brush)
@@ -256,9 +282,11 @@ class LandmarkPanel(QWidget):
                 item.setFont(0, plain)
         n = len(self.doc.catalog)
         low = sum(p.confidence < 0.5 for p in props.values())
-        self.count.setText(f"{len(placed)} of {n} landmarks confirmed on {self.entry.name}"
-                           + (f", {len(props)} proposed" if props else "")
-                           + (f" ({low} below 0.5)" if low else ""))
+        self.count.setText(
+            f"{len(placed)} of {n} landmarks confirmed on {self.entry.name}"
+            + (f", {len(props)} proposed" if props else "")
+            + (f" ({low} below 0.5)" if low else "")
+        )
         self._update_review()
         self._update_check()
         self._update_description()
@@ -270,23 +298,26 @@ class LandmarkPanel(QWidget):
 
     def _update_review(self) -> None:
         stops = "".join(f"<span style='color:{_hex(c)}'>◯</span>" for _, c in PROPOSAL_RAMP)
-        self.review.setText(f"<span style='color:#444'>● confirmed (colour: side) &nbsp; "
-                            f"{stops} proposed, confidence low → high; drag a ring to confirm "
-                            "it</span>")
+        self.review.setText(
+            f"<span style='color:#444'>● confirmed (colour: side) &nbsp; "
+            f"{stops} proposed, confidence low → high; drag a ring to confirm "
+            "it</span>"
+        )
 
     def _update_buttons(self) -> None:
         entry = self.entry
         props = entry.proposals if entry is not None else {}
         code = self.selected()
         self.detect_button.setEnabled(entry is not None and self._detecting is None)
-        self.detect_button.setText("Detecting…" if self._detecting is not None
-                                   else "Detect landmarks")
+        self.detect_button.setText(
+            "Detecting…" if self._detecting is not None else "Detect landmarks"
+        )
         why = self.doc.propose_problem(entry) if entry is not None else "no model"
         self.propose_button.setEnabled(why is None)
         self.propose_button.setToolTip(
             "Carry the template's landmarks (the base face) through the confirmed ones onto "
-            "this model; they are proposed, not confirmed" + (f".\nNot now: {why}" if why
-                                                              else ""))
+            "this model; they are proposed, not confirmed" + (f".\nNot now: {why}" if why else "")
+        )
         self.accept_button.setEnabled(code in props)
         self.reject_button.setEnabled(code in props)
         self.accept_all_button.setEnabled(bool(props))
@@ -304,11 +335,15 @@ class LandmarkPanel(QWidget):
         if self.entry is None or not self.doc.library.expressions:
             self.check.setText("")
             return
-        items = [i for i in checklist(self.doc.library, self.entry.landmarks,
-                                      self.entry.proposals) if not i.ready]
+        items = [
+            i
+            for i in checklist(self.doc.library, self.entry.landmarks, self.entry.proposals)
+            if not i.ready
+        ]
         if not items:
-            self.check.setText("<span style='color:#006400'>Every expression can be cloned "
-                               "onto this model.</span>")
+            self.check.setText(
+                "<span style='color:#006400'>Every expression can be cloned onto this model.</span>"
+            )
             return
         rows = []
         for i in items:
@@ -319,9 +354,11 @@ class LandmarkPanel(QWidget):
                 parts.append(f"<i>proposed, not accepted:</i> {', '.join(i.proposed)}")
             rows.append(f"<li><b>{i.expression}</b>: {'; '.join(parts)}</li>")
         total = len(self.doc.library.expressions)
-        self.check.setText(f"<span style='color:#a00'>{len(items)} of {total} expressions "
-                           f"cannot be cloned yet:</span><ul style='margin:0'>{''.join(rows)}"
-                           "</ul>")
+        self.check.setText(
+            f"<span style='color:#a00'>{len(items)} of {total} expressions "
+            f"cannot be cloned yet:</span><ul style='margin:0'>{''.join(rows)}"
+            "</ul>"
+        )
 
     def _update_description(self) -> None:
         code = self.selected()
@@ -415,9 +452,11 @@ class LandmarkPanel(QWidget):
         self._detecting = entry
         self.say(f"Detecting landmarks on {entry.name}…")
         renderer = GuiThreadRenderer(mesh.vertices, mesh.faces, self)
-        job = self._start_job(f"Detecting landmarks on {entry.name}",
-                              detection_work(mesh, renderer),
-                              lambda det: self._detected(entry, mesh, det))
+        job = self._start_job(
+            f"Detecting landmarks on {entry.name}",
+            detection_work(mesh, renderer),
+            lambda det: self._detected(entry, mesh, det),
+        )
         job.finished.connect(renderer.close)
         job.finished.connect(renderer.deleteLater)
         job.finished.connect(self._detection_finished)
@@ -428,25 +467,36 @@ class LandmarkPanel(QWidget):
     def _detection_finished(self) -> None:
         job, self._detecting = self.detection_job, None
         if job is not None and job.outcome != "ok":
-            self.say("Detection was cancelled." if job.outcome == "cancelled"
-                     else f"Detection failed: {job.error}", error=job.outcome == "error")
+            self.say(
+                "Detection was cancelled."
+                if job.outcome == "cancelled"
+                else f"Detection failed: {job.error}",
+                error=job.outcome == "error",
+            )
         self._update_buttons()
 
     def _detected(self, entry: ModelEntry, mesh, det) -> None:
         if not any(e is entry for e in self.doc.entries()) or entry.mesh is not mesh:
-            self.say(f"{entry.name} changed while its landmarks were detected: nothing "
-                     "proposed.", error=True)
+            self.say(
+                f"{entry.name} changed while its landmarks were detected: nothing proposed.",
+                error=True,
+            )
             return
         if not det.detected:
             reason = det.message.removeprefix("not detected: ")
-            self.say(f"Landmarks not detected on {entry.name} ({reason}): nothing proposed. "
-                     "Confirm 4 or more landmarks (eye corners, nose tip, mouth corners), "
-                     "then Propose from picks.", error=True)
+            self.say(
+                f"Landmarks not detected on {entry.name} ({reason}): nothing proposed. "
+                "Confirm 4 or more landmarks (eye corners, nose tip, mouth corners), "
+                "then Propose from picks.",
+                error=True,
+            )
             return
         n = self.doc.add_detection(entry, det)
         kept = sum(c in entry.landmarks for c in det.points)
-        text = (f"Detected {len(det.points)} landmarks on {entry.name} in {det.seconds:.1f} s: "
-                f"{n} proposed")
+        text = (
+            f"Detected {len(det.points)} landmarks on {entry.name} in {det.seconds:.1f} s: "
+            f"{n} proposed"
+        )
         if kept:
             text += f" ({kept} already confirmed, left as they are)"
         self.say(text + ".")
@@ -461,8 +511,12 @@ class LandmarkPanel(QWidget):
         except InputError as exc:
             self.say(str(exc), error=True)
             return 0
-        self.say(f"{n} landmarks proposed from the {len(self.entry.landmarks)} confirmed "
-                 f"on {self.entry.name}." if n else "Nothing new to propose.")
+        self.say(
+            f"{n} landmarks proposed from the {len(self.entry.landmarks)} confirmed "
+            f"on {self.entry.name}."
+            if n
+            else "Nothing new to propose."
+        )
         return n
 
     def accept_selected(self) -> None:

@@ -110,8 +110,9 @@ class LibraryPanel(QWidget):
     message = Signal(str)
     job_started = Signal(object)  # a Job the window keeps (and stops when it closes)
 
-    def __init__(self, doc: Document, preview: Preview, thumbnails=None,
-                 parent: QWidget | None = None):
+    def __init__(
+        self, doc: Document, preview: Preview, thumbnails=None, parent: QWidget | None = None
+    ):
         super().__init__(parent)
         self.doc = doc
         self.preview = preview
@@ -119,15 +120,18 @@ class LibraryPanel(QWidget):
         lay = QVBoxLayout(self)
         lay.setContentsMargins(4, 4, 4, 4)
         self.follow = QCheckBox("Preview follows selection")
-        self.follow.setToolTip("Selecting an expression shows it alone at 100 %; untick to mix "
-                               "several with their sliders")
+        self.follow.setToolTip(
+            "Selecting an expression shows it alone at 100 %; untick to mix "
+            "several with their sliders"
+        )
         self.follow.setChecked(True)
         lay.addWidget(self.follow)
         self.residuals = QCheckBox("Add captured residuals (not rules)")
         self.residuals.setToolTip(
             "Adds to the previews the per-vertex residual an import kept for an expression "
             "(what its zones leave over of the example), carried through the landmarks. Not "
-            "rules; off by default. An expression whose zones were edited since has none.")
+            "rules; off by default. An expression whose zones were edited since has none."
+        )
         self.residuals.toggled.connect(self.preview.set_with_residuals)
         self.residuals.toggled.connect(lambda _on: self._update_states())
         lay.addWidget(self.residuals)
@@ -148,34 +152,50 @@ class LibraryPanel(QWidget):
         g.setSpacing(3)
         self.new_button = button("New", "Add an expression with one zone", self.new_expression)
         self.dup_button = button("Duplicate", "Copy the selected expression", self.duplicate)
-        self.rename_button = button("Rename…", "Rename the selected expression",
-                                    self.rename_dialog)
+        self.rename_button = button("Rename…", "Rename the selected expression", self.rename_dialog)
         self.delete_button = button("Delete", "Delete the selected expression", self.delete)
         self.up_button = button("Up", "Move the selected expression up", lambda: self.move(-1))
-        self.down_button = button("Down", "Move the selected expression down",
-                                  lambda: self.move(1))
-        for k, b in enumerate((self.new_button, self.dup_button, self.rename_button,
-                               self.delete_button, self.up_button, self.down_button)):
+        self.down_button = button("Down", "Move the selected expression down", lambda: self.move(1))
+        for k, b in enumerate(
+            (
+                self.new_button,
+                self.dup_button,
+                self.rename_button,
+                self.delete_button,
+                self.up_button,
+                self.down_button,
+            )
+        ):
             g.addWidget(b, k // 3, k % 3)
         self.import_action = QAction("Import expressions from &blendshapes…", self)
-        self.import_action.setStatusTip("Capture a folder of meshes or a GLB's morph targets "
-                                        "of the base as rule-based expressions")
+        self.import_action.setStatusTip(
+            "Capture a folder of meshes or a GLB's morph targets "
+            "of the base as rule-based expressions"
+        )
         self.import_action.triggered.connect(self.import_blendshapes_dialog)
-        self.import_button = button("Import from blendshapes…", "Capture a folder of meshes "
-                                    "(one per expression) or a GLB/glTF's morph targets of the "
-                                    "base as rule-based expressions",
-                                    self.import_blendshapes_dialog)
+        self.import_button = button(
+            "Import from blendshapes…",
+            "Capture a folder of meshes "
+            "(one per expression) or a GLB/glTF's morph targets of the "
+            "base as rule-based expressions",
+            self.import_blendshapes_dialog,
+        )
         g.addWidget(self.import_button, 2, 0, 1, 3)
         lay.addLayout(g)
         row = QHBoxLayout()
-        self.record_button = button("Record proportions", "Apply every expression to the base "
-                                    "and store the proportion of every measure",
-                                    self.record_all)
-        self.clone_button = button("Clone to target", "Solve the selected expression on the "
-                                   "current target and show its residuals",
-                                   lambda: self.clone_requested.emit(self.clone_names()))
-        self.reset_button = button("Neutral", "Set every slider to 0", lambda: self.preview.solo(
-            None))
+        self.record_button = button(
+            "Record proportions",
+            "Apply every expression to the base and store the proportion of every measure",
+            self.record_all,
+        )
+        self.clone_button = button(
+            "Clone to target",
+            "Solve the selected expression on the current target and show its residuals",
+            lambda: self.clone_requested.emit(self.clone_names()),
+        )
+        self.reset_button = button(
+            "Neutral", "Set every slider to 0", lambda: self.preview.solo(None)
+        )
         row.addWidget(self.record_button)
         row.addWidget(self.clone_button)
         row.addWidget(self.reset_button)
@@ -289,13 +309,16 @@ class LibraryPanel(QWidget):
 
     # -- states -------------------------------------------------------------------------------
     def record_state(self, name: str) -> str:
-        """"not recorded", "recorded" or "out of date" (rules or measures changed since)."""
+        """ "not recorded", "recorded" or "out of date" (rules or measures changed since)."""
         lib = self.doc.library
         expr = lib.expression(name)
         if not expr.proportions:
             return "not recorded"
-        key = (self.doc.version(self.doc.base), json.dumps(expr.to_dict(), sort_keys=True),
-               json.dumps([m.to_dict() for m in lib.measures], sort_keys=True))
+        key = (
+            self.doc.version(self.doc.base),
+            json.dumps(expr.to_dict(), sort_keys=True),
+            json.dumps([m.to_dict() for m in lib.measures], sort_keys=True),
+        )
         if key not in self._record_cache:
             try:
                 rec = record_expression(expr, self.doc.character(self.doc.base), lib)
@@ -306,8 +329,8 @@ class LibraryPanel(QWidget):
         if fresh is None:
             return "recorded"
         same = set(fresh) == set(expr.proportions) and all(
-            abs(fresh[k] - expr.proportions[k]) <= 1e-9 * max(1.0, abs(fresh[k]))
-            for k in fresh)
+            abs(fresh[k] - expr.proportions[k]) <= 1e-9 * max(1.0, abs(fresh[k])) for k in fresh
+        )
         return "recorded" if same else "out of date"
 
     def _update_states(self) -> None:
@@ -322,8 +345,14 @@ class LibraryPanel(QWidget):
             if target is not None:
                 clone = self.preview.clone_of(target, name)
                 if clone is not None:
-                    worst = max((abs(r.error) / r.tolerance for r in clone.residuals
-                                 if r.role == "reached" and not r.refused), default=0.0)
+                    worst = max(
+                        (
+                            abs(r.error) / r.tolerance
+                            for r in clone.residuals
+                            if r.role == "reached" and not r.refused
+                        ),
+                        default=0.0,
+                    )
                     parts.append("cloned ✓" if clone.ok else f"cloned ⚠ {worst:.1f}× tol")
             quality = self.capture_quality(name)
             if quality is not None:
@@ -342,9 +371,12 @@ class LibraryPanel(QWidget):
     # -- thumbnails ---------------------------------------------------------------------------
     def _thumb_key(self, name: str) -> tuple:
         lib = self.doc.library
-        return (id(self.doc.base.mesh), self.doc.version(self.doc.base),
-                json.dumps(lib.expression(name).to_dict(), sort_keys=True),
-                json.dumps([m.to_dict() for m in lib.measures], sort_keys=True))
+        return (
+            id(self.doc.base.mesh),
+            self.doc.version(self.doc.base),
+            json.dumps(lib.expression(name).to_dict(), sort_keys=True),
+            json.dumps([m.to_dict() for m in lib.measures], sort_keys=True),
+        )
 
     def _queue_thumbnails(self) -> None:
         if self.thumbnails is None:
@@ -378,7 +410,8 @@ class LibraryPanel(QWidget):
                 self._thumb_timer.stop()
                 self.preview.run_async(
                     lambda e=expr, c=char, lb=lib: apply_expression(e, c, lb),
-                    lambda out, n=name, k=key, c=char: self._thumbnail_ready(n, k, c, out))
+                    lambda out, n=name, k=key, c=char: self._thumbnail_ready(n, k, c, out),
+                )
                 return
             try:
                 verts = self.preview.expression_vertices(base, name)
@@ -459,8 +492,9 @@ class LibraryPanel(QWidget):
         except InputError as exc:
             self.info.setText(f"<span style='color:#a00'>Cannot record: {exc}</span>")
             return
-        self.doc.edit_library(new, "Record proportions on the base",
-                              {"expression": self.selected()})
+        self.doc.edit_library(
+            new, "Record proportions on the base", {"expression": self.selected()}
+        )
         text = f"Recorded {len(new.expressions)} expressions on {self.doc.base.name}."
         if refused:
             text += " Refused: " + "; ".join(f"{k}: {v}" for k, v in refused.items())
@@ -499,10 +533,14 @@ class LibraryPanel(QWidget):
         base = Character(entry.mesh, entry.landmarks.copy(), entry.name)
         measures = self.doc.library
         title = "Import expressions from blendshapes"
-        job = Job(self, title,
-                  lambda progress: capture_import.run_capture(source, base, measures, options,
-                                                              progress),
-                  self._imported, on_error=self._import_failed, on_cancel=self._import_cancelled)
+        job = Job(
+            self,
+            title,
+            lambda progress: capture_import.run_capture(source, base, measures, options, progress),
+            self._imported,
+            on_error=self._import_failed,
+            on_cancel=self._import_cancelled,
+        )
         self.import_job = job
         self.import_button.setEnabled(False)
         self.import_action.setEnabled(False)
@@ -518,8 +556,10 @@ class LibraryPanel(QWidget):
 
     def _imported(self, outcome: capture_import.CaptureOutcome) -> None:
         if self.doc.base.mesh is not outcome.base_mesh:
-            self._error(f"The base was replaced while {outcome.source.name} was being "
-                        "captured; nothing was added. Import again on the new base.")
+            self._error(
+                f"The base was replaced while {outcome.source.name} was being "
+                "captured; nothing was added. Import again on the new base."
+            )
             return
         exprs = [r.expression for r in outcome.results]
         if outcome.landmarks is not None:  # tied to the zones, so undo needs nothing here
@@ -528,14 +568,15 @@ class LibraryPanel(QWidget):
                     self.doc.project.residuals.add(r.expression, r.residual, outcome.landmarks)
         try:
             given = self.doc.add_expressions(
-                exprs, f"Import {len(exprs)} expression{'s' if len(exprs) != 1 else ''} from "
-                       f"{outcome.source.name}")
+                exprs,
+                f"Import {len(exprs)} expression{'s' if len(exprs) != 1 else ''} from "
+                f"{outcome.source.name}",
+            )
         except InputError as exc:
             self._error(f"{outcome.source.name}: the captured expressions cannot be added: {exc}")
             return
         for r in outcome.results:
-            self.captured[capture_import.capture_key(outcome.base_mesh, r.expression)] = (
-                r.quality)
+            self.captured[capture_import.capture_key(outcome.base_mesh, r.expression)] = r.quality
         self._update_states()
         renamed = [f"{a} → {b}" for a, b in given.items() if a != b]
         text = f"Imported {len(given)} expression(s) from {outcome.source.name}."
@@ -564,8 +605,13 @@ class LibraryPanel(QWidget):
     def _error(self, text: str) -> None:
         self.info.setText(f"<span style='color:#a00'>{html.escape(text)}</span>")
         self.message.emit(text)
-        box = QMessageBox(QMessageBox.Icon.Critical, "Import expressions from blendshapes",
-                          text, QMessageBox.StandardButton.Ok, self)
+        box = QMessageBox(
+            QMessageBox.Icon.Critical,
+            "Import expressions from blendshapes",
+            text,
+            QMessageBox.StandardButton.Ok,
+            self,
+        )
         box.setObjectName("capture_error")
         box.setTextFormat(Qt.TextFormat.PlainText)
         box.setTextInteractionFlags(Qt.TextInteractionFlag.TextSelectableByMouse)

@@ -71,8 +71,10 @@ class MeasuresPanel(QWidget):
         self.name = QLineEdit()
         self.kind = QComboBox()
         self.kind.addItems(KINDS)
-        self.kind.setToolTip("distance |b-a| · axial (b-a)·axis · tangential: length over the "
-                             "surface · axis_angle: angle of b-a to an axis · angle at b")
+        self.kind.setToolTip(
+            "distance |b-a| · axial (b-a)·axis · tangential: length over the "
+            "surface · axis_angle: angle of b-a to an axis · angle at b"
+        )
         self.landmarks = QLineEdit()
         self.landmarks.setToolTip("Landmark codes: two (three for an angle, the vertex second)")
         self.axis = QComboBox()
@@ -85,7 +87,8 @@ class MeasuresPanel(QWidget):
         form.addRow("Axis", self.axis)
         form.addRow("Description", self.description)
         buttons, (self.add_button, self.apply_button, self.delete_button) = button_row(
-            ("Add", self.add), ("Apply", self.apply), ("Delete", self.delete))
+            ("Add", self.add), ("Apply", self.apply), ("Delete", self.delete)
+        )
         form.addRow(buttons)
         self.error = error_label()
         form.addRow(self.error)
@@ -99,8 +102,7 @@ class MeasuresPanel(QWidget):
         self._later.setSingleShot(True)
         self._later.setInterval(250)
         self._later.timeout.connect(self.refresh)
-        doc.landmarks_changed.connect(lambda e, _c: self._later.start() if e is doc.base
-                                      else None)
+        doc.landmarks_changed.connect(lambda e, _c: self._later.start() if e is doc.base else None)
         doc.project_replaced.connect(self.refresh)
         doc.models_changed.connect(self.refresh)
         self.refresh()
@@ -110,8 +112,12 @@ class MeasuresPanel(QWidget):
         """(neutral, expression value, proportion, problem) per measure name on the base."""
         lib = self.doc.library
         base = self.doc.base
-        key = (id(base.mesh), self.doc.version(base), self.expression,
-               json.dumps(lib.to_dict(), sort_keys=True))
+        key = (
+            id(base.mesh),
+            self.doc.version(base),
+            self.expression,
+            json.dumps(lib.to_dict(), sort_keys=True),
+        )
         if key in self._cache:
             return self._cache[key]
         neutral, value, prop, problem = {}, {}, {}, ""
@@ -128,8 +134,11 @@ class MeasuresPanel(QWidget):
                 prop = dict(rep.expression.proportions)
                 for m in lib.measures:
                     if m.name in prop and m.name in neutral:
-                        value[m.name] = (neutral[m.name] * prop[m.name] if is_length(m.kind)
-                                         else neutral[m.name] + prop[m.name])
+                        value[m.name] = (
+                            neutral[m.name] * prop[m.name]
+                            if is_length(m.kind)
+                            else neutral[m.name] + prop[m.name]
+                        )
             except (InputError, ValueError) as exc:
                 problem = str(exc)
         out = (neutral, value, prop, problem)
@@ -147,14 +156,19 @@ class MeasuresPanel(QWidget):
         lib = self.doc.library
         current = select or self.selected()
         neutral, value, prop, problem = self.values()
-        expr = (lib.expression(self.expression)
-                if self.expression in lib.expression_names() else None)
+        expr = (
+            lib.expression(self.expression) if self.expression in lib.expression_names() else None
+        )
         stored = expr.proportions if expr is not None else {}
         self.caption.setText(
-            f"On the base ({self.doc.base.name})" + (f", with “{self.expression}”"
-                                                    if expr is not None else
-                                                    ": select an expression for its values")
-            + (f" — {problem}" if problem else ""))
+            f"On the base ({self.doc.base.name})"
+            + (
+                f", with “{self.expression}”"
+                if expr is not None
+                else ": select an expression for its values"
+            )
+            + (f" — {problem}" if problem else "")
+        )
         self._later.stop()
         t = self.table
         t.blockSignals(True)
@@ -162,9 +176,15 @@ class MeasuresPanel(QWidget):
         t.setRowCount(len(lib.measures))
         for i, m in enumerate(lib.measures):
             lms = ", ".join(m.landmarks) + (f" ({m.axis})" if m.axis else "")
-            cells = [m.name, m.kind, lms, _value(neutral.get(m.name), m.kind),
-                     _value(value.get(m.name), m.kind), _prop(prop.get(m.name), m.kind),
-                     _prop(stored.get(m.name), m.kind)]
+            cells = [
+                m.name,
+                m.kind,
+                lms,
+                _value(neutral.get(m.name), m.kind),
+                _value(value.get(m.name), m.kind),
+                _prop(prop.get(m.name), m.kind),
+                _prop(stored.get(m.name), m.kind),
+            ]
             for j, text in enumerate(cells):
                 item = t.item(i, j)
                 if item is None:  # items are reused: creating them is what costs
@@ -215,16 +235,21 @@ class MeasuresPanel(QWidget):
         name = self.name.text().strip()
         if not name:
             raise InputError("a measure needs a name")
-        codes = [c for c in self.landmarks.text().replace(";", ",").replace(" ", ",").split(",")
-                 if c]
+        codes = [
+            c for c in self.landmarks.text().replace(";", ",").replace(" ", ",").split(",") if c
+        ]
         axis = None if self.axis.currentText() == "—" else self.axis.currentText()
-        m = MeasureDef(name, self.kind.currentText(), tuple(codes), axis,
-                       self.description.text().strip())
+        m = MeasureDef(
+            name, self.kind.currentText(), tuple(codes), axis, self.description.text().strip()
+        )
         if not m.arity_ok():
             from app.deform.measures import ARITY, NEEDS_AXIS
+
             need_axis = m.kind in NEEDS_AXIS
-            raise InputError(f"a {m.kind} measure takes {ARITY[m.kind]} landmarks and "
-                             f"{'an axis' if need_axis else 'no axis'}")
+            raise InputError(
+                f"a {m.kind} measure takes {ARITY[m.kind]} landmarks and "
+                f"{'an axis' if need_axis else 'no axis'}"
+            )
         return m
 
     def _run(self, fn, text: str, select: str) -> bool:
@@ -237,14 +262,19 @@ class MeasuresPanel(QWidget):
             self.error.setText(f"Refused: {exc}")
             return False
         self.error.setText("")
-        self.doc.edit_library(new, text, {"measure": select, "expression": self.expression},
-                              {"measure": self.selected(), "expression": self.expression})
+        self.doc.edit_library(
+            new,
+            text,
+            {"measure": select, "expression": self.expression},
+            {"measure": self.selected(), "expression": self.expression},
+        )
         return True
 
     def add(self) -> bool:
         def fn():
             m = self._form_measure()
             return edits.add_measure(self.doc.library, m)
+
         return self._run(fn, f"Add measure {self.name.text().strip()}", self.name.text().strip())
 
     def apply(self) -> bool:
@@ -254,11 +284,13 @@ class MeasuresPanel(QWidget):
 
         def fn():
             return edits.replace_measure(self.doc.library, old, self._form_measure())
+
         return self._run(fn, f"Edit measure {old}", self.name.text().strip())
 
     def delete(self) -> bool:
         name = self.selected()
         if not name:
             return False
-        return self._run(lambda: edits.delete_measure(self.doc.library, name),
-                         f"Delete measure {name}", "")
+        return self._run(
+            lambda: edits.delete_measure(self.doc.library, name), f"Delete measure {name}", ""
+        )

@@ -15,8 +15,18 @@ from PySide6.QtWidgets import (
 from app.model.cloning import CloneResult
 from app.ui.panels.widgets import read_only_table
 
-COLUMNS = ["Expression", "Measure", "Kind", "Role", "Stored", "Rules only", "Clone", "Error",
-           "Tolerance", "OK"]
+COLUMNS = [
+    "Expression",
+    "Measure",
+    "Kind",
+    "Role",
+    "Stored",
+    "Rules only",
+    "Clone",
+    "Error",
+    "Tolerance",
+    "OK",
+]
 
 
 def _fmt(v: float, kind: str) -> str:
@@ -47,10 +57,18 @@ class ResidualsPanel(QWidget):
         bad = QBrush(QColor("#ffd6d6"))
         for i, (c, r) in enumerate(rows):
             # angles: stored/achieved are differences in radians, shown in degrees
-            cells = [c.expression, r.measure, r.kind, r.role, _fmt(r.stored, r.kind),
-                     _fmt(r.initial, r.kind), _fmt(r.achieved, r.kind), _fmt(r.error, r.kind),
-                     _fmt(r.tolerance, r.kind), "yes" if r.ok else ("refused" if r.refused
-                                                                   else "no")]
+            cells = [
+                c.expression,
+                r.measure,
+                r.kind,
+                r.role,
+                _fmt(r.stored, r.kind),
+                _fmt(r.initial, r.kind),
+                _fmt(r.achieved, r.kind),
+                _fmt(r.error, r.kind),
+                _fmt(r.tolerance, r.kind),
+                "yes" if r.ok else ("refused" if r.refused else "no"),
+            ]
             for j, text in enumerate(cells):
                 item = QTableWidgetItem(text)
                 if r.refused:
@@ -60,10 +78,12 @@ class ResidualsPanel(QWidget):
                 self.table.setItem(i, j, item)
         ok = sum(c.ok for c in results)
         secs = sum(c.solve_seconds for c in results)
-        self.summary.setText(f"<b>{target}</b>: {ok} of {len(results)} expressions within "
-                             f"tolerance on every measure they reach (solve {secs:.2f} s). "
-                             "Stored = proportion on the base; lengths are ratios, angles "
-                             "differences.")
+        self.summary.setText(
+            f"<b>{target}</b>: {ok} of {len(results)} expressions within "
+            f"tolerance on every measure they reach (solve {secs:.2f} s). "
+            "Stored = proportion on the base; lengths are ratios, angles "
+            "differences."
+        )
 
     def clear(self) -> None:
         self.table.setRowCount(0)

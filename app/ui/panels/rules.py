@@ -48,11 +48,15 @@ def _numbers(text: str, field: str, count: int | None = None) -> list[float]:
     try:
         vals = [float(p) for p in parts]
     except ValueError:
-        raise Refused(field, f"{field}: {text.strip()!r} is not a number"
-                      + ("" if count in (None, 1) else f" list ({count} numbers)")) from None
+        raise Refused(
+            field,
+            f"{field}: {text.strip()!r} is not a number"
+            + ("" if count in (None, 1) else f" list ({count} numbers)"),
+        ) from None
     if count is not None and len(vals) != count:
-        raise Refused(field, f"{field}: expected {count} number{'s' if count > 1 else ''}, got "
-                      f"{len(vals)}")
+        raise Refused(
+            field, f"{field}: expected {count} number{'s' if count > 1 else ''}, got {len(vals)}"
+        )
     for v in vals:
         if not math.isfinite(v):
             raise Refused(field, f"{field}: {v} is not a finite number")
@@ -126,8 +130,10 @@ class RuleEditor(QWidget):
         self.table.currentCellChanged.connect(lambda r, *_: self._zone_changed(r))
         ll.addWidget(self.table, 1)
         row, (self.add_button, self.dup_button, self.remove_button) = button_row(
-            ("Add zone", self.add_zone), ("Duplicate zone", self.duplicate_zone),
-            ("Remove zone", self.remove_zone))
+            ("Add zone", self.add_zone),
+            ("Duplicate zone", self.duplicate_zone),
+            ("Remove zone", self.remove_zone),
+        )
         ll.addLayout(row)
         self.error = error_label()
         ll.addWidget(self.error)
@@ -165,24 +171,41 @@ class RuleEditor(QWidget):
         self._measure_completer_targets = []
         line("id", "Zone id", "A name for the zone, unique in the expression")
         line("centre", "Centre", "A landmark, or two (a + b) for their midpoint", codes)
-        line("centre_offset", "Centre offset", "x, y, z in the face frame, in units of the "
-             "offset unit (empty: none)")
-        self._measure_completer_targets.append(line("centre_unit", "Offset unit",
-                                                    "A measure name, or iod"))
+        line(
+            "centre_offset",
+            "Centre offset",
+            "x, y, z in the face frame, in units of the offset unit (empty: none)",
+        )
+        self._measure_completer_targets.append(
+            line("centre_unit", "Offset unit", "A measure name, or iod")
+        )
         line("radius_factor", "Radius factor", "Radius = factor × measure (> 0)")
-        self._measure_completer_targets.append(line("radius_measure", "Radius measure",
-                                                    "A measure name, or iod"))
-        line("shape", "Ellipsoid", "Semi-axes along the frame's x, y, z as multiples of the "
-             "radius (empty: a sphere)")
-        combo("falloff", "Falloff", ["linear", "smoothstep", "wendland"],
-              "linear is the paper's (R - d) / R; the others are smooth at centre and rim")
+        self._measure_completer_targets.append(
+            line("radius_measure", "Radius measure", "A measure name, or iod")
+        )
+        line(
+            "shape",
+            "Ellipsoid",
+            "Semi-axes along the frame's x, y, z as multiples of the radius (empty: a sphere)",
+        )
+        combo(
+            "falloff",
+            "Falloff",
+            ["linear", "smoothstep", "wendland"],
+            "linear is the paper's (R - d) / R; the others are smooth at centre and rim",
+        )
         combo("motion", "Motion", ["line", "arc"], "line: translate; arc: rotate about an axis")
-        combo("direction_kind", "Direction", ["frame", "towards", "away_from"],
-              "A face-frame vector, or towards / away from a landmark")
+        combo(
+            "direction_kind",
+            "Direction",
+            ["frame", "towards", "away_from"],
+            "A face-frame vector, or towards / away from a landmark",
+        )
         line("direction", "Direction value", "x, y, z (frame) or a landmark code", codes)
         line("amount_factor", "Amount factor", "Distance moved = factor × measure")
-        self._measure_completer_targets.append(line("amount_measure", "Amount measure",
-                                                    "A measure name, or iod"))
+        self._measure_completer_targets.append(
+            line("amount_measure", "Amount measure", "A measure name, or iod")
+        )
         solve = QCheckBox("The clone may tilt the direction")
         solve.toggled.connect(lambda _v: self._commit("solve_direction"))
         form.addRow("Solve direction", solve)
@@ -191,16 +214,30 @@ class RuleEditor(QWidget):
         line("pivot_offset", "Pivot offset", "x, y, z in the face frame (units: offset unit)")
         line("axis", "Arc axis", "x, y, z in the face frame")
         line("angle", "Arc angle (°)", "Total rotation in degrees")
-        combo("restriction", "Restriction", ["none", "surface", "plane"],
-              "surface: only points closer (over the surface) to the first landmark than to "
-              "the second; plane: one side of the plane through three landmarks")
-        line("restriction_landmarks", "Restriction landmarks",
-             "surface: closer_to, than; plane: three landmarks", codes)
+        combo(
+            "restriction",
+            "Restriction",
+            ["none", "surface", "plane"],
+            "surface: only points closer (over the surface) to the first landmark than to "
+            "the second; plane: one side of the plane through three landmarks",
+        )
+        line(
+            "restriction_landmarks",
+            "Restriction landmarks",
+            "surface: closer_to, than; plane: three landmarks",
+            codes,
+        )
         combo("keep", "Plane side kept", ["above", "below"], "For a plane restriction")
-        line("within", "Restriction within", "Limit the restriction to factor × iod around its "
-             "landmarks (empty: everywhere)")
-        line("ramp", "Restriction ramp", "Width of the smooth ramp where the restriction ends, "
-             "as a fraction of 'within'")
+        line(
+            "within",
+            "Restriction within",
+            "Limit the restriction to factor × iod around its landmarks (empty: everywhere)",
+        )
+        line(
+            "ramp",
+            "Restriction ramp",
+            "Width of the smooth ramp where the restriction ends, as a fraction of 'within'",
+        )
         self._form_host = form_host
         self._form = form
         scroll = QScrollArea()
@@ -261,8 +298,13 @@ class RuleEditor(QWidget):
         self._loading = True
         self.table.setRowCount(0)
         enabled = expr is not None
-        for w in (self.add_button, self.dup_button, self.remove_button, self.steps,
-                  self._form_host):
+        for w in (
+            self.add_button,
+            self.dup_button,
+            self.remove_button,
+            self.steps,
+            self._form_host,
+        ):
             w.setEnabled(enabled)
         if expr is None:
             self.title.setText("No expression selected: choose one in the library")
@@ -277,9 +319,13 @@ class RuleEditor(QWidget):
             mo = d["motion"]
             if mo["type"] == "line":
                 dr = mo["direction"]
-                dtext = (f"({_fmt_vec(dr['frame'])})" if "frame" in dr else
-                         f"towards {dr['towards']}" if "towards" in dr else
-                         f"away from {dr['away_from']}")
+                dtext = (
+                    f"({_fmt_vec(dr['frame'])})"
+                    if "frame" in dr
+                    else f"towards {dr['towards']}"
+                    if "towards" in dr
+                    else f"away from {dr['away_from']}"
+                )
                 motion = f"line {dtext}"
                 am = mo["amount"]
                 amount = f"{_fmt_num(am['factor'])} × {am.get('measure', 'iod')}"
@@ -287,12 +333,24 @@ class RuleEditor(QWidget):
                 motion = f"arc about {_point_text(mo['pivot'])}"
                 amount = f"{_fmt_num(mo['angle_deg'])}°"
             r = d.get("restriction")
-            rtext = "" if r is None else (f"surface {r['closer_to']}/{r['than']}"
-                                          if r["type"] == "surface" else
-                                          f"plane {','.join(r['through'])} {r['keep']}")
-            cells = [z.id, _point_text(d["centre"]),
-                     f"{_fmt_num(z.radius.factor)} × {z.radius.measure}", motion, amount,
-                     z.falloff, rtext]
+            rtext = (
+                ""
+                if r is None
+                else (
+                    f"surface {r['closer_to']}/{r['than']}"
+                    if r["type"] == "surface"
+                    else f"plane {','.join(r['through'])} {r['keep']}"
+                )
+            )
+            cells = [
+                z.id,
+                _point_text(d["centre"]),
+                f"{_fmt_num(z.radius.factor)} × {z.radius.measure}",
+                motion,
+                amount,
+                z.falloff,
+                rtext,
+            ]
             i = self.table.rowCount()
             self.table.insertRow(i)
             for j, text in enumerate(cells):
@@ -330,8 +388,12 @@ class RuleEditor(QWidget):
         expr = self.expression()
         if expr is None or row is None or row < 0 or row >= len(expr.zones):
             for key, w in self.fields.items():
-                self._set(key, "" if isinstance(w, QLineEdit) else
-                          (False if isinstance(w, QCheckBox) else w.itemText(0)))
+                self._set(
+                    key,
+                    ""
+                    if isinstance(w, QLineEdit)
+                    else (False if isinstance(w, QCheckBox) else w.itemText(0)),
+                )
             self._form_host.setEnabled(False)
             return
         self._form_host.setEnabled(True)
@@ -365,8 +427,9 @@ class RuleEditor(QWidget):
             self._set("amount_factor", "")
             self._set("amount_measure", "")
             self._set("pivot", _point_text(mo["pivot"]))
-            self._set("pivot_offset", _fmt_vec(mo["pivot"]["offset"])
-                      if "offset" in mo["pivot"] else "")
+            self._set(
+                "pivot_offset", _fmt_vec(mo["pivot"]["offset"]) if "offset" in mo["pivot"] else ""
+            )
             self._set("axis", _fmt_vec(mo["axis"]))
             self._set("angle", _fmt_num(mo["angle_deg"]))
         self._set("solve_direction", d.get("solve_direction", False))
@@ -383,8 +446,13 @@ class RuleEditor(QWidget):
             self._set("keep", r.get("keep", "above"))
             self._set("within", _fmt_num(r["within"]["factor"]) if "within" in r else "")
             self._set("ramp", _fmt_num(r.get("ramp", 0.5)) if "within" in r else "")
-        for key in ("direction_kind", "direction", "amount_factor", "amount_measure",
-                    "solve_direction"):
+        for key in (
+            "direction_kind",
+            "direction",
+            "amount_factor",
+            "amount_measure",
+            "solve_direction",
+        ):
             self.fields[key].setEnabled(line)
         for key in ("pivot", "pivot_offset", "axis", "angle"):
             self.fields[key].setEnabled(not line)
@@ -404,15 +472,20 @@ class RuleEditor(QWidget):
         t = self._text
         d: dict = {"id": t("id").strip()}
         d["centre"] = _point_doc(t("centre"), t("centre_offset"), t("centre_unit"), "centre")
-        d["radius"] = {"factor": _number(t("radius_factor"), "radius factor"),
-                       "measure": t("radius_measure").strip() or "iod"}
+        d["radius"] = {
+            "factor": _number(t("radius_factor"), "radius factor"),
+            "measure": t("radius_measure").strip() or "iod",
+        }
         if t("shape").strip():
             d["shape"] = _numbers(t("shape"), "ellipsoid", 3)
         d["falloff"] = t("falloff")
         if t("motion") == "line":
             if old["motion"]["type"] != "line":  # switched from arc: a sensible start
-                d["motion"] = {"type": "line", "direction": {"frame": [0.0, 1.0, 0.0]},
-                               "amount": {"factor": 0.1, "measure": "iod"}}
+                d["motion"] = {
+                    "type": "line",
+                    "direction": {"frame": [0.0, 1.0, 0.0]},
+                    "amount": {"factor": 0.1, "measure": "iod"},
+                }
             else:
                 kind = t("direction_kind")
                 val = t("direction").strip()
@@ -426,68 +499,107 @@ class RuleEditor(QWidget):
                     if old_kind != "frame" and (not val or re.match(r"^[-+0-9.eE,\s;]+$", val)):
                         val = old_dir[old_kind]  # towards <-> away from: same landmark
                     if not val or re.match(r"^[-+0-9.eE,\s;]+$", val):
-                        raise Refused("direction", f"direction: type the landmark to move "
-                                      f"{kind.replace('_', ' ')} in 'Direction value'")
+                        raise Refused(
+                            "direction",
+                            f"direction: type the landmark to move "
+                            f"{kind.replace('_', ' ')} in 'Direction value'",
+                        )
                     direction = {kind: val}
-                d["motion"] = {"type": "line", "direction": direction,
-                               "amount": {"factor": _number(t("amount_factor"), "amount factor"),
-                                          "measure": t("amount_measure").strip() or "iod"}}
+                d["motion"] = {
+                    "type": "line",
+                    "direction": direction,
+                    "amount": {
+                        "factor": _number(t("amount_factor"), "amount factor"),
+                        "measure": t("amount_measure").strip() or "iod",
+                    },
+                }
             if self.fields["solve_direction"].isChecked():
                 d["solve_direction"] = True
         else:
             if old["motion"]["type"] != "arc":
-                d["motion"] = {"type": "arc", "pivot": {"midpoint": ["t_r", "t_l"]},
-                               "axis": [1.0, 0.0, 0.0], "angle_deg": 10.0}
+                d["motion"] = {
+                    "type": "arc",
+                    "pivot": {"midpoint": ["t_r", "t_l"]},
+                    "axis": [1.0, 0.0, 0.0],
+                    "angle_deg": 10.0,
+                }
             else:
-                d["motion"] = {"type": "arc",
-                               "pivot": _point_doc(t("pivot"), t("pivot_offset"),
-                                                   t("centre_unit"), "pivot"),
-                               "axis": _numbers(t("axis"), "arc axis", 3),
-                               "angle_deg": _number(t("angle"), "arc angle")}
+                d["motion"] = {
+                    "type": "arc",
+                    "pivot": _point_doc(t("pivot"), t("pivot_offset"), t("centre_unit"), "pivot"),
+                    "axis": _numbers(t("axis"), "arc axis", 3),
+                    "angle_deg": _number(t("angle"), "arc angle"),
+                }
         kind = t("restriction")
         if kind != "none":
             old_r = old.get("restriction")
             if old_r is None or old_r["type"] != kind:
-                r = ({"type": "surface", "closer_to": "li", "than": "ls",
-                      "within": {"factor": 1.0}, "ramp": 0.5} if kind == "surface" else
-                     {"type": "plane", "through": ["ch_r", "ch_l", "sto"], "keep": "above"})
+                r = (
+                    {
+                        "type": "surface",
+                        "closer_to": "li",
+                        "than": "ls",
+                        "within": {"factor": 1.0},
+                        "ramp": 0.5,
+                    }
+                    if kind == "surface"
+                    else {"type": "plane", "through": ["ch_r", "ch_l", "sto"], "keep": "above"}
+                )
             else:
                 lms = _codes(t("restriction_landmarks"))
                 if kind == "surface":
                     if len(lms) != 2:
-                        raise Refused("restriction_landmarks", "restriction landmarks: a "
-                                      "surface restriction takes two landmarks (closer to, "
-                                      "than)")
+                        raise Refused(
+                            "restriction_landmarks",
+                            "restriction landmarks: a "
+                            "surface restriction takes two landmarks (closer to, "
+                            "than)",
+                        )
                     r = {"type": "surface", "closer_to": lms[0], "than": lms[1]}
                 else:
                     if len(lms) != 3:
-                        raise Refused("restriction_landmarks", "restriction landmarks: a plane "
-                                      "takes three landmarks")
+                        raise Refused(
+                            "restriction_landmarks",
+                            "restriction landmarks: a plane takes three landmarks",
+                        )
                     r = {"type": "plane", "through": lms, "keep": t("keep")}
                 if t("within").strip():
-                    r["within"] = {"factor": _number(t("within"), "restriction within"),
-                                   "measure": old_r.get("within", {}).get("measure", "iod")}
-                    r["ramp"] = _number(t("ramp"), "restriction ramp") if t("ramp").strip() \
-                        else 0.5
+                    r["within"] = {
+                        "factor": _number(t("within"), "restriction within"),
+                        "measure": old_r.get("within", {}).get("measure", "iod"),
+                    }
+                    r["ramp"] = _number(t("ramp"), "restriction ramp") if t("ramp").strip() else 0.5
                 if "centre" in old_r:
                     r["centre"] = old_r["centre"]
             d["restriction"] = r
         return d
 
     _PATH_FIELDS = [
-        (r"\.radius\.factor", "radius_factor"), (r"\.radius\.measure", "radius_measure"),
-        (r"\.centre\.offset_unit", "centre_unit"), (r"\.centre", "centre"),
-        (r"\.shape", "shape"), (r"\.amount\.factor", "amount_factor"),
-        (r"\.amount\.measure", "amount_measure"), (r"\.direction", "direction"),
-        (r"\.pivot", "pivot"), (r"\.axis", "axis"), (r"\.angle_deg", "angle"),
-        (r"\.restriction\.within", "within"), (r"\.restriction\.ramp", "ramp"),
-        (r"\.restriction", "restriction_landmarks"), (r"\.id", "id"), (r"\.steps", "steps"),
+        (r"\.radius\.factor", "radius_factor"),
+        (r"\.radius\.measure", "radius_measure"),
+        (r"\.centre\.offset_unit", "centre_unit"),
+        (r"\.centre", "centre"),
+        (r"\.shape", "shape"),
+        (r"\.amount\.factor", "amount_factor"),
+        (r"\.amount\.measure", "amount_measure"),
+        (r"\.direction", "direction"),
+        (r"\.pivot", "pivot"),
+        (r"\.axis", "axis"),
+        (r"\.angle_deg", "angle"),
+        (r"\.restriction\.within", "within"),
+        (r"\.restriction\.ramp", "ramp"),
+        (r"\.restriction", "restriction_landmarks"),
+        (r"\.id", "id"),
+        (r"\.steps", "steps"),
     ]
 
     def _refuse(self, key: str, message: str, committing: str = "") -> None:
         self.error.setText(f"Refused: {message}")
-        w = (self.steps if "steps" in (key, committing) else
-             self.fields.get(key) or self.fields.get(committing))
+        w = (
+            self.steps
+            if "steps" in (key, committing)
+            else self.fields.get(key) or self.fields.get(committing)
+        )
         if isinstance(w, QLineEdit):
             w.setStyleSheet("background: #ffd6d6;")
             w.setToolTip(message)
@@ -526,8 +638,11 @@ class RuleEditor(QWidget):
             return False
         self.error.setText("")
         zone_id = doc["zones"][row]["id"] if row >= 0 and doc["zones"] else ""
-        self.doc.edit_library(new, f"Edit {what} of {zone_id or 'expression'} in {expr.name}",
-                              {"expression": expr.name, "zone": row})
+        self.doc.edit_library(
+            new,
+            f"Edit {what} of {zone_id or 'expression'} in {expr.name}",
+            {"expression": expr.name, "zone": row},
+        )
         self._fill_form(self.current_zone())
         self.edited.emit(expr.name)
         return True
@@ -555,8 +670,12 @@ class RuleEditor(QWidget):
         except InputError as exc:
             self._refuse("id", str(exc))
             return
-        self.doc.edit_library(new, text, {"expression": expr.name, "zone": select},
-                              {"expression": expr.name, "zone": self.current_zone()})
+        self.doc.edit_library(
+            new,
+            text,
+            {"expression": expr.name, "zone": select},
+            {"expression": expr.name, "zone": self.current_zone()},
+        )
         self.edited.emit(expr.name)
 
     def add_zone(self) -> None:
@@ -587,5 +706,4 @@ class RuleEditor(QWidget):
             return
         zones = [z.to_dict() for z in expr.zones]
         gone = zones.pop(row)
-        self._edit_zones(zones, f"Remove zone {gone['id']} from {expr.name}",
-                         max(0, row - 1))
+        self._edit_zones(zones, f"Remove zone {gone['id']} from {expr.name}", max(0, row - 1))

@@ -36,8 +36,9 @@ def error_label() -> QLabel:
     return label
 
 
-def read_only_table(columns, rows: int = 0, select_rows: bool = True,
-                    fit_columns: bool = True) -> QTableWidget:
+def read_only_table(
+    columns, rows: int = 0, select_rows: bool = True, fit_columns: bool = True
+) -> QTableWidget:
     """A table the user reads but does not type into: no row numbers, whole-row single
     selection, columns sized to their contents with the last one stretched (or, without
     ``fit_columns``, left for the user to size)."""

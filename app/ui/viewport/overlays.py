@@ -13,15 +13,20 @@ import numpy as np
 import pyvista as pv
 from vtkmodules.vtkFiltersCore import vtkAppendPolyData
 
-SIDE_COLOURS = {"right": (0.86, 0.16, 0.16), "left": (0.16, 0.32, 0.9),
-                "midline": (0.1, 0.6, 0.2)}
+SIDE_COLOURS = {"right": (0.86, 0.16, 0.16), "left": (0.16, 0.32, 0.9), "midline": (0.1, 0.6, 0.2)}
 SELECTED_COLOUR = (1.0, 0.85, 0.0)
 #: Proposed landmarks are hollow rings coloured by confidence, from amber (low) through
 #: magenta to violet (high): hues the confirmed markers (red, blue, green by side) and the
 #: selection (yellow) do not use.
 PROPOSAL_RAMP = ((0.0, (1.0, 0.62, 0.0)), (0.5, (0.93, 0.1, 0.62)), (1.0, (0.5, 0.0, 0.85)))
-ZONE_COLOURS = [(0.95, 0.45, 0.1), (0.2, 0.55, 0.95), (0.55, 0.2, 0.8), (0.1, 0.7, 0.55),
-                (0.9, 0.2, 0.5), (0.6, 0.6, 0.1)]
+ZONE_COLOURS = [
+    (0.95, 0.45, 0.1),
+    (0.2, 0.55, 0.95),
+    (0.55, 0.2, 0.8),
+    (0.1, 0.7, 0.55),
+    (0.9, 0.2, 0.5),
+    (0.6, 0.6, 0.1),
+]
 
 
 def confidence_colour(confidence: float) -> tuple[float, float, float]:
@@ -132,11 +137,17 @@ def zone_arrows(zones: list[ZoneGlyph], size: float) -> pv.PolyData | None:
         width = size * (1.0 if z.selected else 0.7)
         tube = pv.lines_from_points(path).tube(radius=width * 0.5, n_sides=8, capping=True)
         d = path[-1] - path[-2]
-        head = pv.Cone(center=path[-1] + d / np.linalg.norm(d) * width * 1.5,
-                       direction=d, height=width * 3, radius=width * 1.8, resolution=12)
+        head = pv.Cone(
+            center=path[-1] + d / np.linalg.norm(d) * width * 1.5,
+            direction=d,
+            height=width * 3,
+            radius=width * 1.8,
+            resolution=12,
+        )
         for part in (tube, head):
-            part.point_data["rgb"] = np.tile((np.asarray(z.colour) * 200).astype(np.uint8),
-                                             (part.n_points, 1))
+            part.point_data["rgb"] = np.tile(
+                (np.asarray(z.colour) * 200).astype(np.uint8), (part.n_points, 1)
+            )
             append.AddInputData(part)
             count += 1
     if not count:

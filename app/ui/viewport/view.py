@@ -113,8 +113,9 @@ class _ToolStyle(vtkInteractorStyleTrackballCamera):
                 view.surface_clicked.emit(hit)
 
 
-def _add_labels(plotter, renderer, pts, labels, name: str, colour=(0, 0, 0),
-                italic: bool = False) -> pv.PolyData:
+def _add_labels(
+    plotter, renderer, pts, labels, name: str, colour=(0, 0, 0), italic: bool = False
+) -> pv.PolyData:
     """Text labels at ``pts`` (hidden where the surface covers them), as actor ``name``;
     returns the polydata whose points place them."""
     lab = pv.PolyData(np.asarray(pts, dtype=np.float64).copy())
@@ -182,8 +183,10 @@ class _MarkerLayer:
             self.src.GetPoints().Modified()
             self.src.Modified()
         if self.label_src is not None:
-            np.copyto(vtk_to_numpy(self.label_src.GetPoints().GetData()),
-                      pts if label_pts is None else label_pts)
+            np.copyto(
+                vtk_to_numpy(self.label_src.GetPoints().GetData()),
+                pts if label_pts is None else label_pts,
+            )
             self.label_src.GetPoints().Modified()
             self.label_src.Modified()
 
@@ -268,8 +271,15 @@ class _ProposalLayer:
         plotter.add_actor(actor, name="proposals", reset_camera=False, render=False)
         self.src = src
         if labels:
-            self.label_src = _add_labels(plotter, self.renderer, glyphs.points, glyphs.codes,
-                                         "proposal_labels", PROPOSAL_TEXT, italic=True)
+            self.label_src = _add_labels(
+                plotter,
+                self.renderer,
+                glyphs.points,
+                glyphs.codes,
+                "proposal_labels",
+                PROPOSAL_TEXT,
+                italic=True,
+            )
 
     def move(self, glyphs, lifted, label_pts) -> None:
         if self.src is not None:
@@ -380,9 +390,16 @@ class ModelView(QWidget):
         lines = pv.PolyData()
         lines.SetPoints(self._poly.GetPoints())
         lines.lines = np.asarray(cells, dtype=np.int64)
-        self.plotter.add_mesh(lines, color=LIP_LINE, line_width=2.0, lighting=False,
-                              name="openings", reset_camera=False, pickable=False,
-                              render=False)
+        self.plotter.add_mesh(
+            lines,
+            color=LIP_LINE,
+            line_width=2.0,
+            lighting=False,
+            name="openings",
+            reset_camera=False,
+            pickable=False,
+            render=False,
+        )
 
     def set_scale(self, length: float) -> None:
         """The face's natural length (its inter-ocular distance): markers and arrows are
@@ -413,10 +430,16 @@ class ModelView(QWidget):
         return self._faces
 
     # -- overlays -----------------------------------------------------------------------------
-    def set_landmarks(self, codes: list[str], points: np.ndarray, colours: np.ndarray,
-                      selected: str | None, labels: list[str] | None,
-                      normals: np.ndarray | None = None,
-                      proposed: overlays.ProposalGlyphs | None = None) -> None:
+    def set_landmarks(
+        self,
+        codes: list[str],
+        points: np.ndarray,
+        colours: np.ndarray,
+        selected: str | None,
+        labels: list[str] | None,
+        normals: np.ndarray | None = None,
+        proposed: overlays.ProposalGlyphs | None = None,
+    ) -> None:
         """Markers (one per code), the selected one highlighted, optional text labels.
 
         ``normals`` (one per point) lift the label anchors off the surface, or the
@@ -434,9 +457,11 @@ class ModelView(QWidget):
         self._markers.move(pts, None if normals is None else pts + normals * (2.5 * r))
         if proposed is not None and not len(proposed.codes):
             proposed = None
-        pkey = None if proposed is None else (tuple(proposed.codes),
-                                              np.asarray(proposed.colours).tobytes(), r,
-                                              bool(labels))
+        pkey = (
+            None
+            if proposed is None
+            else (tuple(proposed.codes), np.asarray(proposed.colours).tobytes(), r, bool(labels))
+        )
         if pkey != self._proposal_key:
             self._proposal_key = pkey
             self._proposals.rebuild(self.plotter, proposed, r, bool(labels))
@@ -465,18 +490,34 @@ class ModelView(QWidget):
         if shells is None:
             self.plotter.remove_actor("zones", render=False)
         else:
-            self.plotter.add_mesh(shells, scalars="rgba", rgba=True, name="zones",
-                                  reset_camera=False, pickable=False, render=False,
-                                  smooth_shading=False, show_scalar_bar=False)
-        self._replace("zone_arrows", overlays.zone_arrows(zones, self.marker_radius()),
-                      rgb=True)
+            self.plotter.add_mesh(
+                shells,
+                scalars="rgba",
+                rgba=True,
+                name="zones",
+                reset_camera=False,
+                pickable=False,
+                render=False,
+                smooth_shading=False,
+                show_scalar_bar=False,
+            )
+        self._replace("zone_arrows", overlays.zone_arrows(zones, self.marker_radius()), rgb=True)
         outline = overlays.zone_outline(zones)
         if outline is None:
             self.plotter.remove_actor("zone_outline", render=False)
         else:
-            self.plotter.add_mesh(outline, scalars="rgb", rgb=True, line_width=2.5,
-                                  name="zone_outline", reset_camera=False, pickable=False,
-                                  render=False, lighting=False, show_scalar_bar=False)
+            self.plotter.add_mesh(
+                outline,
+                scalars="rgb",
+                rgb=True,
+                line_width=2.5,
+                name="zone_outline",
+                reset_camera=False,
+                pickable=False,
+                render=False,
+                lighting=False,
+                show_scalar_bar=False,
+            )
 
     def set_measures(self, measures: list[overlays.MeasureGlyph]) -> None:
         rest, chosen = overlays.measure_lines(measures)
@@ -484,19 +525,34 @@ class ModelView(QWidget):
             if mesh is None:
                 self.plotter.remove_actor(name, render=False)
             else:
-                self.plotter.add_mesh(mesh, scalars="rgb", rgb=True, line_width=width,
-                                      name=name, reset_camera=False, pickable=False,
-                                      render=False, render_lines_as_tubes=True,
-                                      show_scalar_bar=False,
-                                      lighting=False)
+                self.plotter.add_mesh(
+                    mesh,
+                    scalars="rgb",
+                    rgb=True,
+                    line_width=width,
+                    name=name,
+                    reset_camera=False,
+                    pickable=False,
+                    render=False,
+                    render_lines_as_tubes=True,
+                    show_scalar_bar=False,
+                    lighting=False,
+                )
 
     def _replace(self, name: str, mesh, rgb: bool = False) -> None:
         if mesh is None:
             self.plotter.remove_actor(name, render=False)
             return
-        self.plotter.add_mesh(mesh, scalars="rgb" if rgb else None, rgb=rgb, name=name,
-                              reset_camera=False, pickable=False, render=False,
-                              show_scalar_bar=False)
+        self.plotter.add_mesh(
+            mesh,
+            scalars="rgb" if rgb else None,
+            rgb=rgb,
+            name=name,
+            reset_camera=False,
+            pickable=False,
+            render=False,
+            show_scalar_bar=False,
+        )
 
     # -- picking ------------------------------------------------------------------------------
     def pick(self, x: int, y: int) -> PickResult | None:
@@ -536,8 +592,10 @@ class ModelView(QWidget):
                 break
             hit = self.pick(int(round(d[i, 0])), int(round(d[i, 1])))
             # Visible: the surface at the marker's pixel is the marker's own neighbourhood.
-            if hit is None or np.linalg.norm(hit.point - self._marker_points[i]) \
-                    < 4 * self.marker_radius():
+            if (
+                hit is None
+                or np.linalg.norm(hit.point - self._marker_points[i]) < 4 * self.marker_radius()
+            ):
                 return self._marker_codes[i]
         return None
 
@@ -548,8 +606,12 @@ class ModelView(QWidget):
 
     def camera_state(self) -> tuple:
         cam = self.plotter.renderer.GetActiveCamera()
-        return (np.array(cam.GetPosition()), np.array(cam.GetFocalPoint()),
-                np.array(cam.GetViewUp()), cam.GetViewAngle())
+        return (
+            np.array(cam.GetPosition()),
+            np.array(cam.GetFocalPoint()),
+            np.array(cam.GetViewUp()),
+            cam.GetViewAngle(),
+        )
 
     def set_camera_state(self, position, focal, up, view_angle=None) -> None:
         cam = self.plotter.renderer.GetActiveCamera()

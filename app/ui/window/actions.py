@@ -13,8 +13,15 @@ from app.ui.window import APP_NAME
 from app.ui.window.layout import docks
 
 
-def action(win, text: str, slot, shortcut=None, tip: str = "", checkable: bool = False,
-           checked: bool = False) -> QAction:
+def action(
+    win,
+    text: str,
+    slot,
+    shortcut=None,
+    tip: str = "",
+    checkable: bool = False,
+    checked: bool = False,
+) -> QAction:
     a = QAction(text, win)
     if shortcut is not None:
         a.setShortcut(QKeySequence(shortcut))
@@ -34,48 +41,94 @@ def build_actions(win) -> None:
     """Every action of the menus and the toolbar, as ``win.act_*``."""
     K = QKeySequence.StandardKey
     files, scene, views = win.files, win.scene, win.views
-    win.act_new = action(win, "&New project…", files.new_project, K.New,
-                         "Start a project from a base mesh")
+    win.act_new = action(
+        win, "&New project…", files.new_project, K.New, "Start a project from a base mesh"
+    )
     win.act_open = action(win, "&Open project…", files.open_dialog, K.Open)
     win.act_save = action(win, "&Save", files.save, K.Save)
     win.act_save_as = action(win, "Save &as…", files.save_as, K.SaveAs)
-    win.act_import_target = action(win, "&Import mesh as target…", files.import_target,
-                                   "Ctrl+I", "Add a mesh (any readable format) as a target")
-    win.act_import_base = action(win, "Replace &base mesh…", files.import_base, None,
-                                 "Use another mesh as the base")
+    win.act_import_target = action(
+        win,
+        "&Import mesh as target…",
+        files.import_target,
+        "Ctrl+I",
+        "Add a mesh (any readable format) as a target",
+    )
+    win.act_import_base = action(
+        win, "Replace &base mesh…", files.import_base, None, "Use another mesh as the base"
+    )
     win.act_remove_target = action(win, "Remove current target", files.remove_target)
-    win.act_export = action(win, "&Export…", win.exporter.export_dialog, "Ctrl+E",
-                            "Export targets × expressions to GLB / OBJ")
+    win.act_export = action(
+        win,
+        "&Export…",
+        win.exporter.export_dialog,
+        "Ctrl+E",
+        "Export targets × expressions to GLB / OBJ",
+    )
     win.act_quit = action(win, "&Quit", win.close, K.Quit)
     win.act_undo = win.doc.stack.createUndoAction(win, "&Undo")
     win.act_undo.setShortcut(K.Undo)
     win.act_redo = win.doc.stack.createRedoAction(win, "&Redo")
     win.act_redo.setShortcut(K.Redo)
-    win.act_next = action(win, "&Next unplaced landmark", win.landmarks.select_next_unplaced,
-                          "N", "Select the next landmark that is not placed")
-    win.act_delete_lm = action(win, "&Delete landmark", win.landmarks.delete_selected,
-                               K.Delete)
-    win.act_mirror_rl = action(win, "Mirror landmarks right → left",
-                               lambda: win.landmarks.mirror("right"))
-    win.act_mirror_lr = action(win, "Mirror landmarks left → right",
-                               lambda: win.landmarks.mirror("left"))
-    win.act_link = action(win, "&Link cameras", views.link_toggled, "Ctrl+L",
-                          "Turn both views together (in each face's own frame)",
-                          checkable=True, checked=True)
+    win.act_next = action(
+        win,
+        "&Next unplaced landmark",
+        win.landmarks.select_next_unplaced,
+        "N",
+        "Select the next landmark that is not placed",
+    )
+    win.act_delete_lm = action(win, "&Delete landmark", win.landmarks.delete_selected, K.Delete)
+    win.act_mirror_rl = action(
+        win, "Mirror landmarks right → left", lambda: win.landmarks.mirror("right")
+    )
+    win.act_mirror_lr = action(
+        win, "Mirror landmarks left → right", lambda: win.landmarks.mirror("left")
+    )
+    win.act_link = action(
+        win,
+        "&Link cameras",
+        views.link_toggled,
+        "Ctrl+L",
+        "Turn both views together (in each face's own frame)",
+        checkable=True,
+        checked=True,
+    )
     win.act_markers = action(
-        win, "Landmar&ks", lambda _v: scene.schedule_overlays(zones=False, measures=False,
-                                                             markers=True),
-        "Ctrl+M", "Show the landmark markers", checkable=True, checked=True)
-    win.act_labels = action(win, "Landmark &labels", win.landmarks.labels.setChecked,
-                            None, "Show landmark codes in the viewports",
-                            checkable=True, checked=True)
-    win.act_zones = action(win, "&Zones", lambda _v: scene.schedule_overlays(measures=False),
-                           None, "Draw the selected expression's zones", checkable=True,
-                           checked=True)
-    win.act_measures = action(win, "All &measures",
-                              lambda _v: scene.schedule_overlays(zones=False),
-                              None, "Draw every measure (else only the selected)",
-                              checkable=True, checked=False)
+        win,
+        "Landmar&ks",
+        lambda _v: scene.schedule_overlays(zones=False, measures=False, markers=True),
+        "Ctrl+M",
+        "Show the landmark markers",
+        checkable=True,
+        checked=True,
+    )
+    win.act_labels = action(
+        win,
+        "Landmark &labels",
+        win.landmarks.labels.setChecked,
+        None,
+        "Show landmark codes in the viewports",
+        checkable=True,
+        checked=True,
+    )
+    win.act_zones = action(
+        win,
+        "&Zones",
+        lambda _v: scene.schedule_overlays(measures=False),
+        None,
+        "Draw the selected expression's zones",
+        checkable=True,
+        checked=True,
+    )
+    win.act_measures = action(
+        win,
+        "All &measures",
+        lambda _v: scene.schedule_overlays(zones=False),
+        None,
+        "Draw every measure (else only the selected)",
+        checkable=True,
+        checked=False,
+    )
     win.act_reset_cam = action(win, "&Reset cameras", lambda: views.reset_cameras(), "Ctrl+0")
     win.act_reset_layout = action(win, "Reset &layout", win.reset_layout)
     lib = win.library
@@ -84,13 +137,21 @@ def build_actions(win) -> None:
     win.act_rename_expr = action(win, "&Rename expression…", lib.rename_dialog, "F2")
     win.act_delete_expr = action(win, "De&lete expression", lib.delete)
     win.act_record = action(win, "Record &proportions on the base", lib.record_all, "Ctrl+R")
-    win.act_clone = action(win, "&Clone selected to target",
-                           lambda: win.exporter.clone(lib.clone_names()), "Ctrl+K")
-    win.act_clone_all = action(win, "Clone &all to target",
-                               lambda: win.exporter.clone(lib.names()), "Ctrl+Shift+K")
-    win.act_tool = action(win, "Landmark &tool", views.tool_toggled, "L",
-                          "Click places the selected landmark; drag a marker to move it",
-                          checkable=True, checked=True)
+    win.act_clone = action(
+        win, "&Clone selected to target", lambda: win.exporter.clone(lib.clone_names()), "Ctrl+K"
+    )
+    win.act_clone_all = action(
+        win, "Clone &all to target", lambda: win.exporter.clone(lib.names()), "Ctrl+Shift+K"
+    )
+    win.act_tool = action(
+        win,
+        "Landmark &tool",
+        views.tool_toggled,
+        "L",
+        "Click places the selected landmark; drag a marker to move it",
+        checkable=True,
+        checked=True,
+    )
 
 
 def build_menus(win) -> None:
@@ -115,8 +176,7 @@ def build_menus(win) -> None:
     e.addAction(win.act_undo)
     e.addAction(win.act_redo)
     e.addSeparator()
-    for a in (win.act_tool, win.act_next, win.act_delete_lm, win.act_mirror_rl,
-              win.act_mirror_lr):
+    for a in (win.act_tool, win.act_next, win.act_delete_lm, win.act_mirror_rl, win.act_mirror_lr):
         e.addAction(a)
     x = mb.addMenu("E&xpression")
     for a in (win.act_new_expr, win.act_dup_expr, win.act_rename_expr, win.act_delete_expr):
@@ -126,8 +186,14 @@ def build_menus(win) -> None:
     for a in (win.act_record, win.act_clone, win.act_clone_all):
         x.addAction(a)
     v = mb.addMenu("&View")
-    for a in (win.act_link, win.act_markers, win.act_labels, win.act_zones,
-              win.act_measures, win.act_reset_cam):
+    for a in (
+        win.act_link,
+        win.act_markers,
+        win.act_labels,
+        win.act_zones,
+        win.act_measures,
+        win.act_reset_cam,
+    ):
         v.addAction(a)
     v.addSeparator()
     for d in docks(win):
@@ -141,10 +207,16 @@ def build_menus(win) -> None:
 
 KEYS = [
     ("Click on a model", "place the landmark selected in the Landmarks panel there"),
-    ("Drag a landmark marker", "move it along the surface (one undo step); a proposed "
-     "one (a ring) is confirmed where it is dropped"),
-    ("A", "accept the selected proposed landmark (Landmarks panel: accept or reject "
-     "one or all, detect, propose from picks)"),
+    (
+        "Drag a landmark marker",
+        "move it along the surface (one undo step); a proposed "
+        "one (a ring) is confirmed where it is dropped",
+    ),
+    (
+        "A",
+        "accept the selected proposed landmark (Landmarks panel: accept or reject "
+        "one or all, detect, propose from picks)",
+    ),
     ("Drag elsewhere", "turn the camera; wheel: zoom; middle drag: pan"),
     ("N", "next landmark that is not placed"),
     ("Delete", "remove the selected landmark"),
@@ -161,11 +233,18 @@ KEYS = [
 
 
 def show_keys(win) -> None:
-    text = "<table cellspacing='6'>" + "".join(
-        f"<tr><td><b>{k}</b></td><td>{v}</td></tr>" for k, v in KEYS) + "</table>"
+    text = (
+        "<table cellspacing='6'>"
+        + "".join(f"<tr><td><b>{k}</b></td><td>{v}</td></tr>" for k, v in KEYS)
+        + "</table>"
+    )
     QMessageBox.information(win, "Keyboard and mouse", text)
 
 
 def show_about(win) -> None:
-    QMessageBox.about(win, APP_NAME, f"<b>{APP_NAME}</b><p>Expression cloning by "
-                      "anthropometric proportions and moving spherical influence zones.</p>")
+    QMessageBox.about(
+        win,
+        APP_NAME,
+        f"<b>{APP_NAME}</b><p>Expression cloning by "
+        "anthropometric proportions and moving spherical influence zones.</p>",
+    )

@@ -35,8 +35,7 @@ class Exporter(QObject):
         win, doc = self.win, self.doc
         target = doc.target
         if target is None:
-            win.tasks.error_dialog("Clone", "There is no target: import a mesh as a target "
-                                   "first.")
+            win.tasks.error_dialog("Clone", "There is no target: import a mesh as a target first.")
             return None
         lib = doc.library
         names = [n for n in names if n in lib.expression_names()]
@@ -57,32 +56,56 @@ class Exporter(QObject):
             win.residuals.show_results(target.name, result.clones)
             win.residuals_dock.raise_()
             ok = sum(c.ok for c in result.clones)
-            win.statusBar().showMessage(f"Cloned {len(result.clones)} expression(s) onto "
-                                        f"{target.name}: {ok} within tolerance", 8000)
+            win.statusBar().showMessage(
+                f"Cloned {len(result.clones)} expression(s) onto "
+                f"{target.name}: {ok} within tolerance",
+                8000,
+            )
 
         return win.tasks.start_job(f"Cloning onto {target.name}", work, done)
 
     def export_dialog(self) -> None:
         doc = self.doc
         if not doc.project.targets:
-            self.win.tasks.error_dialog("Export", "There is no target to export: import a "
-                                        "mesh as a target first.")
+            self.win.tasks.error_dialog(
+                "Export", "There is no target to export: import a mesh as a target first."
+            )
             return
         folder = self.settings.value("export_folder", str(Path.home() / "exports"))
-        d = ExportDialog([t.name for t in doc.project.targets],
-                         doc.target.name if doc.target else None,
-                         doc.library.expression_names(), str(folder), self.win,
-                         with_residuals=doc.project.residuals.names(doc.library),
-                         residuals_on=self.preview.with_residuals)
+        d = ExportDialog(
+            [t.name for t in doc.project.targets],
+            doc.target.name if doc.target else None,
+            doc.library.expression_names(),
+            str(folder),
+            self.win,
+            with_residuals=doc.project.residuals.names(doc.library),
+            residuals_on=self.preview.with_residuals,
+        )
         if run_loop(d):
             c = d.choices()
             self.settings.setValue("export_folder", str(c["folder"]))
-            self.export(c["targets"], c["expressions"], c["folder"], glb=c["glb"], obj=c["obj"],
-                        ply=c["ply"], library=c["library"], residuals=c["residuals"])
+            self.export(
+                c["targets"],
+                c["expressions"],
+                c["folder"],
+                glb=c["glb"],
+                obj=c["obj"],
+                ply=c["ply"],
+                library=c["library"],
+                residuals=c["residuals"],
+            )
 
-    def export(self, targets: list[str], expressions: list[str], folder: Path,
-               glb: bool = True, obj: bool = False, ply: bool = False,
-               library: bool = True, residuals: bool = False) -> Job | None:
+    def export(
+        self,
+        targets: list[str],
+        expressions: list[str],
+        folder: Path,
+        glb: bool = True,
+        obj: bool = False,
+        ply: bool = False,
+        library: bool = True,
+        residuals: bool = False,
+    ) -> Job | None:
         """Clone and write the chosen targets × expressions, in a worker thread; with
         ``residuals``, the project's kept per-vertex residuals are added (not rules)."""
         from app.core.errors import MeshError
@@ -109,8 +132,15 @@ class Exporter(QObject):
                 if not names:
                     break
                 try:
-                    res = clone_to_target(lib, char, names, progress, offset=i * len(names),
-                                          total=total, residuals=store)
+                    res = clone_to_target(
+                        lib,
+                        char,
+                        names,
+                        progress,
+                        offset=i * len(names),
+                        total=total,
+                        residuals=store,
+                    )
                 except InputError as exc:
                     raise InputError(f"{char.name}: {exc}") from None
                 try:
@@ -124,7 +154,6 @@ class Exporter(QObject):
 
         def done(written):
             self.last_export = written
-            self.win.statusBar().showMessage(f"Exported {len(written)} file(s) to {folder}",
-                                             10000)
+            self.win.statusBar().showMessage(f"Exported {len(written)} file(s) to {folder}", 10000)
 
         return self.win.tasks.start_job("Exporting", work, done)

@@ -75,8 +75,10 @@ class ProjectFiles(QObject):
         win = self.win
         win.setWindowTitle(f"{self.project_name()}[*] — {APP_NAME}")
         win.setWindowModified(self.is_modified())
-        win.status_label.setText(f"{len(self.doc.project.targets)} target(s), "
-                                 f"{len(self.doc.library.expressions)} expressions")
+        win.status_label.setText(
+            f"{len(self.doc.project.targets)} target(s), "
+            f"{len(self.doc.library.expressions)} expressions"
+        )
 
     def _status(self, text: str, ms: int) -> None:
         self.win.statusBar().showMessage(text, ms)
@@ -87,9 +89,14 @@ class ProjectFiles(QObject):
         if not self.is_modified():
             return True
         answer = QMessageBox.question(
-            self.win, APP_NAME, f"Save the changes to {self.project_name()}?",
-            QMessageBox.StandardButton.Save | QMessageBox.StandardButton.Discard
-            | QMessageBox.StandardButton.Cancel, QMessageBox.StandardButton.Save)
+            self.win,
+            APP_NAME,
+            f"Save the changes to {self.project_name()}?",
+            QMessageBox.StandardButton.Save
+            | QMessageBox.StandardButton.Discard
+            | QMessageBox.StandardButton.Cancel,
+            QMessageBox.StandardButton.Save,
+        )
         if answer == QMessageBox.StandardButton.Cancel:
             return False
         if answer == QMessageBox.StandardButton.Save:
@@ -103,8 +110,9 @@ class ProjectFiles(QObject):
 
     def save_as(self) -> bool:
         start = str(self.doc.project.path or Path.home() / "project.json")
-        path, _ = QFileDialog.getSaveFileName(self.win, "Save project", start,
-                                              "Projects (*.json);;All files (*)")
+        path, _ = QFileDialog.getSaveFileName(
+            self.win, "Save project", start, "Projects (*.json);;All files (*)"
+        )
         if not path:
             return False
         if not path.endswith(".json"):
@@ -133,7 +141,8 @@ class ProjectFiles(QObject):
         while True:
             got = self.win.tasks.wait_for(
                 f"Opening {Path(path).name}",
-                lambda r=dict(relocated): load_project(path, relocated=r))
+                lambda r=dict(relocated): load_project(path, relocated=r),
+            )
             if "result" in got:
                 project = got["result"]
                 break
@@ -146,8 +155,12 @@ class ProjectFiles(QObject):
             elif exc is None:  # cancelled
                 return False
             else:
-                self.win.tasks.error_dialog("Cannot open project", str(exc) if isinstance(
-                    exc, InputError) else f"{path}: {type(exc).__name__}: {exc}")
+                self.win.tasks.error_dialog(
+                    "Cannot open project",
+                    str(exc)
+                    if isinstance(exc, InputError)
+                    else f"{path}: {type(exc).__name__}: {exc}",
+                )
                 return False
         self.doc.set_project(project)
         self.dirty_without_undo = bool(relocated)  # the new mesh locations are unsaved
@@ -156,26 +169,31 @@ class ProjectFiles(QObject):
         return True
 
     def _ask_for_mesh(self, missing: Path) -> str:
-        QMessageBox.information(self.win, "Mesh not found",
-                                f"The mesh {missing} is not where the project says. "
-                                "Please show where it is now.")
-        path, _ = QFileDialog.getOpenFileName(self.win, f"Where is {Path(missing).name}?",
-                                              str(Path(missing).parent), mesh_filter())
+        QMessageBox.information(
+            self.win,
+            "Mesh not found",
+            f"The mesh {missing} is not where the project says. Please show where it is now.",
+        )
+        path, _ = QFileDialog.getOpenFileName(
+            self.win, f"Where is {Path(missing).name}?", str(Path(missing).parent), mesh_filter()
+        )
         return path
 
     def open_dialog(self) -> None:
         if not self.maybe_save():
             return
-        path, _ = QFileDialog.getOpenFileName(self.win, "Open project", str(Path.home()),
-                                              "Projects (*.json);;All files (*)")
+        path, _ = QFileDialog.getOpenFileName(
+            self.win, "Open project", str(Path.home()), "Projects (*.json);;All files (*)"
+        )
         if path:
             self.load(Path(path))
 
     def new_project(self) -> None:
         if not self.maybe_save():
             return
-        path, _ = QFileDialog.getOpenFileName(self.win, "New project: choose the base mesh",
-                                              str(Path.home()), mesh_filter())
+        path, _ = QFileDialog.getOpenFileName(
+            self.win, "New project: choose the base mesh", str(Path.home()), mesh_filter()
+        )
         if path:
             self.new_from_mesh(Path(path))
 
@@ -189,8 +207,10 @@ class ProjectFiles(QObject):
             self.update_title()
 
         return self.win.tasks.start_job(
-            f"Reading {path.name}", lambda _p: entry_from_mesh(path, read_mesh(path), name="base"),
-            done)
+            f"Reading {path.name}",
+            lambda _p: entry_from_mesh(path, read_mesh(path), name="base"),
+            done,
+        )
 
     # -- recent files ---------------------------------------------------------------------
     def recent(self) -> list[str]:
@@ -234,8 +254,10 @@ class ProjectFiles(QObject):
         try:
             f.parent.mkdir(parents=True, exist_ok=True)
             write_project(f, self.doc.project)
-            meta = {"project_path": str(self.doc.project.path) if self.doc.project.path
-                    else None, "time": time.strftime("%Y-%m-%d %H:%M:%S")}
+            meta = {
+                "project_path": str(self.doc.project.path) if self.doc.project.path else None,
+                "time": time.strftime("%Y-%m-%d %H:%M:%S"),
+            }
             atomic_write_text(f.with_suffix(".meta.json"), json.dumps(meta) + "\n")
         except (InputError, OSError) as exc:
             self._status(f"Autosave failed: {exc}", 8000)
@@ -263,10 +285,15 @@ class ProjectFiles(QObject):
             return False
         if answer is None:
             name = Path(meta["project_path"]).name if meta.get("project_path") else "untitled"
-            answer = QMessageBox.question(
-                self.win, "Recover unsaved work",
-                f"{APP_NAME} did not close normally. Recover the unsaved changes to {name} "
-                f"from {meta.get('time', '?')}?") == QMessageBox.StandardButton.Yes
+            answer = (
+                QMessageBox.question(
+                    self.win,
+                    "Recover unsaved work",
+                    f"{APP_NAME} did not close normally. Recover the unsaved changes to {name} "
+                    f"from {meta.get('time', '?')}?",
+                )
+                == QMessageBox.StandardButton.Yes
+            )
         if not answer:
             self.clear_recovery()
             return False
@@ -286,12 +313,14 @@ class ProjectFiles(QObject):
     def _read_entry_job(self, path: Path, done) -> Job:
         from app.io.meshes import read_mesh
 
-        return self.win.tasks.start_job(f"Reading {path.name}",
-                                        lambda _p: entry_from_mesh(path, read_mesh(path)), done)
+        return self.win.tasks.start_job(
+            f"Reading {path.name}", lambda _p: entry_from_mesh(path, read_mesh(path)), done
+        )
 
     def import_target(self) -> None:
-        path, _ = QFileDialog.getOpenFileName(self.win, "Import mesh as target",
-                                              str(Path.home()), mesh_filter())
+        path, _ = QFileDialog.getOpenFileName(
+            self.win, "Import mesh as target", str(Path.home()), mesh_filter()
+        )
         if path:
             self.import_target_path(Path(path))
 
@@ -305,8 +334,9 @@ class ProjectFiles(QObject):
         return self._read_entry_job(path, done)
 
     def import_base(self) -> None:
-        path, _ = QFileDialog.getOpenFileName(self.win, "Replace base mesh", str(Path.home()),
-                                              mesh_filter())
+        path, _ = QFileDialog.getOpenFileName(
+            self.win, "Replace base mesh", str(Path.home()), mesh_filter()
+        )
         if path:
             self.import_base_path(Path(path))
 

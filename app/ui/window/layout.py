@@ -52,8 +52,11 @@ def add_dock(win, title: str, name: str, widget: QWidget, area) -> QDockWidget:
 def build_docks(win, thumbnails) -> QByteArray:
     """The panels and their docks (``win.landmarks``, ``win.landmarks_dock``, ...); returns
     the default layout (see :func:`reset_layout`)."""
-    L, R, B = (Qt.DockWidgetArea.LeftDockWidgetArea, Qt.DockWidgetArea.RightDockWidgetArea,
-               Qt.DockWidgetArea.BottomDockWidgetArea)
+    L, R, B = (
+        Qt.DockWidgetArea.LeftDockWidgetArea,
+        Qt.DockWidgetArea.RightDockWidgetArea,
+        Qt.DockWidgetArea.BottomDockWidgetArea,
+    )
     win.landmarks = LandmarkPanel(win.doc, start_job=win.tasks.start_job)
     win.library = LibraryPanel(win.doc, win.preview, thumbnails)
     win.rules = RuleEditor(win.doc)
@@ -71,15 +74,20 @@ def build_docks(win, thumbnails) -> QByteArray:
     win.tabifyDockWidget(win.measures_dock, win.residuals_dock)
     win.tabifyDockWidget(win.residuals_dock, win.history_dock)
     win.rules_dock.raise_()
-    win.resizeDocks([win.landmarks_dock, win.library_dock], [330, 330],
-                    Qt.Orientation.Horizontal)
+    win.resizeDocks([win.landmarks_dock, win.library_dock], [330, 330], Qt.Orientation.Horizontal)
     win.resizeDocks([win.rules_dock], [250], Qt.Orientation.Vertical)
     return win.saveState(LAYOUT_VERSION)
 
 
 def docks(win) -> tuple[QDockWidget, ...]:
-    return (win.landmarks_dock, win.history_dock, win.library_dock, win.rules_dock,
-            win.measures_dock, win.residuals_dock)
+    return (
+        win.landmarks_dock,
+        win.history_dock,
+        win.library_dock,
+        win.rules_dock,
+        win.measures_dock,
+        win.residuals_dock,
+    )
 
 
 def build_toolbar(win) -> None:
@@ -93,16 +101,33 @@ def build_toolbar(win) -> None:
     # the Edit menu's undo/redo say what they undo; the toolbar's keep a fixed width
     win.tb_undo = action(win, "Undo", stack.undo)
     win.tb_redo = action(win, "Redo", stack.redo)
-    for a, can, text in ((win.tb_undo, stack.canUndoChanged, stack.undoTextChanged),
-                         (win.tb_redo, stack.canRedoChanged, stack.redoTextChanged)):
+    for a, can, text in (
+        (win.tb_undo, stack.canUndoChanged, stack.undoTextChanged),
+        (win.tb_redo, stack.canRedoChanged, stack.redoTextChanged),
+    ):
         a.setEnabled(False)
         can.connect(a.setEnabled)
         text.connect(lambda t, a=a: a.setToolTip(f"{a.text()} {t}".strip()))
-    for a in (win.act_open, win.act_save, None, win.tb_undo, win.tb_redo, None,
-              win.act_tool, win.act_next, None, win.act_link, win.act_markers,
-              win.act_labels,
-              win.act_zones, win.act_measures, None, win.act_record, win.act_clone,
-              win.act_export):
+    for a in (
+        win.act_open,
+        win.act_save,
+        None,
+        win.tb_undo,
+        win.tb_redo,
+        None,
+        win.act_tool,
+        win.act_next,
+        None,
+        win.act_link,
+        win.act_markers,
+        win.act_labels,
+        win.act_zones,
+        win.act_measures,
+        None,
+        win.act_record,
+        win.act_clone,
+        win.act_export,
+    ):
         if a is None:
             tb.addSeparator()
         else:

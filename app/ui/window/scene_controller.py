@@ -60,10 +60,12 @@ class SceneController(QObject):
         if view is not None:
             self.mark([view], "shape", "markers", "measures")
 
-    def schedule_overlays(self, zones: bool = True, measures: bool = True,
-                          markers: bool = False) -> None:
-        what = [w for w, on in (("zones", zones), ("measures", measures),
-                                ("markers", markers)) if on]
+    def schedule_overlays(
+        self, zones: bool = True, measures: bool = True, markers: bool = False
+    ) -> None:
+        what = [
+            w for w, on in (("zones", zones), ("measures", measures), ("markers", markers)) if on
+        ]
         self.mark(self.win.views.all_views(), *what)
 
     def _flush_refresh(self) -> None:
@@ -130,8 +132,9 @@ class SceneController(QObject):
         """Codes, displayed positions and normals of the entry's landmarks (or of ``lms``, a
         code -> SurfacePoint mapping on that mesh): they ride the preview."""
         verts, normals = view.shape_buffers()
-        return scene.landmark_frame(entry.landmarks if lms is None else lms, entry.mesh.faces,
-                                    verts, normals)
+        return scene.landmark_frame(
+            entry.landmarks if lms is None else lms, entry.mesh.faces, verts, normals
+        )
 
     def refresh_markers(self, view: ModelView | None = None, render: bool = True) -> None:
         views = [view] if view is not None else list(self.win.views.all_views())
@@ -144,11 +147,17 @@ class SceneController(QObject):
             codes, pts, nrm = self._landmark_frame(entry, v)
             if not self.win.act_markers.isChecked():
                 codes, pts, nrm = [], np.zeros((0, 3)), np.zeros((0, 3))
-            cols = np.array([SIDE_COLOURS[self.doc.catalog[c].side] for c in codes]
-                            ).reshape(-1, 3)
+            cols = np.array([SIDE_COLOURS[self.doc.catalog[c].side] for c in codes]).reshape(-1, 3)
             sel = selected  # on the other model too: where the landmark is there
-            v.set_landmarks(codes, pts, cols, sel, codes if labels else None, nrm,
-                            self._proposal_glyphs(entry, v))
+            v.set_landmarks(
+                codes,
+                pts,
+                cols,
+                sel,
+                codes if labels else None,
+                nrm,
+                self._proposal_glyphs(entry, v),
+            )
             v.set_opening_lines(self._opening_lines(entry))
             if render:
                 v.render()
@@ -195,9 +204,12 @@ class SceneController(QObject):
             shapes = scene.zone_shapes(char, lib, expr, clone)
         except (InputError, ValueError, KeyError):
             return []
-        return [ZoneGlyph(centre, shape, path, ZONE_COLOURS[k % len(ZONE_COLOURS)],
-                          k == self.selected_zone)
-                for k, (centre, shape, path) in enumerate(shapes)]
+        return [
+            ZoneGlyph(
+                centre, shape, path, ZONE_COLOURS[k % len(ZONE_COLOURS)], k == self.selected_zone
+            )
+            for k, (centre, shape, path) in enumerate(shapes)
+        ]
 
     def measure_glyphs(self, entry: ModelEntry, view: ModelView) -> list[MeasureGlyph]:
         show_all = self.win.act_measures.isChecked()
@@ -211,10 +223,16 @@ class SceneController(QObject):
             if not (show_all or selected) or any(c not in pos for c in m.landmarks):
                 continue
             lines = scene.measure_lines(
-                m, pos, frame, lambda cs: scene.surface_line(self.doc.character(entry), cs,
-                                                             view.displayed_vertices()))
-            out.append(MeasureGlyph(lines, MEASURE_SELECTED if selected else MEASURE_COLOUR,
-                                    selected))
+                m,
+                pos,
+                frame,
+                lambda cs: scene.surface_line(
+                    self.doc.character(entry), cs, view.displayed_vertices()
+                ),
+            )
+            out.append(
+                MeasureGlyph(lines, MEASURE_SELECTED if selected else MEASURE_COLOUR, selected)
+            )
         return out
 
     # -- selection ------------------------------------------------------------------------

@@ -34,11 +34,15 @@ class Tasks(QObject):
     def start_job(self, title: str, fn, on_done, dialog: bool = True) -> Job:
         """Run ``fn(progress)`` in a worker thread, then ``on_done(result)`` here; a failure
         is shown in an error dialog, a cancel in the status bar."""
-        job = Job(self.win, title, fn, on_done,
-                  on_error=lambda e, tb: self._job_failed(title, e, tb),
-                  on_cancel=lambda: self.win.statusBar().showMessage(f"{title}: cancelled",
-                                                                     5000),
-                  dialog=dialog)
+        job = Job(
+            self.win,
+            title,
+            fn,
+            on_done,
+            on_error=lambda e, tb: self._job_failed(title, e, tb),
+            on_cancel=lambda: self.win.statusBar().showMessage(f"{title}: cancelled", 5000),
+            dialog=dialog,
+        )
         self._hold(job)
         return job
 
@@ -58,8 +62,9 @@ class Tasks(QObject):
 
     def error_dialog(self, title: str, text: str) -> None:
         self.win.statusBar().showMessage(f"{title}: {text}", 10000)
-        box = QMessageBox(QMessageBox.Icon.Critical, title, text, QMessageBox.StandardButton.Ok,
-                          self.win)
+        box = QMessageBox(
+            QMessageBox.Icon.Critical, title, text, QMessageBox.StandardButton.Ok, self.win
+        )
         box.setObjectName("error_dialog")
         box.setTextInteractionFlags(Qt.TextInteractionFlag.TextSelectableByMouse)
         box.open()  # not a modal loop: it would block tests and the autosave
@@ -75,9 +80,15 @@ class Tasks(QObject):
             got.update(kw)
             loop.quit()
 
-        job = Job(self.win, title, lambda _p: fn(), on_done=lambda r: finish(result=r),
-                  on_error=lambda e, _tb: finish(error=e), on_cancel=lambda: finish(),
-                  min_duration_ms=500)
+        job = Job(
+            self.win,
+            title,
+            lambda _p: fn(),
+            on_done=lambda r: finish(result=r),
+            on_error=lambda e, _tb: finish(error=e),
+            on_cancel=lambda: finish(),
+            min_duration_ms=500,
+        )
         self._hold(job)
         if not job.done:
             run_loop(loop)

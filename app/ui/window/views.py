@@ -57,11 +57,14 @@ class ViewController(QObject):
         box.setEnabled(bool(doc.project.targets))
         box.blockSignals(False)
         win.act_remove_target.setEnabled(bool(doc.project.targets))
-        for key, view, entry in (("base", win.base_view, doc.base),
-                                 ("target", win.target_view, doc.target)):
-            view.title.setText(("Base: " if key == "base" else "Target: ")
-                               + (entry.name if entry else "none — File ▸ Import mesh as "
-                                  "target"))
+        for key, view, entry in (
+            ("base", win.base_view, doc.base),
+            ("target", win.target_view, doc.target),
+        ):
+            view.title.setText(
+                ("Base: " if key == "base" else "Target: ")
+                + (entry.name if entry else "none — File ▸ Import mesh as target")
+            )
             if entry is None:
                 self._shown_meshes.pop(key, None)
                 view.setEnabled(False)
@@ -133,8 +136,9 @@ class ViewController(QObject):
         code = self.win.landmarks.selected()
         status = self.win.statusBar()
         if not code:
-            status.showMessage("Select a landmark in the Landmarks panel, then click on the "
-                               "model.", 6000)
+            status.showMessage(
+                "Select a landmark in the Landmarks panel, then click on the model.", 6000
+            )
             return
         self.doc.place_landmark(entry, code, self.surface_point(entry, hit))
         status.showMessage(f"Placed {code} on {entry.name} (triangle {hit.triangle})", 4000)
@@ -158,8 +162,9 @@ class ViewController(QObject):
         """Look at the model from the front of its face."""
         _, axes, _ = self.frame_or_box(entry)
         lms = entry.landmarks
-        pose = scene.front_camera(axes, lms.points() if len(lms) >= 3 else None,
-                                  entry.mesh.vertices)
+        pose = scene.front_camera(
+            axes, lms.points() if len(lms) >= 3 else None, entry.mesh.vertices
+        )
         self._syncing = True
         try:
             view.set_camera_state(*pose)
@@ -185,8 +190,7 @@ class ViewController(QObject):
         a, b = self.entry_of(src), self.entry_of(dst)
         if a is None or b is None or not dst.has_mesh():
             return
-        state = scene.linked_camera(self.frame_or_box(a), self.frame_or_box(b),
-                                    src.camera_state())
+        state = scene.linked_camera(self.frame_or_box(a), self.frame_or_box(b), src.camera_state())
         self._syncing = True
         try:
             dst.set_camera_state(*state)

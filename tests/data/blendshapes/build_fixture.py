@@ -41,8 +41,11 @@ def main(src: Path) -> None:
     full = lm.load_landmarks(ROOT / "resources" / "blendshapes" / "ict_generic.landmarks.json")
     codes = list(full)
     sps = lm.project_to_surface(crop, full.points(codes))
-    lm.save_landmarks(HERE / "ict_face.landmarks.json",
-                   lm.LandmarkSet(points=dict(zip(codes, sps, strict=True))), "ict_face.glb")
+    lm.save_landmarks(
+        HERE / "ict_face.landmarks.json",
+        lm.LandmarkSet(points=dict(zip(codes, sps, strict=True))),
+        "ict_face.glb",
+    )
     print(f"{crop.n_vertices} vertices, {len(crop.faces)} triangles, {len(targets)} targets")
 
 
