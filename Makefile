@@ -9,7 +9,7 @@ APT_PKGS := xvfb xauth libxcb-icccm4 libxcb-keysyms1 libxcb-cursor0 libxcb-image
 	libegl-mesa0 libgl1-mesa-dri
 XVFB := xvfb-run -a -s "-screen 0 1600x1000x24"
 
-.PHONY: setup system venv run test lint bench bench-ui sheet screenshots clean
+.PHONY: setup system venv run test check lint format bench bench-ui sheet screenshots clean
 
 setup: system venv
 
@@ -34,13 +34,24 @@ $(STAMP): requirements.txt requirements-dev.txt requirements-nodeps.txt
 run: setup
 	$(BIN)/python main.py
 
-test: setup
-	$(BIN)/lint-imports
+# Python sources the style checks cover (the same list as .pre-commit-config.yaml)
+SOURCES := app tests benchmarks tools docs main.py
+
+test: setup check
 	$(XVFB) $(BIN)/python -m pytest -q
 
-lint: venv
-	$(BIN)/ruff check app tests benchmarks main.py
+# The static checks, also run by pre-commit: the floor plan, lint, format, types.
+check: venv
 	$(BIN)/lint-imports
+	$(BIN)/ruff check $(SOURCES)
+	$(BIN)/ruff format --check $(SOURCES)
+	$(BIN)/mypy
+
+lint: check
+
+format: venv
+	$(BIN)/ruff check --fix $(SOURCES)
+	$(BIN)/ruff format $(SOURCES)
 
 bench: venv
 	$(BIN)/python benchmarks/bench_engine.py
