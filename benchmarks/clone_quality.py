@@ -44,10 +44,10 @@ from app.jobs import load_character  # noqa: E402
 from app.model.cloning import (  # noqa: E402
     DEFAULT_OPTIONS,
     CloneOptions,
-    _Solve,
     clone_expression,
     is_symmetric,
 )
+from app.model.cloning.solve import _Solve  # noqa: E402
 from app.model.library import load_library  # noqa: E402
 from app.model.proposals import mirror_plane  # noqa: E402
 

@@ -16,7 +16,6 @@ from app.model.cloning import (
     DEFAULT_OPTIONS,
     CloneOptions,
     NeutralValues,
-    _Solve,
     asymmetry,
     clone_expression,
     is_symmetric,
@@ -24,6 +23,7 @@ from app.model.cloning import (
     record_library,
     target_asymmetry,
 )
+from app.model.cloning.solve import _Solve
 from app.model.library import load_library
 from app.model.rules import Expression, Scaled
 

@@ -14,10 +14,10 @@ from app.model.character import Character
 from app.model.cloning import (
     DEFAULT_OPTIONS,
     NeutralValues,
-    _catalog_of,
     mirror_partners,
     mirrored_centres,
 )
+from app.model.cloning.symmetry import catalog_of
 from app.model.library import Library
 from app.model.rules import Restriction, ZoneRule
 
@@ -158,7 +158,7 @@ def candidate_partners(
     by where the zones act and how they move), so a tied capture clones tied."""
     holder = SimpleNamespace(zones=tuple(rules))
     mirrored = mirrored_centres(holder, base, values)
-    pairs = mirror_partners(holder, zoneset.centre, zoneset.radius, mirrored, _catalog_of(base))
+    pairs = mirror_partners(holder, zoneset.centre, zoneset.radius, mirrored, catalog_of(base))
     out = np.array([-1 if p is None else p for p in pairs], dtype=np.int64)
     for i in np.flatnonzero(out < 0):
         at = mirrored[i]

@@ -1,0 +1,70 @@
+"""Apply expressions, record their proportions on the base, clone them onto targets.
+
+The flow of the paper (Sec. V) with the solve of DESIGN section 5:
+
+* :func:`apply_expression` evaluates an expression's rules on a model and warps its mesh;
+* :func:`record_expression` applies it to the base and stores the proportion of every library
+  measure, and which measures its zones reach (:mod:`.record`);
+* :func:`clone_expression` evaluates the rules on a target, solves the zone amounts (and the
+  directions the rules leave free) so that the target's measures reproduce the stored
+  proportions, warping only landmarks and measure polylines, then warps the mesh once and
+  reports the residual of every measure (:mod:`.solve`). The zones' scales are not
+  independent: overlapping zones and mirror images are pulled alike, and mirror partners share
+  a scale where both the expression and the target are symmetric (:mod:`.symmetry`). The
+  solve's settings are one :class:`CloneOptions` passed down (default
+  :data:`DEFAULT_OPTIONS`), never module state (:mod:`.options`).
+
+Measures are taken by :class:`NeutralValues` (a character's neutral values) and
+:class:`Probe` (many warped landmark sets at once) in :mod:`.probe`.
+"""
+
+from app.model.cloning.options import (
+    ANGLE_TOLERANCE,
+    DEFAULT_OPTIONS,
+    LENGTH_TOLERANCE,
+    CloneOptions,
+    tolerance,
+)
+from app.model.cloning.probe import NeutralValues, Probe
+from app.model.cloning.record import (
+    RecordReport,
+    apply_expression,
+    record_expression,
+    record_library,
+)
+from app.model.cloning.solve import CloneResult, MeasureResidual, clone_expression
+from app.model.cloning.symmetry import (
+    asymmetry,
+    is_symmetric,
+    measure_mirrors,
+    mirror_code,
+    mirror_partners,
+    mirror_ref,
+    mirrored_centres,
+    target_asymmetry,
+)
+
+__all__ = [
+    "ANGLE_TOLERANCE",
+    "DEFAULT_OPTIONS",
+    "LENGTH_TOLERANCE",
+    "CloneOptions",
+    "CloneResult",
+    "MeasureResidual",
+    "NeutralValues",
+    "Probe",
+    "RecordReport",
+    "apply_expression",
+    "asymmetry",
+    "clone_expression",
+    "is_symmetric",
+    "measure_mirrors",
+    "mirror_code",
+    "mirror_partners",
+    "mirror_ref",
+    "mirrored_centres",
+    "record_expression",
+    "record_library",
+    "target_asymmetry",
+    "tolerance",
+]

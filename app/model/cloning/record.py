@@ -1,0 +1,111 @@
+"""Applying an expression to a model and recording its proportions on the base (Sec. V of the
+paper)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from app.core.errors import InputError
+from app.deform.measures import (
+    MeasureRefused,
+    is_length,
+    proportion,
+)
+from app.deform.warp import warp
+from app.model.character import Character
+from app.model.cloning.options import (
+    tolerance,
+)
+from app.model.cloning.probe import NeutralValues, Probe
+from app.model.library import Library
+from app.model.rules import Expression
+
+
+def _check_landmarks(expr: Expression, char: Character, library: Library) -> None:
+    missing = char.missing(library.landmarks_needed(expr))
+    if missing:
+        raise InputError(
+            f"{char.name}: expression {expr.name!r} needs landmarks that are not "
+            f"placed: {', '.join(missing)}"
+        )
+
+
+def apply_expression(
+    expr: Expression, char: Character, library: Library, intensity: float = 1.0, params=None
+) -> np.ndarray:
+    """Warp the character's mesh with the expression's rules evaluated on it.
+
+    Parameters
+    ----------
+    intensity : float
+        Multiplies every zone's amount (and arc angle): 0 is neutral, 1 the expression.
+    params : list of (scale, (tilt_a, tilt_b)), optional
+        Per-zone solve parameters (from :func:`clone_expression`); default: the rules as-is.
+
+    Returns
+    -------
+    (n, 3) float
+        The expressive vertex positions.
+    """
+    if not np.isfinite(intensity):
+        raise InputError(f"intensity must be a finite number, got {intensity!r}")
+    _check_landmarks(expr, char, library)
+    values = NeutralValues(char, library)
+    verts = char.mesh.vertices
+    zones, weights = char.zones_and_weights(
+        expr, values, verts, params, intensity, vertex_ids=np.arange(len(verts))
+    )
+    return warp(verts, zones, expr.steps, weights, tree=char.mesh.warp_index)
+
+
+@dataclass
+class RecordReport:
+    expression: Expression
+    refused: dict = field(default_factory=dict)  # measure -> reason
+
+
+def record_expression(expr: Expression, base: Character, library: Library) -> RecordReport:
+    """Apply ``expr`` to the base and store every library measure's proportion.
+
+    Measures whose neutral length is about zero are refused (listed in the report, never
+    divided by); measures whose landmarks the base lacks are an error.
+    """
+    _check_landmarks(expr, base, library)
+    values = NeutralValues(base, library)
+    probe = Probe(base, list(library.measures))
+    zones, weights = base.zones_and_weights(expr, values, probe.points)
+    moved_pts = warp(probe.points, zones, expr.steps, weights)
+    neutral = probe.values(probe.points)
+    after = probe.values(moved_pts)
+    props, refused = {}, {}
+    for m in library.measures:
+        try:
+            props[m.name] = proportion(
+                m.kind, neutral[m.name], after[m.name], base.frame.scale, m.name
+            )
+        except MeasureRefused as exc:
+            refused[m.name] = str(exc)
+    moved = probe.moved(moved_pts, 1e-7 * base.frame.scale)
+    reached, held = [], []
+    for m in library.measures:
+        if m.name in moved and m.name in props:
+            change = props[m.name] - (1.0 if is_length(m.kind) else 0.0)
+            (reached if abs(change) > tolerance(m.kind) else held).append(m.name)
+    return RecordReport(expr.with_proportions(props, reached, held), refused)
+
+
+def record_library(library: Library, base: Character) -> tuple[Library, dict]:
+    """Record every expression; returns the new library and the refused measures."""
+    lib = library
+    refused: dict = {}
+    for e in library.expressions:
+        rep = record_expression(e, base, lib)
+        lib = lib.with_expression(rep.expression)
+        refused.update(rep.refused)
+    values = NeutralValues(base, lib)
+    neutral = {m.name: values[m.name] for m in lib.measures}
+    from dataclasses import replace
+
+    return replace(lib, base_name=base.name, base_neutral=neutral), refused

@@ -1,0 +1,459 @@
+"""Cloning an expression onto a target: the regularised solve of the zones' scales (and the
+directions the rules leave free), and the per-measure report of what it reached."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from app.core.errors import InputError
+from app.deform.measures import (
+    MeasureRefused,
+    check_proportionable,
+    is_length,
+)
+from app.deform.solve import solve_parameters
+from app.deform.warp import ZoneArrays, warp_dense
+from app.model.character import Character
+from app.model.cloning.options import (
+    DEFAULT_OPTIONS,
+    CloneOptions,
+    tolerance,
+)
+from app.model.cloning.probe import NeutralValues, Probe
+from app.model.cloning.record import (
+    _check_landmarks,
+    apply_expression,
+)
+from app.model.cloning.symmetry import (
+    asymmetry,
+    catalog_of,
+    mirror_partners,
+    mirrored_centres,
+    target_asymmetry,
+)
+from app.model.library import Library
+from app.model.rules import Expression
+
+
+@dataclass
+class MeasureResidual:
+    """How well one measure's stored proportion is reproduced on the target."""
+
+    measure: str
+    kind: str
+    stored: float  # the base's proportion (ratio, or radians for angles)
+    initial: float  # the proportion the rules give before the solve
+    achieved: float  # after the solve
+    tolerance: float
+    refused: str = ""  # why it could not be evaluated on the target, if so
+    role: str = "reached"  # or "held": moved on the base but changed less than the tolerance
+
+    @property
+    def error(self) -> float:
+        return self.achieved - self.stored
+
+    @property
+    def ok(self) -> bool:
+        return not self.refused and abs(self.error) <= self.tolerance * (1 + 1e-9)
+
+    def to_dict(self) -> dict:
+        d = {
+            "measure": self.measure,
+            "kind": self.kind,
+            "stored": self.stored,
+            "initial": self.initial,
+            "achieved": self.achieved,
+            "error": self.error,
+            "tolerance": self.tolerance,
+            "ok": self.ok,
+            "unit": "ratio" if is_length(self.kind) else "radians",
+            "role": self.role,
+        }
+        if self.refused:
+            d["refused"] = self.refused
+        return d
+
+
+@dataclass
+class CloneResult:
+    expression: str
+    vertices: np.ndarray
+    params: list  # per zone (scale, (tilt_a, tilt_b))
+    residuals: list[MeasureResidual]
+    solve_seconds: float
+    evaluations: int
+    residual: bool = False  # a capture's per-vertex residual was added (not rules)
+
+    @property
+    def ok(self) -> bool:
+        """Every measure the expression reaches is within its tolerance."""
+        return all(r.ok for r in self.residuals if r.role == "reached")
+
+    def to_dict(self) -> dict:
+        return {
+            "expression": self.expression,
+            "ok": self.ok,
+            "solve_seconds": self.solve_seconds,
+            "evaluations": self.evaluations,
+            "residual_applied": self.residual,
+            "zones": [
+                {"scale": float(s), "tilt": [float(t[0]), float(t[1])]} for s, t in self.params
+            ],
+            "measures": [r.to_dict() for r in self.residuals],
+        }
+
+
+class _Solve:
+    """The residual function of one expression on one target, and its parameter layout.
+
+    Per zone the parameters are a scale of the rule's own amount (or arc angle) and, where
+    the rule allows it, a tilt of its direction (two numbers). The zones' centres, radii and
+    restriction weights do not depend on the parameters, so they are computed once; each
+    evaluation warps only the probe points, for a whole batch of parameter vectors at once
+    (the finite-difference Jacobian is one batch).
+
+    The zones of an expression are not free of each other (DESIGN-DECISIONS, "Scales of many
+    zones"); an expression captured from a sculpt has 40+ zones for 10-25 measures, and left
+    alone the solve would trade neighbouring zones against each other:
+
+    * :attr:`prior` holds rows ``w (s_i - s_j)`` pulling the scales of overlapping zones
+      together (``smooth_weight`` x their overlap) and, on an expression whose mirror-image
+      proportions agree within ``near_symmetric`` tolerances, each zone's scale towards the
+      scales of the zones at its mirror image (``mirror_weight`` x the overlap of those zones
+      with the zone's mirrored sphere);
+    * when the expression and the target are both symmetric within ``tie_within`` and
+      ``tie_target_within`` tolerances (:func:`asymmetry`, :func:`target_asymmetry`), a zone
+      and its mirror partner (:func:`mirror_partners`) share one scale, and their free
+      directions mirrored tilts;
+      on an asymmetric target (a scan) each side keeps its own scale, as its own proportions
+      need;
+    * data residuals beyond ``robust_scale`` tolerances count linearly (a soft L1 loss), so a
+      measure a target cannot hold (Suzanne's lip stands 0.03 iod in front of its eyes,
+      against 0.23 on the ICT face) is not chased at the price of every other.
+
+    The settings named in ``lower_case`` are those of ``options`` (:class:`CloneOptions`,
+    default :data:`DEFAULT_OPTIONS`).
+    """
+
+    def __init__(
+        self,
+        expr: Expression,
+        target: Character,
+        library: Library,
+        options: CloneOptions | None = None,
+    ):
+        opt = self.options = options or DEFAULT_OPTIONS
+        self.expr = expr
+        self.target = target
+        self.values = NeutralValues(target, library)
+        self.role = {n: "reached" for n in expr.reached}
+        self.role.update({n: "held" for n in expr.held})
+        names = [n for n in list(expr.reached) + list(expr.held) if n in expr.proportions]
+        self.refused: dict[str, str] = {}
+        fit = []
+        for n in names:
+            m = library.measure(n)
+            try:
+                check_proportionable(m.kind, self.values[n], target.frame.scale, n)
+                fit.append(m)
+            except MeasureRefused as exc:
+                self.refused[n] = str(exc)
+        self.all_names = names
+        self.fit = fit
+        self.probe = Probe(target, fit) if fit else None
+        pts = self.probe.points if self.probe else np.zeros((0, 3))
+        zones = [target.build_zone(rule, self.values) for rule in expr.zones]
+        self.arrays = ZoneArrays.from_zones(zones)
+        # Centre and largest semi-axis of every zone on this target.
+        self.centres = self.arrays.centre
+        self.radii = (
+            1.0 / np.linalg.svd(self.arrays.metric, compute_uv=False).min(axis=1)
+            if len(zones)
+            else np.zeros(0)
+        )
+        self.weights = None
+        if any(z.restriction is not None for z in expr.zones):
+            self.weights = np.stack(
+                [
+                    np.ones(len(pts))
+                    if z.restriction is None
+                    else target.restriction_weight(z.restriction, pts, self.values)
+                    for z in expr.zones
+                ]
+            )
+        self.tol = np.array([tolerance(m.kind) for m in fit])
+        self.stored = np.array([expr.proportions[m.name] for m in fit])
+        # Residuals are divided by tol / weight. A held measure counts less; so does a reached
+        # one the expression changes only a little on the base (a blink moves the brow 2 %
+        # while it closes the eye 94 %): the weight grows with the change, from the held
+        # weight to 1 at salient_change tolerances, so the expression's intent wins where a
+        # target's proportions cannot hold everything.
+        change = np.abs(
+            self.stored - np.array([1.0 if is_length(m.kind) else 0.0 for m in fit])
+        ) / np.maximum(self.tol, 1e-300)
+        weight = np.where(
+            [self.role[m.name] == "reached" for m in fit],
+            np.clip(change / opt.salient_change, opt.held_weight, 1.0),
+            opt.held_weight,
+        )
+        self.scale = self.tol / weight
+        self.neutral = np.array([self.values[m.name] for m in fit])
+        self.is_length = np.array([is_length(m.kind) for m in fit], dtype=bool)
+        self.free_dir = [z.solve_direction and z.motion == "line" for z in expr.zones]
+        # Rule amounts and directions on this target, with the tilt basis of each direction.
+        t = self.arrays.translation[0]
+        self.amount = np.linalg.norm(t, axis=1)
+        self.dir0 = np.where(
+            self.amount[:, None] > 0, t / np.maximum(self.amount, 1e-300)[:, None], 0.0
+        )
+        basis = [_normal_basis_or_zero(d) for d in self.dir0]
+        self.e1 = np.array([b[0] for b in basis]).reshape(-1, 3)
+        self.e2 = np.array([b[1] for b in basis]).reshape(-1, 3)
+        self.angle0 = self.arrays.angle[0]
+        catalog = catalog_of(target)
+        asym = asymmetry(expr, library, catalog)
+        self.near_symmetric = asym <= opt.near_symmetric * (1 + 1e-9)
+        self.mirrored = mirrored_centres(expr, target, self.values)
+        tie = (
+            opt.mirror_tie
+            and asym <= opt.tie_within * (1 + 1e-9)
+            and target_asymmetry(self.values, library, catalog)
+            <= opt.tie_target_within * (1 + 1e-9)
+        )
+        self.partner = (
+            mirror_partners(expr, self.centres, self.radii, self.mirrored, catalog, opt)
+            if tie
+            else [None] * len(expr.zones)
+        )
+        self._layout()
+        self.prior = self._smoothness()
+
+    def _layout(self) -> None:
+        """Parameter indices per zone: its scale, and its tilt with the map into its basis.
+
+        A zone tied to its mirror partner (of lower index) uses the partner's scale; its
+        tilt is the partner's mirrored (``tilt_map`` takes the partner's tilt coordinates to
+        the zone's own basis) when both directions are free and mirror images.
+        """
+        n_zones = len(self.expr.zones)
+        x_axis = self.target.frame.axis("x")
+        mirror = np.eye(3) - 2.0 * np.outer(x_axis, x_axis)
+        self.scale_index = np.zeros(n_zones, dtype=np.int64)
+        self.tilt_index: list[int | None] = [None] * n_zones
+        self.tilt_map = np.broadcast_to(np.eye(2), (n_zones, 2, 2)).copy()
+        self.owns_tilt = [False] * n_zones
+        self.param_kind: list[str] = []
+        for z in range(n_zones):
+            p = self.partner[z]
+            if p is not None and p < z:
+                self.scale_index[z] = self.scale_index[p]
+            else:
+                self.scale_index[z] = len(self.param_kind)
+                self.param_kind.append("scale")
+            if not self.free_dir[z]:
+                continue
+            if (
+                p is not None
+                and p < z
+                and self.free_dir[p]
+                and np.linalg.norm(mirror @ self.dir0[p] - self.dir0[z])
+                < self.options.mirror_direction
+            ):
+                self.tilt_index[z] = self.tilt_index[p]
+                me1, me2 = mirror @ self.e1[p], mirror @ self.e2[p]
+                self.tilt_map[z] = [
+                    [self.e1[z] @ me1, self.e1[z] @ me2],
+                    [self.e2[z] @ me1, self.e2[z] @ me2],
+                ]
+            else:
+                self.tilt_index[z] = len(self.param_kind)
+                self.owns_tilt[z] = True
+                self.param_kind += ["tilt", "tilt"]
+        self.n_params = len(self.param_kind)
+
+    def _smoothness(self) -> np.ndarray | None:
+        """The rows ``w (s_i - s_j)`` of :attr:`prior` (see the class), or ``None``.
+
+        Two zones overlap by ``1 - d / (r_i + r_j)`` (0 when they do not meet), with ``d``
+        the distance of their centres and ``r`` their largest semi-axes on the target.
+        """
+        opt = self.options
+        rows = []
+        c, r = self.centres, self.radii
+        rsum = r[:, None] + r[None]
+
+        def add(weights):
+            for i, j in zip(*np.nonzero(weights), strict=True):
+                a, b = self.scale_index[i], self.scale_index[j]
+                if a != b:
+                    row = np.zeros(self.n_params)
+                    row[a], row[b] = 1.0, -1.0
+                    rows.append(weights[i, j] * row)
+
+        if opt.smooth_weight and len(c) > 1:
+            overlap = np.clip(1.0 - np.linalg.norm(c[:, None] - c[None], axis=-1) / rsum, 0.0, 1.0)
+            add(opt.smooth_weight * np.triu(overlap, 1))
+        if opt.mirror_weight and len(c) > 1 and self.near_symmetric:
+            m = np.where(np.isfinite(self.mirrored), self.mirrored, np.inf)
+            overlap = np.clip(1.0 - np.linalg.norm(m[:, None] - c[None], axis=-1) / rsum, 0.0, 1.0)
+            np.fill_diagonal(overlap, 0.0)
+            add(opt.mirror_weight * overlap)
+        return np.array(rows) if rows else None
+
+    def unpack(self, x: np.ndarray) -> list:
+        out = []
+        for z, si in enumerate(self.scale_index):
+            j = self.tilt_index[z]
+            tilt = (
+                (0.0, 0.0)
+                if j is None
+                else tuple(float(v) for v in self.tilt_map[z] @ x[j : j + 2])
+            )
+            out.append((x[si], tilt))
+        return out
+
+    def x0(self):
+        bounds, tilt = self.options.scale_bounds, self.options.tilt_bound
+        x0 = np.array([1.0 if k == "scale" else 0.0 for k in self.param_kind])
+        lo = np.array([bounds[0] if k == "scale" else -tilt for k in self.param_kind])
+        hi = np.array([bounds[1] if k == "scale" else tilt for k in self.param_kind])
+        return x0, lo, hi
+
+    def _motions(self, X: np.ndarray):
+        """Zone motions for a batch of parameter vectors ``(B, p)``."""
+        n_batch = X.shape[0]
+        scale = X[:, self.scale_index]  # (B, Z)
+        d = np.broadcast_to(self.dir0, (n_batch,) + self.dir0.shape).copy()
+        for z, j in enumerate(self.tilt_index):
+            if j is not None:
+                tv = X[:, j : j + 2] @ self.tilt_map[z].T
+                d[:, z] += tv[:, 0, None] * self.e1[z] + tv[:, 1, None] * self.e2[z]
+        norm = np.linalg.norm(d, axis=-1, keepdims=True)
+        d = np.where(norm > 0, d / np.maximum(norm, 1e-300), 0.0)
+        return (d * (scale * self.amount)[..., None], scale * self.angle0)
+
+    def proportions_batch(self, X: np.ndarray) -> np.ndarray:
+        trans, ang = self._motions(np.atleast_2d(X))
+        moved = warp_dense(
+            self.probe.points, self.arrays.with_motion(trans, ang), self.expr.steps, self.weights
+        )
+        vals = self.probe.values_batch(moved)
+        return np.where(
+            self.is_length, vals / np.where(self.is_length, self.neutral, 1.0), vals - self.neutral
+        )
+
+    def pack(self, params) -> np.ndarray:
+        """The parameter vector of per-zone ``(scale, tilt)`` (inverse of :meth:`unpack`)."""
+        x = np.zeros(self.n_params)
+        for z, (s, t) in enumerate(params):
+            x[self.scale_index[z]] = s
+            if self.owns_tilt[z]:
+                x[self.tilt_index[z] : self.tilt_index[z] + 2] = t
+        return x
+
+    def proportions(self, params) -> np.ndarray:
+        return self.proportions_batch(self.pack(params)[None, :])[0]
+
+    def residuals_batch(self, X: np.ndarray) -> np.ndarray:
+        """Data residuals in tolerances, through the soft L1 loss: their squares are
+        ``2 f^2 (sqrt(1 + (r / f)^2) - 1)``, ``r^2`` for small ``r`` and ``2 f |r|`` beyond
+        ``f = robust_scale`` (scipy's ``soft_l1``, kept off the regularisation rows)."""
+        r = (self.proportions_batch(X) - self.stored) / self.scale
+        f = self.options.robust_scale
+        if f:
+            # r * sqrt(2 / (1 + sqrt(1 + (r / f)^2))): the same, exact for small r
+            r = r * np.sqrt(2.0 / (1.0 + np.sqrt(1.0 + (r / f) ** 2)))
+        return r
+
+
+def _normal_basis_or_zero(d: np.ndarray):
+    if not d.any():
+        return np.zeros(3), np.zeros(3)
+    helper = np.eye(3)[int(np.argmin(np.abs(d)))]
+    e1 = np.cross(d, helper)
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(d, e1)
+
+
+def clone_expression(
+    expr: Expression,
+    library: Library,
+    target: Character,
+    solve: bool = True,
+    options: CloneOptions | None = None,
+) -> CloneResult:
+    """Clone one recorded expression onto a target (see the module docstring).
+
+    Parameters
+    ----------
+    solve : bool
+        Solve the zone parameters; ``False`` reports the rules as they are.
+    options : CloneOptions, optional
+        The solve's settings (default :data:`DEFAULT_OPTIONS`, the shipped solve).
+    """
+    options = options or DEFAULT_OPTIONS
+    if not expr.proportions:
+        raise InputError(
+            f"expression {expr.name!r} has no recorded proportions: record it on the base first"
+        )
+    _check_landmarks(expr, target, library)
+    sv = _Solve(expr, target, library, options)  # per-target setup (polylines, sides): cached
+    t0 = time.perf_counter()
+    x0, lo, hi = sv.x0()
+    evaluations = 0
+    x = x0
+    if sv.fit:
+        initial = sv.proportions(sv.unpack(x0))
+        if solve:
+            res = solve_parameters(
+                None,
+                x0,
+                lo,
+                hi,
+                batch=sv.residuals_batch,
+                prior=sv.prior,
+                reg_weight=options.pull_weight,
+            )
+            x, evaluations = res.x, res.evaluations
+        achieved = sv.proportions(sv.unpack(x))
+    else:
+        initial = achieved = np.zeros(0)
+    seconds = time.perf_counter() - t0
+    params = sv.unpack(x)
+    verts = apply_expression(expr, target, library, 1.0, params)
+    report = []
+    by_name = {m.name: i for i, m in enumerate(sv.fit)}
+    for n in sv.all_names:
+        m = library.measure(n)
+        tol = tolerance(m.kind)
+        role = sv.role[n]
+        if n in by_name:
+            i = by_name[n]
+            report.append(
+                MeasureResidual(
+                    n,
+                    m.kind,
+                    float(sv.stored[i]),
+                    float(initial[i]),
+                    float(achieved[i]),
+                    tol,
+                    role=role,
+                )
+            )
+        else:
+            report.append(
+                MeasureResidual(
+                    n,
+                    m.kind,
+                    expr.proportions[n],
+                    float("nan"),
+                    float("nan"),
+                    tol,
+                    sv.refused.get(n, "refused"),
+                    role=role,
+                )
+            )
+    return CloneResult(expr.name, verts, params, report, seconds, evaluations)
