@@ -47,7 +47,7 @@ from app.model.cloning import (  # noqa: E402
     clone_expression,
     is_symmetric,
 )
-from app.model.cloning.solve import _Solve  # noqa: E402
+from app.model.cloning.clone import _Solve  # noqa: E402
 from app.model.library import load_library  # noqa: E402
 from app.model.proposals import mirror_plane  # noqa: E402
 

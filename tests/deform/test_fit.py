@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from app.deform import fit as cap
-from app.deform.fit.driver import _with_partners
+from app.deform.fit.rounds import _with_partners
 from app.deform.warp import Zone, warp
 
 

@@ -23,7 +23,7 @@ from app.model.cloning import (
     record_library,
     target_asymmetry,
 )
-from app.model.cloning.solve import _Solve
+from app.model.cloning.clone import _Solve
 from app.model.library import load_library
 from app.model.rules import Expression, Scaled
 

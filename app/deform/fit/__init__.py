@@ -15,16 +15,16 @@ numpy/scipy on arrays; no mesh, no files.
 - :mod:`~app.deform.fit.options` and :mod:`~app.deform.fit.optimise`: :func:`fit_zones`
   refines them on the true warp (:class:`FitOptions`: bounds, regularisation, solver);
 - :mod:`~app.deform.fit.symmetry`: mirror ties of left and right zones (:class:`Symmetry`);
-- :mod:`~app.deform.fit.driver`: :func:`fit_expression`, rounds of selection and fit, then
+- :mod:`~app.deform.fit.rounds`: :func:`fit_expression`, rounds of selection and fit, then
   pruning;
 - :mod:`~app.deform.fit.quality`: :func:`quality`, the error measures of a fit.
 """
 
-from app.deform.fit.driver import ExpressionFit, fit_expression
 from app.deform.fit.jacobian import WarpJacobian, interacting_pairs, warp_jacobian
 from app.deform.fit.optimise import FitResult, FitStopped, fit_zones, with_params
 from app.deform.fit.options import FitOptions
 from app.deform.fit.quality import Quality, quality
+from app.deform.fit.rounds import ExpressionFit, fit_expression
 from app.deform.fit.select import Selection, select_zones, zone_fields
 from app.deform.fit.symmetry import Symmetry, mirror_map, symmetric_params
 from app.deform.fit.zones import ANGLE, OFF, PARAM_SLOTS, RHO, T, ZoneSet, params_from_zones

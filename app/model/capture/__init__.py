@@ -8,11 +8,11 @@ For each example (the base's neutral mesh moved by a sculpted expression, same v
    centred on landmarks and on points derived from them: midpoints and face-frame offsets;
    lids and lips restricted to their own side of the mesh's opening; lids and jaw with arc
    motions about the eyeball centre and the jaw hinge) are evaluated on the base, with extra
-   ones where the fit leaves the most (:mod:`~app.model.capture.proposals`);
+   ones where the fit leaves the most (:mod:`~app.model.capture.zone_proposer`);
 3. :func:`app.deform.fit.select_zones` picks a small set of them and their initial motions
    from the linearised model, and :func:`app.deform.fit.fit_zones` refines motions, radii
    and centres on the true warp at the playback step count
-   (:mod:`~app.model.capture.driver`, numpy's BLAS on one thread per worker:
+   (:mod:`~app.model.capture.workflow`, numpy's BLAS on one thread per worker:
    :mod:`~app.model.capture.blas`);
 4. the zones become ordinary :class:`~app.model.rules.ZoneRule` s (centres as landmark points
    with offsets, radii and amounts as ``factor x iod`` or a feature's measure, directions in
@@ -47,10 +47,8 @@ from app.model.capture.candidates import (
     upper_lip,
 )
 from app.model.capture.diagnostics import opening_gap, opening_loop
-from app.model.capture.driver import capture_expression, capture_library
 from app.model.capture.examples import check_examples, example_origins, read_examples
 from app.model.capture.options import SYMMETRIC_WITHIN, SYMMETRY_MODES, CaptureOptions
-from app.model.capture.proposals import mirror_restriction
 from app.model.capture.residuals import (
     RESIDUAL_FORMAT,
     STORE_FORMAT,
@@ -85,6 +83,8 @@ from app.model.capture.to_rules import (
     feature_unit,
     in_feature_units,
 )
+from app.model.capture.workflow import capture_expression, capture_library
+from app.model.capture.zone_proposer import mirror_restriction
 
 __all__ = [
     "EYE_CENTRE_OFFSET",

@@ -18,6 +18,7 @@ Measures are taken by :class:`NeutralValues` (a character's neutral values) and
 :class:`Probe` (many warped landmark sets at once) in :mod:`.probe`.
 """
 
+from app.model.cloning.clone import CloneResult, MeasureResidual, clone_expression
 from app.model.cloning.options import (
     ANGLE_TOLERANCE,
     DEFAULT_OPTIONS,
@@ -32,7 +33,6 @@ from app.model.cloning.record import (
     record_expression,
     record_library,
 )
-from app.model.cloning.solve import CloneResult, MeasureResidual, clone_expression
 from app.model.cloning.symmetry import (
     asymmetry,
     is_symmetric,

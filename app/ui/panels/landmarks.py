@@ -446,7 +446,7 @@ class LandmarkPanel(QWidget):
         entry = self.entry
         if entry is None or self._detecting is not None:
             return None
-        from app.ui.detection import GuiThreadRenderer, detection_work
+        from app.ui.detection_job import GuiThreadRenderer, detection_work
 
         mesh = entry.mesh
         self._detecting = entry

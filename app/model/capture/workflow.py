@@ -15,11 +15,11 @@ from app.core.progress import Cancelled, Progress
 from app.deform import fit
 from app.model.capture.blas import SingleThreadBlas
 from app.model.capture.options import SYMMETRIC_WITHIN, CaptureOptions
-from app.model.capture.proposals import _Proposer
 from app.model.capture.residuals import residual_field
 from app.model.capture.results import CaptureQuality, CaptureResult
 from app.model.capture.setup import CaptureSetup, sample_vertices
 from app.model.capture.to_rules import FREE_DIRECTIONS, _to_rule, _unique_ids, in_feature_units
+from app.model.capture.zone_proposer import _Proposer
 from app.model.character import Character
 from app.model.cloning import apply_expression, record_expression
 from app.model.library import Library
