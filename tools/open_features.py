@@ -44,6 +44,31 @@ def _preview(path: Path, opened) -> None:
     Image.fromarray(np.concatenate(images, axis=1)).save(path)
 
 
+#: The command lines that made the shipped characters from their closed originals (also listed
+#: in resources/models/README.md, "Openings"); tests/test_bundled_content.py rebuilds each one and
+#: compares it with the shipped files.
+SHIPPED = {
+    "cat_head": [
+        "resources/models/source/cat_head_closed.obj",
+        "resources/models/source/cat_head_closed.landmarks.json",
+        "--out", "resources/models/cat_head.obj",
+        "--subdivide", "1", "--eye-angle", "30", "--lower-angle", "8",
+    ],
+    "suzanne": [
+        "resources/models/source/suzanne_closed.obj",
+        "resources/models/source/suzanne_closed.landmarks.json",
+        "--out", "resources/models/suzanne.obj",
+        "--cut", "mouth",
+    ],
+    "lee_perry_smith": [
+        "resources/models/source/lee_perry_smith_closed.obj",
+        "resources/models/source/lee_perry_smith_closed.landmarks.json",
+        "--out", "resources/models/lee_perry_smith.obj",
+        "--pockets", "eye", "mouth", "--cut", "--eye-angle", "25", "--lower-angle", "6",
+    ],
+}  # fmt: skip
+
+
 def main(argv=None) -> int:
     import argparse
 
