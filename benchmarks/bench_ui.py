@@ -32,6 +32,7 @@ import os
 import platform
 import statistics
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -138,13 +139,13 @@ def main(argv=None) -> int:
         f"target: {target.mesh.n_vertices} vertices, {len(target.mesh.faces)} triangles "
         f"(built in {time.perf_counter() - t0:.1f} s); expressions {', '.join(names)}"
     )
-    settings = QSettings(str(Path("/tmp") / "bench_ui_settings.ini"), QSettings.Format.IniFormat)
-    settings.clear()
+    scratch = Path(tempfile.mkdtemp(prefix="bench_ui_"))  # throw-away settings and recovery
+    settings = QSettings(str(scratch / "settings.ini"), QSettings.Format.IniFormat)
     win = MainWindow(
         project,
         settings=settings,
         thumbnails=False,
-        recovery_dir=Path("/tmp") / "bench_ui_recovery",
+        recovery_dir=scratch / "recovery",
     )
     win.resize(1500, 900)
     win.show()
