@@ -29,122 +29,110 @@ from app.model.library import Library, library_from_dict, save_library  # noqa: 
 SIDES = {"r": -1.0, "l": 1.0}  # sign of x towards the subject's side
 
 
+def measure(name, kind, landmarks, axis=None, description=None) -> dict:
+    """One measure of the library: ``axis`` for the axial kinds, ``description`` when one helps."""
+    d = dict(name=name, kind=kind, landmarks=landmarks)
+    if axis:
+        d["axis"] = axis
+    if description:
+        d["description"] = description
+    return d
+
+
 def measures() -> list[dict]:
     out = [
-        dict(
-            name="mouth_width",
-            kind="distance",
-            landmarks=["ch_r", "ch_l"],
-            description="corner to corner",
+        measure("mouth_width", "distance", ["ch_r", "ch_l"], description="corner to corner"),
+        measure(
+            "mouth_opening", "distance", ["ls", "li"], description="upper to lower lip, midline"
         ),
-        dict(
-            name="mouth_opening",
-            kind="distance",
-            landmarks=["ls", "li"],
-            description="upper to lower lip, midline",
+        measure("upper_lip_height", "axial", ["ls", "sn"], "y", "subnasale above the upper lip"),
+        measure("lower_face_height", "axial", ["gn", "sn"], "y", "chin to nose base (jaw drop)"),
+        measure(
+            "upper_lip_projection",
+            "axial",
+            ["ex_r", "ls"],
+            "z",
+            "how far the upper lip stands in front of the eye corners",
         ),
-        dict(
-            name="upper_lip_height",
-            kind="axial",
-            landmarks=["ls", "sn"],
-            axis="y",
-            description="subnasale above the upper lip",
+        measure("nose_width", "distance", ["al_r", "al_l"]),
+        measure(
+            "brow_gap", "distance", ["brm_r", "brm_l"], description="between the inner brow ends"
         ),
-        dict(
-            name="lower_face_height",
-            kind="axial",
-            landmarks=["gn", "sn"],
-            axis="y",
-            description="chin to nose base (jaw drop)",
+        measure(
+            "lip_line_tilt",
+            "axis_angle",
+            ["ch_r", "ch_l"],
+            "x",
+            "tilt of the corner-to-corner line (asymmetric smiles)",
         ),
-        dict(
-            name="upper_lip_projection",
-            kind="axial",
-            landmarks=["ex_r", "ls"],
-            axis="z",
-            description="how far the upper lip stands in front of the eye corners",
-        ),
-        dict(name="nose_width", kind="distance", landmarks=["al_r", "al_l"]),
-        dict(
-            name="brow_gap",
-            kind="distance",
-            landmarks=["brm_r", "brm_l"],
-            description="between the inner brow ends",
-        ),
-        dict(
-            name="lip_line_tilt",
-            kind="axis_angle",
-            landmarks=["ch_r", "ch_l"],
-            axis="x",
-            description="tilt of the corner-to-corner line (asymmetric smiles)",
-        ),
-        dict(
-            name="mouth_corner_angle",
-            kind="angle",
-            landmarks=["ch_r", "sn", "ch_l"],
+        measure(
+            "mouth_corner_angle",
+            "angle",
+            ["ch_r", "sn", "ch_l"],
             description="the mouth seen from the nose base",
         ),
     ]
     for s in SIDES:
         out += [
-            dict(
-                name=f"eye_opening_{s}",
-                kind="axial",
-                landmarks=[f"pi_{s}", f"ps_{s}"],
-                axis="y",
-                description="upper lid above the lower lid; < 0 would mean the lids crossed",
+            measure(
+                f"eye_opening_{s}",
+                "axial",
+                [f"pi_{s}", f"ps_{s}"],
+                "y",
+                "upper lid above the lower lid; < 0 would mean the lids crossed",
             ),
-            dict(name=f"eye_width_{s}", kind="distance", landmarks=[f"en_{s}", f"ex_{s}"]),
-            dict(
-                name=f"brow_height_{s}", kind="axial", landmarks=[f"en_{s}", f"sci_{s}"], axis="y"
+            measure(f"eye_width_{s}", "distance", [f"en_{s}", f"ex_{s}"]),
+            measure(f"brow_height_{s}", "axial", [f"en_{s}", f"sci_{s}"], "y"),
+            measure(f"inner_brow_height_{s}", "axial", [f"en_{s}", f"brm_{s}"], "y"),
+            measure(f"outer_brow_height_{s}", "axial", [f"ex_{s}", f"brl_{s}"], "y"),
+            measure(
+                f"corner_height_{s}",
+                "axial",
+                [f"ch_{s}", f"ex_{s}"],
+                "y",
+                "mouth corner below the outer eye corner",
             ),
-            dict(
-                name=f"inner_brow_height_{s}",
-                kind="axial",
-                landmarks=[f"en_{s}", f"brm_{s}"],
-                axis="y",
-            ),
-            dict(
-                name=f"outer_brow_height_{s}",
-                kind="axial",
-                landmarks=[f"ex_{s}", f"brl_{s}"],
-                axis="y",
-            ),
-            dict(
-                name=f"corner_height_{s}",
-                kind="axial",
-                landmarks=[f"ch_{s}", f"ex_{s}"],
-                axis="y",
-                description="mouth corner below the outer eye corner",
-            ),
-            dict(
-                name=f"cheek_height_{s}", kind="axial", landmarks=[f"chk_{s}", f"ex_{s}"], axis="y"
-            ),
-            dict(
-                name=f"corner_to_cheek_{s}",
-                kind="tangential",
-                landmarks=[f"ch_{s}", f"zy_{s}"],
+            measure(f"cheek_height_{s}", "axial", [f"chk_{s}", f"ex_{s}"], "y"),
+            measure(
+                f"corner_to_cheek_{s}",
+                "tangential",
+                [f"ch_{s}", f"zy_{s}"],
                 description="over the skin, mouth corner to zygion (paper's ch-t kind)",
             ),
-            dict(
-                name=f"nostril_lift_{s}", kind="axial", landmarks=[f"al_{s}", f"en_{s}"], axis="y"
-            ),
+            measure(f"nostril_lift_{s}", "axial", [f"al_{s}", f"en_{s}"], "y"),
         ]
     return out
 
 
-def lm(code, offset=None):
-    d = {"landmark": code}
+def _offset(d, offset):
+    """``d`` with ``offset`` (frame, iod) added when there is one."""
     if offset:
         d["offset"] = list(offset)
     return d
+
+
+def lm(code, offset=None):
+    return _offset({"landmark": code}, offset)
 
 
 def mid(a, b, offset=None):
-    d = {"midpoint": [a, b]}
-    if offset:
-        d["offset"] = list(offset)
-    return d
+    return _offset({"midpoint": [a, b]}, offset)
+
+
+def _zone(zid, centre, radius, falloff, motion, shape, restriction):
+    """The zone document both motions share; ``radius`` is in iod."""
+    z = {
+        "id": zid,
+        "centre": centre,
+        "radius": {"factor": radius, "measure": "iod"},
+        "falloff": falloff,
+        "motion": motion,
+    }
+    if shape:
+        z["shape"] = list(shape)
+    if restriction:
+        z["restriction"] = restriction
+    return z
 
 
 def line(
@@ -159,23 +147,12 @@ def line(
     free=False,
     measure="iod",
 ):
-    z = {
-        "id": zid,
-        "centre": centre,
-        "radius": {"factor": radius, "measure": "iod"},
-        "falloff": falloff,
-        "motion": {
-            "type": "line",
-            "direction": (
-                {"frame": list(direction)} if not isinstance(direction, dict) else direction
-            ),
-            "amount": {"factor": amount, "measure": measure},
-        },
+    motion = {
+        "type": "line",
+        "direction": ({"frame": list(direction)} if not isinstance(direction, dict) else direction),
+        "amount": {"factor": amount, "measure": measure},
     }
-    if shape:
-        z["shape"] = list(shape)
-    if restriction:
-        z["restriction"] = restriction
+    z = _zone(zid, centre, radius, falloff, motion, shape, restriction)
     if free:
         z["solve_direction"] = True
     return z
@@ -184,61 +161,54 @@ def line(
 def arc(
     zid, centre, radius, pivot, axis, angle_deg, falloff="smoothstep", shape=None, restriction=None
 ):
-    z = {
-        "id": zid,
+    motion = {"type": "arc", "pivot": pivot, "axis": list(axis), "angle_deg": angle_deg}
+    return _zone(zid, centre, radius, falloff, motion, shape, restriction)
+
+
+def _surface(closer_to, than, within, ramp, centre, softness=None):
+    """A surface restriction: the points closer over the skin to ``closer_to`` than to
+    ``than``, within ``within`` iod of ``centre``."""
+    r = {
+        "type": "surface",
+        "closer_to": closer_to,
+        "than": than,
+        "within": {"factor": within, "measure": "iod"},
+        "ramp": ramp,
         "centre": centre,
-        "radius": {"factor": radius, "measure": "iod"},
-        "falloff": falloff,
-        "motion": {"type": "arc", "pivot": pivot, "axis": list(axis), "angle_deg": angle_deg},
     }
-    if shape:
-        z["shape"] = list(shape)
-    if restriction:
-        z["restriction"] = restriction
-    return z
+    if softness is not None:
+        r["softness"] = softness
+    return r
 
 
 def lower_side(within=0.9, softness=0.25):
     """Points a lower-lip / jaw zone may move: closer over the skin to li than to ls; the
     corners, equally far from both lips, move half-way."""
-    return {
-        "type": "surface",
-        "closer_to": "li",
-        "than": "ls",
-        "within": {"factor": within, "measure": "iod"},
-        "ramp": 0.6,
-        "centre": {"landmark": "sto"},
-        "softness": softness,
-    }
+    return _surface("li", "ls", within, 0.6, {"landmark": "sto"}, softness)
 
 
 def upper_side(within=0.9):
-    return {
-        "type": "surface",
-        "closer_to": "ls",
-        "than": "li",
-        "within": {"factor": within, "measure": "iod"},
-        "ramp": 0.6,
-        "centre": {"landmark": "sto"},
-    }
+    return _surface("ls", "li", within, 0.6, {"landmark": "sto"})
 
 
 def upper_lid(s, within=0.35, softness=0.3):
     """Points an upper-lid zone may move: closer over the skin to ps than to pi. The sides
     blend where they meet, so an eye modelled closed (a slit, no opening) folds smoothly
     instead of tearing along the slit."""
-    return {
-        "type": "surface",
-        "closer_to": f"ps_{s}",
-        "than": f"pi_{s}",
-        "within": {"factor": within, "measure": "iod"},
-        "ramp": 0.5,
-        "centre": {"midpoint": [f"en_{s}", f"ex_{s}"]},
-        "softness": softness,
-    }
+    return _surface(
+        f"ps_{s}", f"pi_{s}", within, 0.5, {"midpoint": [f"en_{s}", f"ex_{s}"]}, softness
+    )
 
 
 # -- building blocks (each a list of zones) -------------------------------------------------
+
+
+def brow(part, code, s, radius, direction, amount):
+    """A brow zone ``brow_<part>_<s>`` about landmark ``<code>_<s>``: wide along the brow,
+    thin across it."""
+    return line(
+        f"brow_{part}_{s}", lm(f"{code}_{s}"), radius, direction, amount, shape=(1.0, 0.8, 1.0)
+    )
 
 
 def corners_pull(k=1.0, sides="rl"):
@@ -278,29 +248,9 @@ def brows_up(k=1.0, inner=1.0, outer=1.0):
     """AU1 + AU2: the whole brow lifts."""
     z = []
     for s in SIDES:
-        z.append(
-            line(
-                f"brow_inner_{s}",
-                lm(f"brm_{s}"),
-                0.38,
-                (0, 1, 0),
-                0.13 * k * inner,
-                shape=(1.0, 0.8, 1.0),
-            )
-        )
-        z.append(
-            line(f"brow_mid_{s}", lm(f"sci_{s}"), 0.4, (0, 1, 0), 0.13 * k, shape=(1.0, 0.8, 1.0))
-        )
-        z.append(
-            line(
-                f"brow_outer_{s}",
-                lm(f"brl_{s}"),
-                0.36,
-                (0, 1, 0),
-                0.1 * k * outer,
-                shape=(1.0, 0.8, 1.0),
-            )
-        )
+        z.append(brow("inner", "brm", s, 0.38, (0, 1, 0), 0.13 * k * inner))
+        z.append(brow("mid", "sci", s, 0.4, (0, 1, 0), 0.13 * k))
+        z.append(brow("outer", "brl", s, 0.36, (0, 1, 0), 0.1 * k * outer))
     return z
 
 
@@ -308,26 +258,8 @@ def brows_down_together(k=1.0):
     """AU4: brows lower and draw together."""
     z = []
     for s in SIDES:
-        z.append(
-            line(
-                f"brow_inner_{s}",
-                lm(f"brm_{s}"),
-                0.36,
-                (-0.55 * SIDES[s], -0.8, 0.1),
-                0.12 * k,
-                shape=(1.0, 0.8, 1.0),
-            )
-        )
-        z.append(
-            line(
-                f"brow_mid_{s}",
-                lm(f"sci_{s}"),
-                0.36,
-                (-0.2 * SIDES[s], -1.0, 0.0),
-                0.08 * k,
-                shape=(1.0, 0.8, 1.0),
-            )
-        )
+        z.append(brow("inner", "brm", s, 0.36, (-0.55 * SIDES[s], -0.8, 0.1), 0.12 * k))
+        z.append(brow("mid", "sci", s, 0.36, (-0.2 * SIDES[s], -1.0, 0.0), 0.08 * k))
     return z
 
 
@@ -451,23 +383,8 @@ def expressions() -> list[dict]:
         expr(
             "sadness",
             "Inner brows raised (AU1), corners down (AU15), chin raised (AU17).",
-            [
-                line(
-                    f"brow_inner_{s}",
-                    lm(f"brm_{s}"),
-                    0.36,
-                    (0.15 * SIDES[s], 1, 0),
-                    0.12,
-                    shape=(1.0, 0.8, 1.0),
-                )
-                for s in SIDES
-            ]
-            + [
-                line(
-                    f"brow_outer_{s}", lm(f"brl_{s}"), 0.3, (0, -1, 0), 0.04, shape=(1.0, 0.8, 1.0)
-                )
-                for s in SIDES
-            ]
+            [brow("inner", "brm", s, 0.36, (0.15 * SIDES[s], 1, 0), 0.12) for s in SIDES]
+            + [brow("outer", "brl", s, 0.3, (0, -1, 0), 0.04) for s in SIDES]
             + corners_down()
             + [line("chin_up", lm("pg"), 0.45, (0, 1, 0.2), 0.06, restriction=lower_side(1.0))],
         ),
@@ -524,21 +441,8 @@ def expressions() -> list[dict]:
             "fear",
             "Brows raised and drawn together (AU1 + AU2 + AU4), upper lids up "
             "(AU5), lips stretched (AU20), jaw slightly dropped (AU26).",
-            [
-                line(
-                    f"brow_inner_{s}",
-                    lm(f"brm_{s}"),
-                    0.36,
-                    (-0.35 * SIDES[s], 1, 0),
-                    0.12,
-                    shape=(1.0, 0.8, 1.0),
-                )
-                for s in SIDES
-            ]
-            + [
-                line(f"brow_mid_{s}", lm(f"sci_{s}"), 0.38, (0, 1, 0), 0.08, shape=(1.0, 0.8, 1.0))
-                for s in SIDES
-            ]
+            [brow("inner", "brm", s, 0.36, (-0.35 * SIDES[s], 1, 0), 0.12) for s in SIDES]
+            + [brow("mid", "sci", s, 0.38, (0, 1, 0), 0.08) for s in SIDES]
             + upper_lids_raise(1.2)
             + lip_stretch()
             + jaw_drop(7.0, 0.5),
