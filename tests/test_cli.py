@@ -86,42 +86,15 @@ def test_clone_writes_glb_with_named_morph_targets_and_report(workspace, capsys)
 def test_apply_intensity_and_measure(workspace, capsys):
     lib = str(workspace / "library.json")
     mesh = str(workspace / "target.obj")
-    assert (
-        main(
-            [
-                "apply",
-                "--library",
-                lib,
-                "--mesh",
-                mesh,
-                "--expression",
-                "smile",
-                "--intensity",
-                "0.5",
-                "--out",
-                str(workspace / "half.obj"),
-                "-q",
-            ]
+
+    def apply_smile(out, *extra):
+        return main(
+            ["apply", "--library", lib, "--mesh", mesh, "--expression", "smile", *extra]
+            + ["--out", str(workspace / out), "-q"]
         )
-        == 0
-    )
-    assert (
-        main(
-            [
-                "apply",
-                "--library",
-                lib,
-                "--mesh",
-                mesh,
-                "--expression",
-                "smile",
-                "--out",
-                str(workspace / "full.obj"),
-                "-q",
-            ]
-        )
-        == 0
-    )
+
+    assert apply_smile("half.obj", "--intensity", "0.5") == 0
+    assert apply_smile("full.obj") == 0
     neutral = read_mesh(mesh).vertices
     half = read_mesh(workspace / "half.obj").vertices - neutral
     full = read_mesh(workspace / "full.obj").vertices - neutral
@@ -133,36 +106,20 @@ def test_apply_intensity_and_measure(workspace, capsys):
     assert "corner_level" in doc["measures"]
 
 
+# apply onto the workspace's target with its library ({ws} is the workspace folder)
+_APPLY_SMALL = ["apply", "--mesh", "{ws}/target.obj", "--library", "{ws}/library.json"]
+
+
 @pytest.mark.parametrize(
     "argv, needle",
     [
         (["clone", "--mesh", "missing.obj", "--library", "{ws}/library.json"], "missing.obj"),
         (
-            [
-                "apply",
-                "--mesh",
-                "{ws}/target.obj",
-                "--library",
-                "{ws}/library.json",
-                "--expression",
-                "nope",
-                "--out",
-                "{ws}/x.obj",
-            ],
+            [*_APPLY_SMALL, "--expression", "nope", "--out", "{ws}/x.obj"],
             "no expression named 'nope'",
         ),
         (
-            [
-                "apply",
-                "--mesh",
-                "{ws}/target.obj",
-                "--library",
-                "{ws}/library.json",
-                "--expression",
-                "smile",
-                "--out",
-                "{ws}/x.txt",
-            ],
+            [*_APPLY_SMALL, "--expression", "smile", "--out", "{ws}/x.txt"],
             ".obj, .ply or .glb",
         ),
         (

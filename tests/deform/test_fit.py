@@ -107,28 +107,12 @@ def positions_after(x, zones, steps, w, k):
         return x.copy()
     part = []
     for z in zones:
+        same = dict(center=z.center, radius=z.radius, falloff=z.falloff, metric=z.metric)
         if z.motion == "line":
-            part.append(
-                Zone(
-                    center=z.center,
-                    radius=z.radius,
-                    falloff=z.falloff,
-                    metric=z.metric,
-                    translation=z.translation * k / steps,
-                )
-            )
+            part.append(Zone(**same, translation=z.translation * k / steps))
         else:
             part.append(
-                Zone(
-                    center=z.center,
-                    radius=z.radius,
-                    falloff=z.falloff,
-                    metric=z.metric,
-                    motion="arc",
-                    pivot=z.pivot,
-                    axis=z.axis,
-                    angle=z.angle * k / steps,
-                )
+                Zone(**same, motion="arc", pivot=z.pivot, axis=z.axis, angle=z.angle * k / steps)
             )
     return warp(x, part, k, list(w))
 

@@ -30,23 +30,15 @@ def moved_face(tmp_path):
     return path, picks, truth
 
 
+def _from_picks(mesh, picks, *extra) -> int:
+    """``landmarks`` of ``mesh`` from the ``picks`` alone (no detection); the exit code."""
+    return main(["landmarks", "--mesh", str(mesh), "--picks", str(picks), "--no-detect", *extra])
+
+
 def test_proposals_from_picks_without_detection(moved_face, tmp_path, capsys):
     mesh, picks, truth = moved_face
     out, report = tmp_path / "out.json", tmp_path / "report.json"
-    code = main(
-        [
-            "landmarks",
-            "--mesh",
-            str(mesh),
-            "--picks",
-            str(picks),
-            "--no-detect",
-            "--out",
-            str(out),
-            "--report",
-            str(report),
-        ]
-    )
+    code = _from_picks(mesh, picks, "--out", str(out), "--report", str(report))
     assert code == 0
     got = load_landmarks(out)
     assert len(got) >= 40
@@ -106,22 +98,6 @@ def test_bad_arguments_are_one_line_errors(moved_face, tmp_path, capsys):
         main(["landmarks", "--mesh", str(tmp_path / "nope.obj"), "--out", str(tmp_path / "x.json")])
         == 2
     )
-    assert (
-        main(
-            [
-                "landmarks",
-                "--mesh",
-                str(mesh),
-                "--picks",
-                str(picks),
-                "--no-detect",
-                "--min-confidence",
-                "2",
-                "--out",
-                str(tmp_path / "x.json"),
-            ]
-        )
-        == 2
-    )
+    assert _from_picks(mesh, picks, "--min-confidence", "2", "--out", str(tmp_path / "x.json")) == 2
     lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
     assert len(lines) == 2 and all(ln.startswith("error: ") for ln in lines)

@@ -39,6 +39,18 @@ ICT_GLB = FIXTURE / "ict_face.glb"
 ICT_LANDMARKS = FIXTURE / "ict_face.landmarks.json"
 
 
+def _capture_ict(out, *extra) -> int:
+    """``capture`` of the ICT fixture into ``out`` with the options ``extra``; the exit code."""
+    fixture = ["--examples", str(ICT_GLB), "--landmarks", str(ICT_LANDMARKS)]
+    return main(["capture", *fixture, "--out", str(out), *extra])
+
+
+def _on_ict(command, lib_path, *extra) -> int:
+    """``clone`` or ``apply`` of the library ``lib_path`` onto the ICT fixture; the exit code."""
+    target = ["--mesh", str(ICT_GLB), "--landmarks", str(ICT_LANDMARKS)]
+    return main([command, "--library", str(lib_path), *target, *extra])
+
+
 @pytest.fixture(scope="module")
 def ict():
     """The ICT fixture: (base character, {name: vertices})."""
@@ -234,22 +246,7 @@ def test_capture_library_progress_cancel_and_bad_input(base, small_library):
 
 def test_command_line_capture(tmp_path, capsys):
     out = tmp_path / "captured.json"
-    code = main(
-        [
-            "capture",
-            "--examples",
-            str(ICT_GLB),
-            "--landmarks",
-            str(ICT_LANDMARKS),
-            "--out",
-            str(out),
-            "--expression",
-            "smile_L",
-            "--max-zones",
-            "16",
-            "-q",
-        ]
-    )
+    code = _capture_ict(out, "--expression", "smile_L", "--max-zones", "16", "-q")
     assert code == 0
     lib = load_library(out)
     assert lib.expression_names() == ["smile_L"]
@@ -260,23 +257,7 @@ def test_command_line_capture(tmp_path, capsys):
     assert {"mean_error_iod", "max_error_iod", "zones", "seconds"} <= set(q)
     # a one-sided smile is not tied unless asked
     assert report["symmetry"] == "auto" and q["symmetric"] is False
-    code = main(
-        [
-            "capture",
-            "--examples",
-            str(ICT_GLB),
-            "--landmarks",
-            str(ICT_LANDMARKS),
-            "--out",
-            str(out),
-            "--expression",
-            "smile_L",
-            "--max-zones",
-            "8",
-            "--symmetry",
-            "on",
-        ]
-    )
+    code = _capture_ict(out, "--expression", "smile_L", "--max-zones", "8", "--symmetry", "on")
     assert code == 0
     table = capsys.readouterr().out
     assert "symmetric" in table and "smile_L" in table
@@ -291,19 +272,7 @@ def test_command_line_errors_are_one_line(tmp_path, capsys):
     assert code == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "--base" in err
-    code = main(
-        [
-            "capture",
-            "--examples",
-            str(ICT_GLB),
-            "--landmarks",
-            str(ICT_LANDMARKS),
-            "--out",
-            str(tmp_path / "x.json"),
-            "--expression",
-            "nope",
-        ]
-    )
+    code = _capture_ict(tmp_path / "x.json", "--expression", "nope")
     assert code == 2
     assert "nope" in capsys.readouterr().err
 
@@ -419,23 +388,7 @@ def test_clone_adds_a_captured_residual_only_when_asked(tmp_path, capsys, ict):
     _, targets = ict
     lib_path = tmp_path / "captured.json"
     assert (
-        main(
-            [
-                "capture",
-                "--examples",
-                str(ICT_GLB),
-                "--landmarks",
-                str(ICT_LANDMARKS),
-                "--out",
-                str(lib_path),
-                "--expression",
-                "smile_L",
-                "--max-zones",
-                "16",
-                "--residual",
-                "-q",
-            ]
-        )
+        _capture_ict(lib_path, "--expression", "smile_L", "--max-zones", "16", "--residual", "-q")
         == 0
     )
     npz = lib_path.with_name("captured.residuals.npz")
@@ -443,23 +396,7 @@ def test_clone_adds_a_captured_residual_only_when_asked(tmp_path, capsys, ict):
     errors = {}
     for label, extra in (("zones", []), ("residual", ["--residuals", str(npz)])):
         out = tmp_path / label
-        assert (
-            main(
-                [
-                    "clone",
-                    "--library",
-                    str(lib_path),
-                    "--mesh",
-                    str(ICT_GLB),
-                    "--landmarks",
-                    str(ICT_LANDMARKS),
-                    "--out",
-                    str(out),
-                    *extra,
-                ]
-            )
-            == 0
-        )
+        assert _on_ict("clone", lib_path, "--out", str(out), *extra) == 0
         glb = next(out.glob("*.glb"))
         _, morphs = read_glb_targets(glb)
         verts = dict(morphs)["smile_L"]
@@ -477,25 +414,18 @@ def test_clone_adds_a_captured_residual_only_when_asked(tmp_path, capsys, ict):
     for extra in ([], ["--residuals", str(npz)]):
         path = tmp_path / f"half{len(extra)}.glb"
         assert (
-            main(
-                [
-                    "apply",
-                    "--library",
-                    str(lib_path),
-                    "--mesh",
-                    str(ICT_GLB),
-                    "--landmarks",
-                    str(ICT_LANDMARKS),
-                    "--expression",
-                    "smile_L",
-                    "--intensity",
-                    "0.5",
-                    "--rules-only",
-                    "--out",
-                    str(path),
-                    "-q",
-                    *extra,
-                ]
+            _on_ict(
+                "apply",
+                lib_path,
+                "--expression",
+                "smile_L",
+                "--intensity",
+                "0.5",
+                "--rules-only",
+                "--out",
+                str(path),
+                "-q",
+                *extra,
             )
             == 0
         )
@@ -509,21 +439,7 @@ def test_clone_adds_a_captured_residual_only_when_asked(tmp_path, capsys, ict):
 
     base, _ = ict
     save_residuals(other, base, {"nothing_here": ResidualField(np.zeros((0, 3)), np.zeros((0, 3)))})
-    code = main(
-        [
-            "clone",
-            "--library",
-            str(lib_path),
-            "--mesh",
-            str(ICT_GLB),
-            "--landmarks",
-            str(ICT_LANDMARKS),
-            "--out",
-            str(tmp_path / "x"),
-            "--residuals",
-            str(other),
-        ]
-    )
+    code = _on_ict("clone", lib_path, "--out", str(tmp_path / "x"), "--residuals", str(other))
     assert code == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "nothing_here" in err
@@ -532,21 +448,7 @@ def test_clone_adds_a_captured_residual_only_when_asked(tmp_path, capsys, ict):
     data = npz.read_bytes()
     cut = tmp_path / "cut.residuals.npz"
     cut.write_bytes(data[: len(data) // 2])
-    code = main(
-        [
-            "clone",
-            "--library",
-            str(lib_path),
-            "--mesh",
-            str(ICT_GLB),
-            "--landmarks",
-            str(ICT_LANDMARKS),
-            "--out",
-            str(tmp_path / "y"),
-            "--residuals",
-            str(cut),
-        ]
-    )
+    code = _on_ict("clone", lib_path, "--out", str(tmp_path / "y"), "--residuals", str(cut))
     assert code == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "cut.residuals.npz" in err and "cannot read" in err

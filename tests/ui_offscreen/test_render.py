@@ -113,28 +113,34 @@ def test_region_close_up_names_the_model_lacking_its_landmarks(base, small_libra
         )
 
 
-def test_render_command_writes_a_mouth_sheet(base, small_library, tmp_path, capsys):
-    from app.cli import main
+def _render_base_only(folder, lib, base) -> list[str]:
+    """Write ``lib`` and the landmarked ``base`` into ``folder``; the ``render`` command line
+    of their contact sheet on the base alone, in 64-pixel cells (no output named yet)."""
     from app.io.meshes import write_obj
     from app.model.landmarks import save_landmarks
     from app.model.library import save_library
 
-    lib, _ = record_library(small_library, base)
-    save_library(tmp_path / "lib.json", lib)
-    write_obj(tmp_path / "base.obj", base.mesh)
-    save_landmarks(tmp_path / "base.landmarks.json", base.landmarks, "base.obj")
-    args = [
+    save_library(folder / "lib.json", lib)
+    write_obj(folder / "base.obj", base.mesh)
+    save_landmarks(folder / "base.landmarks.json", base.landmarks, "base.obj")
+    return [
         "render",
         "--library",
-        str(tmp_path / "lib.json"),
+        str(folder / "lib.json"),
         "--base",
-        str(tmp_path / "base.obj"),
+        str(folder / "base.obj"),
         "--base-only",
         "--cell",
         "64",
         "--no-per-model",
-        "-q",
     ]
+
+
+def test_render_command_writes_a_mouth_sheet(base, small_library, tmp_path, capsys):
+    from app.cli import main
+
+    lib, _ = record_library(small_library, base)
+    args = _render_base_only(tmp_path, lib, base) + ["-q"]
     assert main(args + ["--region", "mouth", "--out", str(tmp_path / "mouth.png")]) == 0
     assert main(args + ["--out", str(tmp_path / "face.png")]) == 0
     mouth = np.asarray(Image.open(tmp_path / "mouth.png").convert("L"), dtype=float)
@@ -152,10 +158,7 @@ def test_a_captured_residual_is_added_to_the_sheet_only_when_given(
     """``render --residuals``: the cells of an expression with a residual field change, the
     others do not; a file matching no expression is a one-line error."""
     from app.cli import main
-    from app.io.meshes import write_obj
     from app.model.capture import ResidualField, load_residuals, save_residuals
-    from app.model.landmarks import save_landmarks
-    from app.model.library import save_library
 
     lib, _ = record_library(small_library, base)
     fr = base.frame
@@ -178,22 +181,7 @@ def test_a_captured_residual_is_added_to_the_sheet_only_when_given(
     np.testing.assert_array_equal(gray(extra[2]), gray(plain[2]))  # no field: unchanged
     np.testing.assert_array_equal(gray(extra[0]), gray(plain[0]))  # neutral: unchanged
 
-    save_library(tmp_path / "lib.json", lib)
-    write_obj(tmp_path / "base.obj", base.mesh)
-    save_landmarks(tmp_path / "base.landmarks.json", base.landmarks, "base.obj")
-    args = [
-        "render",
-        "--library",
-        str(tmp_path / "lib.json"),
-        "--base",
-        str(tmp_path / "base.obj"),
-        "--base-only",
-        "--cell",
-        "64",
-        "--no-per-model",
-        "--out",
-        str(tmp_path / "s.png"),
-    ]
+    args = _render_base_only(tmp_path, lib, base) + ["--out", str(tmp_path / "s.png")]
     assert main(args + ["--residuals", str(npz)]) == 0
     assert "per-vertex residual (not rules) added to: smile" in capsys.readouterr().err
     save_residuals(npz, base, {"nothing_like_it": field})
