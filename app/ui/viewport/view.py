@@ -486,72 +486,56 @@ class ModelView(QWidget):
         return 0.035 * self.scale
 
     def set_zones(self, zones: list[overlays.ZoneGlyph]) -> None:
-        shells = overlays.zone_shells(zones)
-        if shells is None:
-            self.plotter.remove_actor("zones", render=False)
-        else:
-            self.plotter.add_mesh(
-                shells,
-                scalars="rgba",
-                rgba=True,
-                name="zones",
-                reset_camera=False,
-                pickable=False,
-                render=False,
-                smooth_shading=False,
-                show_scalar_bar=False,
-            )
-        self._replace("zone_arrows", overlays.zone_arrows(zones, self.marker_radius()), rgb=True)
-        outline = overlays.zone_outline(zones)
-        if outline is None:
-            self.plotter.remove_actor("zone_outline", render=False)
-        else:
-            self.plotter.add_mesh(
-                outline,
-                scalars="rgb",
-                rgb=True,
-                line_width=2.5,
-                name="zone_outline",
-                reset_camera=False,
-                pickable=False,
-                render=False,
-                lighting=False,
-                show_scalar_bar=False,
-            )
+        self._replace(
+            "zones",
+            overlays.zone_shells(zones),
+            scalars="rgba",
+            rgba=True,
+            smooth_shading=False,
+        )
+        self._replace(
+            "zone_arrows",
+            overlays.zone_arrows(zones, self.marker_radius()),
+            scalars="rgb",
+            rgb=True,
+        )
+        self._replace(
+            "zone_outline",
+            overlays.zone_outline(zones),
+            scalars="rgb",
+            rgb=True,
+            line_width=2.5,
+            lighting=False,
+        )
 
     def set_measures(self, measures: list[overlays.MeasureGlyph]) -> None:
         rest, chosen = overlays.measure_lines(measures)
         for name, mesh, width in (("measures", rest, 2.5), ("measure_sel", chosen, 5.0)):
-            if mesh is None:
-                self.plotter.remove_actor(name, render=False)
-            else:
-                self.plotter.add_mesh(
-                    mesh,
-                    scalars="rgb",
-                    rgb=True,
-                    line_width=width,
-                    name=name,
-                    reset_camera=False,
-                    pickable=False,
-                    render=False,
-                    render_lines_as_tubes=True,
-                    show_scalar_bar=False,
-                    lighting=False,
-                )
+            self._replace(
+                name,
+                mesh,
+                scalars="rgb",
+                rgb=True,
+                line_width=width,
+                render_lines_as_tubes=True,
+                lighting=False,
+            )
 
-    def _replace(self, name: str, mesh, rgb: bool = False) -> None:
+    def _replace(self, name: str, mesh, **style) -> None:
+        """Show ``mesh`` as the overlay actor ``name`` (not pickable, no scalar bar, drawn at
+        the next render) with the ``add_mesh`` options ``style``; remove it if ``mesh`` is
+        None."""
         if mesh is None:
             self.plotter.remove_actor(name, render=False)
             return
         self.plotter.add_mesh(
             mesh,
-            scalars="rgb" if rgb else None,
-            rgb=rgb,
             name=name,
             reset_camera=False,
             pickable=False,
             render=False,
             show_scalar_bar=False,
+            **style,
         )
 
     # -- picking ------------------------------------------------------------------------------
