@@ -124,26 +124,17 @@ def candidate_rules() -> list[ZoneRule]:
         # the whole lid turning over the eye, as the default library's blink does (written in
         # the eye's width, see FEATURE_UNITS)
         hinge = (_mid(f"ps_{s}", f"pi_{s}", LID_PIVOT_OFFSET), (1.0, 0.0, 0.0))
-        add(
-            _rule(
-                f"eyelid_upper_{s}_arc",
-                _lm(f"ps_{s}"),
-                0.3,
-                (1.0, 0.7, 0.8),
-                restriction=ul,
-                arc=hinge,
+        for name, code, radius, side in (("upper", "ps", 0.3, ul), ("lower", "pi", 0.24, ll)):
+            add(
+                _rule(
+                    f"eyelid_{name}_{s}_arc",
+                    _lm(f"{code}_{s}"),
+                    radius,
+                    (1.0, 0.7, 0.8),
+                    restriction=side,
+                    arc=hinge,
+                )
             )
-        )
-        add(
-            _rule(
-                f"eyelid_lower_{s}_arc",
-                _lm(f"pi_{s}"),
-                0.24,
-                (1.0, 0.7, 0.8),
-                restriction=ll,
-                arc=hinge,
-            )
-        )
         add(_rule(f"eye_inner_{s}", _lm(f"en_{s}"), 0.1))
         add(_rule(f"eye_outer_{s}", _lm(f"ex_{s}"), 0.12))
         add(_rule(f"orbit_upper_{s}", _lm(f"os_{s}"), 0.18, (1.0, 0.7, 1.0), restriction=ul))
