@@ -196,6 +196,19 @@ class _Surface:
             known[idx] = True
         return value[idx]
 
+    def profile(self, frame: FaceFrame) -> np.ndarray:
+        """The section of the mesh by the face's mid-sagittal plane (the profile), ``(k, 3)``
+        points in the face frame, in inter-ocular distances."""
+        mesh = self.mesh
+        cut = plane_section_points(
+            mesh.vertices,
+            mesh.faces,
+            frame.axes[0],
+            float(frame.axes[0] @ frame.origin),
+            edge_list=self.edges,
+        )
+        return frame.point_to_frame(cut) / frame.scale
+
     def near(self, point, radius) -> np.ndarray:
         return np.asarray(self.mesh.kdtree.query_ball_point(point, radius), dtype=np.int64)
 
@@ -362,14 +375,7 @@ def _apply_rules(
                 continue
             if rule == "profile":
                 if section is None:
-                    cut = plane_section_points(
-                        mesh.vertices,
-                        mesh.faces,
-                        frame.axes[0],
-                        float(frame.axes[0] @ frame.origin),
-                        edge_list=surf.edges,
-                    )
-                    section = frame.point_to_frame(cut) / frame.scale
+                    section = surf.profile(frame)
                 p = fn(surf, frame, code, pos, local.get(code), section=section)
             else:
                 p = fn(surf, frame, code, pos, local.get(code))
@@ -435,17 +441,9 @@ def trichion_by_norm(mesh: TriMesh, frame: FaceFrame, nasion) -> np.ndarray | No
     forehead (the bundled base face: its ``tr`` is on its top border, 0.57 iod from the
     nasion); the norm can, on a face known to be human (detected by MediaPipe).
     """
-    surf = _Surface(mesh)
-    cut = plane_section_points(
-        mesh.vertices,
-        mesh.faces,
-        frame.axes[0],
-        float(frame.axes[0] @ frame.origin),
-        edge_list=surf.edges,
-    )
-    if len(cut) == 0:
+    local = _Surface(mesh).profile(frame)
+    if len(local) == 0:
         return None
-    local = frame.point_to_frame(cut) / frame.scale
     n = frame.point_to_frame(np.asarray(nasion, dtype=np.float64)) / frame.scale
     up = local[(local[:, 1] > n[1]) & (local[:, 2] > -HEAD_AXIS_DEPTH)]
     if len(up) == 0:
