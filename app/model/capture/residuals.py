@@ -196,6 +196,22 @@ class Residuals(Protocol):
     def displacement(self, expr: Expression, target: Character) -> np.ndarray | None: ...
 
 
+def residual_names(residuals: Residuals, library: Library) -> list[str]:
+    """The expressions of ``library`` that have a residual in ``residuals`` (library order):
+    what :meth:`Residuals.names` answers for either kind."""
+    return [e.name for e in library.expressions if residuals.of(e) is not None]
+
+
+def residual_displacement(
+    residuals: Residuals, expr: Expression, target: Character
+) -> np.ndarray | None:
+    """The residual ``residuals`` keep for ``expr`` carried onto ``target``'s vertices ``(n,
+    3)``, or None if they keep none: what :meth:`Residuals.displacement` answers for either
+    kind."""
+    kept = residuals.of(expr)
+    return None if kept is None else kept.displacement(target)
+
+
 class CaptureResiduals(NamedTuple):
     """A capture's residuals (``<library>.residuals.npz``): ``(landmarks, fields)``.
 
@@ -213,12 +229,11 @@ class CaptureResiduals(NamedTuple):
 
     def names(self, library: Library) -> list[str]:
         """The library's expressions that have a residual (library order)."""
-        return [e.name for e in library.expressions if e.name in self.fields]
+        return residual_names(self, library)
 
     def displacement(self, expr: Expression, target: Character) -> np.ndarray | None:
         """The residual of ``expr`` (by name) on ``target`` ``(n, 3)``, or None if it has none."""
-        kept = self.of(expr)
-        return None if kept is None else kept.displacement(target)
+        return residual_displacement(self, expr, target)
 
     def to_bytes(self) -> bytes:
         """The NPZ of every field (:func:`residuals_to_bytes`)."""
@@ -244,12 +259,11 @@ class ResidualStore:
 
     def names(self, library: Library) -> list[str]:
         """The library's expressions that have a residual (library order)."""
-        return [e.name for e in library.expressions if zones_key(e) in self._items]
+        return residual_names(self, library)
 
     def displacement(self, expr: Expression, target: Character) -> np.ndarray | None:
         """The residual of ``expr`` carried onto ``target`` ``(n, 3)``, or None if it has none."""
-        kept = self.of(expr)
-        return None if kept is None else kept.displacement(target)
+        return residual_displacement(self, expr, target)
 
     # -- files ----------------------------------------------------------------------------------
     def to_bytes(self, library: Library) -> bytes | None:
