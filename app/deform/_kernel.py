@@ -46,6 +46,12 @@ def _zone_weight(m, kind, dx, dy, dz):
 
 
 @_jit_inline
+def _weight_at(metric, falloff, c, z, p):
+    """Falloff weight of zone ``z`` (centre ``c[z]`` now) at the point ``p`` (0 outside)."""
+    return _zone_weight(metric[z], falloff[z], p[0] - c[z, 0], p[1] - c[z, 1], p[2] - c[z, 2])
+
+
+@_jit_inline
 def _rotated(rx, ry, rz, ax, ay, az, phi):
     """``r`` rotated by ``phi`` about the unit axis ``a`` (Rodrigues)."""
     co = math.cos(phi)
@@ -122,16 +128,7 @@ def _steps(
         for z in range(c.shape[0]):
             for e in range(zone_start[z], zone_start[z + 1]):
                 i = entry_loc[e]
-                w = (
-                    _zone_weight(
-                        metric[z],
-                        falloff[z],
-                        y[i, 0] - c[z, 0],
-                        y[i, 1] - c[z, 1],
-                        y[i, 2] - c[z, 2],
-                    )
-                    * entry_w[e]
-                )
+                w = _weight_at(metric, falloff, c, z, y[i]) * entry_w[e]
                 if w > 0.0:
                     _add_motion(disp, i, y[i], z, w, is_arc, pivot, axis, dv[z], dth[z])
         for i in range(y.shape[0]):
@@ -156,16 +153,7 @@ def _dense_steps(y, centres, metric, falloff, is_arc, pivot, axis, dv, dth, weig
             disp[:, :] = 0.0
             for z in range(c.shape[0]):
                 for i in range(n_pts):
-                    w = (
-                        _zone_weight(
-                            metric[z],
-                            falloff[z],
-                            yb[i, 0] - c[z, 0],
-                            yb[i, 1] - c[z, 1],
-                            yb[i, 2] - c[z, 2],
-                        )
-                        * weights[z, i]
-                    )
+                    w = _weight_at(metric, falloff, c, z, yb[i]) * weights[z, i]
                     if w > 0.0:
                         _add_motion(disp, i, yb[i], z, w, is_arc, pivot, axis, dv[b, z], dth[b, z])
             for i in range(n_pts):
