@@ -222,10 +222,6 @@ def detect(
             landmarker.close()
 
 
-def _tick(progress, done, total, label):
-    report(progress, done, total, label)
-
-
 def _detect(
     mesh,
     renderer,
@@ -250,7 +246,7 @@ def _detect(
     for i, d in enumerate(directions):
         if i == len(_AXES) and best is not None and best.gate.median <= COARSE_MEDIAN:
             break  # an axis view passed: no need for the diagonals
-        _tick(progress, i, total, f"searching views ({i + 1}/{len(directions)})")
+        report(progress, i, total, f"searching views ({i + 1}/{len(directions)})")
         d = np.asarray(d, dtype=np.float64)
         d /= np.linalg.norm(d)
         cam = Camera.look_at(centre, d, _up_for(d), distance, VIEW_ANGLE, search_size)
@@ -286,7 +282,7 @@ def _detect(
     views = []
     gate = best.gate
     for j, roll in enumerate((0.0, ROLL_DEGREES, -ROLL_DEGREES)):
-        _tick(progress, len(directions) + j, total, "refining the view")
+        report(progress, len(directions) + j, total, "refining the view")
         cam = _frontal_camera(gate, table, refine_size, roll)
         rgb = renderer.render(cam)
         cand, _ = _candidate(mesh, cam, rgb, landmarker, table, (0,))
@@ -367,7 +363,7 @@ def _detect(
         confidence[codes[i]] = round(float(conf), 3)
     margin = float(np.clip((FINAL_MEDIAN - worst) / (FINAL_MEDIAN - 0.03), 0.2, 1.0))
     derived, moved = _derive(mesh, points, confidence, margin) if derive else ((), ())
-    _tick(progress, total, total, "done")
+    report(progress, total, total, "done")
     msg = (
         f"detected {len(points)} landmarks (shape misfit {main.gate.median:.3f} iod, "
         f"stability {stability:.3f} iod, mean confidence "
