@@ -529,20 +529,33 @@ class ChecklistItem:
         Needed landmarks neither confirmed nor proposed.
     proposed : tuple of str
         Needed landmarks that are only proposed (accept them to use them).
+    findings : tuple of str
+        The messages of the model's findings that break the expression
+        (:class:`app.model.diagnosis.Finding`, when the checklist was given them).
     """
 
     expression: str
     missing: tuple[str, ...]
     proposed: tuple[str, ...]
+    findings: tuple[str, ...] = ()
 
     @property
     def ready(self) -> bool:
         """Every needed landmark is confirmed: the expression can be cloned."""
         return not self.missing and not self.proposed
 
+    @property
+    def sound(self) -> bool:
+        """Ready, and no finding of :func:`app.model.diagnosis.diagnose` breaks it: the
+        expression can be cloned and will read."""
+        return self.ready and not self.findings
+
 
 def checklist(
-    library, landmarks: Mapping[str, SurfacePoint], proposals: Mapping[str, Proposal] | None = None
+    library,
+    landmarks: Mapping[str, SurfacePoint],
+    proposals: Mapping[str, Proposal] | None = None,
+    findings=(),
 ) -> list[ChecklistItem]:
     """Per expression of ``library``, what is missing before it can be cloned.
 
@@ -552,6 +565,9 @@ def checklist(
     landmarks : mapping of code -> SurfacePoint
         The confirmed landmarks.
     proposals : mapping of code -> Proposal, optional
+    findings : iterable of Finding, optional
+        What :func:`app.model.diagnosis.diagnose` found on the model: those that break an
+        expression are in its item (:attr:`ChecklistItem.findings`).
 
     Returns
     -------
@@ -569,5 +585,8 @@ def checklist(
         needed = sorted(library.landmarks_needed(expr), key=lambda c: (order.get(c, 1 << 30), c))
         missing = tuple(c for c in needed if c not in landmarks and c not in proposals)
         proposed = tuple(c for c in needed if c not in landmarks and c in proposals)
-        items.append(ChecklistItem(expr.name, missing, proposed))
+        broken = tuple(
+            f.message for f in findings if f.severity == "error" and expr.name in f.expressions
+        )
+        items.append(ChecklistItem(expr.name, missing, proposed, broken))
     return items
