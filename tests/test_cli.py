@@ -81,6 +81,29 @@ def test_clone_writes_glb_with_named_morph_targets_and_report(workspace, capsys)
     assert [e["expression"] for e in exprs] == ["smile", "jaw_open", "brow_up_r"]
     smile = exprs[0]
     assert smile["ok"] and all(abs(m["error"]) < 1e-6 for m in smile["measures"])
+    assert smile["verdict"] == "reads" and smile["reasons"] == []
+
+
+def test_clone_prints_each_expression_s_verdict(workspace, capsys):
+    rc = main(
+        [
+            "clone",
+            "--library",
+            str(workspace / "library.json"),
+            "--mesh",
+            str(workspace / "target.obj"),
+            "--out",
+            str(workspace / "out"),
+            "--no-glb",
+        ]
+    )
+    assert rc == 0
+    lines = [ln.split() for ln in capsys.readouterr().out.splitlines() if "measures," in ln]
+    assert [(ln[0], ln[2]) for ln in lines] == [
+        ("reads", "smile"),
+        ("reads", "jaw_open"),
+        ("reads", "brow_up_r"),
+    ]
 
 
 def test_apply_intensity_and_measure(workspace, capsys):

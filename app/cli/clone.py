@@ -55,8 +55,12 @@ def run(args) -> int:
             written = export_target(res, out_dir, glb=not args.no_glb, obj=args.obj, ply=args.ply)
             results.append(res)
             if not args.quiet:
-                bad = [c.expression for c in res.clones if not c.ok]
-                note = f"; not within tolerance: {', '.join(bad)}" if bad else ""
+                words = [(c.expression, c.verdict.word) for c in res.clones]
+                note = "".join(
+                    f"; {word}: {', '.join(n for n, w in words if w == word)}"
+                    for word in ("broken", "weak")
+                    if any(w == word for _, w in words)
+                )
                 more = f" (+{len(written) - 1} files)" if len(written) > 1 else ""
                 first = str(written[0]) if written else "no files"
                 bar.write(
@@ -80,13 +84,14 @@ def _print_residual_summary(results) -> None:
                 (abs(r.error) / r.tolerance for r in c.residuals if not r.refused), default=0.0
             )
             refused = sum(1 for r in c.residuals if r.refused)
-            flag = "ok " if c.ok else "off"
+            judged = c.verdict
             extra = f", {refused} refused" if refused else ""
             extra += ", + per-vertex residual" if c.residual else ""
+            why = f": {'; '.join(judged.reasons)}" if judged.reasons else ""
             print(
-                f"  {flag} {res.character.name:>18} {c.expression:<22} "
+                f"  {judged.word:<6} {res.character.name:>18} {c.expression:<22} "
                 f"{len(c.residuals):3d} measures, worst {worst:5.2f} x tolerance{extra}, "
-                f"solve {1000 * c.solve_seconds:6.1f} ms"
+                f"solve {1000 * c.solve_seconds:6.1f} ms{why}"
             )
 
 

@@ -143,3 +143,37 @@ def test_large_meshes_bake_in_a_worker_without_blocking(window, qtbot):
     win.flush()
     assert not win.preview.busy()
     assert np.array_equal(win.base_view.displayed_vertices(), shown)
+
+
+def _weak_clone(expression: str):
+    from app.model.cloning import CloneResult, MeasureResidual
+
+    m = MeasureResidual("mouth_width", "distance", 1.3, 1.3, 1.2, 0.01)  # 10 tolerances short
+    return CloneResult(expression, np.zeros((1, 3)), [], [m], 0.01, 3)
+
+
+def test_a_clone_s_verdict_in_words_in_the_rows_and_the_residuals(window, qtbot, monkeypatch):
+    win = window
+    win.library.record_all()
+    job = win.clone(["smile"])
+    qtbot.waitUntil(lambda: job.done, timeout=30000)
+    assert job.outcome == "ok"
+    assert "cloned: ✓ reads" in win.library.row("smile").state.text()
+    table = win.residuals.table
+    assert table.horizontalHeaderItem(1).text() == "Verdict"
+    assert {table.item(i, 1).text() for i in range(table.rowCount())} == {"reads"}
+    assert "reads" in win.residuals.summary.text()
+    # a weak clone: the word in the row, its reasons in the tooltip and the table
+    weak = _weak_clone("jaw_open")
+    real = win.preview.clone_of
+    monkeypatch.setattr(
+        win.preview, "clone_of", lambda t, n: weak if n == "jaw_open" else real(t, n)
+    )
+    win.preview.clones_changed.emit()
+    state = win.library.row("jaw_open").state
+    assert "cloned: ⚠ weak" in state.text()
+    assert "weak: mouth width 10.0x tolerance" in state.toolTip()
+    win.residuals.show_results("target", [weak])
+    assert table.item(0, 1).text() == "weak"
+    assert table.item(0, 0).toolTip() == "weak: mouth width 10.0x tolerance"
+    assert "mouth width 10.0x tolerance" in win.residuals.summary.text()

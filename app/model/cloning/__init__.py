@@ -14,6 +14,8 @@ The flow of the paper (Sec. V) with the solve of DESIGN section 5:
   solve's settings are one :class:`CloneOptions` passed down (default
   :data:`DEFAULT_OPTIONS`), never module state (:mod:`.options`).
 
+:func:`verdict` says in words whether a clone reads (:mod:`.verdict`).
+
 Measures are taken by :class:`NeutralValues` (a character's neutral values) and
 :class:`Probe` (many warped landmark sets at once) in :mod:`.probe`.
 """
@@ -43,6 +45,7 @@ from app.model.cloning.symmetry import (
     mirrored_centres,
     target_asymmetry,
 )
+from app.model.cloning.verdict import Verdict, verdict
 
 __all__ = [
     "ANGLE_TOLERANCE",
@@ -67,4 +70,6 @@ __all__ = [
     "record_library",
     "target_asymmetry",
     "tolerance",
+    "verdict",
+    "Verdict",
 ]

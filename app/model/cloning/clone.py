@@ -34,6 +34,7 @@ from app.model.cloning.symmetry import (
     mirrored_centres,
     target_asymmetry,
 )
+from app.model.cloning.verdict import Verdict, verdict
 from app.model.library import Library
 from app.model.rules import Expression
 
@@ -92,10 +93,18 @@ class CloneResult:
         """Every measure the expression reaches is within its tolerance."""
         return all(r.ok for r in self.residuals if r.role == "reached")
 
+    @property
+    def verdict(self) -> Verdict:
+        """Whether it reads, in words (:func:`app.model.cloning.verdict.verdict`)."""
+        return verdict(self)
+
     def to_dict(self) -> dict:
+        judged = self.verdict
         return {
             "expression": self.expression,
             "ok": self.ok,
+            "verdict": judged.word,
+            "reasons": list(judged.reasons),
             "solve_seconds": self.solve_seconds,
             "evaluations": self.evaluations,
             "residual_applied": self.residual,

@@ -49,6 +49,10 @@ THUMB = 76
 SLIDER_MAX = 150  # percent
 
 
+#: The mark before a clone's verdict in a row.
+VERDICT_MARK = {"reads": "✓", "weak": "⚠", "broken": "✗"}
+
+
 def placeholder(text: str = "…", size: int = THUMB) -> QPixmap:
     pm = QPixmap(size, size)
     pm.fill(QColor("#eeeeee"))
@@ -344,16 +348,10 @@ class LibraryPanel(QWidget):
                 parts = ["cannot apply on the base"]
             if target is not None:
                 clone = self.preview.clone_of(target, name)
+                judged = None
                 if clone is not None:
-                    worst = max(
-                        (
-                            abs(r.error) / r.tolerance
-                            for r in clone.residuals
-                            if r.role == "reached" and not r.refused
-                        ),
-                        default=0.0,
-                    )
-                    parts.append("cloned ✓" if clone.ok else f"cloned ⚠ {worst:.1f}× tol")
+                    judged = clone.verdict
+                    parts.append(f"cloned: {VERDICT_MARK[judged.word]} {judged.word}")
             quality = self.capture_quality(name)
             if quality is not None:
                 parts.append(capture_import.short_quality(quality))
@@ -364,8 +362,14 @@ class LibraryPanel(QWidget):
             tip = problem or text
             if quality is not None and not problem:
                 tip = f"{text}\n{self.doc.library.expression(name).description}"
+            if judged is not None and judged.reasons:
+                tip += f"\nOn {target.name}, {judged.word}: " + "; ".join(judged.reasons)
             row.state.setToolTip(tip)
-            colour = "#a05a00" if ("out of date" in text or "⚠" in text) else "#555"
+            colour = "#555"
+            if "out of date" in text or (judged is not None and judged.word == "weak"):
+                colour = "#a05a00"
+            if judged is not None and judged.word == "broken":
+                colour = "#b00000"
             row.state.setStyleSheet(f"color: {colour}; font-size: 11px;")
 
     # -- thumbnails ---------------------------------------------------------------------------

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from html import escape
 
 from PySide6.QtGui import QBrush, QColor
 from PySide6.QtWidgets import (
@@ -17,6 +18,7 @@ from app.ui.panels.widgets import read_only_table
 
 COLUMNS = [
     "Expression",
+    "Verdict",
     "Measure",
     "Kind",
     "Role",
@@ -27,6 +29,10 @@ COLUMNS = [
     "Tolerance",
     "OK",
 ]
+
+
+#: The colour of each verdict's word.
+VERDICT_COLOUR = {"reads": "#006400", "weak": "#a05a00", "broken": "#b00000"}
 
 
 def _fmt(v: float, kind: str) -> str:
@@ -55,10 +61,13 @@ class ResidualsPanel(QWidget):
         rows = [(c, r) for c in results for r in c.residuals]
         self.table.setRowCount(len(rows))
         bad = QBrush(QColor("#ffd6d6"))
+        verdicts = {id(c): c.verdict for c in results}
         for i, (c, r) in enumerate(rows):
+            judged = verdicts[id(c)]
             # angles: stored/achieved are differences in radians, shown in degrees
             cells = [
                 c.expression,
+                judged.word,
                 r.measure,
                 r.kind,
                 r.role,
@@ -73,16 +82,39 @@ class ResidualsPanel(QWidget):
                 item = QTableWidgetItem(text)
                 if r.refused:
                     item.setToolTip(r.refused)
+                elif j < 2:
+                    item.setToolTip(judged.text())
+                if j == 1:
+                    item.setForeground(QBrush(QColor(VERDICT_COLOUR[judged.word])))
                 if not r.ok and r.role == "reached":
                     item.setBackground(bad)
                 self.table.setItem(i, j, item)
         ok = sum(c.ok for c in results)
         secs = sum(c.solve_seconds for c in results)
+        lines = []
+        for word in ("broken", "weak", "reads"):
+            judged = [(c.expression, verdicts[id(c)]) for c in results]
+            these = [(n, v) for n, v in judged if v.word == word]
+            if not these:
+                continue
+            colour = VERDICT_COLOUR[word]
+            items = "".join(
+                f"<li><b>{escape(n)}</b>"
+                + (f": {escape('; '.join(v.reasons))}" if v.reasons else "")
+                + "</li>"
+                for n, v in these
+            )
+            if word == "reads":
+                items = "<li>" + ", ".join(escape(n) for n, _ in these) + "</li>"
+            lines.append(
+                f"<span style='color:{colour}'><b>{word}</b> ({len(these)})</span>"
+                f"<ul style='margin:0'>{items}</ul>"
+            )
         self.summary.setText(
-            f"<b>{target}</b>: {ok} of {len(results)} expressions within "
+            f"<b>{escape(target)}</b>: {ok} of {len(results)} expressions within "
             f"tolerance on every measure they reach (solve {secs:.2f} s). "
             "Stored = proportion on the base; lengths are ratios, angles "
-            "differences."
+            "differences." + "".join(lines)
         )
 
     def clear(self) -> None:
