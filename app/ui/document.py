@@ -123,6 +123,19 @@ class Document(QObject):
         if changed_props:
             self.proposals_changed.emit(entry)
 
+    def apply_model(self, entry: ModelEntry, mesh, landmarks, proposals: dict, mesh_path) -> None:
+        """Give ``entry`` another mesh with its landmarks (copied in) and proposals."""
+        entry.mesh = mesh
+        entry.mesh_path = Path(mesh_path)
+        entry.landmarks = landmarks.copy()
+        entry.proposals = dict(proposals)
+        self._versions[id(entry)] = self.version(entry) + 1
+        self._chars.pop(id(entry), None)
+        self._propose_check = None
+        self.models_changed.emit()
+        self.landmarks_changed.emit(entry, "")
+        self.proposals_changed.emit(entry)
+
     def apply_library(self, lib: Library, hint: dict) -> None:
         self.project.library = lib
         self.library_changed.emit(dict(hint))
@@ -377,6 +390,11 @@ class Document(QObject):
         if new == self.project.library:
             return
         self.stack.push(undo.SetLibrary(self, new, text, hint, undo_hint, merge_key))
+
+    def replace_model(self, entry: ModelEntry, mesh, landmarks, text: str, mesh_path=None) -> None:
+        """Replace ``entry``'s mesh and landmarks as one undo step (its proposals are dropped:
+        they were on the old surface); ``mesh_path`` is where the new mesh is saved."""
+        self.stack.push(undo.ReplaceModel(self, entry, mesh, landmarks, text, mesh_path))
 
     def add_target(self, entry: ModelEntry) -> None:
         self.stack.push(undo.AddTarget(self, entry))

@@ -11,7 +11,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from PySide6.QtCore import QSettings
+from PySide6.QtCore import QSettings, Qt
 from PySide6.QtGui import QCloseEvent
 from PySide6.QtWidgets import QApplication, QFileDialog, QLabel, QMainWindow, QMessageBox
 
@@ -108,6 +108,7 @@ class MainWindow(QMainWindow):
         )
         self.landmarks.entry_chosen.connect(views.entry_chosen)
         self.landmarks.labels_toggled.connect(scene.labels_toggled)
+        self.landmarks.cure_requested.connect(lambda _cure: self.cut_openings())
         self.target_box.activated.connect(self.doc.set_current_target)
         for view in views.all_views():
             view.surface_clicked.connect(lambda hit, v=view: views.surface_clicked(v, hit))
@@ -171,6 +172,28 @@ class MainWindow(QMainWindow):
 
     def new_from_mesh(self, path: Path) -> Job:
         return self.files.new_from_mesh(path)
+
+    def cut_openings(self, entry: ModelEntry | None = None):
+        """Open **Cut openings…** on ``entry`` (default: the model the Landmarks panel shows)
+        and start its first preview; returns the dialog (shown, not modal-looped)."""
+        from app.ui.openings_dialog import CutOpeningsDialog
+
+        entry = entry or self.landmarks.entry or self.doc.target
+        if entry is None:
+            return None
+        closed = self.landmarks.closed_openings()
+        dialog = CutOpeningsDialog(
+            self.doc,
+            entry,
+            preview=lambda mesh: self.views.preview_mesh(entry, mesh),
+            closed=closed if entry is self.landmarks.entry else (),
+            parent=self,
+        )
+        self.cut_dialog = dialog
+        dialog.setWindowModality(Qt.WindowModality.WindowModal)
+        dialog.show()
+        dialog.run_preview()
+        return dialog
 
     def is_modified(self) -> bool:
         return self.files.is_modified()

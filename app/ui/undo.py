@@ -204,3 +204,24 @@ class ReplaceBase(QUndoCommand):
 
     def undo(self):
         self.doc.apply_base(self.old)
+
+
+class ReplaceModel(QUndoCommand):
+    """Replace one model's mesh and landmarks together (cutting a closed character's eyes
+    and mouth open): the old and new mesh, landmarks, proposals and mesh file are kept,
+    so undo restores exactly what was there. The mesh and landmark values are never
+    changed in place (a :class:`~app.core.mesh.TriMesh` is replaced whole, the landmark sets
+    are copies)."""
+
+    def __init__(self, doc, entry, mesh, landmarks, text: str, mesh_path=None):
+        super().__init__(text)
+        self.doc = doc
+        self.entry = entry
+        self.old = (entry.mesh, entry.landmarks.copy(), dict(entry.proposals), entry.mesh_path)
+        self.new = (mesh, landmarks.copy(), {}, mesh_path or entry.mesh_path)
+
+    def redo(self):
+        self.doc.apply_model(self.entry, *self.new)
+
+    def undo(self):
+        self.doc.apply_model(self.entry, *self.old)

@@ -50,9 +50,16 @@ def test_delete_key_removes_the_selected_landmark(window, qtbot):
     assert "chk_l" in win.doc.base.landmarks
 
 
-def test_check_lists_expressions_that_cannot_be_cloned(window):
+def test_check_lists_expressions_that_cannot_be_cloned(window, qtbot):
     win = window
-    assert "Every expression can be cloned" in win.landmarks.check.text()
+    # the model's findings are worked out a moment after the landmarks rest: the test face
+    # (MediaPipe's canonical mesh, one sheet at the lips) has its mouth closed, so the jaw
+    # cannot open although every landmark is placed
+    qtbot.waitUntil(lambda: "Findings" in win.landmarks.check.text())
+    text = win.landmarks.check.text()
+    assert "Every expression can be cloned" not in text
+    assert "mouth closed" in text and "would break:</span> jaw_open" in text
+    assert win.landmarks.cure_button.isVisible()
     win.doc.delete_landmark(win.doc.base, "ch_l")
     blocked = dict(win.landmarks.cannot_clone())
     assert "smile" in blocked and "ch_l" in blocked["smile"]

@@ -241,7 +241,7 @@ def test_delete_on_a_proposal_rejects_it(suzanne_window):
     assert "g" in t.proposals
 
 
-def test_checklist_counts_only_confirmed_landmarks(suzanne_window):
+def test_checklist_counts_only_confirmed_landmarks(suzanne_window, qtbot):
     win = suzanne_window
     panel, t = win.landmarks, win.doc.target
     blocked = dict(panel.cannot_clone())
@@ -251,7 +251,8 @@ def test_checklist_counts_only_confirmed_landmarks(suzanne_window):
     text = panel.check.text()
     assert "proposed, not accepted" in text and "smile" in text
     panel.accept_all()
-    assert "Every expression can be cloned" in panel.check.text()
+    # the model's findings are worked out a moment after the landmarks rest
+    qtbot.waitUntil(lambda: "Every expression can be cloned" in panel.check.text())
     assert not panel.cannot_clone()
     win.doc.stack.undo()
     assert dict(panel.cannot_clone()) == blocked

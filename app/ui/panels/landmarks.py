@@ -14,14 +14,20 @@ of these is one undo step.
 
 The clone checklist at the bottom lists the expressions that cannot be cloned onto this
 model yet: the landmarks they need that are missing, and those that are only proposed.
-Only confirmed landmarks count.
+Only confirmed landmarks count. Below it, the model's findings
+(:func:`app.model.diagnosis.diagnose`: closed eyes or mouth, landmarks off the surface or on
+the wrong side, strong asymmetry, loose vertices, separate parts), each one line, worked out
+a moment after the landmarks rest; a finding that breaks an expression keeps the checklist
+from saying it can be cloned, and one with a cure has its button (**Cut openings…**, which
+asks the window through :attr:`LandmarksPanel.cure_requested`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from html import escape
 
-from PySide6.QtCore import Qt, Signal
+from PySide6.QtCore import Qt, QTimer, Signal
 from PySide6.QtGui import QBrush, QColor, QFont, QKeySequence
 from PySide6.QtWidgets import (
     QCheckBox,
@@ -31,6 +37,7 @@ from PySide6.QtWidgets import (
     QHeaderView,
     QLabel,
     QLineEdit,
+    QPushButton,
     QScrollArea,
     QTreeWidget,
     QTreeWidgetItem,
@@ -39,6 +46,7 @@ from PySide6.QtWidgets import (
 )
 
 from app.core.errors import InputError
+from app.model.diagnosis import CURES, Finding, diagnose
 from app.model.project import ModelEntry
 from app.model.proposals import checklist
 from app.ui.document import Document
@@ -77,6 +85,7 @@ class LandmarkPanel(QWidget):
     selected_changed = Signal(str)  # code ("" for none)
     entry_chosen = Signal(int)  # index into doc.entries()
     labels_toggled = Signal(bool)
+    cure_requested = Signal(str)  # a key of app.model.diagnosis.CURES ("cut_openings")
 
     def __init__(
         self, doc: Document, parent: QWidget | None = None, start_job: Callable | None = None
@@ -199,9 +208,22 @@ class LandmarkPanel(QWidget):
         scroll.setWidgetResizable(True)
         scroll.setFrameShape(QFrame.Shape.NoFrame)
         scroll.setWidget(self.check)
-        scroll.setMaximumHeight(110)
+        scroll.setMaximumHeight(190)
         scroll.setMinimumHeight(48)
         lay.addWidget(scroll)
+        self.cure_button = QPushButton(CURES["cut_openings"])
+        self.cure_button.setToolTip(
+            "Cut the closed eyes and mouth open (or delete a scan's skin pockets), with a "
+            "preview; one undo step"
+        )
+        self.cure_button.clicked.connect(lambda: self.cure_requested.emit("cut_openings"))
+        self.cure_button.setVisible(False)
+        lay.addWidget(self.cure_button)
+        self._findings: tuple | None = None  # (key, findings)
+        self._diagnose_later = QTimer(self)
+        self._diagnose_later.setSingleShot(True)
+        self._diagnose_later.setInterval(250)
+        self._diagnose_later.timeout.connect(self._diagnosed)
         self.message = QLabel("")
         self.message.setWordWrap(True)
         self.message.setStyleSheet(ERROR_STYLE)
@@ -331,34 +353,92 @@ class LandmarkPanel(QWidget):
         items = checklist(self.doc.library, self.entry.landmarks)
         return [(i.expression, sorted(i.missing)) for i in items if not i.ready]
 
+    def _findings_key(self) -> tuple:
+        e = self.entry
+        return (id(e), self.doc.version(e), id(e.mesh), id(self.doc.library))
+
+    def findings(self) -> list[Finding]:
+        """What will go wrong when cloning the library onto the panel's model
+        (:func:`app.model.diagnosis.diagnose`), worked out now if the landmarks, the mesh or
+        the library changed since."""
+        if self.entry is None:
+            return []
+        key = self._findings_key()
+        if self._findings is None or self._findings[0] != key:
+            try:
+                found = diagnose(self.doc.character(self.entry), self.doc.library)
+            except InputError as exc:
+                found = [Finding("diagnosis", "warning", f"cannot check the model: {exc}")]
+            self._findings = (key, found)
+        return list(self._findings[1])
+
+    def _diagnosed(self) -> None:
+        if self.entry is not None:
+            self.findings()
+        self._update_check()
+
+    def closed_openings(self) -> list[str]:
+        """The openings (``"eye"``, ``"mouth"``) the findings say are closed."""
+        found = [f for f in self.findings() if f.cure == "cut_openings"]
+        return [k for k in ("eye", "mouth") if any(k in f.message.split(":")[0] for f in found)]
+
     def _update_check(self) -> None:
         if self.entry is None or not self.doc.library.expressions:
             self.check.setText("")
+            self.cure_button.setVisible(False)
             return
+        current = self._findings is not None and self._findings[0] == self._findings_key()
+        if not current:
+            self._diagnose_later.start()  # after the landmarks rest (a drag moves them often)
+        found = self.findings() if current else None
         items = [
             i
-            for i in checklist(self.doc.library, self.entry.landmarks, self.entry.proposals)
-            if not i.ready
+            for i in checklist(
+                self.doc.library, self.entry.landmarks, self.entry.proposals, found or ()
+            )
+            if not i.sound
         ]
-        if not items:
-            self.check.setText(
+        lacking = [i for i in items if not i.ready]
+        broken = [i for i in items if i.ready]
+        total = len(self.doc.library.expressions)
+        text = ""
+        if lacking:
+            rows = []
+            for i in lacking:
+                parts = []
+                if i.missing:
+                    parts.append(f"missing {', '.join(i.missing)}")
+                if i.proposed:
+                    parts.append(f"<i>proposed, not accepted:</i> {', '.join(i.proposed)}")
+                rows.append(f"<li><b>{i.expression}</b>: {'; '.join(parts)}</li>")
+            text += (
+                f"<span style='color:#a00'>{len(lacking)} of {total} expressions "
+                f"cannot be cloned yet:</span><ul style='margin:0'>{''.join(rows)}</ul>"
+            )
+        if broken:
+            names = ", ".join(i.expression for i in broken)
+            text += (
+                f"<span style='color:#a00'>{len(broken)} of {total} expressions would "
+                f"break:</span> {escape(names)} (see the findings)<br>"
+            )
+        if not items and found is not None:
+            text += (
                 "<span style='color:#006400'>Every expression can be cloned onto this model.</span>"
             )
-            return
-        rows = []
-        for i in items:
-            parts = []
-            if i.missing:
-                parts.append(f"missing {', '.join(i.missing)}")
-            if i.proposed:
-                parts.append(f"<i>proposed, not accepted:</i> {', '.join(i.proposed)}")
-            rows.append(f"<li><b>{i.expression}</b>: {'; '.join(parts)}</li>")
-        total = len(self.doc.library.expressions)
-        self.check.setText(
-            f"<span style='color:#a00'>{len(items)} of {total} expressions "
-            f"cannot be cloned yet:</span><ul style='margin:0'>{''.join(rows)}"
-            "</ul>"
-        )
+        elif not items:
+            text += (
+                "<span style='color:#555'>Every needed landmark is confirmed; "
+                "checking the model…</span>"
+            )
+        if found:
+            rows = "".join(
+                f"<li><span style='color:{'#b00000' if f.breaks else '#a05a00'}'>"
+                f"{'✗' if f.breaks else '⚠'}</span> {escape(f.message)}</li>"
+                for f in found
+            )
+            text += f"<br><b>Findings</b><ul style='margin:0'>{rows}</ul>"
+        self.check.setText(text)
+        self.cure_button.setVisible(bool(found) and any(f.cure for f in found or ()))
 
     def _update_description(self) -> None:
         code = self.selected()

@@ -346,9 +346,9 @@ class LibraryPanel(QWidget):
             problem = self.preview.problem(self.doc.base, name)
             if problem:
                 parts = ["cannot apply on the base"]
+            judged = None
             if target is not None:
                 clone = self.preview.clone_of(target, name)
-                judged = None
                 if clone is not None:
                     judged = clone.verdict
                     parts.append(f"cloned: {VERDICT_MARK[judged.word]} {judged.word}")
@@ -363,7 +363,10 @@ class LibraryPanel(QWidget):
             if quality is not None and not problem:
                 tip = f"{text}\n{self.doc.library.expression(name).description}"
             if judged is not None and judged.reasons:
-                tip += f"\nOn {target.name}, {judged.word}: " + "; ".join(judged.reasons)
+                tip += (
+                    f"\nOn {target.name if target else 'the target'}, {judged.word}: "
+                    + "; ".join(judged.reasons)
+                )
             row.state.setToolTip(tip)
             colour = "#555"
             if "out of date" in text or (judged is not None and judged.word == "weak"):

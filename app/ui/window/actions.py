@@ -84,6 +84,14 @@ def build_actions(win) -> None:
     win.act_mirror_lr = action(
         win, "Mirror landmarks left → right", lambda: win.landmarks.mirror("left")
     )
+    win.act_cut_openings = action(
+        win,
+        "&Cut openings…",
+        lambda: win.cut_openings(),
+        None,
+        "Cut a model's closed eyes and mouth open (or delete a scan's skin pockets), "
+        "with a preview; one undo step",
+    )
     win.act_link = action(
         win,
         "&Link cameras",
@@ -178,6 +186,11 @@ def build_menus(win) -> None:
     e.addSeparator()
     for a in (win.act_tool, win.act_next, win.act_delete_lm, win.act_mirror_rl, win.act_mirror_lr):
         e.addAction(a)
+    m = mb.addMenu("&Model")
+    for a in (win.act_import_target, win.act_import_base):
+        m.addAction(a)
+    m.addSeparator()
+    m.addAction(win.act_cut_openings)
     x = mb.addMenu("E&xpression")
     for a in (win.act_new_expr, win.act_dup_expr, win.act_rename_expr, win.act_delete_expr):
         x.addAction(a)

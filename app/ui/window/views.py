@@ -84,6 +84,20 @@ class ViewController(QObject):
         self.mark_active()
         win.scene.refresh_all()
 
+    def preview_mesh(self, entry: ModelEntry, mesh) -> None:
+        """Show ``mesh`` in ``entry``'s view instead of its own (a preview of an edit not
+        made yet, e.g. cut openings); ``None`` shows the entry's own mesh again."""
+        view = self.view_of(entry)
+        if view is None:
+            return
+        key = "base" if view is self.win.base_view else "target"
+        if mesh is None:
+            self._shown_meshes.pop(key, None)
+            self.load_models()
+            return
+        view.set_mesh(mesh.vertices, mesh.faces, mesh.vertex_normals)
+        self._shown_meshes[key] = mesh
+
     def project_replaced(self) -> None:
         """A new project: every mesh is shown afresh, the base is active."""
         self._shown_meshes.clear()
