@@ -21,6 +21,13 @@ Usage (needs an X display; ``make screenshots`` runs it under Xvfb)::
    expressions in the library with their quality, and the report dialog (painted over the
    window's grab, since ``grab()`` holds the window only). ``--only capture_import``
    makes just this one.
+7. ``diagnosis.png`` -- the cat as modelled (eyes and mouth closed,
+   ``resources/models/source/cat_head_closed.obj``) as a target: the clone checklist with the
+   model's findings (closed eyes and mouth, the expressions they break) and the
+   *Cut openings…* button;
+8. ``cut_openings.png`` -- the *Cut openings…* dialog on it, the result previewed in the
+   target's viewport (the dialog painted over the window's grab). ``--only diagnosis`` makes
+   these two.
 
 The window uses a throw-away settings file, so the layout is the default one.
 """
@@ -112,6 +119,63 @@ def capture_import_shot(app, win, path: Path) -> None:
     report.close()
 
 
+def _wait(app, until, seconds: float = 120.0) -> None:
+    end = time.perf_counter() + seconds
+    while not until():
+        if time.perf_counter() > end:
+            raise SystemExit("timed out waiting for the window")
+        app.processEvents()
+        time.sleep(0.02)
+
+
+def _grab_with(win, dialog):
+    """The window's grab with ``dialog`` painted where it is on screen."""
+    from PySide6.QtGui import QColor, QPainter
+
+    pm = win.grab()
+    painter = QPainter(pm)
+    at = win.mapFromGlobal(dialog.mapToGlobal(dialog.rect().topLeft()))
+    painter.drawPixmap(at, dialog.grab())
+    painter.setPen(QColor("#555555"))
+    painter.drawRect(at.x(), at.y(), dialog.width() - 1, dialog.height() - 1)
+    painter.end()
+    return pm
+
+
+def diagnosis_shots(app, win, out: Path) -> None:
+    """7-8. A character modelled with closed eyes and mouth: the findings, then the cure."""
+    from app.core.resources import MODELS
+    from app.io.meshes import read_mesh
+    from app.ui.document import entry_from_mesh
+
+    closed = MODELS / "source" / "cat_head_closed.obj"
+    win.library.select("")
+    win.preview.solo(None)
+    win.act_zones.setChecked(False)
+    win.landmarks.labels.setChecked(False)
+    win.doc.add_target(entry_from_mesh(closed, read_mesh(closed), name="cat_head_closed"))
+    settle(app, win)
+    win.activate_view(win.target_view)
+    win.landmarks_dock.raise_()
+    win.landmarks.select("ps_r")
+    _wait(app, lambda: "Findings" in win.landmarks.findings_label.text())
+    win.reset_cameras()
+    win.statusBar().clearMessage()
+    shoot(app, win, out / "diagnosis.png")
+    dialog = win.cut_openings()
+    _wait(app, lambda: dialog.opened is not None)
+    dialog.move(win.mapToGlobal(win.rect().topLeft()) + type(win.pos())(40, 90))
+    settle(app, win, 0.5)
+    pm = _grab_with(win, dialog)
+    path = out / "cut_openings.png"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not pm.save(str(path)):
+        raise SystemExit(f"cannot write {path}")
+    print(f"wrote {path} ({pm.width()}x{pm.height()})")
+    dialog.reject()
+    settle(app, win)
+
+
 def choose_target(win, name: str) -> None:
     names = [t.name for t in win.doc.project.targets]
     if name in names:
@@ -121,7 +185,9 @@ def choose_target(win, name: str) -> None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "screenshots")
-    ap.add_argument("--only", choices=["capture_import"], help="make just this picture")
+    ap.add_argument(
+        "--only", choices=["capture_import", "diagnosis"], help="make just this picture (these)"
+    )
     args = ap.parse_args(argv)
     if not os.environ.get("DISPLAY"):
         print("screenshots need a display: run under xvfb-run (make screenshots)", file=sys.stderr)
@@ -147,6 +213,12 @@ def main(argv=None) -> int:
     win.resize(1560, 960)
     win.show()
     settle(app, win, 1.0)
+    if args.only == "diagnosis":
+        diagnosis_shots(app, win, args.out)
+        win.doc.stack.setClean()
+        win.files.dirty_without_undo = False
+        win.close()
+        return 0
     if args.only == "capture_import":
         capture_import_shot(app, win, args.out / "capture_import.png")
         win.doc.stack.setClean()
@@ -240,7 +312,10 @@ def main(argv=None) -> int:
     win.statusBar().clearMessage()
     shoot(app, win, args.out / "landmark_review.png")
 
-    # 6. expressions imported from blendshapes, with their quality
+    # 7-8. a character modelled with closed eyes and mouth: its findings, the cure
+    diagnosis_shots(app, win, args.out)
+
+    # 6. expressions imported from blendshapes, with their quality (replaces the project)
     capture_import_shot(app, win, args.out / "capture_import.png")
 
     win.doc.stack.setClean()

@@ -164,7 +164,7 @@ def _closed_openings(character: Character, library) -> list[Finding]:
             a, b = r.landmarks
             if not (character.has(a) and character.has(b)):
                 continue  # missing landmarks: the checklist says so
-            key = tuple(sorted((a, b)))
+            key = next((k for k in pairs if set(k) == {a, b}), (a, b))  # first seen order
             if e.name not in pairs.setdefault(key, []):
                 pairs[key].append(e.name)
     # One finding per opening (the mouth's pairs ls/li and li/ls are one).

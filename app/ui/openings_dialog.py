@@ -95,6 +95,7 @@ class CutOpeningsDialog(QDialog):
         self._stale = False
         closed = set(closed) or {"eye", "mouth"}
         lay = QVBoxLayout(self)
+        lay.addWidget(QLabel(f"<b>Cut openings in {entry.name}</b>"))
         intro = QLabel(
             "Zones cannot part a surface that is one sheet. This cuts each closed groove "
             "along a smooth curve through its landmarks (or, for a scan whose lids or lips "

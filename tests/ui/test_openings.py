@@ -53,8 +53,8 @@ def _same(a, b) -> bool:
 def test_the_panel_shows_the_findings_and_offers_the_cure(closed_window, qtbot):
     win = closed_window
     panel = win.landmarks
-    qtbot.waitUntil(lambda: "Findings" in panel.check.text(), timeout=10000)
-    text = panel.check.text()
+    qtbot.waitUntil(lambda: "Findings" in panel.findings_label.text(), timeout=10000)
+    text = panel.check.text() + panel.findings_label.text()
     assert "right eye closed" in text and "mouth closed" in text
     assert "Every expression can be cloned" not in text
     assert "would break" in text and "eye_blink_right" in text
@@ -91,7 +91,7 @@ def test_cut_openings_previews_then_replaces_mesh_and_landmarks_as_one_undo_step
     qtbot.waitUntil(
         lambda: "Every expression can be cloned" in win.landmarks.check.text(), timeout=10000
     )
-    assert "closed" not in win.landmarks.check.text()
+    assert "closed" not in win.landmarks.findings_label.text()
     win.doc.stack.undo()
     assert _same(_state(entry), before)
     assert np.array_equal(win.target_view.displayed_vertices(), before[0])

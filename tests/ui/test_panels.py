@@ -55,8 +55,8 @@ def test_check_lists_expressions_that_cannot_be_cloned(window, qtbot):
     # the model's findings are worked out a moment after the landmarks rest: the test face
     # (MediaPipe's canonical mesh, one sheet at the lips) has its mouth closed, so the jaw
     # cannot open although every landmark is placed
-    qtbot.waitUntil(lambda: "Findings" in win.landmarks.check.text())
-    text = win.landmarks.check.text()
+    qtbot.waitUntil(lambda: "Findings" in win.landmarks.findings_label.text())
+    text = win.landmarks.check.text() + win.landmarks.findings_label.text()
     assert "Every expression can be cloned" not in text
     assert "mouth closed" in text and "would break:</span> jaw_open" in text
     assert win.landmarks.cure_button.isVisible()

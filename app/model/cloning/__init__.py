@@ -14,7 +14,7 @@ The flow of the paper (Sec. V) with the solve of DESIGN section 5:
   solve's settings are one :class:`CloneOptions` passed down (default
   :data:`DEFAULT_OPTIONS`), never module state (:mod:`.options`).
 
-:func:`verdict` says in words whether a clone reads (:mod:`.verdict`).
+:func:`verdict` says in words whether a clone reads (:mod:`.verdicts`).
 
 Measures are taken by :class:`NeutralValues` (a character's neutral values) and
 :class:`Probe` (many warped landmark sets at once) in :mod:`.probe`.
@@ -45,7 +45,7 @@ from app.model.cloning.symmetry import (
     mirrored_centres,
     target_asymmetry,
 )
-from app.model.cloning.verdict import Verdict, verdict
+from app.model.cloning.verdicts import Verdict, verdict
 
 __all__ = [
     "ANGLE_TOLERANCE",

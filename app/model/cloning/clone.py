@@ -34,7 +34,7 @@ from app.model.cloning.symmetry import (
     mirrored_centres,
     target_asymmetry,
 )
-from app.model.cloning.verdict import Verdict, verdict
+from app.model.cloning.verdicts import Verdict, verdict
 from app.model.library import Library
 from app.model.rules import Expression
 
@@ -95,7 +95,7 @@ class CloneResult:
 
     @property
     def verdict(self) -> Verdict:
-        """Whether it reads, in words (:func:`app.model.cloning.verdict.verdict`)."""
+        """Whether it reads, in words (:func:`app.model.cloning.verdicts.verdict`)."""
         return verdict(self)
 
     def to_dict(self) -> dict:

@@ -208,9 +208,22 @@ class LandmarkPanel(QWidget):
         scroll.setWidgetResizable(True)
         scroll.setFrameShape(QFrame.Shape.NoFrame)
         scroll.setWidget(self.check)
-        scroll.setMaximumHeight(190)
+        scroll.setMaximumHeight(110)
         scroll.setMinimumHeight(48)
         lay.addWidget(scroll)
+        self.findings_label = QLabel("")
+        self.findings_label.setWordWrap(True)
+        self.findings_label.setTextFormat(Qt.TextFormat.RichText)
+        self.findings_label.setAlignment(Qt.AlignmentFlag.AlignTop | Qt.AlignmentFlag.AlignLeft)
+        self.findings_label.setTextInteractionFlags(Qt.TextInteractionFlag.TextSelectableByMouse)
+        self.findings_scroll = QScrollArea()
+        self.findings_scroll.setWidgetResizable(True)
+        self.findings_scroll.setFrameShape(QFrame.Shape.NoFrame)
+        self.findings_scroll.setWidget(self.findings_label)
+        self.findings_scroll.setMinimumHeight(120)
+        self.findings_scroll.setMaximumHeight(220)
+        self.findings_scroll.setVisible(False)
+        lay.addWidget(self.findings_scroll)
         self.cure_button = QPushButton(CURES["cut_openings"])
         self.cure_button.setToolTip(
             "Cut the closed eyes and mouth open (or delete a scan's skin pockets), with a "
@@ -419,7 +432,7 @@ class LandmarkPanel(QWidget):
             names = ", ".join(i.expression for i in broken)
             text += (
                 f"<span style='color:#a00'>{len(broken)} of {total} expressions would "
-                f"break:</span> {escape(names)} (see the findings)<br>"
+                f"break:</span> {escape(names)} (see the findings)"
             )
         if not items and found is not None:
             text += (
@@ -430,14 +443,18 @@ class LandmarkPanel(QWidget):
                 "<span style='color:#555'>Every needed landmark is confirmed; "
                 "checking the model…</span>"
             )
-        if found:
-            rows = "".join(
-                f"<li><span style='color:{'#b00000' if f.breaks else '#a05a00'}'>"
-                f"{'✗' if f.breaks else '⚠'}</span> {escape(f.message)}</li>"
-                for f in found
-            )
-            text += f"<br><b>Findings</b><ul style='margin:0'>{rows}</ul>"
         self.check.setText(text)
+        rows = "".join(
+            f"<li><span style='color:{'#b00000' if f.breaks else '#a05a00'}'>"
+            f"{'✗' if f.breaks else '⚠'}</span> {escape(f.message)}</li>"
+            for f in found or ()
+        )
+        self.findings_label.setText(
+            f"<b>Findings</b> (what will go wrong when cloning)<ul style='margin:0'>{rows}</ul>"
+            if rows
+            else ""
+        )
+        self.findings_scroll.setVisible(bool(rows))
         self.cure_button.setVisible(bool(found) and any(f.cure for f in found or ()))
 
     def _update_description(self) -> None:

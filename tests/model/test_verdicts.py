@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from app.model.cloning import CloneResult, MeasureResidual, verdict
-from app.model.cloning.verdict import BROKEN_MISS, WEAK_MISS, measure_words
+from app.model.cloning.verdicts import BROKEN_MISS, WEAK_MISS, measure_words
 
 TOL = 0.01
 
