@@ -114,7 +114,7 @@ class ResidualsPanel(QWidget):
             f"<b>{escape(target)}</b>: {ok} of {len(results)} expressions within "
             f"tolerance on every measure they reach (solve {secs:.2f} s). "
             "Stored = proportion on the base; lengths are ratios, angles "
-            "differences." + "".join(lines)
+            "differences.<br>" + "".join(lines)
         )
 
     def clear(self) -> None:
