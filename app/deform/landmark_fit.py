@@ -5,9 +5,11 @@ Pure functions over numpy arrays (no mesh objects, no files): the model layer
 
 - :func:`similarity_fit` -- the scaled rotation + translation (Umeyama 1991) that maps one point
   set onto another in the least-squares sense; never a reflection.
-- :func:`transfer_points` -- carry points from a template to a target given a few picked pairs:
-  a similarity fit followed by a thin-plate spline through the pairs
-  (``scipy.interpolate.RBFInterpolator``).
+- :class:`LandmarkMap` -- a smooth map of space from one landmark set onto another: a
+  similarity fit followed by a thin-plate spline through the pairs (the kernel of
+  ``scipy.interpolate.RBFInterpolator``'s ``thin_plate_spline``), with its closed-form Jacobian.
+- :func:`transfer_points` -- carry points from a template to a target given a few picked pairs
+  (a :class:`LandmarkMap` through them).
 - :class:`Plane`, :func:`mirror_plane_from_landmarks`, :func:`refine_mirror_plane` -- the
   bilateral symmetry plane of a model, from paired and midline landmarks, then refined on the
   surface itself (iterated closest points between the surface and its reflection).
@@ -22,7 +24,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import RBFInterpolator
 from scipy.optimize import least_squares
 from scipy.spatial import cKDTree
 
@@ -140,12 +141,138 @@ def coplanarity(points) -> float:
 # --- transfer by similarity + thin-plate spline ---------------------------------------------
 
 
+def _tps_kernel(r: np.ndarray) -> np.ndarray:
+    """``r^2 log r`` (0 at 0): ``RBFInterpolator``'s ``thin_plate_spline``."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(r > 0, r * r * np.log(np.where(r > 0, r, 1.0)), 0.0)
+
+
+@dataclass(frozen=True)
+class LandmarkMap:
+    """A smooth map of space fitted from source landmarks to destination landmarks.
+
+    ``x -> y + spread * f((y - centre) / spread)`` with ``y = similarity(x)``: a similarity fit
+    of the landmarks (:func:`similarity_fit`), then a thin-plate spline ``f`` (kernel
+    ``r^2 log r`` with an affine part, as ``scipy.interpolate.RBFInterpolator``'s
+    ``thin_plate_spline``) through what the similarity leaves over, in coordinates of unit
+    spread of the destination landmarks so that ``smoothing`` means the same on any model.
+    Build it with :meth:`fit`; with ``smoothing = 0`` it carries every source landmark onto
+    its destination exactly, and it is the identity when source and destination coincide.
+
+    Attributes
+    ----------
+    similarity : Similarity
+    centre : (3,) float
+        The destination landmarks' mean.
+    spread : float
+        Their root-mean-square distance from ``centre``.
+    nodes : (k, 3) float
+        The spline's centres (the similarity's images of the source landmarks, normalised).
+    weights : (k, 3) float
+        The kernel's coefficients (all 0 for a similarity alone).
+    affine : (4, 3) float
+        The spline's affine part: constant row, then one row per coordinate.
+    """
+
+    similarity: Similarity
+    centre: np.ndarray
+    spread: float
+    nodes: np.ndarray
+    weights: np.ndarray
+    affine: np.ndarray
+
+    @staticmethod
+    def fit(src, dst, smoothing: float = 0.0, spline: bool = True) -> LandmarkMap:
+        """The map from ``src`` onto ``dst`` (``(k, 3)`` each, row for row, ``k >= 4``).
+
+        Parameters
+        ----------
+        smoothing : float
+            Added to the spline's kernel matrix diagonal (``RBFInterpolator``'s
+            ``smoothing``), in squared units of the destination's spread; 0 interpolates.
+        spline : bool
+            ``False``: the similarity alone.
+
+        Raises
+        ------
+        ValueError
+            On shapes or non-finite values, fewer than 4 points, a degenerate ``src``, or
+            points whose spline system is singular (coplanar).
+        """
+        a = _points(src, "src", 4)
+        b = _points(dst, "dst", 4)
+        if a.shape != b.shape:
+            raise ValueError(f"src and dst differ in shape: {a.shape} vs {b.shape}")
+        sim = similarity_fit(a, b)
+        a1 = sim.apply(a)
+        centre = b.mean(axis=0)
+        spread = float(np.sqrt(np.mean(np.sum((b - centre) ** 2, axis=1))))
+        if not spread > 0:
+            raise ValueError("dst points coincide: no map is defined")
+        nodes = (a1 - centre) / spread
+        k = len(nodes)
+        weights: np.ndarray = np.zeros((k, 3))
+        affine: np.ndarray = np.zeros((4, 3))
+        if spline:
+            kern = _tps_kernel(np.linalg.norm(nodes[:, None] - nodes[None], axis=-1))
+            poly = np.hstack([np.ones((k, 1)), nodes])
+            lhs = np.zeros((k + 4, k + 4))
+            lhs[:k, :k] = kern + float(smoothing) * np.eye(k)
+            lhs[:k, k:], lhs[k:, :k] = poly, poly.T
+            rhs = np.zeros((k + 4, 3))
+            rhs[:k] = (b - a1) / spread
+            try:
+                sol = np.linalg.solve(lhs, rhs)
+            except np.linalg.LinAlgError:
+                raise ValueError("the landmarks are coplanar: no thin-plate spline") from None
+            if not np.isfinite(sol).all():
+                raise ValueError("the landmarks are coplanar: no thin-plate spline")
+            weights, affine = sol[:k], sol[k:]
+        return LandmarkMap(sim, centre, spread, nodes, weights, affine)
+
+    @staticmethod
+    def identity() -> LandmarkMap:
+        z = np.zeros((0, 3))
+        return LandmarkMap(Similarity.identity(), np.zeros(3), 1.0, z, z, np.zeros((4, 3)))
+
+    def _normalised(self, points) -> tuple[np.ndarray, np.ndarray, bool]:
+        p = np.asarray(points, dtype=np.float64)
+        single = p.ndim == 1
+        y = self.similarity.apply(np.atleast_2d(p))
+        return y, (y - self.centre) / self.spread, single
+
+    def apply(self, points) -> np.ndarray:
+        """Map ``(n, 3)`` points (or one ``(3,)`` point)."""
+        y, u, single = self._normalised(points)
+        r = np.linalg.norm(u[:, None] - self.nodes[None], axis=-1)
+        f = _tps_kernel(r) @ self.weights + self.affine[0] + u @ self.affine[1:]
+        out = y + self.spread * f
+        return out[0] if single else out
+
+    def jacobian(self, points) -> np.ndarray:
+        """The derivative of :meth:`apply` at ``(n, 3)`` points: ``(n, 3, 3)``, ``J[i, k, j]
+        = d apply(x_i)_k / d x_j`` (``(3, 3)`` for one point).
+
+        Closed form: ``d/du (r^2 log r) = (2 log r + 1) (u - node)``, 0 at a node.
+        """
+        _, u, single = self._normalised(points)
+        diff = u[:, None] - self.nodes[None]  # (n, k, 3)
+        r = np.linalg.norm(diff, axis=-1)
+        with np.errstate(divide="ignore"):
+            g = np.where(r > 0, 2.0 * np.log(np.where(r > 0, r, 1.0)) + 1.0, 0.0)
+        grad = np.einsum("nk,kc,nkj->ncj", g, self.weights, diff) + self.affine[1:].T
+        lin = self.similarity.scale * self.similarity.rotation
+        jac = (np.eye(3) + grad) @ lin
+        return jac[0] if single else jac
+
+
 def transfer_points(src_picks, dst_picks, src_points, smoothing: float = 0.0) -> np.ndarray:
     """Carry ``src_points`` from a template to a target, given picked pairs.
 
     The template is first brought onto the target by :func:`similarity_fit` of the picks; the
     remaining misfit of the picks is then spread by a thin-plate spline (with its affine part),
-    which interpolates them exactly (``smoothing = 0``) and varies smoothly in between.
+    which interpolates them exactly (``smoothing = 0``) and varies smoothly in between
+    (:class:`LandmarkMap`).
 
     Parameters
     ----------
@@ -177,19 +304,7 @@ def transfer_points(src_picks, dst_picks, src_points, smoothing: float = 0.0) ->
                 f"the picked landmarks are (nearly) coplanar on the {what}: "
                 "pick at least one off the plane of the others"
             )
-    sim = similarity_fit(a, b)
-    a1, q1 = sim.apply(a), sim.apply(q)
-    # Work in coordinates of unit spread so that the smoothing means the same on any model.
-    centre = b.mean(axis=0)
-    spread = float(np.sqrt(np.mean(np.sum((b - centre) ** 2, axis=1))))
-    rbf = RBFInterpolator(
-        (a1 - centre) / spread,
-        (b - a1) / spread,
-        kernel="thin_plate_spline",
-        degree=1,
-        smoothing=smoothing,
-    )
-    return q1 + spread * rbf((q1 - centre) / spread)
+    return LandmarkMap.fit(a, b, smoothing).apply(q)
 
 
 # --- mirror plane -----------------------------------------------------------------------------

@@ -5,6 +5,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from app.deform.landmark_fit import (
+    LandmarkMap,
     Plane,
     Similarity,
     coplanarity,
@@ -150,3 +151,71 @@ def test_shape_gate_accepts_the_shape_and_rejects_others():
     assert wrong.median > 0.3
     mirrored = sim.apply(template * np.array([-1.0, 1, 1]))
     assert shape_gate(mirrored, template, unit_pair=(0, 1)).median > 0.3
+
+
+# --- landmark map -------------------------------------------------------------------------
+
+
+def _bent(points):
+    """A smooth non-affine deformation, for fitting maps."""
+    p = np.asarray(points, dtype=np.float64)
+    return p + 0.15 * np.stack([np.sin(p[:, 1]), p[:, 0] ** 2 * 0.3, np.cos(p[:, 0])], axis=1)
+
+
+def test_landmark_map_interpolates_its_landmarks_and_matches_rbf_interpolator():
+    from scipy.interpolate import RBFInterpolator
+
+    src = RNG.normal(size=(25, 3))
+    truth = _random_similarity(3)
+    dst = truth.apply(_bent(src))
+    m = LandmarkMap.fit(src, dst)
+    np.testing.assert_allclose(m.apply(src), dst, atol=1e-9)
+    # the same spline as RBFInterpolator's thin_plate_spline after the similarity
+    q = RNG.normal(size=(40, 3))
+    sim = similarity_fit(src, dst)
+    a1, q1 = sim.apply(src), sim.apply(q)
+    c = dst.mean(axis=0)
+    s = float(np.sqrt(np.mean(np.sum((dst - c) ** 2, axis=1))))
+    rbf = RBFInterpolator((a1 - c) / s, (dst - a1) / s, kernel="thin_plate_spline", degree=1)
+    np.testing.assert_allclose(m.apply(q), q1 + s * rbf((q1 - c) / s), atol=1e-9)
+    assert m.apply(q[0]).shape == (3,)
+
+
+@pytest.mark.parametrize("smoothing", [0.0, 0.1])
+def test_landmark_map_jacobian_matches_finite_differences(smoothing):
+    src = RNG.normal(size=(30, 3))
+    m = LandmarkMap.fit(src, _random_similarity(4).apply(_bent(src)), smoothing=smoothing)
+    q = np.vstack([RNG.normal(size=(20, 3)), src[:3]])  # at the nodes too (r = 0)
+    h = 1e-6
+    numeric = np.stack([(m.apply(q + h * e) - m.apply(q - h * e)) / (2 * h) for e in np.eye(3)], 2)
+    jac = m.jacobian(q)
+    assert jac.shape == (len(q), 3, 3)
+    np.testing.assert_allclose(jac, numeric, atol=1e-6 * np.abs(numeric).max())
+    np.testing.assert_allclose(m.jacobian(q[0]), jac[0])
+
+
+def test_landmark_map_is_the_identity_between_equal_landmark_sets():
+    src = RNG.normal(size=(12, 3))
+    m = LandmarkMap.fit(src, src)
+    q = RNG.normal(size=(30, 3)) * 3
+    np.testing.assert_allclose(m.apply(q), q, atol=1e-12)
+    np.testing.assert_allclose(m.jacobian(q), np.broadcast_to(np.eye(3), (30, 3, 3)), atol=1e-12)
+
+
+def test_landmark_map_of_a_similarity_is_that_similarity():
+    src = RNG.normal(size=(12, 3))
+    truth = _random_similarity(5)
+    for spline in (True, False):
+        m = LandmarkMap.fit(src, truth.apply(src), spline=spline)
+        q = RNG.normal(size=(10, 3))
+        np.testing.assert_allclose(m.apply(q), truth.apply(q), atol=1e-10)
+        np.testing.assert_allclose(
+            m.jacobian(q), np.broadcast_to(2.5 * truth.rotation, (10, 3, 3)), atol=1e-10
+        )
+
+
+def test_landmark_map_refuses_too_few_or_mismatched_points():
+    with pytest.raises(ValueError, match="at least 4"):
+        LandmarkMap.fit(np.eye(3), np.eye(3))
+    with pytest.raises(ValueError, match="differ in shape"):
+        LandmarkMap.fit(RNG.normal(size=(5, 3)), RNG.normal(size=(6, 3)))
