@@ -9,6 +9,7 @@ half-loaded.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -28,6 +29,9 @@ class Library:
     name: str = "library"
     base_name: str = ""
     base_neutral: dict = field(default_factory=dict)
+    # Where the base's landmarks were, per code: the point in the base's face frame in iod
+    # units (independent of the base's placement and scale); empty in older libraries.
+    base_landmarks: dict = field(default_factory=dict)
 
     def measure(self, name: str) -> MeasureDef:
         for m in self.measures:
@@ -78,8 +82,12 @@ class Library:
 
     def to_dict(self) -> dict:
         d = {"format": LIBRARY_FORMAT, "version": LIBRARY_VERSION, "name": self.name}
-        if self.base_name or self.base_neutral:
+        if self.base_name or self.base_neutral or self.base_landmarks:
             d["base"] = {"name": self.base_name, "neutral": dict(self.base_neutral)}
+            if self.base_landmarks:
+                d["base"]["landmarks"] = {
+                    c: [float(v) for v in p] for c, p in self.base_landmarks.items()
+                }
         d["measures"] = [m.to_dict() for m in self.measures]
         d["expressions"] = [e.to_dict() for e in self.expressions]
         return d
@@ -91,6 +99,16 @@ def _check_refs(doc: dict, source: str, catalog) -> None:
     def need_code(code: str, path: str):
         if catalog is not None and code not in catalog:
             raise DocumentError(source, path, f"unknown landmark {code!r} (not in the catalog)")
+
+    for code, point in doc.get("base", {}).get("landmarks", {}).items():
+        p = f"$.base.landmarks.{code}"
+        need_code(code, p)
+        for j, v in enumerate(point):
+            if not math.isfinite(v):
+                raise DocumentError(source, f"{p}[{j}]", f"not a finite number: {v!r}")
+    for name, v in doc.get("base", {}).get("neutral", {}).items():
+        if not math.isfinite(v):
+            raise DocumentError(source, f"$.base.neutral.{name}", f"not a finite number: {v!r}")
 
     names: dict[str, int] = {}
     for i, m in enumerate(doc["measures"]):
@@ -191,6 +209,9 @@ def library_from_dict(doc, source: str = "library", catalog=None) -> Library:
         name=doc.get("name", "library"),
         base_name=base.get("name", ""),
         base_neutral={k: float(v) for k, v in base.get("neutral", {}).items()},
+        base_landmarks={
+            c: tuple(float(v) for v in p) for c, p in base.get("landmarks", {}).items()
+        },
     )
 
 

@@ -168,6 +168,7 @@ LIBRARY_SCHEMA = {
             "properties": {
                 "name": {"type": "string"},
                 "neutral": {"type": "object", "additionalProperties": _num},
+                "landmarks": {"type": "object", "additionalProperties": _vec3},
             },
         },
         "measures": {"type": "array", "items": _measure},

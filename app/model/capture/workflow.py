@@ -21,7 +21,7 @@ from app.model.capture.setup import CaptureSetup, sample_vertices
 from app.model.capture.to_rules import FREE_DIRECTIONS, _to_rule, _unique_ids, in_feature_units
 from app.model.capture.zone_proposer import _Proposer
 from app.model.character import Character
-from app.model.cloning import apply_expression, record_expression
+from app.model.cloning import apply_expression, base_landmarks, record_expression
 from app.model.library import Library
 from app.model.rules import Expression
 
@@ -214,5 +214,6 @@ def capture_library(
         base_neutral={
             m.name: setup.values[m.name] for m in library.measures if not base.missing(m.landmarks)
         },
+        base_landmarks=base_landmarks(base),
     )
     return lib, results

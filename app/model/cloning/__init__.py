@@ -30,6 +30,7 @@ from app.model.cloning.probe import NeutralValues, Probe
 from app.model.cloning.record import (
     RecordReport,
     apply_expression,
+    base_landmarks,
     record_expression,
     record_library,
 )
@@ -56,6 +57,7 @@ __all__ = [
     "RecordReport",
     "apply_expression",
     "asymmetry",
+    "base_landmarks",
     "clone_expression",
     "is_symmetric",
     "measure_mirrors",

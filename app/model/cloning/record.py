@@ -96,8 +96,20 @@ def record_expression(expr: Expression, base: Character, library: Library) -> Re
     return RecordReport(expr.with_proportions(props, reached, held), refused)
 
 
+def base_landmarks(base: Character) -> dict[str, tuple[float, float, float]]:
+    """The base's landmarks as a library stores them (``Library.base_landmarks``): per code,
+    the point in the base's face frame in iod units, so independent of where the base stood
+    and how large it was."""
+    frame = base.frame
+    return {
+        c: tuple(float(v) for v in frame.point_to_frame(base.point(c)) / frame.scale)
+        for c in base.landmarks
+    }
+
+
 def record_library(library: Library, base: Character) -> tuple[Library, dict]:
-    """Record every expression; returns the new library and the refused measures."""
+    """Record every expression; returns the new library (with the base's neutral measures and
+    landmarks, :func:`base_landmarks`) and the refused measures."""
     lib = library
     refused: dict = {}
     for e in library.expressions:
@@ -108,4 +120,9 @@ def record_library(library: Library, base: Character) -> tuple[Library, dict]:
     neutral = {m.name: values[m.name] for m in lib.measures}
     from dataclasses import replace
 
-    return replace(lib, base_name=base.name, base_neutral=neutral), refused
+    return (
+        replace(
+            lib, base_name=base.name, base_neutral=neutral, base_landmarks=base_landmarks(base)
+        ),
+        refused,
+    )
