@@ -9,6 +9,7 @@ from app.core.errors import InputError
 from app.core.mesh import TriMesh
 from app.deform.measures import distance
 from app.model.cloning import (
+    CloneOptions,
     NeutralValues,
     Probe,
     apply_expression,
@@ -136,7 +137,8 @@ def test_unrecorded_expression_cannot_be_cloned(base, small_library):
 
 def test_a_radius_that_is_not_positive_on_the_target_names_the_zone(base, small_library, face_mesh):
     """A radius written in a signed measure (mouth corner below the eye corner) on a target
-    whose landmarks turn that measure round is a named error, not a warp of nonsense."""
+    whose landmarks turn that measure round is a named error, not a warp of nonsense, when the
+    rules are evaluated on the target (carried by the landmark map, the radius is the base's)."""
     import dataclasses
 
     from app.model.rules import Scaled
@@ -150,4 +152,4 @@ def test_a_radius_that_is_not_positive_on_the_target_names_the_zone(base, small_
     pts["ch_r"] = pts["ex_r"] + 0.3 * (pts["n"] - pts["sn"])  # the corner above the eye
     target = make_character(face_mesh, pts, "odd")
     with pytest.raises(InputError, match=rf"zone '{zone.id}'.*corner_height_r.*odd"):
-        apply_expression(expr, target, lib)
+        apply_expression(expr, target, lib, options=CloneOptions(placement="rules"))

@@ -162,16 +162,18 @@ FORMER_SMILE_ON_LOPSIDED = [
 def test_default_options_reproduce_the_former_solve_and_others_change_it(recorded, face_mesh):
     from app.jobs import clone_to_target
 
-    assert asdict(CloneOptions()) == FORMER_CONSTANTS
+    placement = {"placement": "landmark_map", "map_smoothing": 0.0, "map_spline": True}
+    assert asdict(CloneOptions()) == {**FORMER_CONSTANTS, **placement}
     assert DEFAULT_OPTIONS == CloneOptions()
     with pytest.raises(FrozenInstanceError):
         DEFAULT_OPTIONS.pull_weight = 0.0
     target = _target(face_mesh, _lopsided)
     expr = recorded.expression("smile")
-    res = clone_expression(expr, recorded, target)
+    former = clone_expression(expr, recorded, target, options=CloneOptions(placement="rules"))
     np.testing.assert_allclose(
-        [(s, *t) for s, t in res.params], FORMER_SMILE_ON_LOPSIDED, rtol=1e-9, atol=1e-12
+        [(s, *t) for s, t in former.params], FORMER_SMILE_ON_LOPSIDED, rtol=1e-9, atol=1e-12
     )
+    res = clone_expression(expr, recorded, target)
     same = clone_expression(expr, recorded, target, options=CloneOptions())
     assert same.params == res.params
     np.testing.assert_array_equal(same.vertices, res.vertices)
@@ -179,6 +181,8 @@ def test_default_options_reproduce_the_former_solve_and_others_change_it(recorde
         CloneOptions(pull_weight=1.0),
         CloneOptions(scale_bounds=(0.95, 4.0)),
         CloneOptions(robust_scale=0.0),
+        CloneOptions(placement="rules"),
+        CloneOptions(map_spline=False),
         OLD_SOLVE,
     ):
         other = clone_expression(expr, recorded, target, options=options)

@@ -26,6 +26,7 @@ from app.model.cloning.options import (
     CloneOptions,
     tolerance,
 )
+from app.model.cloning.placement import PLACEMENTS, landmark_map, place_zones
 from app.model.cloning.probe import NeutralValues, Probe
 from app.model.cloning.record import (
     RecordReport,
@@ -49,6 +50,7 @@ __all__ = [
     "ANGLE_TOLERANCE",
     "DEFAULT_OPTIONS",
     "LENGTH_TOLERANCE",
+    "PLACEMENTS",
     "CloneOptions",
     "CloneResult",
     "MeasureResidual",
@@ -60,11 +62,13 @@ __all__ = [
     "base_landmarks",
     "clone_expression",
     "is_symmetric",
+    "landmark_map",
     "measure_mirrors",
     "mirror_code",
     "mirror_partners",
     "mirror_ref",
     "mirrored_centres",
+    "place_zones",
     "record_expression",
     "record_library",
     "target_asymmetry",

@@ -22,6 +22,7 @@ from app.model.cloning.options import (
     CloneOptions,
     tolerance,
 )
+from app.model.cloning.placement import place_zones
 from app.model.cloning.probe import NeutralValues, Probe
 from app.model.cloning.record import (
     _check_landmarks,
@@ -165,7 +166,7 @@ class _Solve:
         self.fit = fit
         self.probe = Probe(target, fit) if fit else None
         pts = self.probe.points if self.probe else np.zeros((0, 3))
-        zones = [target.build_zone(rule, self.values) for rule in expr.zones]
+        zones = place_zones(expr, library, target, self.values, opt)
         self.arrays = ZoneArrays.from_zones(zones)
         # Centre and largest semi-axis of every zone on this target.
         self.centres = self.arrays.centre
@@ -423,7 +424,7 @@ def clone_expression(
         initial = achieved = np.zeros(0)
     seconds = time.perf_counter() - t0
     params = sv.unpack(x)
-    verts = apply_expression(expr, target, library, 1.0, params)
+    verts = apply_expression(expr, target, library, 1.0, params, options)
     report = []
     by_name = {m.name: i for i, m in enumerate(sv.fit)}
     for n in sv.all_names:

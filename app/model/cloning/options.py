@@ -54,6 +54,14 @@ class CloneOptions:
     robust_scale : float
         Data residuals beyond this many tolerances count linearly (soft L1); 0: plain
         least squares.
+    placement : {"landmark_map", "rules"}
+        Where the zones go on a target (:mod:`app.model.cloning.placement`): the rules
+        evaluated on the base and carried by the map from the base's landmarks to the
+        target's (when the library knows them), or the rules evaluated on the target.
+    map_smoothing : float
+        The map's thin-plate spline smoothing (0: through every landmark).
+    map_spline : bool
+        ``False``: the map is the landmarks' similarity alone.
     """
 
     held_weight: float = 0.3
@@ -71,6 +79,9 @@ class CloneOptions:
     mirror_radius_ratio: float = 1.5
     mirror_direction: float = 0.2
     robust_scale: float = 2.0
+    placement: str = "landmark_map"
+    map_smoothing: float = 0.0
+    map_spline: bool = True
 
 
 DEFAULT_OPTIONS = CloneOptions()

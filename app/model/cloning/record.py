@@ -16,8 +16,10 @@ from app.deform.measures import (
 from app.deform.warp import warp
 from app.model.character import Character
 from app.model.cloning.options import (
+    CloneOptions,
     tolerance,
 )
+from app.model.cloning.placement import place_zones
 from app.model.cloning.probe import NeutralValues, Probe
 from app.model.library import Library
 from app.model.rules import Expression
@@ -33,9 +35,16 @@ def _check_landmarks(expr: Expression, char: Character, library: Library) -> Non
 
 
 def apply_expression(
-    expr: Expression, char: Character, library: Library, intensity: float = 1.0, params=None
+    expr: Expression,
+    char: Character,
+    library: Library,
+    intensity: float = 1.0,
+    params=None,
+    options: CloneOptions | None = None,
 ) -> np.ndarray:
-    """Warp the character's mesh with the expression's rules evaluated on it.
+    """Warp the character's mesh with the expression's zones placed on it
+    (:mod:`.placement`: by default carried from the library's base by the landmark map,
+    else the rules evaluated on the character).
 
     Parameters
     ----------
@@ -43,6 +52,8 @@ def apply_expression(
         Multiplies every zone's amount (and arc angle): 0 is neutral, 1 the expression.
     params : list of (scale, (tilt_a, tilt_b)), optional
         Per-zone solve parameters (from :func:`clone_expression`); default: the rules as-is.
+    options : CloneOptions, optional
+        Its ``placement`` says where the zones go (default :data:`DEFAULT_OPTIONS`).
 
     Returns
     -------
@@ -54,9 +65,14 @@ def apply_expression(
     _check_landmarks(expr, char, library)
     values = NeutralValues(char, library)
     verts = char.mesh.vertices
-    zones, weights = char.zones_and_weights(
-        expr, values, verts, params, intensity, vertex_ids=np.arange(len(verts))
-    )
+    zones = place_zones(expr, library, char, values, options, params, intensity)
+    ids = np.arange(len(verts))
+    weights = [
+        None
+        if z.restriction is None
+        else char.restriction_weight(z.restriction, verts, values, ids)
+        for z in expr.zones
+    ]
     return warp(verts, zones, expr.steps, weights, tree=char.mesh.warp_index)
 
 
