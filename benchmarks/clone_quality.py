@@ -50,6 +50,7 @@ from app.model.cloning import (  # noqa: E402
 from app.model.cloning.clone import _Solve  # noqa: E402
 from app.model.library import load_library  # noqa: E402
 from app.model.proposals import mirror_plane  # noqa: E402
+from benchmarks.fidelity_core import parse_options  # noqa: E402
 
 OFF = {"smooth_weight": 0.0, "mirror_weight": 0.0, "mirror_tie": False, "robust_scale": 0.0}
 VARIANTS = {
@@ -192,7 +193,15 @@ def main(argv=None) -> int:
     ap.add_argument("--library", action="append", default=[], metavar="NAME=PATH")
     ap.add_argument("--per-expression", action="store_true")
     ap.add_argument("--variants", action="store_true", help="the ablation (VARIANTS)")
+    ap.add_argument(
+        "--option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a CloneOptions setting, e.g. placement=rules (repeatable)",
+    )
     args = ap.parse_args(argv)
+    options = parse_options(args.option)
     libs = dict(LIBRARIES)
     if args.library:
         libs = dict(s.split("=", 1) for s in args.library)
@@ -206,7 +215,7 @@ def main(argv=None) -> int:
         "  folds (max)  sym  pair asym  vertex asym  spread  at bound"
     )
     for name, path in libs.items():
-        doc[name] = measure(Path(path), targets)
+        doc[name] = measure(Path(path), targets, options)
         for t, r in doc[name].items():
             pa = f"{r['pair_asymmetry']:9.2f}" if r["pair_asymmetry"] is not None else " " * 9
             va = f"{r['vertex_asymmetry']:11.3f}" if r["vertex_asymmetry"] is not None else " " * 11

@@ -39,8 +39,11 @@ Methods:
    ``RBFInterpolator(kernel="thin_plate_spline")``) from its landmarks onto the target's, then
    the same closest-point copy.
 
-``--methods unsolved`` adds a diagnostic: the rules as recorded (zones in the target's face
-frame and iod), without the cloning solve of their scales.
+``--methods unsolved`` adds a diagnostic: the zones as placed on the target
+(``app.model.cloning.placement``), without the cloning solve of their scales.
+``--option KEY=VALUE`` passes a ``CloneOptions`` setting to the rules methods, e.g.
+``--option placement=rules`` for the zones evaluated on the target instead of carried from
+the base by the landmark map.
 
 Writes a Markdown table to stdout and ``benchmarks/fidelity_results.md``, every case to
 ``benchmarks/fidelity_results.json`` (``--no-write`` to skip), a progress line per case to
@@ -73,6 +76,7 @@ from benchmarks.fidelity_core import (  # noqa: E402
     carry,
     closest_on_surface,
     face_region,
+    parse_options,
     share,
 )
 
@@ -109,6 +113,7 @@ class Source:
     displacement: dict[str, np.ndarray]
     library: object
     residuals: tuple | None = None  # (base landmarks, fields) of library_residuals
+    options: object = None  # the CloneOptions of the rules methods (None: the shipped ones)
 
     @property
     def faces(self):
@@ -213,12 +218,14 @@ def predict(api, src: Source, target: Target, name: str, method: str, cache: dic
     char = target.char
     if method == "unsolved":
         return api.clone_expression(
-            src.library.expression(name), src.library, char, solve=False
+            src.library.expression(name), src.library, char, solve=False, options=src.options
         ).vertices
     if method in ("rules", "residual"):
         if "rules" not in cache:
             expr = src.library.expression(name)
-            cache["rules"] = api.clone_expression(expr, src.library, char).vertices
+            cache["rules"] = api.clone_expression(
+                expr, src.library, char, options=src.options
+            ).vertices
         if method == "rules":
             return cache["rules"]
         base_lms, fields = src.residuals
@@ -366,10 +373,18 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--no-write", action="store_true", help="do not write fidelity_results.md / .json"
     )
+    ap.add_argument(
+        "--option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a CloneOptions setting of the rules methods, e.g. placement=rules (repeatable)",
+    )
     args = ap.parse_args(argv)
     t_start = time.perf_counter()
     api = app_api()
     src = load_source(api)
+    src.options = parse_options(args.option) if args.option else None
     idents = [s for s in args.identities.split(",") if s]
     methods = [m for m in args.methods.split(",") if m]
     bad = [m for m in methods if m not in METHODS + EXTRA_METHODS]
@@ -391,6 +406,7 @@ def main(argv=None) -> int:
         timing["residual fields (once)"] = time.perf_counter() - t0
     lines = ["# Expression-cloning fidelity on unseen ICT-FaceKit identities", ""]
     doc: dict = {
+        "options": args.option,
         "identities": idents,
         "expressions": names,
         "methods": methods,

@@ -28,6 +28,25 @@ from scipy.spatial import ConvexHull, Delaunay, cKDTree
 REMESH_VERSION = 1  # part of the cache key: bump when remesh() changes
 
 
+def parse_options(pairs):
+    """``app.model.cloning.CloneOptions`` from ``KEY=VALUE`` strings (numbers, true/false,
+    or words), for the benchmarks' ``--option``."""
+    from app.model.cloning import CloneOptions
+
+    kw: dict = {}
+    for pair in pairs:
+        key, value = pair.split("=", 1)
+        low = value.lower()
+        if low in ("true", "false"):
+            kw[key] = low == "true"
+        else:
+            try:
+                kw[key] = float(value)
+            except ValueError:
+                kw[key] = value
+    return CloneOptions(**kw)
+
+
 def app_api():
     """The application functions the benchmark uses, in one namespace (re-point here)."""
     from types import SimpleNamespace
