@@ -14,7 +14,7 @@ from collections.abc import Callable, Mapping
 import numpy as np
 
 from app.core.errors import InputError
-from app.model.cloning import NeutralValues
+from app.model.cloning import NeutralValues, place_zones
 from app.render.sheets import OPENING_PAIRS
 
 
@@ -93,7 +93,8 @@ def zone_shapes(char, library, expression, clone=None) -> list[tuple]:
 
     ``shape`` maps the unit sphere onto the zone's ellipsoid (rows), ``path`` is the centre's
     motion (24 points along an arc, else its end). With ``clone`` (a
-    :class:`~app.model.cloning.CloneResult`), the zones are the clone's solved ones.
+    :class:`~app.model.cloning.CloneResult`), the zones are the clone's solved ones. They are
+    placed as the clone places them (:func:`app.model.cloning.place_zones`).
 
     Raises
     ------
@@ -101,10 +102,9 @@ def zone_shapes(char, library, expression, clone=None) -> list[tuple]:
         The zones cannot be built on this model (e.g. a landmark is missing).
     """
     values = NeutralValues(char, library)
+    params = None if clone is None else clone.params
     out = []
-    for k, rule in enumerate(expression.zones):
-        scale, tilt = (1.0, (0.0, 0.0)) if clone is None else clone.params[k]
-        z = char.build_zone(rule, values, scale, tilt)
+    for z in place_zones(expression, library, char, values, params=params):
         shape = np.eye(3) * z.radius if z.metric is None else np.linalg.inv(z.metric).T
         out.append((z.center, shape, z.path(24 if z.motion == "arc" else 1)))
     return out

@@ -162,7 +162,12 @@ FORMER_SMILE_ON_LOPSIDED = [
 def test_default_options_reproduce_the_former_solve_and_others_change_it(recorded, face_mesh):
     from app.jobs import clone_to_target
 
-    placement = {"placement": "landmark_map", "map_smoothing": 0.0, "map_spline": True}
+    placement = {
+        "placement": "landmark_map",
+        "map_smoothing": 1.0,
+        "map_spline": True,
+        "map_within": 0.15,
+    }
     assert asdict(CloneOptions()) == {**FORMER_CONSTANTS, **placement}
     assert DEFAULT_OPTIONS == CloneOptions()
     with pytest.raises(FrozenInstanceError):

@@ -26,6 +26,7 @@ from app.model.library import library_from_dict, load_library, save_library
 from ..conftest import landmark_points, make_character, similarity
 
 RULES = CloneOptions(placement="rules")
+EXACT = CloneOptions(map_smoothing=0.0, map_within=float("inf"))  # through every landmark
 
 
 @pytest.fixture()
@@ -129,11 +130,14 @@ def test_mapped_zones_sit_where_the_target_landmarks_say(recorded, face_mesh):
     target = _bent_target(face_mesh)
     values = NeutralValues(target, recorded)
     expr = recorded.expression("smile")
-    mapped = place_zones(expr, recorded, target, values)
+    exact = place_zones(expr, recorded, target, values, EXACT)
+    mapped = place_zones(expr, recorded, target, values)  # the shipped map is smoothed
     rules = place_zones(expr, recorded, target, values, RULES)
-    for rule, zm, zr in zip(expr.zones, mapped, rules, strict=True):
-        if not any(rule.centre.offset):  # on landmarks: the map interpolates them
-            np.testing.assert_allclose(zm.center, zr.center, atol=1e-9 * target.frame.scale)
+    iod = target.frame.scale
+    for rule, ze, zm, zr in zip(expr.zones, exact, mapped, rules, strict=True):
+        if not any(rule.centre.offset):  # on landmarks: the unsmoothed map interpolates them
+            np.testing.assert_allclose(ze.center, zr.center, atol=1e-9 * iod)
+            assert np.linalg.norm(zm.center - zr.center) < 0.05 * iod
         assert zm.metric is not None
     # scale and tilt act on the placed zone as on a rule's
     params = [(2.0, (0.1, -0.2))] * len(expr.zones)
@@ -158,3 +162,19 @@ def test_a_target_without_most_base_landmarks_is_placed_by_its_rules(recorded, f
     assert landmark_map(recorded, target, RULES) is None
     with pytest.raises(ValueError, match="placement"):
         landmark_map(recorded, target, CloneOptions(placement="nearest"))
+
+
+def test_a_target_far_from_the_base_shape_is_placed_by_its_rules(recorded, face_mesh):
+    from app.model.cloning.placement import shape_misfit
+
+    target = _bent_target(face_mesh)
+    codes = list(recorded.base_landmarks)
+    src = np.array([recorded.base_landmarks[c] for c in codes])
+    misfit = shape_misfit(src, np.array([target.point(c) for c in codes])) / target.frame.scale
+    assert 0 < misfit < 1
+    assert landmark_map(recorded, target, CloneOptions(map_within=2 * misfit)) is not None
+    assert landmark_map(recorded, target, CloneOptions(map_within=misfit / 2)) is None
+    # a similar copy has no misfit at all
+    pts = {c: similarity(p) for c, p in landmark_points(face_mesh).items()}
+    copy = make_character(TriMesh(similarity(face_mesh.vertices), face_mesh.faces), pts, "c")
+    assert landmark_map(recorded, copy, CloneOptions(map_within=1e-6)) is not None

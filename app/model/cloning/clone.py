@@ -22,7 +22,7 @@ from app.model.cloning.options import (
     CloneOptions,
     tolerance,
 )
-from app.model.cloning.placement import place_zones
+from app.model.cloning.placement import place_zones, placed_mirrored_centres
 from app.model.cloning.probe import NeutralValues, Probe
 from app.model.cloning.record import (
     _check_landmarks,
@@ -32,7 +32,6 @@ from app.model.cloning.symmetry import (
     asymmetry,
     catalog_of,
     mirror_partners,
-    mirrored_centres,
     target_asymmetry,
 )
 from app.model.library import Library
@@ -217,7 +216,7 @@ class _Solve:
         catalog = catalog_of(target)
         asym = asymmetry(expr, library, catalog)
         self.near_symmetric = asym <= opt.near_symmetric * (1 + 1e-9)
-        self.mirrored = mirrored_centres(expr, target, self.values)
+        self.mirrored = placed_mirrored_centres(expr, library, target, self.values, opt)
         tie = (
             opt.mirror_tie
             and asym <= opt.tie_within * (1 + 1e-9)

@@ -62,6 +62,10 @@ class CloneOptions:
         The map's thin-plate spline smoothing (0: through every landmark).
     map_spline : bool
         ``False``: the map is the landmarks' similarity alone.
+    map_within : float
+        The map is used on targets whose landmarks are within this root-mean-square distance
+        (in the target's iod) of the base's brought onto them by a similarity; the zones of
+        a target farther from the base's shape (a cartoon, an animal) are placed by the rules.
     """
 
     held_weight: float = 0.3
@@ -80,8 +84,9 @@ class CloneOptions:
     mirror_direction: float = 0.2
     robust_scale: float = 2.0
     placement: str = "landmark_map"
-    map_smoothing: float = 0.0
+    map_smoothing: float = 1.0
     map_spline: bool = True
+    map_within: float = 0.15
 
 
 DEFAULT_OPTIONS = CloneOptions()

@@ -25,11 +25,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from app.deform.landmark_fit import LandmarkMap
+from app.core.errors import InputError
+from app.deform.landmark_fit import LandmarkMap, similarity_fit
 from app.deform.measures import is_length
 from app.deform.warp import Zone
 from app.model.character import Character, _normal_basis
 from app.model.cloning.options import DEFAULT_OPTIONS, CloneOptions
+from app.model.cloning.symmetry import catalog_of, mirror_ref, mirrored_centres
 from app.model.landmarks import SurfacePoint
 from app.model.library import Library
 from app.model.rules import Expression
@@ -107,8 +109,10 @@ def landmark_map(
     """The library's base and the map from it onto ``target``, or ``None`` for the rules.
 
     ``None`` when ``options.placement`` is ``"rules"``, when the library does not know its
-    base's landmarks (older libraries) or neutral measures, or when the target has fewer than
-    :data:`MIN_SHARED` of them (or :data:`MIN_POINTS`).
+    base's landmarks (older libraries) or neutral measures, when the target has fewer than
+    :data:`MIN_SHARED` of them (or :data:`MIN_POINTS`), or when its landmarks are farther
+    than ``options.map_within`` (root mean square, target iod) from the base's brought onto
+    them by a similarity (:func:`shape_misfit`).
     """
     opt = options or DEFAULT_OPTIONS
     if opt.placement == "rules" or not library.base_landmarks or not library.base_neutral:
@@ -123,10 +127,18 @@ def landmark_map(
         return None
     src = np.array([base.character.point(c) for c in shared])
     dst = np.array([target.point(c) for c in shared])
+    if np.isfinite(opt.map_within) and shape_misfit(src, dst) > opt.map_within * target.frame.scale:
+        return None
     try:
         return base, LandmarkMap.fit(src, dst, smoothing=opt.map_smoothing, spline=opt.map_spline)
     except ValueError:
         return None
+
+
+def shape_misfit(src: np.ndarray, dst: np.ndarray) -> float:
+    """Root-mean-square distance of ``dst`` from ``src`` brought onto it by a similarity."""
+    sim = similarity_fit(src, dst)
+    return float(np.sqrt(np.mean(np.sum((sim.apply(src) - dst) ** 2, axis=1))))
 
 
 def carry_zone(zone: Zone, tmap: LandmarkMap) -> Zone:
@@ -220,6 +232,32 @@ def place_zones(
             zone = carry_zone(base.character.build_zone(rule, base.values), tmap)
             zones.append(scaled_zone(zone, scale, tilt))
     return zones
+
+
+def placed_mirrored_centres(
+    expr: Expression,
+    library: Library,
+    target: Character,
+    values: dict,
+    options: CloneOptions | None = None,
+) -> np.ndarray:
+    """:func:`app.model.cloning.symmetry.mirrored_centres` placed as :func:`place_zones`
+    places the zones: with the map, each mirrored centre is evaluated on the library's base
+    and carried, so it is compared with carried centres."""
+    found = landmark_map(library, target, options)
+    if found is None or not all(found[0].character.has(c) for c in _codes(expr)):
+        return mirrored_centres(expr, target, values)
+    base, tmap = found
+    catalog = catalog_of(target)
+    out = np.full((len(expr.zones), 3), np.nan)
+    for i, rule in enumerate(expr.zones):
+        try:
+            out[i] = tmap.apply(
+                base.character.resolve_point(mirror_ref(rule.centre, catalog), base.values)
+            )
+        except (InputError, KeyError):
+            pass
+    return out
 
 
 def _codes(expr: Expression) -> set[str]:
