@@ -178,3 +178,13 @@ def test_a_target_far_from_the_base_shape_is_placed_by_its_rules(recorded, face_
     pts = {c: similarity(p) for c, p in landmark_points(face_mesh).items()}
     copy = make_character(TriMesh(similarity(face_mesh.vertices), face_mesh.faces), pts, "c")
     assert landmark_map(recorded, copy, CloneOptions(map_within=1e-6)) is not None
+
+
+def test_an_unrecorded_expression_is_placed_by_its_rules(recorded, small_library, face_mesh):
+    """The base landmarks say where the recorded expressions were authored, not a new rule."""
+    target = _bent_target(face_mesh)
+    fresh = replace(recorded, expressions=small_library.expressions)  # no proportions
+    expr = fresh.expression("smile")
+    np.testing.assert_array_equal(
+        apply_expression(expr, target, fresh), apply_expression(expr, target, fresh, options=RULES)
+    )

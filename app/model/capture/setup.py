@@ -50,8 +50,10 @@ class CaptureSetup:
 
     def __init__(self, base: Character, library: Library, rules: list[ZoneRule] | None = None):
         self.base = base
-        self.library = library
-        self.values = NeutralValues(base, library)
+        # The zones are fitted on this base, not on the one the library was recorded on:
+        # they are placed by their rules here, never carried from that other base.
+        self.library = replace(library, base_landmarks={})
+        self.values = NeutralValues(base, self.library)
         frame = base.frame  # raises a clear error for a degenerate or incomplete frame
         self.iod = frame.scale
         rules = candidate_rules() if rules is None else list(rules)

@@ -213,12 +213,10 @@ def place_zones(
     """The zones of ``expr`` on ``target`` by ``options.placement`` (see the module).
 
     ``values`` are the target's neutral measures (for the rules). ``params`` are the solve's
-    per-zone ``(scale, tilt)``; ``intensity`` multiplies every scale. An expression whose
-    zones use a landmark the library's base lacks is placed by its rules.
+    per-zone ``(scale, tilt)``; ``intensity`` multiplies every scale. An expression not
+    recorded, or whose zones use a landmark the library's base lacks, is placed by its rules.
     """
-    found = landmark_map(library, target, options)
-    if found is not None and not all(found[0].character.has(c) for c in _codes(expr)):
-        found = None
+    found = _map_for(expr, library, target, options)
     zones = []
     for i, rule in enumerate(expr.zones):
         scale, tilt = intensity, (0.0, 0.0)
@@ -244,8 +242,8 @@ def placed_mirrored_centres(
     """:func:`app.model.cloning.symmetry.mirrored_centres` placed as :func:`place_zones`
     places the zones: with the map, each mirrored centre is evaluated on the library's base
     and carried, so it is compared with carried centres."""
-    found = landmark_map(library, target, options)
-    if found is None or not all(found[0].character.has(c) for c in _codes(expr)):
+    found = _map_for(expr, library, target, options)
+    if found is None:
         return mirrored_centres(expr, target, values)
     base, tmap = found
     catalog = catalog_of(target)
@@ -258,6 +256,18 @@ def placed_mirrored_centres(
         except (InputError, KeyError):
             pass
     return out
+
+
+def _map_for(expr: Expression, library: Library, target: Character, options):
+    """:func:`landmark_map` for one expression: ``None`` (its rules) for an expression that
+    was never recorded (the library's base landmarks say where its recorded expressions
+    were authored, not a new rule's), or whose zones use a landmark that base lacks."""
+    if not expr.proportions:
+        return None
+    found = landmark_map(library, target, options)
+    if found is not None and not all(found[0].character.has(c) for c in _codes(expr)):
+        return None
+    return found
 
 
 def _codes(expr: Expression) -> set[str]:
