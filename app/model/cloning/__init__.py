@@ -28,10 +28,12 @@ from app.model.cloning.options import (
     CloneOptions,
     tolerance,
 )
+from app.model.cloning.placement import PLACEMENTS, landmark_map, place_zones
 from app.model.cloning.probe import NeutralValues, Probe
 from app.model.cloning.record import (
     RecordReport,
     apply_expression,
+    base_landmarks,
     record_expression,
     record_library,
 )
@@ -51,6 +53,7 @@ __all__ = [
     "ANGLE_TOLERANCE",
     "DEFAULT_OPTIONS",
     "LENGTH_TOLERANCE",
+    "PLACEMENTS",
     "CloneOptions",
     "CloneResult",
     "MeasureResidual",
@@ -59,13 +62,16 @@ __all__ = [
     "RecordReport",
     "apply_expression",
     "asymmetry",
+    "base_landmarks",
     "clone_expression",
     "is_symmetric",
+    "landmark_map",
     "measure_mirrors",
     "mirror_code",
     "mirror_partners",
     "mirror_ref",
     "mirrored_centres",
+    "place_zones",
     "record_expression",
     "record_library",
     "target_asymmetry",

@@ -22,6 +22,7 @@ from app.model.cloning.options import (
     CloneOptions,
     tolerance,
 )
+from app.model.cloning.placement import place_zones, placed_mirrored_centres
 from app.model.cloning.probe import NeutralValues, Probe
 from app.model.cloning.record import (
     _check_landmarks,
@@ -31,7 +32,6 @@ from app.model.cloning.symmetry import (
     asymmetry,
     catalog_of,
     mirror_partners,
-    mirrored_centres,
     target_asymmetry,
 )
 from app.model.cloning.verdicts import Verdict, verdict
@@ -174,7 +174,7 @@ class _Solve:
         self.fit = fit
         self.probe = Probe(target, fit) if fit else None
         pts = self.probe.points if self.probe else np.zeros((0, 3))
-        zones = [target.build_zone(rule, self.values) for rule in expr.zones]
+        zones = place_zones(expr, library, target, self.values, opt)
         self.arrays = ZoneArrays.from_zones(zones)
         # Centre and largest semi-axis of every zone on this target.
         self.centres = self.arrays.centre
@@ -225,7 +225,7 @@ class _Solve:
         catalog = catalog_of(target)
         asym = asymmetry(expr, library, catalog)
         self.near_symmetric = asym <= opt.near_symmetric * (1 + 1e-9)
-        self.mirrored = mirrored_centres(expr, target, self.values)
+        self.mirrored = placed_mirrored_centres(expr, library, target, self.values, opt)
         tie = (
             opt.mirror_tie
             and asym <= opt.tie_within * (1 + 1e-9)
@@ -432,7 +432,7 @@ def clone_expression(
         initial = achieved = np.zeros(0)
     seconds = time.perf_counter() - t0
     params = sv.unpack(x)
-    verts = apply_expression(expr, target, library, 1.0, params)
+    verts = apply_expression(expr, target, library, 1.0, params, options)
     report = []
     by_name = {m.name: i for i, m in enumerate(sv.fit)}
     for n in sv.all_names:

@@ -54,6 +54,18 @@ class CloneOptions:
     robust_scale : float
         Data residuals beyond this many tolerances count linearly (soft L1); 0: plain
         least squares.
+    placement : {"landmark_map", "rules"}
+        Where the zones go on a target (:mod:`app.model.cloning.placement`): the rules
+        evaluated on the base and carried by the map from the base's landmarks to the
+        target's (when the library knows them), or the rules evaluated on the target.
+    map_smoothing : float
+        The map's thin-plate spline smoothing (0: through every landmark).
+    map_spline : bool
+        ``False``: the map is the landmarks' similarity alone.
+    map_within : float
+        The map is used on targets whose landmarks are within this root-mean-square distance
+        (in the target's iod) of the base's brought onto them by a similarity; the zones of
+        a target farther from the base's shape (a cartoon, an animal) are placed by the rules.
     """
 
     held_weight: float = 0.3
@@ -71,6 +83,10 @@ class CloneOptions:
     mirror_radius_ratio: float = 1.5
     mirror_direction: float = 0.2
     robust_scale: float = 2.0
+    placement: str = "landmark_map"
+    map_smoothing: float = 1.0
+    map_spline: bool = True
+    map_within: float = 0.15
 
 
 DEFAULT_OPTIONS = CloneOptions()
