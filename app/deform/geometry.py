@@ -5,6 +5,7 @@ caches their results on the mesh (``mesh.vertex_normals``, ``mesh.edges``, ...);
 that needs them for a mesh asks the mesh, and array code calls these functions.
 
 - :func:`face_normals`, :func:`vertex_normals` -- triangle and area-weighted vertex normals.
+- :func:`folded_faces` -- triangles a deformation turned over (normal past 90 degrees).
 - :func:`triangle_edges` -- each triangle's first corner and its two edges from it.
 - :func:`edges`, :func:`boundary_edges` -- the unique undirected edges, and those on one
   triangle only (the open border).
@@ -81,6 +82,17 @@ def face_normals(vertices, faces, unit: bool = True) -> np.ndarray:
         return n
     length = np.linalg.norm(n, axis=1, keepdims=True)
     return n / np.where(length > 0, length, 1.0)
+
+
+def folded_faces(neutral, deformed, faces) -> np.ndarray:
+    """Triangles whose normal turns by more than 90 degrees from ``neutral`` to ``deformed``,
+    as a bool mask ``(m,)``; degenerate neutral triangles (area below 1e-9 of the median) are
+    never folded."""
+    n0 = face_normals(neutral, faces, unit=False)
+    n1 = face_normals(deformed, faces, unit=False)
+    area = np.linalg.norm(n0, axis=1)
+    ok = area > 1e-9 * (np.median(area) if len(area) else 0.0)
+    return ok & ((n0 * n1).sum(axis=1) < 0)
 
 
 def vertex_normals(vertices, faces, fallback=None) -> np.ndarray:

@@ -152,6 +152,27 @@ class Zone:
         rho = float(np.linalg.norm(rel - np.dot(rel, axis) * axis))
         return abs(self.angle) * (rho + self.radius)
 
+    def travel_bound(self) -> float:
+        """Upper bound of the distance any point travels because of this zone, weight-aware.
+
+        A line moves a point by at most ``|v|``. An arc moves a point at normalised distance
+        ``s`` by at most ``angle / N * f(s)`` times its distance from the axis, which is at
+        most ``rho + s R`` (``rho`` the centre's): in ``N`` steps at most ``|angle| max_s
+        f(s) (rho + s R)``, below :meth:`motion_bound`'s ``|angle| (rho + R)`` because the
+        falloff is 0 at the rim. The maximum is taken on a grid of ``s`` with the grid's
+        error bound added (``f`` and ``rho + s R`` are Lipschitz).
+        """
+        if self.motion == "line":
+            return float(np.linalg.norm(self.translation))
+        pivot, axis = self._arc_axis()
+        rel = self.center - pivot
+        rho = float(np.linalg.norm(rel - np.dot(rel, axis) * axis))
+        s = np.linspace(0.0, 1.0, 2001)
+        g = falloff_weight(self.falloff, s) * (rho + s * self.radius)
+        # |d/ds f (rho + s R)| <= f'max (rho + R) + R, with f'max <= 135/64 for every kind
+        err = 0.5 * (s[1] - s[0]) * (2.2 * (rho + self.radius) + self.radius)
+        return abs(self.angle) * min(float(g.max()) + err, rho + self.radius)
+
     def _arc_axis(self) -> tuple[np.ndarray, np.ndarray]:
         # An arc always has both (checked on construction).
         assert self.pivot is not None and self.axis is not None

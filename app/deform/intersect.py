@@ -1,0 +1,190 @@
+"""Self-intersections of a triangle mesh, and the ones a deformation creates.
+
+A broad phase over bounding spheres (a KD-tree on the triangles' centroids: a pair is a
+candidate when the centres are closer than the two radii) and a vectorised narrow phase,
+Moeller's interval test ("A fast triangle-triangle intersection test", 1997): each triangle
+cuts the other's plane in a segment of the planes' common line, and two triangles meet when
+the two segments overlap. Pairs that share a vertex (and so those that share an edge) are
+never counted: they touch by construction. Coplanar pairs are not counted either (after a
+warp they are a set of measure zero; a coplanar overlap already in the neutral is not the
+clone's).
+
+numpy/scipy only; ``DESIGN-DECISIONS.md`` ("Self-intersections") says why not a library.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+# Signed distances below this share of the pair's size count as on the plane.
+_EPS = 1e-12
+
+
+def _as_mesh(vertices, faces) -> tuple[np.ndarray, np.ndarray]:
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
+        raise ValueError("vertices must be (n, 3) and faces (m, 3)")
+    return v, f
+
+
+def candidate_pairs(vertices, faces, among=None) -> np.ndarray:
+    """Triangle pairs ``(k, 2)`` (``i < j``) whose bounding spheres meet, sharing no vertex.
+
+    ``among``: a bool mask or indices of triangles; only pairs with at least one of them.
+
+    The triangles are split into size classes (radii within a factor sqrt 2), one KD-tree each, so
+    a few large triangles do not widen every query: two classes are queried against each
+    other with the sum of their largest radii.
+    """
+    v, f = _as_mesh(vertices, faces)
+    if len(f) < 2:
+        return np.zeros((0, 2), dtype=np.int64)
+    tri = v[f]
+    centre = tri.mean(axis=1)
+    radius = np.linalg.norm(tri - centre[:, None], axis=2).max(axis=1)
+    wanted = np.ones(len(f), dtype=bool)
+    if among is not None:
+        sel = np.asarray(among)
+        wanted = np.zeros(len(f), dtype=bool)
+        wanted[np.flatnonzero(sel) if sel.dtype == bool else sel.astype(np.int64)] = True
+        if not wanted.any():
+            return np.zeros((0, 2), dtype=np.int64)
+    typical = max(float(np.median(radius)), 1e-300)
+    size_class = np.floor(2.0 * np.log2(np.maximum(radius, typical) / typical)).astype(np.int64)
+    classes = [
+        c for c in (np.flatnonzero(size_class == k) for k in range(size_class.max() + 1)) if len(c)
+    ]
+    trees = [cKDTree(centre[c]) for c in classes]
+    reach = [float(radius[c].max()) for c in classes]
+    found = []
+    for a, ca in enumerate(classes):
+        for b in range(a, len(classes)):
+            cb = classes[b]
+            r = reach[a] + reach[b]
+            if a == b:
+                p = trees[a].query_pairs(r, output_type="ndarray")
+                if len(p):
+                    found.append(ca[p])
+                continue
+            # queries from the wanted side only
+            for left, right, tr in ((ca, cb, b), (cb, ca, a)):
+                keep = wanted[left]
+                if not keep.any():
+                    continue
+                sub = cKDTree(centre[left[keep]])
+                m = sub.sparse_distance_matrix(trees[tr], r, output_type="ndarray")
+                if len(m):
+                    found.append(np.stack([left[keep][m["i"]], right[m["j"]]], axis=1))
+    if not found:
+        return np.zeros((0, 2), dtype=np.int64)
+    pairs = np.sort(np.concatenate(found), axis=1)
+    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+    key = np.sort(pairs[:, 0] * len(f) + pairs[:, 1])  # one int per pair, sorted: unique
+    key = key[np.concatenate([[True], key[1:] != key[:-1]])]
+    pairs = np.stack([key // len(f), key % len(f)], axis=1)
+    i, j = pairs[:, 0], pairs[:, 1]
+    keep = (wanted[i] | wanted[j]) & (
+        np.linalg.norm(centre[i] - centre[j], axis=1) <= radius[i] + radius[j]
+    )
+    pairs = pairs[keep]
+    fa, fb = f[pairs[:, 0]], f[pairs[:, 1]]
+    shared = (fa[:, :, None] == fb[:, None, :]).any(axis=(1, 2))
+    return pairs[~shared].astype(np.int64)
+
+
+def _interval(d: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where a triangle meets the other's plane, as an interval of the common line.
+
+    ``d`` (k, 3): its corners' signed distances to the other plane (0 on it); ``p`` (k, 3):
+    their positions along the line. The interval spans the crossings of the edges whose ends
+    are on opposite sides and the corners on the plane.
+    """
+    lo = np.full(len(d), np.inf)
+    hi = np.full(len(d), -np.inf)
+    for a, b in ((0, 1), (1, 2), (2, 0)):
+        da, db = d[:, a], d[:, b]
+        cross = da * db < 0
+        with np.errstate(invalid="ignore", divide="ignore"):
+            t = p[:, a] + (p[:, b] - p[:, a]) * da / (da - db)
+        lo = np.where(cross, np.minimum(lo, t), lo)
+        hi = np.where(cross, np.maximum(hi, t), hi)
+    for a in range(3):
+        on = d[:, a] == 0
+        lo = np.where(on, np.minimum(lo, p[:, a]), lo)
+        hi = np.where(on, np.maximum(hi, p[:, a]), hi)
+    return lo, hi
+
+
+def triangles_intersect(t1: np.ndarray, t2: np.ndarray) -> np.ndarray:
+    """Whether each pair of triangles meets, ``(k,)`` bool (``t1``, ``t2``: ``(k, 3, 3)``).
+
+    Touching pairs (a corner on the other triangle, intervals that only share an end) do not
+    count; nor do coplanar pairs.
+    """
+    t1 = np.asarray(t1, dtype=np.float64)
+    t2 = np.asarray(t2, dtype=np.float64)
+    k = len(t1)
+    if k == 0:
+        return np.zeros(0, dtype=bool)
+    size = np.maximum(np.ptp(np.concatenate([t1, t2], axis=1), axis=1).max(axis=1), 1e-300)
+    n1 = np.cross(t1[:, 1] - t1[:, 0], t1[:, 2] - t1[:, 0])
+    n2 = np.cross(t2[:, 1] - t2[:, 0], t2[:, 2] - t2[:, 0])
+    l1 = np.linalg.norm(n1, axis=1)
+    l2 = np.linalg.norm(n2, axis=1)
+    ok = (l1 > 0) & (l2 > 0)
+    n1 = n1 / np.maximum(l1, 1e-300)[:, None]
+    n2 = n2 / np.maximum(l2, 1e-300)[:, None]
+    eps = _EPS * size[:, None] * 1e3
+    d2 = np.einsum("kij,kj->ki", t2 - t1[:, :1], n1)  # t2's corners against t1's plane
+    d1 = np.einsum("kij,kj->ki", t1 - t2[:, :1], n2)
+    d2 = np.where(np.abs(d2) < eps, 0.0, d2)
+    d1 = np.where(np.abs(d1) < eps, 0.0, d1)
+    apart = ((d2 > 0).all(1) | (d2 < 0).all(1)) | ((d1 > 0).all(1) | (d1 < 0).all(1))
+    coplanar = (d2 == 0).all(1) | (d1 == 0).all(1)
+    line = np.cross(n1, n2)
+    ln = np.linalg.norm(line, axis=1)
+    parallel = ln < 1e-12
+    line = line / np.maximum(ln, 1e-300)[:, None]
+    p1 = np.einsum("kij,kj->ki", t1, line)
+    p2 = np.einsum("kij,kj->ki", t2, line)
+    lo1, hi1 = _interval(d1, p1)
+    lo2, hi2 = _interval(d2, p2)
+    overlap = np.minimum(hi1, hi2) - np.maximum(lo1, lo2)
+    meets = overlap > _EPS * size * 1e3
+    return ok & ~apart & ~coplanar & ~parallel & meets
+
+
+def intersecting_pairs(vertices, faces, among=None, pairs=None) -> np.ndarray:
+    """Pairs ``(k, 2)`` of triangles that cross each other (see :func:`candidate_pairs`)."""
+    v, f = _as_mesh(vertices, faces)
+    cand = candidate_pairs(v, f, among) if pairs is None else np.asarray(pairs, dtype=np.int64)
+    if len(cand) == 0:
+        return cand.reshape(0, 2)
+    hit = np.zeros(len(cand), dtype=bool)
+    chunk = 200_000
+    for s in range(0, len(cand), chunk):
+        c = cand[s : s + chunk]
+        hit[s : s + chunk] = triangles_intersect(v[f[c[:, 0]]], v[f[c[:, 1]]])
+    return cand[hit]
+
+
+def created_intersections(neutral, deformed, faces, moved_tolerance: float = 0.0) -> np.ndarray:
+    """Triangles that cross another in ``deformed`` but did not cross it in ``neutral``.
+
+    Only pairs with a triangle that moved (a corner displaced by more than
+    ``moved_tolerance``) can be new, so only those are tested. Returns the sorted indices of
+    the triangles in such new pairs.
+    """
+    v0, f = _as_mesh(neutral, faces)
+    v1, _ = _as_mesh(deformed, faces)
+    moved_vertex = np.linalg.norm(v1 - v0, axis=1) > moved_tolerance
+    moved = moved_vertex[f].any(axis=1)
+    if not moved.any():
+        return np.zeros(0, dtype=np.int64)
+    now = intersecting_pairs(v1, f, among=moved)
+    if len(now) == 0:
+        return np.zeros(0, dtype=np.int64)
+    before = triangles_intersect(v0[f[now[:, 0]]], v0[f[now[:, 1]]])
+    return np.unique(now[~before])
