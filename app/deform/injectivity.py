@@ -39,16 +39,18 @@ positions *at the start of step k*. So step ``k``'s slope is at most ``(A + B_k)
 ``Lw_jk`` changes as the points move (the weight's band is squeezed or stretched with the
 surface); a bound of it from the neutral slope alone needs the warp's worst compression,
 ``e^{-A}``, and is useless. On a mesh it is measured instead (:func:`plan_mesh`): the weight
-is linear along each edge, so its slope over the surface is the largest ``|dw| / |edge|``;
-only the points of edges along which some weight changes (the restriction's band, a few
-hundred vertices) are followed through the steps, with the warp itself (a point's path
-depends on its own position and weight alone). If some step exceeds the margin, the step
-count is raised and the check runs again. The measure is over the surface: pairs of points
-joined by the surface. That is the theorem's scope for restrictions.
+is linear over each triangle, so its slope over the surface is the largest gradient over
+the triangles it changes on (:func:`gradient_norms`); only those triangles' corners (the
+restriction's band, a few hundred vertices) are followed through the steps, with the warp
+itself (a point's path depends on its own position and weight alone). If some step exceeds
+the margin, the step count is raised and the check runs again. The slope is measured over
+the surface, so the bound is of the warp restricted to the surface (its differential along
+the surface keeps every singular value above ``1 - L``: no triangle turns over); pairs of
+points that the surface does not join (two sheets across an opening) are the case below.
 
 What the theorem does not cover: a *hard* weight, one that jumps from 0 to 1 (a surface
 restriction with no softness, a plane restriction, a ``within`` region with no ramp). The
-weight's slope is infinite across the jump; the edges across it (the seam,
+weight's slope is infinite across the jump; the triangles across it (the seam,
 ``Character.restriction_seam``) are left out of ``Lw``, so the bound holds on each side of
 the seam, and a point that moves and one that stays, across it, are not covered. That is
 the intended case where the two sides are separate sheets of the surface: the upper and the
