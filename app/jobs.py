@@ -19,7 +19,13 @@ from app.io.atomic import atomic_write_text
 from app.io.meshes import read_mesh, write_glb, write_obj, write_ply
 from app.model.capture.residuals import Residuals
 from app.model.character import Character
-from app.model.cloning import CloneOptions, CloneResult, apply_expression, clone_expression
+from app.model.cloning import (
+    CloneOptions,
+    CloneResult,
+    apply_expression,
+    check_surface,
+    clone_expression,
+)
 from app.model.landmarks import load_landmarks
 from app.model.library import Library, load_library
 
@@ -72,6 +78,7 @@ def clone_to_target(
     name) or a project's :class:`app.model.capture.ResidualStore` (by zones); an expression
     with a residual gets it added after the zones (not rules: off unless asked for, and
     flagged in the result). ``options``: the solve's settings (default: the shipped solve).
+    Each result carries its folded and intersecting triangles (``check_surface``).
     """
     exprs = [library.expression(n) for n in names] if names else list(library.expressions)
     total = total if total is not None else len(exprs)
@@ -82,7 +89,7 @@ def clone_to_target(
         extra = None if residuals is None else residuals.displacement(e, target)
         if extra is not None:
             clone = replace(clone, vertices=clone.vertices + extra, residual=True)
-        clones.append(clone)
+        clones.append(check_surface(clone, target))
     return TargetResult(target, clones)
 
 

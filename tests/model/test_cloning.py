@@ -153,3 +153,38 @@ def test_a_radius_that_is_not_positive_on_the_target_names_the_zone(base, small_
     target = make_character(face_mesh, pts, "odd")
     with pytest.raises(InputError, match=rf"zone '{zone.id}'.*corner_height_r.*odd"):
         apply_expression(expr, target, lib, options=CloneOptions(placement="rules"))
+
+
+def test_the_jobs_count_folded_and_intersecting_triangles_into_the_report(
+    base, small_library, face_mesh
+):
+    """A clone from the jobs carries its folds and crossings (a bare clone does not: None),
+    the counts are the surface check's, and the report says them per expression."""
+    from app.deform.geometry import folded_faces
+    from app.jobs import TargetResult, clone_to_target
+    from app.model.cloning import check_surface, surface_damage
+
+    lib, _ = record_library(small_library, base)
+    pts = {c: similarity(p) for c, p in landmark_points(face_mesh).items()}
+    target = make_character(TriMesh(similarity(face_mesh.vertices), face_mesh.faces), pts, "t")
+    job = clone_to_target(lib, target)
+    for expr, res in zip(lib.expressions, job.clones, strict=True):
+        bare = clone_expression(expr, lib, target)
+        assert bare.folded_triangles is None and bare.intersecting_triangles is None
+        counted = surface_damage(target, res.vertices)
+        assert (res.folded_triangles, res.intersecting_triangles, res.crossings_at_openings) == (
+            counted
+        )
+        assert check_surface(bare, target).folded_triangles == counted[0]
+    # a face pushed through itself is counted: the upper half moved down through the lower
+    v = target.mesh.vertices.copy()
+    upper = v[:, 1] > np.median(v[:, 1])
+    v[upper] -= target.frame.axis("y") * 0.5 * target.frame.scale
+    folded, crossing, _ = surface_damage(target, v)
+    assert crossing > 0 and folded == int(
+        folded_faces(target.mesh.vertices, v, target.mesh.faces).sum()
+    )
+    doc = TargetResult(target, job.clones).report()
+    for e, res in zip(doc["expressions"], job.clones, strict=True):
+        assert e["folded_triangles"] == res.folded_triangles
+        assert e["intersecting_triangles"] == res.intersecting_triangles

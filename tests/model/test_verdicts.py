@@ -70,6 +70,7 @@ class _Counted:
     residuals: list
     folded_triangles: int | None = None
     intersecting_triangles: int | None = None
+    crossings_at_openings: int | None = None
 
 
 def test_folds_and_intersections_are_broken_when_counted_and_ignored_when_not():
@@ -78,6 +79,27 @@ def test_folds_and_intersections_are_broken_when_counted_and_ignored_when_not():
     assert verdict(_Counted(fine, 0, 0)).word == "reads"
     v = verdict(_Counted(fine, 12, 1))
     assert v.word == "broken" and v.reasons == ["12 folded triangles", "1 intersecting triangle"]
+
+
+def test_lips_or_lids_pressing_through_each_other_are_weak_and_piercing_elsewhere_broken():
+    fine = [_m("eye_opening_r", 0.06, 0.06)]
+    v = verdict(_Counted(fine, 0, 15, 15))
+    assert v.word == "weak"
+    assert v.reasons == ["15 triangles of the lips or lids pass through each other"]
+    v = verdict(_Counted(fine, 0, 15, 10))
+    assert v.word == "broken" and v.reasons[0] == "5 intersecting triangles"
+
+
+def test_crossings_are_placed_at_the_openings_where_lips_and_lids_meet(base):
+    """The surface check counts a crossing on the lip line as the lips meeting, and one on
+    the forehead as piercing."""
+    from app.model.cloning.clone import AT_OPENING, _distance_to_lines
+
+    iod = base.frame.scale
+    on_lips = base.point("sto")
+    forehead = base.point("g") + 0.5 * iod * base.frame.axis("y")
+    d = _distance_to_lines(np.array([on_lips, forehead]), base) / iod
+    assert d[0] < 1e-9 and d[1] > AT_OPENING
 
 
 def test_the_report_carries_the_verdict_and_its_reasons():

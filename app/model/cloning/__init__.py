@@ -20,7 +20,13 @@ Measures are taken by :class:`NeutralValues` (a character's neutral values) and
 :class:`Probe` (many warped landmark sets at once) in :mod:`.probe`.
 """
 
-from app.model.cloning.clone import CloneResult, MeasureResidual, clone_expression
+from app.model.cloning.clone import (
+    CloneResult,
+    MeasureResidual,
+    check_surface,
+    clone_expression,
+    surface_damage,
+)
 from app.model.cloning.options import (
     ANGLE_TOLERANCE,
     DEFAULT_OPTIONS,
@@ -63,6 +69,7 @@ __all__ = [
     "apply_expression",
     "asymmetry",
     "base_landmarks",
+    "check_surface",
     "clone_expression",
     "is_symmetric",
     "landmark_map",
@@ -74,6 +81,7 @@ __all__ = [
     "place_zones",
     "record_expression",
     "record_library",
+    "surface_damage",
     "target_asymmetry",
     "tolerance",
     "verdict",

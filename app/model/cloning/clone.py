@@ -4,11 +4,13 @@ directions the rules leave free), and the per-measure report of what it reached.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from app.core.errors import InputError
+from app.deform.geometry import folded_faces
+from app.deform.intersect import created_intersections
 from app.deform.measures import (
     MeasureRefused,
     check_proportionable,
@@ -87,6 +89,12 @@ class CloneResult:
     solve_seconds: float
     evaluations: int
     residual: bool = False  # a capture's per-vertex residual was added (not rules)
+    # Triangles the clone turned over / made cross another (None: not checked, see
+    # check_surface; the jobs check every clone they make).
+    folded_triangles: int | None = None
+    intersecting_triangles: int | None = None
+    # ... of which where an opening's two margins meet (lips or lids pressing through)
+    crossings_at_openings: int | None = None
 
     @property
     def ok(self) -> bool:
@@ -108,11 +116,66 @@ class CloneResult:
             "solve_seconds": self.solve_seconds,
             "evaluations": self.evaluations,
             "residual_applied": self.residual,
+            "folded_triangles": self.folded_triangles,
+            "intersecting_triangles": self.intersecting_triangles,
+            "crossings_at_openings": self.crossings_at_openings,
             "zones": [
                 {"scale": float(s), "tilt": [float(t[0]), float(t[1])]} for s, t in self.params
             ],
             "measures": [r.to_dict() for r in self.residuals],
         }
+
+
+# Where the two margins of an opening meet: the lip line and the lid lines, as polylines of
+# landmarks (corner, middle, corner).
+OPENING_LINES = (
+    ("ch_r", "sto", "ch_l"),
+    ("ex_r", "ps_r", "en_r"),
+    ("ex_r", "pi_r", "en_r"),
+    ("ex_l", "ps_l", "en_l"),
+    ("ex_l", "pi_l", "en_l"),
+)
+AT_OPENING = 0.15  # iod: a crossing this close to an opening's line is the margins meeting
+
+
+def _distance_to_lines(points: np.ndarray, target: Character) -> np.ndarray:
+    """Distance of each point to the nearest opening line of ``target`` (inf: none)."""
+    out = np.full(len(points), np.inf)
+    for line in OPENING_LINES:
+        if not all(target.has(c) for c in line):
+            continue
+        for a, b in zip(line[:-1], line[1:], strict=True):
+            pa, pb = target.point(a), target.point(b)
+            ab = pb - pa
+            t = np.clip((points - pa) @ ab / max(float(ab @ ab), 1e-300), 0.0, 1.0)
+            out = np.minimum(out, np.linalg.norm(points - (pa + t[:, None] * ab), axis=1))
+    return out
+
+
+def surface_damage(target: Character, vertices: np.ndarray) -> tuple[int, int, int]:
+    """``(folded, intersecting, at_openings)`` triangles of ``vertices`` on ``target``'s mesh:
+    turned over from the neutral (:func:`app.deform.geometry.folded_faces`); crossing a
+    triangle they did not cross in the neutral
+    (:func:`app.deform.intersect.created_intersections`); and of those, the ones within
+    :data:`AT_OPENING` iod of an opening's line (:data:`OPENING_LINES`), where the lips or the
+    lids press through each other rather than the surface piercing itself elsewhere."""
+    mesh = target.mesh
+    folded = int(folded_faces(mesh.vertices, vertices, mesh.faces).sum())
+    crossing = created_intersections(mesh.vertices, vertices, mesh.faces, 1e-9 * target.frame.scale)
+    centres = mesh.vertices[mesh.faces[crossing]].mean(axis=1)
+    near = _distance_to_lines(centres, target) <= AT_OPENING * target.frame.scale
+    return folded, int(len(crossing)), int(near.sum())
+
+
+def check_surface(result: CloneResult, target: Character) -> CloneResult:
+    """The result with its folded and intersecting triangles counted (:func:`surface_damage`)."""
+    folded, crossing, at_openings = surface_damage(target, result.vertices)
+    return replace(
+        result,
+        folded_triangles=folded,
+        intersecting_triangles=crossing,
+        crossings_at_openings=at_openings,
+    )
 
 
 class _Solve:

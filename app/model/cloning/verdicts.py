@@ -4,14 +4,17 @@ triangles").
 
 A clone is judged on what its report knows (:class:`~app.model.cloning.clone.CloneResult`):
 
-- **broken** -- folded or intersecting triangles, when counted (the fields
-  ``folded_triangles`` / ``intersecting_triangles``, read with ``getattr`` so a result
-  without them is judged on its measures), or the expression's **intent** missed badly: one
+- **broken** -- folded triangles, or triangles that pierce the surface away from the
+  openings, when counted (the fields ``folded_triangles`` / ``intersecting_triangles`` /
+  ``crossings_at_openings``, read with ``getattr`` so a result without them is judged on its
+  measures), or the expression's **intent** missed badly: one
   of the measures it changes most (by at least ``salient_change`` tolerances on the base, the
   solve's full weight, and at least :data:`INTENT_SHARE` of its largest change) is off by
   more than :data:`BROKEN_MISS` tolerances *and* by more than half the change the base makes
   (it reaches less than half of it, or overshoots by more than half);
-- **weak** -- a reached measure off by more than :data:`WEAK_MISS` tolerances once weighted
+- **weak** -- lips or lids that press through each other where the opening's margins meet
+  (crossings within ``AT_OPENING`` of an opening's line), a reached measure off by more
+  than :data:`WEAK_MISS` tolerances once weighted
   as the solve weights it (its change on the base over ``salient_change``, at least
   ``held_weight``: a side effect counts 0.3, the intent 1), or a reached measure that could
   not be evaluated on the target;
@@ -76,10 +79,19 @@ def verdict(result, options: CloneOptions | None = None) -> Verdict:
     """
     opt = options or DEFAULT_OPTIONS
     broken: list[str] = []
-    for attr, what in (("folded_triangles", "folded"), ("intersecting_triangles", "intersecting")):
-        n = getattr(result, attr, None)
-        if n:
-            broken.append(f"{int(n)} {what} triangle{'s' if n != 1 else ''}")
+    folded = getattr(result, "folded_triangles", None) or 0
+    crossing = getattr(result, "intersecting_triangles", None) or 0
+    at_openings = min(getattr(result, "crossings_at_openings", None) or 0, crossing)
+    if folded:
+        broken.append(f"{folded} folded triangle{'s' if folded != 1 else ''}")
+    if crossing - at_openings:
+        n = crossing - at_openings
+        broken.append(f"{n} intersecting triangle{'s' if n != 1 else ''}")
+    pressed = (
+        [f"{at_openings} triangles of the lips or lids pass through each other"]
+        if at_openings
+        else []
+    )
     reached = [r for r in result.residuals if r.role == "reached"]
     refused = [r for r in reached if r.refused]
     rows = []
@@ -105,7 +117,7 @@ def verdict(result, options: CloneOptions | None = None) -> Verdict:
     if len(missed_intent) > MOST_REASONS:
         broken.append(f"and {len(missed_intent) - MOST_REASONS} more of its intent")
     if broken:
-        return Verdict("broken", broken)
+        return Verdict("broken", broken + pressed)
     weak = sorted(
         (
             (miss * float(np.clip(change / opt.salient_change, opt.held_weight, 1.0)), r, miss)
@@ -118,4 +130,5 @@ def verdict(result, options: CloneOptions | None = None) -> Verdict:
     if len(reasons) > MOST_REASONS:
         reasons = reasons[:MOST_REASONS] + [f"and {len(weak) - MOST_REASONS} more measures"]
     reasons += [f"{measure_words(r.measure)} not measurable here" for r in refused]
+    reasons = pressed + reasons
     return Verdict("weak", reasons) if reasons else Verdict("reads")
