@@ -50,7 +50,7 @@ from app.model.cloning import (  # noqa: E402
 from app.model.cloning.clone import _Solve  # noqa: E402
 from app.model.library import load_library  # noqa: E402
 from app.model.proposals import mirror_plane  # noqa: E402
-from benchmarks.fidelity_core import parse_options  # noqa: E402
+from benchmarks.fidelity_core import add_option_argument, parse_options  # noqa: E402
 
 OFF = {"smooth_weight": 0.0, "mirror_weight": 0.0, "mirror_tie": False, "robust_scale": 0.0}
 VARIANTS = {
@@ -193,13 +193,7 @@ def main(argv=None) -> int:
     ap.add_argument("--library", action="append", default=[], metavar="NAME=PATH")
     ap.add_argument("--per-expression", action="store_true")
     ap.add_argument("--variants", action="store_true", help="the ablation (VARIANTS)")
-    ap.add_argument(
-        "--option",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="a CloneOptions setting, e.g. placement=rules (repeatable)",
-    )
+    add_option_argument(ap)
     args = ap.parse_args(argv)
     options = parse_options(args.option)
     libs = dict(LIBRARIES)

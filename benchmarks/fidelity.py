@@ -71,6 +71,7 @@ sys.path.insert(0, str(ROOT))
 
 from benchmarks.fidelity_core import (  # noqa: E402
     DenseTransfer,
+    add_option_argument,
     app_api,
     cached_remesh,
     carry,
@@ -373,13 +374,7 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--no-write", action="store_true", help="do not write fidelity_results.md / .json"
     )
-    ap.add_argument(
-        "--option",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="a CloneOptions setting of the rules methods, e.g. placement=rules (repeatable)",
-    )
+    add_option_argument(ap, "a CloneOptions setting of the rules methods")
     args = ap.parse_args(argv)
     t_start = time.perf_counter()
     api = app_api()

@@ -28,6 +28,17 @@ from scipy.spatial import ConvexHull, Delaunay, cKDTree
 REMESH_VERSION = 1  # part of the cache key: bump when remesh() changes
 
 
+def add_option_argument(ap, what: str = "a CloneOptions setting") -> None:
+    """The benchmarks' repeatable ``--option KEY=VALUE`` (read by :func:`parse_options`)."""
+    ap.add_argument(
+        "--option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help=f"{what}, e.g. placement=rules (repeatable)",
+    )
+
+
 def parse_options(pairs):
     """``app.model.cloning.CloneOptions`` from ``KEY=VALUE`` strings (numbers, true/false,
     or words), for the benchmarks' ``--option``."""

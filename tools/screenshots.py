@@ -72,7 +72,6 @@ def shoot(app, win, path: Path) -> None:
 
 def capture_import_shot(app, win, path: Path) -> None:
     """5. Import the ICT fixture's blendshapes on the ICT base; the window with the report."""
-    from PySide6.QtGui import QColor, QPainter
 
     from app.io.meshes import read_mesh
     from app.model.landmarks import load_landmarks
@@ -105,13 +104,7 @@ def capture_import_shot(app, win, path: Path) -> None:
         win.mapToGlobal(win.rect().bottomLeft()) + type(win.pos())(40, -report.height() - 60)
     )
     settle(app, win, 0.5)
-    pm = win.grab()
-    painter = QPainter(pm)
-    at = win.mapFromGlobal(report.mapToGlobal(report.rect().topLeft()))
-    painter.drawPixmap(at, report.grab())
-    painter.setPen(QColor("#555555"))
-    painter.drawRect(at.x(), at.y(), report.width() - 1, report.height() - 1)
-    painter.end()
+    pm = _grab_with(win, report)
     path.parent.mkdir(parents=True, exist_ok=True)
     if not pm.save(str(path)):
         raise SystemExit(f"cannot write {path}")
