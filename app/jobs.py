@@ -135,9 +135,9 @@ def apply_to(
     settings, default the shipped ones), or rules only."""
     expr = library.expression(name)
     if not solve or not expr.proportions:
-        return apply_expression(expr, char, library, intensity)
+        return apply_expression(expr, char, library, intensity, options=options)
     res = clone_expression(expr, library, char, options=options)
-    return apply_expression(expr, char, library, intensity, res.params)
+    return apply_expression(expr, char, library, intensity, res.params, options)
 
 
 def _safe(name: str) -> str:

@@ -131,11 +131,11 @@ def read_residuals(args, library):
     from app.model.capture import load_residuals
 
     residuals = load_residuals(args.residuals)
-    known = [e.name for e in library.expressions if e.name in residuals[1]]
+    known = residuals.names(library)
     if not known:
         raise InputError(
             f"{args.residuals}: no residual for any expression of the library "
-            f"(it has {', '.join(sorted(residuals[1])) or 'none'})"
+            f"(it has {', '.join(sorted(residuals.fields)) or 'none'})"
         )
     if not args.quiet:
         print(f"per-vertex residual (not rules) added to: {', '.join(known)}", file=sys.stderr)

@@ -12,6 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from app.cli.common import Command
+from app.model.openings import EYE_ANGLE, LOWER_ANGLE
 
 
 def add_arguments(p) -> None:
@@ -35,11 +36,11 @@ def add_arguments(p) -> None:
     p.add_argument(
         "--eye-angle",
         type=float,
-        default=14.0,
+        default=EYE_ANGLE,
         help="degrees the upper lids are raised (0: leave the eyes closed)",
     )
     p.add_argument(
-        "--lower-angle", type=float, default=4.0, help="degrees the lower lids are lowered"
+        "--lower-angle", type=float, default=LOWER_ANGLE, help="degrees the lower lids are lowered"
     )
     p.add_argument("--subdivide", type=int, default=0, help="Loop subdivisions first")
     p.add_argument(

@@ -1,5 +1,6 @@
-"""The ground floor every other package stands on: errors, the mesh, progress, resources.
+"""The floor above the maths: errors, the mesh (caching ``app.deform``'s structures),
+progress and cancellation, bundled resources.
 
-Nothing here imports Qt, VTK or pyvista, and nothing above ``app.deform`` (see the floor plan in
-the README).
+Nothing here imports Qt, VTK or pyvista, and nothing but ``app.deform`` below it (see the floor
+plan in the README).
 """

@@ -188,11 +188,6 @@ class SlopeModel:
         return scale * (self.a + self.b(weight_slopes)) / steps
 
 
-def step_slope(zones: Sequence[Zone], steps: int, weight_slopes=None, tight: bool = True):
-    """The per-step slope bound of a warp with fixed weight slopes (module docstring)."""
-    return SlopeModel(zones, tight).step_slope(steps, weight_slopes)
-
-
 def _enough(total: float, steps: int, margin: float, max_steps: int) -> tuple[int, float]:
     """The step count ``>= steps`` with ``total / n <= margin``, or ``max_steps`` and the
     amount scale that fits there."""

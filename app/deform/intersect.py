@@ -63,10 +63,18 @@ def candidate_pairs(vertices, faces, among=None) -> np.ndarray:
         for b in range(a, len(classes)):
             cb = classes[b]
             r = reach[a] + reach[b]
-            if a == b:
+            if a == b and wanted[ca].all():
                 p = trees[a].query_pairs(r, output_type="ndarray")
                 if len(p):
                     found.append(ca[p])
+                continue
+            if a == b:  # only pairs with a wanted triangle: query from that side
+                keep = wanted[ca]
+                if keep.any():
+                    sub = cKDTree(centre[ca[keep]])
+                    m = sub.sparse_distance_matrix(trees[a], r, output_type="ndarray")
+                    if len(m):
+                        found.append(np.stack([ca[keep][m["i"]], ca[m["j"]]], axis=1))
                 continue
             # queries from the wanted side only
             for left, right, tr in ((ca, cb, b), (cb, ca, a)):

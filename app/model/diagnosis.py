@@ -36,6 +36,7 @@ from scipy.sparse.csgraph import connected_components
 
 from app.core.errors import InputError
 from app.model.character import Character
+from app.model.cloning.symmetry import catalog_of
 
 #: A landmark farther than this from the surface (iod) is reported ...
 OFF_SURFACE = 0.05
@@ -82,6 +83,8 @@ class Finding:
         The expressions it breaks (or spoils), in library order.
     cure : str or None
         A key of :data:`CURES`, when the application can cure it.
+    opening : str
+        For an opening's findings, which kind it is (``"eye"`` or ``"mouth"``), else ``""``.
     """
 
     kind: str
@@ -90,6 +93,7 @@ class Finding:
     landmarks: tuple[str, ...] = ()
     expressions: tuple[str, ...] = ()
     cure: str | None = None
+    opening: str = ""
 
     @property
     def breaks(self) -> bool:
@@ -173,7 +177,9 @@ def _closed_openings(character: Character, library) -> list[Finding]:
         if character.opening_margins(a, b) is not None:
             continue
         name = _OPENINGS.get(frozenset((a, b)), f"opening between {a} and {b}")
-        codes, names, near = by_opening.setdefault(name, ([], [], _nearest_loop(character, a, b)))
+        if name not in by_opening:
+            by_opening[name] = ([], [], _nearest_loop(character, a, b))
+        codes, names, near = by_opening[name]
         codes += [c for c in (a, b) if c not in codes]
         names += [n for n in exprs if n not in names]
     order = [e.name for e in library.expressions]
@@ -181,6 +187,7 @@ def _closed_openings(character: Character, library) -> list[Finding]:
     for name, (codes, names, near) in by_opening.items():
         names.sort(key=order.index)
         what = "lids" if "eye" in name else ("lips" if name == "mouth" else "sides")
+        kind = "eye" if "eye" in name else ("mouth" if name == "mouth" else "")
         both = " and ".join(codes)
         if near is None:
             out.append(
@@ -192,6 +199,7 @@ def _closed_openings(character: Character, library) -> list[Finding]:
                     tuple(codes),
                     tuple(names),
                     "cut_openings",
+                    opening=kind,
                 )
             )
         else:
@@ -204,6 +212,7 @@ def _closed_openings(character: Character, library) -> list[Finding]:
                     "distance alone (place them on the margins)",
                     tuple(codes),
                     tuple(names),
+                    opening=kind,
                 )
             )
     return out
@@ -230,8 +239,19 @@ def _off_surface(character: Character, iod: float, users) -> list[Finding]:
     if not codes:
         return []
     pts = np.array([character.point(c) for c in codes])
-    on = np.array([sp.point for sp in project_to_surface(character.mesh, pts)])
-    gap = np.linalg.norm(pts - on, axis=1) / iod
+    # A landmark that knows its triangle is on the surface where its barycentric coordinates
+    # put it: only the others are projected (the projection is most of this check's cost).
+    v, f = character.mesh.vertices, character.mesh.faces
+    gap = np.full(len(codes), np.nan)
+    for i, c in enumerate(codes):
+        sp = character.landmarks[c]
+        if sp.triangle is not None and 0 <= int(sp.triangle) < len(f):
+            gap[i] = np.linalg.norm(pts[i] - np.asarray(sp.barycentric) @ v[f[int(sp.triangle)]])
+    ask = np.flatnonzero(~(gap <= 1e-9 * iod))
+    if len(ask):
+        on = np.array([sp.point for sp in project_to_surface(character.mesh, pts[ask])])
+        gap[ask] = np.linalg.norm(pts[ask] - on, axis=1)
+    gap = gap / iod
     out = []
     for c, g in zip(codes, gap, strict=True):
         if g <= OFF_SURFACE:
@@ -249,17 +269,8 @@ def _off_surface(character: Character, iod: float, users) -> list[Finding]:
     return out
 
 
-def _catalog(character: Character):
-    cat = getattr(character.landmarks, "catalog", None)
-    if cat is None:
-        from app.model.catalog import default_catalog
-
-        cat = default_catalog()
-    return cat
-
-
 def _wrong_side(character: Character, iod: float, users) -> list[Finding]:
-    cat = _catalog(character)
+    cat = catalog_of(character)
     fr = character.frame
     x = {c: float(fr.point_to_frame(character.point(c))[0]) / iod for c in character.landmarks}
     mid = [x[c] for c in x if c in cat and cat[c].side == "midline"]
@@ -288,7 +299,7 @@ def _wrong_side(character: Character, iod: float, users) -> list[Finding]:
 def _asymmetry(character: Character, iod: float, users) -> list[Finding]:
     from app.model.proposals import mirror_plane
 
-    cat = _catalog(character)
+    cat = catalog_of(character)
     try:
         plane = mirror_plane(character.mesh, character.landmarks, refine=False)
     except InputError:
@@ -365,7 +376,8 @@ def _separate_parts(character: Character, users) -> list[Finding]:
             if tri is not None
             else int(mesh.kdtree.query(character.point(c))[1])
         )
-        where[c] = int(label[v])
+        if label[v] >= 0:  # a loose vertex (nearest to an unpicked landmark) is on no part
+            where[c] = int(label[v])
     face = int(np.bincount(list(where.values())).argmax()) if where else 0
     others = [p for p in range(n_parts) if p != face]
     small = sum(1 for p in others if sizes[p] < SMALL_PART * mesh.n_vertices)

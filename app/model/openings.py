@@ -46,6 +46,9 @@ NEEDS = {
     "mouth": ("ch_r", "ch_l", "sto"),
 }
 FRAME = ("ex_r", "ex_l", "n")
+# How far the opened lids are turned apart by default (degrees): upper raised, lower lowered.
+EYE_ANGLE = 14.0
+LOWER_ANGLE = 4.0
 
 
 def _vertex(mesh: TriMesh, p: np.ndarray) -> int:
@@ -305,8 +308,8 @@ def open_character(
     landmarks: LandmarkSet,
     cut=("eye", "mouth"),
     pockets=(),
-    eye_angle: float = 14.0,
-    lower_angle: float = 4.0,
+    eye_angle: float = EYE_ANGLE,
+    lower_angle: float = LOWER_ANGLE,
     subdivisions: int = 0,
     groove_weight: float = 2.0,
     follow_groove=(),

@@ -238,10 +238,9 @@ def expression_images(
                 v = apply_expression(e, char, library)
             else:
                 v = clone_expression(e, library, char).vertices
-            if residuals is not None and n in residuals[1]:
-                from app.model.capture import transfer_residual
-
-                v = v + transfer_residual(residuals[1][n], residuals[0], char)
+            extra = None if residuals is None else residuals.displacement(e, char)
+            if extra is not None:
+                v = v + extra
             out.append((n, r.image(v)))
             if tick:
                 tick()
@@ -310,7 +309,7 @@ def render_contact_sheet(
     try:
         for char, is_base in models:
             label = f"{char.name}\n(base)" if is_base else char.name
-            if residuals is not None and any(n in residuals[1] for n in names):
+            if residuals is not None and set(residuals.names(library)) & set(names):
                 label += "\n+ residual"
             rows.append(
                 (

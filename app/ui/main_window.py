@@ -188,18 +188,13 @@ class MainWindow(QMainWindow):
             preview=lambda mesh: self.views.preview_mesh(entry, mesh),
             closed=closed if entry is self.landmarks.entry else (),
             parent=self,
+            keep_job=self.tasks.keep_job,
         )
         self.cut_dialog = dialog
         dialog.setWindowModality(Qt.WindowModality.WindowModal)
         dialog.show()
         dialog.run_preview()
         return dialog
-
-    def is_modified(self) -> bool:
-        return self.files.is_modified()
-
-    def maybe_save(self) -> bool:
-        return self.files.maybe_save()
 
     def save(self) -> bool:
         return self.files.save()

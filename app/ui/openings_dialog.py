@@ -34,6 +34,7 @@ from PySide6.QtWidgets import (
 
 from app.core.errors import InputError
 from app.core.progress import Cancelled
+from app.model.openings import EYE_ANGLE, LOWER_ANGLE
 from app.model.project import ModelEntry
 
 
@@ -84,11 +85,20 @@ class CutOpeningsDialog(QDialog):
         The openings found closed (``"eye"``, ``"mouth"``): cut by default. Default: both.
     """
 
-    def __init__(self, doc, entry: ModelEntry, preview=None, closed=("eye", "mouth"), parent=None):
+    def __init__(
+        self,
+        doc,
+        entry: ModelEntry,
+        preview=None,
+        closed=("eye", "mouth"),
+        parent=None,
+        keep_job=None,
+    ):
         super().__init__(parent)
         self.setWindowTitle(f"Cut openings — {entry.name}")
         self.setObjectName("cut_openings_dialog")
         self.doc, self.entry, self._show = doc, entry, preview
+        self._keep_job = keep_job  # the window's job list, so closing the window waits for it
         self.opened = None  # the last preview's result (app.model.openings.Opened)
         self.job = None
         self.last_error: QMessageBox | None = None
@@ -114,8 +124,10 @@ class CutOpeningsDialog(QDialog):
         self.pocket_mouth = QCheckBox("mouth")
         self.pocket_eye.setToolTip("A scan's closed lids join through a fold of skin: delete it")
         form.addRow("Delete skin pockets:", _row(self.pocket_eye, self.pocket_mouth))
-        self.eye_angle = _spin(14.0, 0.0, 45.0, "degrees the upper lids are raised (0: closed)")
-        self.lower_angle = _spin(4.0, 0.0, 20.0, "degrees the lower lids are lowered")
+        self.eye_angle = _spin(
+            EYE_ANGLE, 0.0, 45.0, "degrees the upper lids are raised (0: closed)"
+        )
+        self.lower_angle = _spin(LOWER_ANGLE, 0.0, 20.0, "degrees the lower lids are lowered")
         form.addRow("Raise upper lids:", self.eye_angle)
         form.addRow("Lower lower lids:", self.lower_angle)
         lay.addLayout(form)
@@ -187,6 +199,8 @@ class CutOpeningsDialog(QDialog):
             on_cancel=lambda: self.status.setText("Cancelled."),
             dialog=False,
         )
+        if self._keep_job is not None:
+            self._keep_job(self.job)
         return self.job
 
     def _done(self, opened) -> None:
@@ -206,6 +220,9 @@ class CutOpeningsDialog(QDialog):
         self._show_choice()
 
     def _failed(self, exc: BaseException) -> None:
+        if self._stale:  # the failed run was for options changed since: try the new ones
+            self.run_preview()
+            return
         text = str(exc) if isinstance(exc, InputError) else f"{type(exc).__name__}: {exc}"
         text = text.splitlines()[0] if text else type(exc).__name__
         self.status.setText(f"Cannot cut: {text}")

@@ -21,7 +21,7 @@ numpy/scipy on arrays; no mesh, no files.
 """
 
 from app.deform.fit.jacobian import WarpJacobian, interacting_pairs, warp_jacobian
-from app.deform.fit.optimise import FitResult, FitStopped, fit_zones, with_params
+from app.deform.fit.optimise import FitResult, FitStopped, fit_zones
 from app.deform.fit.options import FitOptions
 from app.deform.fit.quality import Quality, quality
 from app.deform.fit.rounds import ExpressionFit, fit_expression
@@ -53,6 +53,5 @@ __all__ = [
     "select_zones",
     "symmetric_params",
     "warp_jacobian",
-    "with_params",
     "zone_fields",
 ]

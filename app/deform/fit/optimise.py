@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -24,7 +24,6 @@ class FitResult:
     share: float  # 1 - |residual| / |displacement| on the (weighted) sample
     evaluations: int
     message: str = ""
-    history: list = field(default_factory=list)
 
 
 def fit_zones(
@@ -311,7 +310,3 @@ def _levenberg_marquardt(fun, normal, v0, lo, hi, budget: int, tol: float, count
 class _Stop(Exception):
     def __init__(self, v):
         self.v = v
-
-
-def with_params(result: FitResult, params: np.ndarray) -> FitResult:
-    return replace(result, params=params)

@@ -160,9 +160,10 @@ def transfer_residual(
 
 def landmarks_in_frame(base: Character) -> dict[str, np.ndarray]:
     """The base's landmarks in its face frame, in inter-ocular distances (what a residual
-    field's points are measured against)."""
-    codes = list(base.landmarks)
-    return dict(zip(codes, frame_landmarks(base, codes), strict=True))
+    field's points are measured against): the library's base landmarks as arrays."""
+    from app.model.cloning.record import base_landmarks
+
+    return {c: np.asarray(p) for c, p in base_landmarks(base).items()}
 
 
 def zones_key(expr: Expression) -> str:

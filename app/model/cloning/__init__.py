@@ -8,7 +8,7 @@ The flow of the paper (Sec. V) with the solve of DESIGN section 5:
 * :func:`clone_expression` evaluates the rules on a target, solves the zone amounts (and the
   directions the rules leave free) so that the target's measures reproduce the stored
   proportions, warping only landmarks and measure polylines, then warps the mesh once and
-  reports the residual of every measure (:mod:`.solve`). The zones' scales are not
+  reports the residual of every measure (:mod:`.clone`). The zones' scales are not
   independent: overlapping zones and mirror images are pulled alike, and mirror partners share
   a scale where both the expression and the target are symmetric (:mod:`.symmetry`). The
   solve's settings are one :class:`CloneOptions` passed down (default

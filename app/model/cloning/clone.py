@@ -95,6 +95,8 @@ class CloneResult:
     intersecting_triangles: int | None = None
     # ... of which where an opening's two margins meet (lips or lids pressing through)
     crossings_at_openings: int | None = None
+    # The solve's settings the clone was made with (the verdict weighs measures as they did).
+    options: CloneOptions | None = None
 
     @property
     def ok(self) -> bool:
@@ -104,7 +106,7 @@ class CloneResult:
     @property
     def verdict(self) -> Verdict:
         """Whether it reads, in words (:func:`app.model.cloning.verdicts.verdict`)."""
-        return verdict(self)
+        return verdict(self, self.options)
 
     def to_dict(self) -> dict:
         judged = self.verdict
@@ -528,4 +530,4 @@ def clone_expression(
                     role=role,
                 )
             )
-    return CloneResult(expr.name, verts, params, report, seconds, evaluations)
+    return CloneResult(expr.name, verts, params, report, seconds, evaluations, options=options)

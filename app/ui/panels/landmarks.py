@@ -393,7 +393,7 @@ class LandmarkPanel(QWidget):
     def closed_openings(self) -> list[str]:
         """The openings (``"eye"``, ``"mouth"``) the findings say are closed."""
         found = [f for f in self.findings() if f.cure == "cut_openings"]
-        return [k for k in ("eye", "mouth") if any(k in f.message.split(":")[0] for f in found)]
+        return [k for k in ("eye", "mouth") if any(f.opening == k for f in found)]
 
     def _update_check(self) -> None:
         if self.entry is None or not self.doc.library.expressions:
@@ -404,6 +404,10 @@ class LandmarkPanel(QWidget):
         if not current:
             self._diagnose_later.start()  # after the landmarks rest (a drag moves them often)
         found = self.findings() if current else None
+        # While a recount is pending, the model's last findings stay on screen (no jumping box).
+        shown = found
+        if shown is None and self._findings is not None and self._findings[0][0] == id(self.entry):
+            shown = self._findings[1]
         items = [
             i
             for i in checklist(
@@ -447,7 +451,7 @@ class LandmarkPanel(QWidget):
         rows = "".join(
             f"<li><span style='color:{'#b00000' if f.breaks else '#a05a00'}'>"
             f"{'✗' if f.breaks else '⚠'}</span> {escape(f.message)}</li>"
-            for f in found or ()
+            for f in shown or ()
         )
         self.findings_label.setText(
             f"<b>Findings</b> (what will go wrong when cloning)<ul style='margin:0'>{rows}</ul>"
@@ -455,7 +459,7 @@ class LandmarkPanel(QWidget):
             else ""
         )
         self.findings_scroll.setVisible(bool(rows))
-        self.cure_button.setVisible(bool(found) and any(f.cure for f in found or ()))
+        self.cure_button.setVisible(any(f.cure for f in shown or ()))
 
     def _update_description(self) -> None:
         code = self.selected()

@@ -42,6 +42,7 @@ from app.model.cloning import apply_expression, record_expression, record_librar
 from app.ui import capture_import
 from app.ui.document import Document
 from app.ui.modal import run_loop
+from app.ui.panels.widgets import VERDICT_COLOUR, VERDICT_MARK
 from app.ui.preview import Preview
 from app.ui.workers import Job
 
@@ -50,7 +51,6 @@ SLIDER_MAX = 150  # percent
 
 
 #: The mark before a clone's verdict in a row.
-VERDICT_MARK = {"reads": "✓", "weak": "⚠", "broken": "✗"}
 
 
 def placeholder(text: str = "…", size: int = THUMB) -> QPixmap:
@@ -369,10 +369,10 @@ class LibraryPanel(QWidget):
                 )
             row.state.setToolTip(tip)
             colour = "#555"
-            if "out of date" in text or (judged is not None and judged.word == "weak"):
-                colour = "#a05a00"
-            if judged is not None and judged.word == "broken":
-                colour = "#b00000"
+            if judged is not None and judged.word != "reads":
+                colour = VERDICT_COLOUR[judged.word]
+            elif "out of date" in text:
+                colour = VERDICT_COLOUR["weak"]
             row.state.setStyleSheet(f"color: {colour}; font-size: 11px;")
 
     # -- thumbnails ---------------------------------------------------------------------------

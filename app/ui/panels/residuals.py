@@ -14,7 +14,7 @@ from PySide6.QtWidgets import (
 )
 
 from app.model.cloning import CloneResult
-from app.ui.panels.widgets import read_only_table
+from app.ui.panels.widgets import VERDICT_COLOUR, read_only_table
 
 COLUMNS = [
     "Expression",
@@ -32,7 +32,6 @@ COLUMNS = [
 
 
 #: The colour of each verdict's word.
-VERDICT_COLOUR = {"reads": "#006400", "weak": "#a05a00", "broken": "#b00000"}
 
 
 def _fmt(v: float, kind: str) -> str:

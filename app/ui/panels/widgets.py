@@ -56,3 +56,8 @@ def read_only_table(
     else:
         header.setSectionResizeMode(QHeaderView.ResizeMode.Interactive)
     return t
+
+
+# A clone's verdict (app.model.cloning.verdicts) as the panels show it.
+VERDICT_MARK = {"reads": "✓", "weak": "⚠", "broken": "✗"}
+VERDICT_COLOUR = {"reads": "#006400", "weak": "#a05a00", "broken": "#b00000"}
