@@ -42,7 +42,13 @@ def add_arguments(p) -> None:
     p.add_argument(
         "--lower-angle", type=float, default=LOWER_ANGLE, help="degrees the lower lids are lowered"
     )
-    p.add_argument("--subdivide", type=int, default=0, help="Loop subdivisions first")
+    p.add_argument(
+        "--subdivide",
+        type=int,
+        default=None,
+        help="Loop subdivisions first (default: as many as a slit needs to have "
+        "enough vertices; none on a fine mesh)",
+    )
     p.add_argument(
         "--groove-weight",
         type=float,
@@ -83,6 +89,8 @@ def run(args, quiet: bool = False):
     write_obj(out, result)
     save_landmarks(out.with_name(out.stem + ".landmarks.json"), opened.landmarks, out.name)
     if not quiet:
+        if opened.subdivisions:
+            print(f"subdivided {opened.subdivisions}x first (the slits were too coarse to cut)")
         for name, ids in opened.cut_paths.items():
             print(f"{name}: cut along {len(ids)} vertices")
         if opened.removed_faces:

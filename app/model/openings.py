@@ -49,6 +49,10 @@ FRAME = ("ex_r", "ex_l", "n")
 # How far the opened lids are turned apart by default (degrees): upper raised, lower lowered.
 EYE_ANGLE = 14.0
 LOWER_ANGLE = 4.0
+#: Fewest vertices along a slit for its lids or lips to bend smoothly; a coarser mesh is
+#: Loop-subdivided first (``subdivisions=None``), at most :data:`MAX_AUTO_SUBDIVISIONS` times.
+MIN_SLIT_VERTICES = 6
+MAX_AUTO_SUBDIVISIONS = 2
 
 
 def _vertex(mesh: TriMesh, p: np.ndarray) -> int:
@@ -63,6 +67,19 @@ def slits(char: Character) -> dict[str, list[np.ndarray]]:
         out[f"eye_{s}"] = [p(f"en_{s}"), 0.5 * (p(f"ps_{s}") + p(f"pi_{s}")), p(f"ex_{s}")]
     out["mouth"] = [p("ch_r"), p("sto"), p("ch_l")]
     return out
+
+
+def _slit_path(mesh: TriMesh, points, groove_weight: float, guided: bool):
+    """``(vertices, path)``: the vertex path a slit is cut along (``guided``: near a smooth
+    curve through its landmarks laid on the surface, its vertices snapped onto the curve, in
+    the copy of the vertices returned; else along the bottom of the mesh's own groove)."""
+    ids = [_vertex(mesh, q) for q in points]
+    guide = None
+    if guided:
+        curve = smooth_curve(points, 48)
+        guide = np.array([sp.point for sp in project_to_surface(mesh, curve)])
+    vertices = mesh.vertices.copy()
+    return vertices, groove_path(vertices, mesh.faces, ids, groove_weight, guide=guide)
 
 
 def cut_features(
@@ -85,13 +102,9 @@ def cut_features(
     for name, points in slits(char).items():
         if name.split("_")[0] not in which:
             continue
-        current = TriMesh(v, f, mesh.name)
-        ids = [_vertex(current, q) for q in points]
-        # The guide: a smooth curve through the landmarks, laid on the surface.
-        guide = np.array([sp.point for sp in project_to_surface(current, smooth_curve(points, 48))])
-        v = v.copy()
         kind = name.split("_")[0]
-        path = groove_path(v, f, ids, groove_weight, guide=None if kind in follow_groove else guide)
+        guided = kind not in follow_groove
+        v, path = _slit_path(TriMesh(v, f, mesh.name), points, groove_weight, guided)
         v, f, copies = cut_along(v, f, path, down)
         paths[name] = path
         inner = path[1:-1]
@@ -301,6 +314,32 @@ class Opened:
     removed_faces: int = 0
     closed_mesh: TriMesh | None = None  # after the cut, before the eyes were opened
     closed_landmarks: LandmarkSet | None = None
+    subdivisions: int = 0  # Loop subdivisions made before the cut
+
+
+def slit_vertices(mesh: TriMesh, landmarks: LandmarkSet, which) -> dict[str, int]:
+    """How many vertices each slit of ``which`` ("eye", "mouth") would be cut along."""
+    char = Character(mesh, landmarks, mesh.name)
+    out = {}
+    for name, points in slits(char).items():
+        if name.split("_")[0] not in which:
+            continue
+        out[name] = len(_slit_path(mesh, points, 2.0, True)[1])
+    return out
+
+
+def auto_subdivisions(mesh: TriMesh, landmarks: LandmarkSet, which) -> int:
+    """Loop subdivisions needed for every slit of ``which`` to have
+    :data:`MIN_SLIT_VERTICES` (0 on a fine enough mesh; at most
+    :data:`MAX_AUTO_SUBDIVISIONS`)."""
+    times = 0
+    while times < MAX_AUTO_SUBDIVISIONS:
+        counts = slit_vertices(mesh, landmarks, which)
+        if not counts or min(counts.values()) >= MIN_SLIT_VERTICES:
+            break
+        mesh, landmarks = subdivide(mesh, landmarks, 1)
+        times += 1
+    return times
 
 
 def open_character(
@@ -310,11 +349,14 @@ def open_character(
     pockets=(),
     eye_angle: float = EYE_ANGLE,
     lower_angle: float = LOWER_ANGLE,
-    subdivisions: int = 0,
+    subdivisions: int | None = None,
     groove_weight: float = 2.0,
     follow_groove=(),
 ) -> Opened:
     """Cut (``cut``) or clear (``pockets``) the eye and mouth openings and open the eyes.
+
+    ``subdivisions``: Loop subdivisions first; ``None`` (default) as many as a slit needs to
+    have :data:`MIN_SLIT_VERTICES` (:func:`auto_subdivisions`: none on a fine mesh).
 
     Raises
     ------
@@ -327,6 +369,8 @@ def open_character(
         raise InputError(
             f"{mesh.name}: the openings need landmarks {', '.join(missing)}: place them first"
         )
+    if subdivisions is None:
+        subdivisions = auto_subdivisions(mesh, landmarks, tuple(cut)) if cut else 0
     if subdivisions:
         mesh, landmarks = subdivide(mesh, landmarks, subdivisions)
     char = Character(mesh, landmarks, mesh.name)
@@ -345,4 +389,4 @@ def open_character(
     if ("eye" in cut or "eye" in pockets) and eye_angle:
         vertices = open_eyes(closed, lms_closed, eye_angle, lower_angle)
     out = TriMesh(np.round(vertices, 6), closed.faces, mesh.name)
-    return Opened(out, reproject(out, lms_closed), paths, removed, closed, lms_closed)
+    return Opened(out, reproject(out, lms_closed), paths, removed, closed, lms_closed, subdivisions)

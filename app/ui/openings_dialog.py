@@ -211,8 +211,13 @@ class CutOpeningsDialog(QDialog):
         cuts = ", ".join(f"{k} ({len(v)} vertices)" for k, v in opened.cut_paths.items())
         removed = f"; {opened.removed_faces} hidden faces deleted" if opened.removed_faces else ""
         added = opened.mesh.n_vertices - self.entry.mesh.n_vertices
+        finer = (
+            f"Subdivided {opened.subdivisions}x first (too coarse to cut). "
+            if opened.subdivisions
+            else ""
+        )
         self.status.setText(
-            f"Cut along {cuts or 'nothing'}{removed}: {opened.mesh.n_vertices} vertices "
+            f"{finer}Cut along {cuts or 'nothing'}{removed}: {opened.mesh.n_vertices} vertices "
             f"({added:+d}), {len(opened.mesh.faces)} faces. OK replaces the model's mesh and "
             "landmarks (one undo step)."
         )
