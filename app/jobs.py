@@ -25,6 +25,7 @@ from app.model.cloning import (
     apply_expression,
     check_surface,
     clone_expression,
+    guard_squeeze,
 )
 from app.model.landmarks import load_landmarks
 from app.model.library import Library, load_library
@@ -88,7 +89,9 @@ def clone_to_target(
         clone = clone_expression(e, library, target, options=options)
         extra = None if residuals is None else residuals.displacement(e, target)
         if extra is not None:
-            clone = replace(clone, vertices=clone.vertices + extra, residual=True)
+            clone = guard_squeeze(
+                replace(clone, vertices=clone.vertices + extra, residual=True), target
+            )
         clones.append(check_surface(clone, target))
     return TargetResult(target, clones)
 

@@ -231,7 +231,14 @@ def predict(api, src: Source, target: Target, name: str, method: str, cache: dic
             return cache["rules"]
         base_lms, fields = src.residuals
         extra = api.transfer_residual(fields[name], base_lms, char) if name in fields else 0.0
-        return cache["rules"] + extra
+        verts = cache["rules"] + extra
+        floor = (src.options or api.DEFAULT_OPTIONS).squeeze_floor
+        if floor:  # as app.jobs.clone_to_target: the guard again after the residual
+            mesh = char.mesh
+            verts = api.guard_compression(
+                mesh.vertices, verts, mesh.faces, floor, frames=mesh.squeeze_frames
+            )[0]
+        return verts
     return char.mesh.vertices + target.dense.displacement(method, src.displacement[name])
 
 

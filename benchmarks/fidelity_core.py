@@ -63,11 +63,12 @@ def app_api():
     from types import SimpleNamespace
 
     from app.core.mesh import TriMesh
+    from app.deform.compression import guard_compression
     from app.deform.geometry import closest_points_on_triangles
     from app.io.meshes import read_glb_targets
     from app.model.capture import library_residuals, transfer_residual
     from app.model.character import Character
-    from app.model.cloning import clone_expression
+    from app.model.cloning import DEFAULT_OPTIONS, clone_expression
     from app.model.landmarks import (
         LandmarkSet,
         SurfacePoint,
@@ -83,6 +84,8 @@ def app_api():
         transfer_residual=transfer_residual,
         Character=Character,
         clone_expression=clone_expression,
+        guard_compression=guard_compression,
+        DEFAULT_OPTIONS=DEFAULT_OPTIONS,
         LandmarkSet=LandmarkSet,
         SurfacePoint=SurfacePoint,
         closest_points_on_triangles=closest_points_on_triangles,

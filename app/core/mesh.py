@@ -64,6 +64,14 @@ class TriMesh:
         return cKDTree(self.vertices)
 
     @cached_property
+    def squeeze_frames(self):
+        """The triangles' frames the squeeze guard needs
+        (:func:`app.deform.compression.neutral_frames`), made once."""
+        from app.deform.compression import neutral_frames
+
+        return neutral_frames(self.vertices, self.faces)
+
+    @cached_property
     def vertex_faces(self) -> tuple[np.ndarray, np.ndarray]:
         """The triangles around each vertex, as CSR arrays ``(indptr, faces)``: those of vertex
         ``i`` are ``faces[indptr[i]:indptr[i + 1]]`` (:func:`app.deform.geometry.vertex_faces`).

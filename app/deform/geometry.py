@@ -95,6 +95,36 @@ def folded_faces(neutral, deformed, faces) -> np.ndarray:
     return ok & ((n0 * n1).sum(axis=1) < 0)
 
 
+def creased_faces(neutral, deformed, faces) -> np.ndarray:
+    """Triangles where the surface folds over onto itself, as a bool mask ``(m,)``: those with
+    a neighbour across an edge that faced about the same way in ``neutral`` (normals less
+    than 60 degrees apart: not a sharp edge of the model, where the inner corner of the lips
+    meets) and faces the opposite way in ``deformed`` (more than 90 degrees apart).
+
+    Unlike :func:`folded_faces` a region turned as a whole (a lid rolled over the eye, a jaw
+    swung open) is not creased: only a triangle turned against its own neighbours is.
+    Degenerate triangles (area below 1e-9 of the median) take no part."""
+    f = _faces(faces)
+    out = np.zeros(len(f), dtype=bool)
+    if not len(f):
+        return out
+    n0 = face_normals(neutral, f, unit=False)
+    n1 = face_normals(deformed, f, unit=False)
+    area = np.linalg.norm(n0, axis=1)
+    ok = area > 1e-9 * np.median(area)
+    keys, _ = _edge_keys(f)
+    owner = np.tile(np.arange(len(f)), 3)
+    order = np.argsort(keys, kind="stable")
+    k, o = keys[order], owner[order]
+    pair = np.flatnonzero(k[1:] == k[:-1])  # interior edges: consecutive equal keys
+    a, b = o[pair], o[pair + 1]
+    cos0 = (n0[a] * n0[b]).sum(axis=1) / np.maximum(area[a] * area[b], 1e-300)
+    flipped = ok[a] & ok[b] & (cos0 > 0.5) & ((n1[a] * n1[b]).sum(axis=1) < 0)
+    out[a[flipped]] = True
+    out[b[flipped]] = True
+    return out
+
+
 def vertex_normals(vertices, faces, fallback=None) -> np.ndarray:
     """Unit vertex normals, the area-weighted mean of the incident face normals.
 

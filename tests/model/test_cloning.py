@@ -64,14 +64,18 @@ def test_near_zero_measure_is_refused_not_divided(base, small_library):
 
 def test_clone_onto_similar_copy_reproduces_the_base_exactly(base, small_library, face_mesh):
     """Rules live in the face frame and scale with measures: a rotated, scaled, moved copy
-    of the base must receive exactly the transformed expression."""
+    of the base must receive exactly the transformed expression (after the squeeze guard,
+    which a similarity does not change either)."""
+    from app.deform.compression import guard_compression
+
     lib, _ = record_library(small_library, base)
     pts = {c: similarity(p) for c, p in landmark_points(face_mesh).items()}
     moved_mesh = TriMesh(similarity(face_mesh.vertices), face_mesh.faces, "copy")
     target = make_character(moved_mesh, pts, "copy")
+    v, f = face_mesh.vertices, face_mesh.faces
     for expr in lib.expressions:
         res = clone_expression(expr, lib, target)
-        expected = similarity(apply_expression(expr, base, lib))
+        expected = similarity(guard_compression(v, apply_expression(expr, base, lib), f)[0])
         np.testing.assert_allclose(res.vertices, expected, atol=1e-8 * target.frame.scale)
         assert res.ok, [r.to_dict() for r in res.residuals if not r.ok]
         for r in res.residuals:
@@ -160,7 +164,7 @@ def test_the_jobs_count_folded_and_intersecting_triangles_into_the_report(
 ):
     """A clone from the jobs carries its folds and crossings (a bare clone does not: None),
     the counts are the surface check's, and the report says them per expression."""
-    from app.deform.geometry import folded_faces
+    from app.deform.geometry import creased_faces
     from app.jobs import TargetResult, clone_to_target
     from app.model.cloning import check_surface, surface_damage
 
@@ -182,7 +186,7 @@ def test_the_jobs_count_folded_and_intersecting_triangles_into_the_report(
     v[upper] -= target.frame.axis("y") * 0.5 * target.frame.scale
     folded, crossing, _ = surface_damage(target, v)
     assert crossing > 0 and folded == int(
-        folded_faces(target.mesh.vertices, v, target.mesh.faces).sum()
+        creased_faces(target.mesh.vertices, v, target.mesh.faces).sum()
     )
     doc = TargetResult(target, job.clones).report()
     for e, res in zip(doc["expressions"], job.clones, strict=True):

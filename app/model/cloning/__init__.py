@@ -25,6 +25,7 @@ from app.model.cloning.clone import (
     MeasureResidual,
     check_surface,
     clone_expression,
+    guard_squeeze,
     surface_damage,
 )
 from app.model.cloning.options import (
@@ -70,6 +71,7 @@ __all__ = [
     "asymmetry",
     "base_landmarks",
     "check_surface",
+    "guard_squeeze",
     "clone_expression",
     "is_symmetric",
     "landmark_map",

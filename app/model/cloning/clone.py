@@ -9,7 +9,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from app.core.errors import InputError
-from app.deform.geometry import folded_faces
+from app.deform.compression import guard_compression
+from app.deform.geometry import creased_faces
 from app.deform.intersect import created_intersections
 from app.deform.measures import (
     MeasureRefused,
@@ -93,6 +94,7 @@ class CloneResult:
     # check_surface; the jobs check every clone they make).
     folded_triangles: int | None = None
     intersecting_triangles: int | None = None
+    squeezed_triangles: int = 0  # squeezed below the floor before the guard relaxed them
     # ... of which where an opening's two margins meet (lips or lids pressing through)
     crossings_at_openings: int | None = None
     # The solve's settings the clone was made with (the verdict weighs measures as they did).
@@ -119,6 +121,7 @@ class CloneResult:
             "evaluations": self.evaluations,
             "residual_applied": self.residual,
             "folded_triangles": self.folded_triangles,
+            "squeezed_triangles_relaxed": self.squeezed_triangles,
             "intersecting_triangles": self.intersecting_triangles,
             "crossings_at_openings": self.crossings_at_openings,
             "zones": [
@@ -156,17 +159,34 @@ def _distance_to_lines(points: np.ndarray, target: Character) -> np.ndarray:
 
 def surface_damage(target: Character, vertices: np.ndarray) -> tuple[int, int, int]:
     """``(folded, intersecting, at_openings)`` triangles of ``vertices`` on ``target``'s mesh:
-    turned over from the neutral (:func:`app.deform.geometry.folded_faces`); crossing a
+    folded over onto their neighbours (:func:`app.deform.geometry.creased_faces`; a region
+    turned as a whole, a lid rolled over the eye, is not folded); crossing a
     triangle they did not cross in the neutral
     (:func:`app.deform.intersect.created_intersections`); and of those, the ones within
     :data:`AT_OPENING` iod of an opening's line (:data:`OPENING_LINES`), where the lips or the
     lids press through each other rather than the surface piercing itself elsewhere."""
     mesh = target.mesh
-    folded = int(folded_faces(mesh.vertices, vertices, mesh.faces).sum())
+    folded = int(creased_faces(mesh.vertices, vertices, mesh.faces).sum())
     crossing = created_intersections(mesh.vertices, vertices, mesh.faces, 1e-9 * target.frame.scale)
     centres = mesh.vertices[mesh.faces[crossing]].mean(axis=1)
     near = _distance_to_lines(centres, target) <= AT_OPENING * target.frame.scale
     return folded, int(len(crossing)), int(near.sum())
+
+
+def guard_squeeze(result: CloneResult, target: Character) -> CloneResult:
+    """The result with no triangle squeezed below its options' ``squeeze_floor``
+    (:func:`app.deform.compression.guard_compression`; unchanged when the floor is 0), and
+    how many were, added to its :attr:`CloneResult.squeezed_triangles`."""
+    floor = (result.options or DEFAULT_OPTIONS).squeeze_floor
+    if not floor:
+        return result
+    mesh = target.mesh
+    verts, low = guard_compression(
+        mesh.vertices, result.vertices, mesh.faces, floor, frames=mesh.squeeze_frames
+    )
+    if not low:
+        return result
+    return replace(result, vertices=verts, squeezed_triangles=result.squeezed_triangles + low)
 
 
 def check_surface(result: CloneResult, target: Character) -> CloneResult:
@@ -530,4 +550,5 @@ def clone_expression(
                     role=role,
                 )
             )
-    return CloneResult(expr.name, verts, params, report, seconds, evaluations, options=options)
+    result = CloneResult(expr.name, verts, params, report, seconds, evaluations, options=options)
+    return guard_squeeze(result, target)

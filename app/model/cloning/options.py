@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from app.deform.compression import SQUEEZE_FLOOR
 from app.deform.measures import (
     is_length,
 )
@@ -66,6 +67,10 @@ class CloneOptions:
         The map is used on targets whose landmarks are within this root-mean-square distance
         (in the target's iod) of the base's brought onto them by a similarity; the zones of
         a target farther from the base's shape (a cartoon, an animal) are placed by the rules.
+    squeeze_floor : float
+        The clone's squeeze guard (:func:`app.deform.compression.guard_compression`): no
+        triangle of the result is squeezed below this share of its size in any direction, so
+        that any two clones mixed at full weight do not fold; 0 turns the guard off.
     """
 
     held_weight: float = 0.3
@@ -87,6 +92,7 @@ class CloneOptions:
     map_smoothing: float = 1.0
     map_spline: bool = True
     map_within: float = 0.15
+    squeeze_floor: float = SQUEEZE_FLOOR
 
 
 DEFAULT_OPTIONS = CloneOptions()
