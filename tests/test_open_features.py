@@ -140,3 +140,20 @@ def test_openings_command_names_the_missing_landmarks(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "ps_r" in err and "sto" in err and "Traceback" not in err
     assert not (tmp_path / "x.obj").exists()
+
+
+def test_a_coarse_mesh_is_subdivided_before_its_openings_are_cut():
+    """Spot (829 vertices) landmarked as a new user would (benchmarks/new_characters.py):
+    its eye slits span fewer vertices than a cut needs, so the cure subdivides first
+    (it failed with "a cut needs a path of at least three vertices" before)."""
+    import sys
+
+    sys.path.insert(0, str(ROOT))
+    from benchmarks.new_characters import DATA, landmark_as_new_user
+
+    doc = json.loads((DATA / "picks.json").read_text())
+    char, steps = landmark_as_new_user("spot", doc["characters"]["spot"])
+    assert steps["subdivisions"] >= 1
+    assert "subdivided" in steps["cure"]
+    assert char.mesh.n_vertices > 829 * 3
+    assert not any("closed" in f for f in steps["after_cure"])
