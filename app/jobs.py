@@ -119,7 +119,11 @@ def export_target(
 
 
 def write_report(path, results: list[TargetResult], library: Library) -> None:
-    doc = {"library": library.name, "targets": [r.report() for r in results]}
+    write_report_doc(path, {"library": library.name, "targets": [r.report() for r in results]})
+
+
+def write_report_doc(path, doc: dict) -> None:
+    """Write a clone report document (``{"library", "targets"}``) atomically."""
     atomic_write_text(path, json.dumps(doc, indent=1, allow_nan=True) + "\n")
 
 

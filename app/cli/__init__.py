@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 
+from app import __version__
 from app.cli import (
     apply,
     capture,
@@ -50,6 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
         "zones. With no command, starts the desktop application.",
     )
     p.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
+    p.add_argument("--version", action="version", version=f"expression-cloning {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     for command in COMMANDS:
         sp = sub.add_parser(command.name, help=command.help, description=command.description)

@@ -94,7 +94,9 @@ def run_command(args: argparse.Namespace) -> int:
 
 
 def progress_bar(total: int, desc: str, quiet: bool):
-    """A progress bar on stderr, counting expressions (none when quiet or for one)."""
+    """A progress bar on stderr, counting expressions: only on a terminal (a log or a pipe
+    gets no ``\\r`` lines; the commands print plain lines there), none when quiet or for one.
+    Its ``write`` prints a line either way."""
     from tqdm import tqdm
 
     return tqdm(
@@ -102,9 +104,16 @@ def progress_bar(total: int, desc: str, quiet: bool):
         desc=desc,
         unit="expr",
         file=sys.stderr,
-        disable=quiet or total <= 1,
+        disable=quiet or total <= 1 or not _is_terminal(sys.stderr),
         leave=False,
     )
+
+
+def _is_terminal(stream) -> bool:
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError):
+        return False
 
 
 def read_targets(args) -> list:

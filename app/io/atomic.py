@@ -3,14 +3,23 @@
 The data goes to a temporary file in the target's directory (same file system, so the final
 ``os.replace`` is an atomic rename), is flushed and fsynced, then renamed onto the target. If
 anything fails before the rename, the temporary file is removed and the old target is untouched.
+
+A process killed before the rename leaves its temporary behind. Temporaries are named
+``.<name>.<host>-<pid>.<random>.tmp`` so that :func:`remove_stale_temporaries` can tell a dead
+writer's from a live one's: the next write of the same file removes them, and the application
+and ``clone`` sweep their folders at start (``docs/DESIGN-DECISIONS.md``, "Crash and batch
+safety").
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import re
+import socket
 import stat
 import tempfile
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
@@ -26,6 +35,99 @@ def _current_umask() -> int:
 
 
 _UMASK = _current_umask()
+
+#: A temporary written on another machine (a shared folder) is stale after this many seconds.
+FOREIGN_STALE_SECONDS = 24 * 3600
+
+
+def _host() -> str:
+    return re.sub(r"[^A-Za-z0-9_]", "_", socket.gethostname()) or "host"
+
+
+def writer_tag() -> str:
+    """``<host>-<pid>``: who writes a temporary (part of its name)."""
+    return f"{_host()}-{os.getpid()}"
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OSError):
+        return True  # exists (another user's), or cannot tell: keep it
+    return True
+
+
+def tag_is_stale(tag: str, mtime: float) -> bool:
+    """Whether the writer ``<host>-<pid>`` of a file modified at ``mtime`` is gone.
+
+    A writer on this machine is gone when its process is; one on another machine (a shared
+    folder) after :data:`FOREIGN_STALE_SECONDS`; a name without a tag (older versions wrote
+    ``.<name>.<random>.tmp``) is always stale.
+    """
+    host, _, pid = tag.rpartition("-")
+    if not host or not pid.isdigit():
+        return True
+    if host == _host():
+        return int(pid) != os.getpid() and not _pid_alive(int(pid))
+    return time.time() - mtime > FOREIGN_STALE_SECONDS
+
+
+def _temporary_tag(name: str) -> str | None:
+    """The writer tag of a temporary's file name, ``""`` for an untagged one, ``None`` if the
+    name is not one of this module's temporaries."""
+    if not (name.startswith(".") and name.endswith(".tmp")):
+        return None
+    parts = name[1:-4].rsplit(".", 2)
+    if len(parts) < 2 or not re.fullmatch(r"[a-z0-9_]{8}", parts[-1]):
+        return None  # not mkstemp's random part: someone else's file
+    if len(parts) == 3 and re.fullmatch(r"[A-Za-z0-9_]+-\d+", parts[1]):
+        return parts[1]
+    return ""
+
+
+def remove_stale_temporaries(directory: str | os.PathLike, name: str | None = None) -> list[Path]:
+    """Remove the temporaries that killed writers left in ``directory``.
+
+    Parameters
+    ----------
+    directory : str or path-like
+        The folder to sweep (a missing folder has none).
+    name : str, optional
+        Only the temporaries of this file name (what :func:`atomic_writer` does before it
+        writes); default: every temporary of this module.
+
+    Returns
+    -------
+    list of Path
+        The files removed. A temporary of a writer that is still running is kept.
+    """
+    folder = Path(directory)
+    pattern = f".{glob_escape(name)}.*.tmp" if name else ".*.tmp"
+    removed: list[Path] = []
+    try:
+        candidates = list(folder.glob(pattern))
+    except OSError:
+        return removed
+    for f in candidates:
+        tag = _temporary_tag(f.name)
+        if tag is None:
+            continue
+        try:
+            st = f.lstat()
+            if not stat.S_ISREG(st.st_mode) or not tag_is_stale(tag, st.st_mtime):
+                continue
+            f.unlink()
+        except OSError:
+            continue
+        removed.append(f)
+    return removed
+
+
+def glob_escape(text: str) -> str:
+    """``text`` with the glob's special characters escaped (``glob.escape`` for a name)."""
+    return re.sub(r"([*?\[])", r"[\1]", text)
 
 
 def _oserror_message(path: Path, err: OSError) -> str:
@@ -59,7 +161,10 @@ def atomic_writer(path: str | os.PathLike, *, text: bool = False) -> Iterator[IO
     target = Path(path)
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp_name = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+        remove_stale_temporaries(target.parent, target.name)
+        fd, tmp_name = tempfile.mkstemp(
+            dir=target.parent, prefix=f".{target.name}.{writer_tag()}.", suffix=".tmp"
+        )
     except OSError as err:
         raise InputError(_oserror_message(target, err)) from err
     tmp = Path(tmp_name)

@@ -15,7 +15,14 @@ from PySide6.QtCore import QObject, QStandardPaths, QTimer
 from PySide6.QtWidgets import QFileDialog, QMessageBox
 
 from app.core.errors import InputError
-from app.model.project import MissingMeshError, Project, load_project, save_project
+from app.io.atomic import remove_stale_temporaries
+from app.model.project import (
+    MissingMeshError,
+    Project,
+    load_project,
+    residuals_file,
+    save_project,
+)
 from app.ui import edits
 from app.ui.document import entry_from_mesh
 from app.ui.window import APP_NAME
@@ -55,6 +62,8 @@ class ProjectFiles(QObject):
         self.dirty_without_undo = False
         self._autosave = QTimer(self)
         self._autosave.timeout.connect(self.write_recovery)
+        # An autosave killed mid-write leaves its temporaries (.recovery*.tmp): swept at start.
+        remove_stale_temporaries(self.recovery_dir)
 
     def start_autosave(self, interval_ms: int) -> None:
         self._autosave.setInterval(interval_ms)
@@ -164,6 +173,8 @@ class ProjectFiles(QObject):
                 return False
         self.doc.set_project(project)
         self.dirty_without_undo = bool(relocated)  # the new mesh locations are unsaved
+        for name in (Path(path).name, residuals_file(Path(path)).name):  # a save killed earlier
+            remove_stale_temporaries(Path(path).parent, name)
         self.add_recent(path)
         self.update_title()
         return True
