@@ -31,6 +31,8 @@ from app.core.errors import InputError
 
 #: Seconds between two rewrites of the report while targets are committed.
 REPORT_EVERY = 2.0
+#: How long ``--scheduler`` waits to reach the scheduler.
+CONNECT_TIMEOUT = "10s"
 
 
 def add_arguments(c) -> None:
@@ -45,6 +47,14 @@ def add_arguments(c) -> None:
         metavar="NPZ",
         help="add the per-vertex residuals of a capture (capture --residual writes "
         "<library>.residuals.npz) after the zones: not rules, off by default",
+    )
+    c.add_argument(
+        "--name",
+        choices=("stem", "folder"),
+        default="stem",
+        help="name each target's outputs after its file's stem (default: chars/ann/head.obj "
+        "-> head.glb) or its folder and stem (-> ann_head.glb); two targets of one name are "
+        "refused before anything is written",
     )
     c.add_argument(
         "--keep-going",
@@ -102,45 +112,36 @@ class Target:
     name: str
 
 
-def output_names(meshes: list[str]) -> list[str]:
-    """A distinct output name per mesh: its stem, or for stems that clash (case-insensitive,
-    as on Windows and macOS file systems) the stem prefixed with as many parent folders as
-    tell them apart (``a/suzanne.obj``, ``b/suzanne.obj`` -> ``a_suzanne``, ``b_suzanne``),
-    then with the extension, then numbered."""
+def output_names(meshes: list[str], by: str = "stem") -> list[str]:
+    """The output name of each mesh: its stem (``by="stem"``), or its folder's name and its
+    stem (``by="folder"``: ``chars/ann/head.obj`` -> ``ann_head``). A name depends on its
+    own path alone, never on the other targets of the batch, so a target keeps its files'
+    names whichever batch clones it.
+
+    Raises
+    ------
+    InputError
+        If two names are the same (ignoring case, as Windows and macOS file systems do),
+        before anything is written.
+    """
     paths = [Path(m) for m in meshes]
-
-    def candidate(p: Path, depth: int) -> str:
-        parts = [q.name for q in list(p.resolve().parents)[:depth] if q.name][::-1]
-        return "_".join([*parts, p.stem])
-
-    names = [p.stem for p in paths]
-    for depth in range(1, 1 + max((len(p.resolve().parents) for p in paths), default=0)):
-        clash = _clashing(names)
-        if not clash:
-            return names
-        names = [
-            candidate(p, depth) if i in clash else n
-            for i, (p, n) in enumerate(zip(paths, names, strict=True))
-        ]
-    clash = _clashing(names)
-    names = [
-        f"{n}_{p.suffix.lstrip('.')}" if i in clash else n
-        for i, (p, n) in enumerate(zip(paths, names, strict=True))
-    ]
-    seen: dict[str, int] = {}
-    out = []
-    for n in names:
-        k = seen.get(n.casefold(), 0) + 1
-        seen[n.casefold()] = k
-        out.append(n if k == 1 else f"{n}_{k}")
-    return out
-
-
-def _clashing(names: list[str]) -> set[int]:
-    by: dict[str, list[int]] = {}
+    if by == "folder":
+        names = [f"{p.resolve().parent.name}_{p.stem}" for p in paths]
+    else:
+        names = [p.stem for p in paths]
+    first: dict[str, int] = {}
     for i, n in enumerate(names):
-        by.setdefault(n.casefold(), []).append(i)
-    return {i for group in by.values() if len(group) > 1 for i in group}
+        j = first.setdefault(n.casefold(), i)
+        if j != i:
+            hint = (
+                "; --name folder names them after their folders"
+                if by == "stem" and paths[i].resolve().parent != paths[j].resolve().parent
+                else "; rename one, or clone them into two --out folders"
+            )
+            raise InputError(
+                f"{meshes[i]}: its outputs would be named {n!r}, like those of {meshes[j]}{hint}"
+            )
+    return names
 
 
 def plan_targets(args) -> list[Target]:
@@ -164,7 +165,7 @@ def plan_targets(args) -> list[Target]:
         if key in seen:
             raise InputError(f"{mesh}: given twice (with the landmarks {lp})")
         seen[key] = len(seen)
-    names = output_names([m for m, _ in pairs])
+    names = output_names([m for m, _ in pairs], args.name)
     return [
         Target(i, str(m), str(lms or landmarks_beside(m)), n)
         for i, ((m, lms), n) in enumerate(zip(pairs, names, strict=True))
@@ -371,7 +372,7 @@ def _run_dask(args, targets, groups, bar):
     import secrets
 
     try:
-        client = Client(args.scheduler, timeout="20s")
+        client = Client(args.scheduler, timeout=CONNECT_TIMEOUT)
     except (OSError, TimeoutError, ValueError) as exc:
         raise InputError(f"--scheduler {args.scheduler}: cannot reach it ({exc})") from None
     run = f"clone-{secrets.token_hex(4)}"
@@ -456,7 +457,7 @@ class _Bar:
 
 
 def run(args) -> int:
-    from app.io.staging import folder_lock, recover_folder
+    from app.io.staging import folder_lock
     from app.jobs import load_default_or
 
     library = load_default_or(args.library)
@@ -475,7 +476,7 @@ def run(args) -> int:
             for t in targets
         ]
     with folder_lock(out_dir):
-        recover_folder(out_dir, lambda entries: _merge_report(report, entries))
+        recover_output(out_dir, report)
         outcomes = _clone_all(args, targets, n_expr, out_dir, report, library.name)
     failed = [o for o in outcomes if o.error]
     if not args.quiet:
@@ -502,6 +503,18 @@ def run(args) -> int:
         for o in failed:
             print(f"  {o.error}", file=sys.stderr)
     return EXIT_BUG if any(o.internal for o in failed) else EXIT_USAGE
+
+
+def recover_output(out_dir: Path, report: Path) -> dict[str, int]:
+    """What ``clone`` does first in its output folder: finish the targets a killed run had
+    committed (their report entries merged), discard the rest, remove stale temporaries
+    (:func:`app.io.staging.recover_folder`; call it with the folder locked)."""
+    from app.io.atomic import remove_stale_temporaries
+    from app.io.staging import recover_folder
+
+    counts = recover_folder(out_dir, lambda payloads: _merge_report(report, payloads))
+    counts["temporaries"] += len(remove_stale_temporaries(report.parent, report.name))
+    return counts
 
 
 def _absolute(args):
