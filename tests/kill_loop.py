@@ -5,24 +5,27 @@ variants in turn, until it is killed (``tests/test_kill_during_write.py``).
 :data:`CLONE_VARIANTS`) into ``OUT``; ``python -m tests.kill_loop project WORKSPACE FOLDER``
 saves two projects in turn to ``FOLDER/project.json`` and autosaves them as the application
 does (``FOLDER/recovery/recovery.json`` and its ``.meta.json``). It prints ``ready`` once its
-imports are done.
+imports are done (for ``clone``, after a first run elsewhere, and ``done`` after each run), so
+that a kill lands in the writing loop.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from pathlib import Path
 
-#: Two runs that write different files for the same targets (expressions, formats).
+#: Two runs that write different files for the same targets: (expressions, format option).
 CLONE_VARIANTS = {
-    "a": ["--expression", "smile", "jaw_open", "--obj"],
-    "b": ["--expression", "brow_up_r", "--ply"],
+    "a": (("smile", "jaw_open"), "--obj"),
+    "b": (("brow_up_r",), "--ply"),
 }
 
 
 def clone_args(workspace: Path, out: Path, variant: str) -> list[str]:
     ws = Path(workspace)
+    expressions, fmt = CLONE_VARIANTS[variant]
     return [
         "clone",
         "--library",
@@ -32,8 +35,12 @@ def clone_args(workspace: Path, out: Path, variant: str) -> list[str]:
         str(ws / "two" / "target.obj"),
         "--out",
         str(out),
+        "--name",
+        "folder",
         "-q",
-        *CLONE_VARIANTS[variant],
+        "--expression",
+        *expressions,
+        fmt,
     ]
 
 
@@ -52,8 +59,7 @@ def projects(workspace: Path):
             mesh = read_mesh(ws / sub / "target.obj")
             lms = load_landmarks(ws / sub / "target.landmarks.json", mesh=mesh)
             entries.append(ModelEntry(sub, ws / sub / "target.obj", mesh, lms))
-        library = load_library(ws / "library.json")
-        library.name = name
+        library = dataclasses.replace(load_library(ws / "library.json"), name=name)
         out.append(Project(entries[0], entries[1:] * 3, library, None, k))
     return out
 
@@ -73,12 +79,17 @@ def autosave(folder: Path, project) -> None:
 def main(argv: list[str]) -> None:
     kind, workspace, out = argv[0], Path(argv[1]), Path(argv[2])
     if kind == "clone":
+        import tempfile
+
         from app.cli import main as cli
 
+        with tempfile.TemporaryDirectory() as scratch:  # imports and compiled kernels loaded
+            cli(clone_args(workspace, Path(scratch), "a"))
         print("ready", flush=True)
         k = 0
         while True:
             cli(clone_args(workspace, out, "ab"[k % 2]))
+            print("done", flush=True)
             k += 1
     else:
         from app.model.project import save_project

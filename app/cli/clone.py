@@ -485,6 +485,10 @@ def run(args) -> int:
                 print(line)
         if len(failed) < len(outcomes) or not failed:
             print(f"report: {report}")
+        peak = max((o.peak_mb for o in outcomes), default=0.0)
+        if peak:
+            where = "this process" if args.jobs == 1 and not args.scheduler else "a worker"
+            print(f"peak memory: {peak:.0f} MB in {where}")
     if not failed:
         return 0
     if not args.keep_going:
