@@ -99,7 +99,11 @@ def main() -> int:
         t = time.perf_counter()
         meshes = make_catalogue(tmp / "chars", args.n)
         print(f"catalogue: {args.n} characters made in {time.perf_counter() - t:.1f} s")
-        print(f"machine: {os.cpu_count()} cores; {len(args.expression or []) or 'all'} expressions")
+        load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+        print(
+            f"machine: {os.cpu_count()} cores, load average {load}; "
+            f"{len(args.expression or []) or 'all'} expressions"
+        )
         rows = []
         wall, peak = run_clone(meshes, tmp / "jobs1", [], args.expression)
         rows.append(("--jobs 1", wall, peak))
