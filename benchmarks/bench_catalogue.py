@@ -14,8 +14,10 @@ start-up (imports, the worker processes' too) counts; the cluster is started bef
 (a studio's runs all the time) and its start-up is printed apart; it runs twice, the second
 time with its workers' imports done, as a studio's cluster is between runs. The peak memory is what
 ``clone`` prints: the largest resident set of a process that cloned (the command itself, a
-``--jobs`` worker or a Dask worker). What is compared: every output file's bytes, and the
-report without its timings (``solve_seconds``).
+``--jobs`` worker or a Dask worker). The CPU time is that of every process involved (the
+command, its workers, the cluster's workers): on a shared machine the wall time depends on
+the other users, the CPU time is what each way of running costs. What is compared: every
+output file's bytes, and the report without its timings (``solve_seconds``).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ import os
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -74,18 +77,63 @@ def outputs(folder: Path) -> dict[str, bytes]:
     return files
 
 
-def run_clone(meshes: list[Path], out: Path, extra: list[str], expressions) -> tuple[float, float]:
-    """Wall seconds of one ``clone`` process and the peak memory it prints (MB, the largest
-    resident set of a process that cloned: this one, or a worker)."""
+class TreeCpu:
+    """CPU seconds (user + system) that this process's descendants spend while it runs: the
+    ``clone`` command, its workers and the cluster's. On a shared machine the wall time
+    depends on the other users; the CPU time is the work each way of running costs."""
+
+    def __init__(self):
+        import psutil
+
+        self.me = psutil.Process()
+        self.base = self._sample()
+        self.last = dict(self.base)
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._poll, daemon=True)
+
+    def _sample(self) -> dict[int, float]:
+        import psutil
+
+        out = {}
+        for child in self.me.children(recursive=True):
+            try:
+                t = child.cpu_times()
+                out[child.pid] = t.user + t.system + t.children_user + t.children_system
+            except psutil.Error:
+                pass
+        return out
+
+    def _poll(self):
+        while not self.stop.wait(0.1):
+            self.last.update(self._sample())
+
+    def __enter__(self):
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.stop.set()
+        self.thread.join()
+
+    @property
+    def seconds(self) -> float:
+        return sum(t - self.base.get(pid, 0.0) for pid, t in self.last.items())
+
+
+def run_clone(meshes: list[Path], out: Path, extra: list[str], expressions):
+    """Wall seconds of one ``clone`` process, the CPU seconds of every process involved, and
+    the peak memory it prints (MB, the largest resident set of a process that cloned: this
+    one, or a worker)."""
     cmd = [sys.executable, str(ROOT / "main.py"), "clone", "--mesh", *map(str, meshes)]
     cmd += ["--out", str(out), *extra]
     if expressions:
         cmd += ["--expression", *expressions]
-    t = time.perf_counter()
-    done = subprocess.run(cmd, check=True, cwd=ROOT, capture_output=True, text=True)
-    wall = time.perf_counter() - t
+    with TreeCpu() as cpu:
+        t = time.perf_counter()
+        done = subprocess.run(cmd, check=True, cwd=ROOT, capture_output=True, text=True)
+        wall = time.perf_counter() - t
     peak = [ln.split()[2] for ln in done.stdout.splitlines() if ln.startswith("peak memory:")]
-    return wall, float(peak[0]) if peak else float("nan")
+    return wall, cpu.seconds, float(peak[0]) if peak else float("nan")
 
 
 def main() -> int:
@@ -105,10 +153,10 @@ def main() -> int:
             f"{len(args.expression or []) or 'all'} expressions"
         )
         rows = []
-        wall, peak = run_clone(meshes, tmp / "jobs1", [], args.expression)
-        rows.append(("--jobs 1", wall, peak))
-        wall, peak = run_clone(meshes, tmp / "jobs2", ["--jobs", "2"], args.expression)
-        rows.append(("--jobs 2", wall, peak))
+        rows.append(("--jobs 1", *run_clone(meshes, tmp / "jobs1", [], args.expression)))
+        rows.append(
+            ("--jobs 2", *run_clone(meshes, tmp / "jobs2", ["--jobs", "2"], args.expression))
+        )
         from distributed import LocalCluster
 
         t = time.perf_counter()
@@ -117,22 +165,32 @@ def main() -> int:
         ) as cluster:
             started = time.perf_counter() - t
             where = ["--scheduler", cluster.scheduler_address]
-            wall, peak = run_clone(meshes, tmp / "dask", where, args.expression)
-            rows.append(("LocalCluster, 2 workers", wall, peak))
+            rows.append(
+                (
+                    "LocalCluster, 2 workers",
+                    *run_clone(meshes, tmp / "dask", where, args.expression),
+                )
+            )
             # Its workers stay up between runs, their imports done: a studio's second run.
-            wall, peak = run_clone(meshes, tmp / "dask_warm", where, args.expression)
-            rows.append(("  the same, second run", wall, peak))
+            rows.append(
+                (
+                    "  the same, second run",
+                    *run_clone(meshes, tmp / "dask_warm", where, args.expression),
+                )
+            )
         print(f"(the LocalCluster started in {started:.1f} s, not counted)")
         ref = outputs(tmp / "jobs1")
-        print(f"\n{'run':<26}{'wall s':>9}{'chars/min':>11}{'peak MB':>9}  outputs")
-        for (label, wall, peak), folder in zip(
-            rows, ("jobs1", "jobs2", "dask", "dask_warm"), strict=True
-        ):
+        print(
+            f"\n{'run':<26}{'wall s':>8}{'chars/min':>10}{'CPU s':>8}{'chars/CPU-min':>14}"
+            f"{'peak MB':>8}  outputs"
+        )
+        folders = ("jobs1", "jobs2", "dask", "dask_warm")
+        for (label, wall, cpu, peak), folder in zip(rows, folders, strict=True):
             same = outputs(tmp / folder) == ref
+            verdict = "reference" if folder == "jobs1" else "identical" if same else "DIFFERENT"
             print(
-                f"{label:<26}{wall:9.1f}{60 * args.n / wall:11.1f}{peak:9.0f}  "
-                f"{'reference' if folder == 'jobs1' else 'identical' if same else 'DIFFERENT'}"
-                f" ({len(ref)} files)"
+                f"{label:<26}{wall:8.1f}{60 * args.n / wall:10.2f}{cpu:8.1f}"
+                f"{60 * args.n / cpu:14.2f}{peak:8.0f}  {verdict} ({len(ref)} files)"
             )
         if any(outputs(tmp / f) != ref for f in ("jobs2", "dask", "dask_warm")):
             return 1

@@ -75,7 +75,7 @@ def add_arguments(c) -> None:
         "--scheduler",
         metavar="ADDRESS",
         help="send each target to a Dask cluster (e.g. tcp://host:8786; the inputs and "
-        "--out on a path every worker sees); see the README, 'Many machines'",
+        "--out on a path every worker sees); see the README, 'Batches'",
     )
     c.add_argument(
         "--retries",
@@ -413,7 +413,7 @@ def _run_dask(args, targets, groups, bar):
 def _internal(t: Target, exc: BaseException) -> Outcome:
     what = f"{type(exc).__name__}: {exc}".strip()
     if isinstance(exc, ModuleNotFoundError) and "app" in str(exc):
-        what += " (start the workers in the project's folder; README, 'Many machines')"
+        what += " (start the workers in the project's folder; README, 'Batches')"
     return Outcome(
         t.index,
         t.name,
