@@ -81,7 +81,7 @@ def test_output_names_by_stem_or_folder_and_clashes_ignoring_case():
 def test_name_folder_gives_each_target_its_folder_s_name(batch, tmp_path, capsys):
     out = tmp_path / "out"
     assert _clone(batch, out, "--name", "folder") == 0
-    err = capsys.readouterr().err
+    out_text, err = capsys.readouterr()
     assert sorted(p.name for p in out.iterdir()) == [
         "clone_report.json",
         "one_target.glb",
@@ -95,6 +95,13 @@ def test_name_folder_gives_each_target_its_folder_s_name(batch, tmp_path, capsys
     assert [(t["target"], t["files"]) for t in report["targets"]] == [
         ("one_target", ["one_target.glb"]),
         ("two_target", ["two_target.glb"]),
+    ]
+    # each expression's status line starts with the report's verdict
+    words = [ln.split()[:3] for ln in out_text.splitlines() if "measures," in ln]
+    assert words == [
+        [e["verdict"], t["target"], e["expression"]]
+        for t in report["targets"]
+        for e in t["expressions"]
     ]
     # plain progress lines, no carriage returns, in what is not a terminal
     assert "\r" not in err

@@ -67,11 +67,13 @@ def folder_lock(folder: str | os.PathLike) -> Iterator[Path]:
         if fcntl is not None:
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except OSError as err:
+            except BlockingIOError as err:
                 raise InputError(
                     f"{path}: another run is writing into this folder; wait for it or "
                     "choose another --out"
                 ) from err
+            except OSError:
+                pass  # a file system without locks (some network mounts): one writer assumed
         yield path
     finally:
         os.close(fd)  # closing the descriptor releases the lock
