@@ -98,7 +98,8 @@ class TreeCpu:
         for child in self.me.children(recursive=True):
             try:
                 t = child.cpu_times()
-                out[child.pid] = t.user + t.system + t.children_user + t.children_system
+                # not children_*: those are counted as the descendants they were
+                out[child.pid] = t.user + t.system
             except psutil.Error:
                 pass
         return out
