@@ -135,6 +135,7 @@ def test_keep_going_clones_the_rest_and_ends_with_a_summary(batch, tmp_path, cap
     assert _clone(batch, out, "--keep-going") == 2
     err = capsys.readouterr().err
     assert "cloned 1 of 2 targets; 1 failed:" in err
+    assert "[1/2] one_target: failed: " in err and "[2/2] two_target: 3 expressions" in err
     assert "one/target.landmarks.json" in err.split("failed:")[1]
     assert sorted(p.name for p in out.iterdir()) == ["clone_report.json", "two_target.glb"]
     report = json.loads((out / "clone_report.json").read_text())

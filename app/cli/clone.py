@@ -574,7 +574,11 @@ def _clone_all(args, targets, n_expr, out_dir: Path, report: Path, library_name:
                     _record(report, unrecorded)
                     last = time.monotonic()
             outcomes.append(o)
-            bar.target_done(o.index, n_expr, "" if o.error else _target_line(o, display_out))
+            if o.error is None:
+                line = _target_line(o, display_out)
+            else:  # with --keep-going, as it happens; without, the error ends the run
+                line = f"{o.name}: failed: {o.error}" if args.keep_going else ""
+            bar.target_done(o.index, n_expr, line)
             if o.error and not args.keep_going:
                 break
     finally:
