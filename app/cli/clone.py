@@ -7,7 +7,8 @@ and this process alone commits what they write (``app.io.staging``) and the repo
 1. **Plan** (:func:`plan_targets`): every target's mesh and landmark file exist, the library,
    expressions and residuals load, and each target gets an output name of its own, before any
    work starts.
-2. **Clone**: each target's files are written into a staging folder of its own inside ``--out``.
+2. **Clone**: each target's files are written into a staging folder of its own inside ``--out``
+   (one per attempt).
 3. **Commit**: a finished target's files are moved into ``--out`` together, its report entry is
    merged into the report (which always describes the files in the folder), and the files an
    older run wrote for it and this one does not are removed. A killed run is brought back to
@@ -181,7 +182,8 @@ class Outcome:
 
     index: int
     name: str
-    files: list[str] = field(default_factory=list)  # names in the staging group
+    group: str = ""  # the staging folder this attempt wrote into
+    files: list[str] = field(default_factory=list)  # names in ``group``
     entry: dict | None = None  # the report's entry
     verdicts: list[tuple[str, str]] = field(default_factory=list)  # (expression, word)
     details: list[str] = field(default_factory=list)  # one status line per expression
@@ -205,14 +207,19 @@ def _cached(kind: str, path, load):
     return _CACHE[key]
 
 
-def clone_target(args, target: Target, group: str, progress=None) -> Outcome:
-    """Clone the library onto one target and write its files into ``group`` (a folder).
+def clone_target(args, target: Target, area: str, progress=None) -> Outcome:
+    """Clone the library onto one target and write its files into a folder of its own in
+    ``area`` (the run's staging area): ``<target>.<random>``, one per attempt, so that a
+    Dask worker presumed lost and still writing never touches the attempt that is committed.
 
     The one job of every runner (this process, ``--jobs`` workers, Dask tasks). Reads what
     ``args`` names (``library``, ``expression``, ``residuals``, the export options); reports
     ``progress(index, done, label)`` per expression. An error in the target's input comes back
     as :attr:`Outcome.error`; anything else raises (a Dask task is then retried).
     """
+    import secrets
+
+    from app.io.staging import group_folder
     from app.jobs import clone_to_target, export_target, load_character, load_default_or
 
     out = Outcome(target.index, target.name)
@@ -230,10 +237,12 @@ def clone_target(args, target: Target, group: str, progress=None) -> Outcome:
                 progress(target.index, done, label)
 
         res = clone_to_target(library, char, args.expression or None, tick, residuals=residuals)
+        group = group_folder(Path(area), f"{target.name}.{secrets.token_hex(4)}")
         written = export_target(res, group, glb=not args.no_glb, obj=args.obj, ply=args.ply)
     except InputError as exc:
         out.error = str(exc)
         return out
+    out.group = str(group)
     out.files = [p.name for p in written]
     out.entry = res.report()
     out.entry["library"] = library.name
@@ -310,20 +319,20 @@ class _DaskProgress:
         self._queue.put([index, done])
 
 
-def _run_serial(args, targets, groups, bar):
+def _run_serial(args, targets, area, bar):
     def progress(index, done, label):
         bar.tick(index, done, label)
 
     for t in targets:
         try:
-            yield clone_target(args, t, groups[t.index], progress)
+            yield clone_target(args, t, area, progress)
         except Exception as exc:
             if args.debug:
                 raise
             yield _internal(t, exc)
 
 
-def _run_pool(args, targets, groups, bar):
+def _run_pool(args, targets, area, bar):
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
@@ -337,8 +346,7 @@ def _run_pool(args, targets, groups, bar):
         pool = ProcessPoolExecutor(max_workers=min(args.jobs, len(targets)), mp_context=ctx)
         try:
             pending = {
-                pool.submit(clone_target, args, t, groups[t.index], _QueueProgress(queue)): t
-                for t in targets
+                pool.submit(clone_target, args, t, area, _QueueProgress(queue)): t for t in targets
             }
             while pending:
                 done, _ = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
@@ -364,7 +372,7 @@ def _drain(queue, bar) -> None:
         bar.tick(index, done)
 
 
-def _run_dask(args, targets, groups, bar):
+def _run_dask(args, targets, area, bar):
     try:
         from distributed import Client, Queue
     except ImportError:
@@ -384,7 +392,7 @@ def _run_dask(args, targets, groups, bar):
                 clone_target,
                 args,
                 t,
-                groups[t.index],
+                area,
                 _DaskProgress(run),
                 key=f"{run}-{t.index}",
                 pure=False,
@@ -537,12 +545,10 @@ def _clone_all(args, targets, n_expr, out_dir: Path, report: Path, library_name:
     from app.io.staging import (
         commit_group,
         discard_area,
-        group_folder,
         new_staging_area,
     )
 
     area = new_staging_area(out_dir)
-    groups = {t.index: str(group_folder(area, t.name)) for t in targets}
     owned = _files_of(report) if report.parent.resolve() == out_dir.resolve() else {}
     order = [t.name for t in targets]
     claimed: dict[str, str] = {}
@@ -551,7 +557,7 @@ def _clone_all(args, targets, n_expr, out_dir: Path, report: Path, library_name:
     last = time.monotonic()
     bar = _Bar(n_expr * len(targets), len(targets), args.quiet)
     runner = _run_dask if args.scheduler else _run_pool if args.jobs > 1 else _run_serial
-    stream = runner(args, targets, groups, bar)
+    stream = runner(args, targets, str(area), bar)
     try:
         for o in stream:
             if o.error is None:
@@ -563,7 +569,7 @@ def _clone_all(args, targets, n_expr, out_dir: Path, report: Path, library_name:
                         f"{targets[o.index].mesh}: its output {clash} is also another target's"
                     )
             if o.error is None:
-                group = Path(groups[o.index])
+                group = Path(o.group)
                 for f in o.files:
                     claimed[f.casefold()] = o.name
                 stale = sorted(set(owned.get(o.name, [])) - set(o.files))
