@@ -4,6 +4,7 @@ checked before work, ``--keep-going``, plain progress in logs, ``--version``."""
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 import numpy as np
@@ -243,17 +244,45 @@ def test_jobs_2_writes_the_serial_run_s_bytes(serial_bundled, tmp_path):
     assert serial == parallel
 
 
-def test_a_dask_cluster_writes_the_serial_run_s_bytes(batch, tmp_path):
+def test_a_dask_cluster_writes_the_serial_run_s_bytes_when_a_worker_dies(serial_bundled, tmp_path):
+    """``--scheduler`` on a 2-worker LocalCluster: the worker running a target is killed
+    (SIGKILL) mid-task; Dask runs the task again on a worker that lives, and the folder is
+    the serial run's, byte for byte, with nothing of the lost attempt left."""
+    import os
+    import signal
+    import threading
+
     import distributed
 
-    serial, out = tmp_path / "serial", tmp_path / "dask"
-    assert _clone(batch, serial, "--obj", "-q") == 0
-    with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
-    ) as cluster:
-        assert _clone(batch, out, "--obj", "-q", "--scheduler", cluster.scheduler_address) == 0
-    assert len(_outputs(out)) == 1 + 2 * 4  # the report, a GLB and 3 OBJs per target
-    assert _outputs(out) == _outputs(serial)
+    out = tmp_path / "out"
+    with (
+        distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as cluster,
+        distributed.Client(cluster) as client,
+    ):
+        pids = client.run(os.getpid)
+        rc = []
+        run = threading.Thread(
+            target=lambda: rc.append(
+                main(_bundled_args(out, "--scheduler", cluster.scheduler_address))
+            )
+        )
+        run.start()
+        killed = None
+        deadline = time.monotonic() + 60
+        while killed is None and run.is_alive() and time.monotonic() < deadline:
+            busy = [a for a, keys in client.processing().items() if keys]
+            if busy:
+                killed = busy[0]
+                os.kill(pids[killed], signal.SIGKILL)
+            time.sleep(0.05)
+        run.join(120)
+        assert killed not in client.scheduler_info()["workers"]  # it did die
+    assert killed is not None, "no task was seen running"
+    assert rc == [0]
+    assert _outputs(out) == _outputs(serial_bundled)
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]
 
 
 def test_an_unreachable_scheduler_is_one_line(batch, tmp_path, capsys, monkeypatch):
