@@ -290,3 +290,12 @@ def test_an_unreachable_scheduler_is_one_line(batch, tmp_path, capsys, monkeypat
     assert _clone(batch, tmp_path / "out", "--scheduler", "tcp://127.0.0.1:9") == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--scheduler tcp://127.0.0.1:9: cannot reach it" in err[0]
+
+
+def test_on_a_terminal_one_bar_counts_every_expression(batch, tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr("app.cli.common._is_terminal", lambda _stream: True)
+    assert _clone(batch, tmp_path / "out") == 0
+    err = capsys.readouterr().err
+    assert "\r" in err and "cloning:" in err  # the bar is drawn
+    assert "6/6" in err  # one bar over both targets' 3 expressions
+    assert "[2/2] two_target" in err
