@@ -16,6 +16,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from app.core.errors import MeshError
+from app.core.surface import SurfaceAttributes
 from app.deform import geometry
 
 
@@ -29,11 +30,15 @@ class TriMesh:
     faces : (m, 3) int64, indices into ``vertices``
     name : str
         Where the mesh came from (a file name), used in messages.
+    attributes : SurfaceAttributes, optional
+        The file's polygons, UVs, normals, materials and groups, keyed to these vertices and
+        to the corners of ``faces`` (:mod:`app.core.surface`); writers put them back.
     """
 
     vertices: np.ndarray
     faces: np.ndarray
     name: str = "mesh"
+    attributes: SurfaceAttributes | None = None
 
     def __post_init__(self):
         v = np.asarray(self.vertices, dtype=np.float64)
@@ -53,6 +58,11 @@ class TriMesh:
             )
         self.vertices = v
         self.faces = f
+        if self.attributes is not None:
+            try:
+                self.attributes.check(f, len(v))
+            except ValueError as err:
+                raise MeshError(f"{self.name}: {err}") from None
 
     @property
     def n_vertices(self) -> int:
@@ -124,5 +134,27 @@ class TriMesh:
         return float(np.linalg.norm(self.vertices.max(axis=0) - self.vertices.min(axis=0)))
 
     def with_vertices(self, vertices: np.ndarray) -> TriMesh:
-        """The same topology with other vertex positions (e.g. an expression)."""
-        return TriMesh(vertices, self.faces, self.name)
+        """The same topology (and attributes) with other vertex positions (an expression)."""
+        return TriMesh(vertices, self.faces, self.name, self.attributes)
+
+    @cached_property
+    def used_vertices(self) -> np.ndarray:
+        """(n,) bool: the vertices some triangle uses."""
+        used = np.zeros(self.n_vertices, dtype=bool)
+        used[self.faces.reshape(-1)] = True
+        return used
+
+    @property
+    def n_unused(self) -> int:
+        """How many vertices no triangle uses (Blender drops them on import)."""
+        return int(self.n_vertices - self.used_vertices.sum())
+
+    def without_unused(self) -> TriMesh:
+        """This mesh with the vertices no triangle uses dropped (the others keep their
+        order; faces and attributes renumbered)."""
+        keep = self.used_vertices
+        if keep.all():
+            return self
+        new_index = np.cumsum(keep) - 1
+        attributes = None if self.attributes is None else self.attributes.without_vertices(keep)
+        return TriMesh(self.vertices[keep], new_index[self.faces], self.name, attributes)

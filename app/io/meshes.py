@@ -20,8 +20,10 @@ import numpy as np
 
 from app.core.errors import InputError, MeshError
 from app.core.mesh import TriMesh
-from app.io import _gltf
-from app.io._plainformats import read_obj, read_off, read_ply, read_stl
+from app.core.surface import SurfaceAttributes
+from app.io import _gltf, _obj
+from app.io._obj import read_obj
+from app.io._plainformats import read_off, read_ply, read_stl
 from app.io._polygons import FormatProblem
 from app.io._vtkformats import read_vtk_legacy, read_vtp, read_vtu
 from app.io.atomic import atomic_write_bytes, atomic_write_text
@@ -57,7 +59,7 @@ def _vtu_geometry(data: bytes, path: Path):
 
 
 _READERS = {
-    ".obj": lambda data, path: read_obj(data),
+    ".obj": lambda data, path: read_obj(data, path.parent),
     ".ply": lambda data, path: read_ply(data),
     ".stl": lambda data, path: read_stl(data),
     ".off": lambda data, path: read_off(data),
@@ -112,13 +114,15 @@ def _parse(path: str | os.PathLike, parse) -> tuple[Path, Any]:
         ) from err
 
 
-def _to_trimesh(vertices: np.ndarray, faces: np.ndarray, name: str) -> TriMesh:
+def _to_trimesh(
+    vertices: np.ndarray, faces: np.ndarray, name: str, attributes: SurfaceAttributes | None = None
+) -> TriMesh:
     if len(faces) == 0:
         raise MeshError(f"{name}: no triangles or polygons")
     if len(vertices) == 0:
         raise MeshError(f"{name}: no vertices")
     try:
-        return TriMesh(vertices, faces, name)
+        return TriMesh(vertices, faces, name, attributes)
     except MeshError as err:
         raise MeshError(_one_line(str(err))) from None
 
@@ -146,8 +150,8 @@ def read_mesh(path: str | os.PathLike) -> TriMesh:
         out-of-range face index, has no triangles or polygons, or an unknown extension. The
         message is one line naming the file.
     """
-    path, (vertices, faces) = _parse(path, lambda data, p: _READERS[p.suffix.lower()](data, p))
-    return _to_trimesh(vertices, faces, path.name)
+    path, parsed = _parse(path, lambda data, p: _READERS[p.suffix.lower()](data, p))
+    return _to_trimesh(*parsed[:2], path.name, parsed[2] if len(parsed) > 2 else None)
 
 
 def read_glb_targets(path: str | os.PathLike) -> tuple[TriMesh, list[tuple[str, np.ndarray]]]:
@@ -204,15 +208,7 @@ def _write(path: str | os.PathLike, data: bytes | str) -> None:
         raise MeshError(str(err)) from err
 
 
-def _obj_text(mesh: TriMesh) -> str:
-    # repr() of a Python float is the shortest string that reads back to the same double
-    lines = [f"# {mesh.name}: {mesh.n_vertices} vertices, {len(mesh.faces)} triangles"]
-    lines += [f"v {x!r} {y!r} {z!r}" for x, y, z in mesh.vertices.tolist()]
-    lines += [f"f {a} {b} {c}" for a, b, c in (mesh.faces + 1).tolist()]
-    return "\n".join(lines) + "\n"
-
-
-def write_obj(path: str | os.PathLike, mesh: TriMesh) -> None:
+def write_obj(path: str | os.PathLike, mesh: TriMesh, materials: bool = True) -> list[str]:
     """Write ``mesh`` as a Wavefront OBJ, atomically.
 
     Parameters
@@ -221,14 +217,36 @@ def write_obj(path: str | os.PathLike, mesh: TriMesh) -> None:
         Target file; parent folders are created, an existing file is replaced only once the
         new one is complete.
     mesh : TriMesh
-        Written with full double precision (coordinates read back bit-for-bit).
+        Written with full double precision (coordinates read back bit-for-bit), every
+        vertex in its order (also those no face uses). With ``mesh.attributes`` the original
+        polygons are written with their ``vt``/``vn`` tables, ``g`` groups and ``usemtl``.
+    materials : bool
+        With materials in the attributes: also write ``<stem>.mtl`` beside the OBJ (each
+        material's own MTL statements, image paths renamed) and copy (or, for images
+        embedded in a glTF, write) its images there.
+
+    Returns
+    -------
+    list of str
+        Notes for the user (a texture that could not be found), usually empty.
 
     Raises
     ------
     MeshError
         If the file cannot be written (the message names it).
     """
-    _write(path, _obj_text(mesh))
+    path = Path(path)
+    attrs = mesh.attributes
+    with_mtl = bool(materials and attrs is not None and attrs.materials)
+    mtl_name = path.with_suffix(".mtl").name if with_mtl else None
+    notes: list[str] = []
+    if with_mtl:
+        assert attrs is not None
+        names, todo = _obj.material_files(attrs.materials, path.parent, path.stem)
+        notes = _obj.copy_images(todo, _write)
+        _write(path.with_suffix(".mtl"), _obj.mtl_text(attrs.materials, names))
+    _write(path, _obj.obj_text(mesh.vertices, mesh.faces, mesh.name, attrs, mtl_name))
+    return notes
 
 
 def _ply_bytes(mesh: TriMesh) -> bytes:

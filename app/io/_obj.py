@@ -1,0 +1,617 @@
+"""Wavefront OBJ (+ MTL): reading with UVs, normals, materials, groups and the original
+polygons kept; writing them back, with the MTL and its images copied beside the OBJ.
+
+Two readers give the same result: a vectorised one (:func:`_read_fast`: the file split into
+lines with numpy, each record kind's numbers parsed at once by numpy's C parser) for files
+written the usual way (one format of face corner throughout, no comments after data, no line
+continuations), and a line-by-line one (:func:`read_obj_reference`) for everything else and
+for the precise message about a bad line. Vertex order is always the file's.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from app.core.surface import Material, SurfaceAttributes, fan_attributes
+from app.io._polygons import FormatProblem, triangulate_polygons
+
+Result = tuple[np.ndarray, np.ndarray, SurfaceAttributes]
+
+
+# ------------------------------------------------------------------------------ MTL
+
+
+def read_mtl(path: Path) -> list[Material]:
+    """The materials of an MTL file (an unreadable file gives none: the OBJ still loads)."""
+    try:
+        text = path.read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        return []
+    out: list[Material] = []
+    for raw in text.splitlines():
+        line = raw.split("#", 1)[0].strip() if not raw.lstrip().startswith("map") else raw.strip()
+        if not line or line.startswith("#"):
+            continue
+        parts = line.split()
+        key = parts[0]
+        if key == "newmtl":
+            out.append(Material(" ".join(parts[1:]) or "material"))
+            continue
+        if not out:
+            continue
+        m = out[-1]
+        m.mtl_lines.append(line)
+        try:
+            if key == "Kd" and len(parts) >= 4:
+                m.base_color = (float(parts[1]), float(parts[2]), float(parts[3]), m.base_color[3])
+            elif key == "d" and len(parts) >= 2:
+                m.base_color = (*m.base_color[:3], float(parts[1]))
+            elif key == "Tr" and len(parts) >= 2:
+                m.base_color = (*m.base_color[:3], 1.0 - float(parts[1]))
+        except ValueError:
+            pass
+        if key.lower().startswith("map_") or key.lower() in ("bump", "disp", "decal", "refl"):
+            image = _map_file(parts[1:], path.parent)
+            if image is not None:
+                m.maps[len(m.mtl_lines) - 1] = image
+                if key == "map_Kd":
+                    m.texture = image
+    return out
+
+
+def _map_file(args: list[str], folder: Path) -> Path | None:
+    """The image a map statement names: its last argument(s) after the options."""
+    if not args:
+        return None
+    name = args[-1]
+    for k in range(len(args)):  # file names with spaces: the longest tail that exists
+        candidate = folder / " ".join(args[k:])
+        if candidate.is_file():
+            return candidate.resolve()
+    return (folder / name).resolve()
+
+
+def _materials(libs: list[str], folder: Path) -> list[Material]:
+    out: list[Material] = []
+    for lib in libs:
+        out += read_mtl(folder / lib)
+    return out
+
+
+# --------------------------------------------------------------------- reference reader
+
+
+def _floats(rows: list[list[str]], width: int, where) -> np.ndarray:
+    try:
+        values = np.array(rows, dtype=np.float64).reshape(-1, width)
+    except ValueError:
+        for i, row in enumerate(rows):
+            for tok in row:
+                try:
+                    float(tok)
+                except ValueError:
+                    raise FormatProblem(f"{where(i)}: bad coordinate {tok!r}") from None
+        raise
+    finite = np.isfinite(values).all(axis=1)
+    if not finite.all():
+        i = int(np.flatnonzero(~finite)[0])
+        raise FormatProblem(f"{where(i)}: non-finite coordinate ({' '.join(rows[i])})")
+    return values
+
+
+def read_obj_reference(data: bytes, folder: Path | None = None) -> Result:
+    """Read an OBJ line by line (any valid file; the reference for the fast reader).
+
+    Records: ``v`` (x y z; a 4th value, w or a colour, ignored), ``vt`` (u v), ``vn``,
+    ``f``/``fo`` with ``i``, ``i/t``, ``i//n`` or ``i/t/n`` corners (negative indices are
+    relative), ``usemtl``, ``mtllib``, ``g``/``o``; others are ignored.
+    """
+    text = data.decode("utf-8", errors="replace")
+    if "\\\n" in text or "\\\r\n" in text:
+        text = text.replace("\\\r\n", " ").replace("\\\n", " ")
+    coords: list[list[str]] = []
+    coord_lines: list[int] = []
+    uvs: list[list[str]] = []
+    uv_lines: list[int] = []
+    normals: list[list[str]] = []
+    normal_lines: list[int] = []
+    conn: list[int] = []
+    conn_uv: list[int] = []
+    conn_n: list[int] = []
+    sizes: list[int] = []
+    face_lines: list[int] = []
+    face_mat: list[int] = []
+    face_group: list[int] = []
+    libs: list[str] = []
+    mat_names: list[str] = []
+    groups: list[str] = []
+    current_mat, current_group = -1, -1
+    for lineno, line in enumerate(text.splitlines(), 1):
+        if "#" in line:
+            line = line[: line.index("#")]
+        parts = line.split()
+        if not parts:
+            continue
+        key = parts[0]
+        if key == "v":
+            if len(parts) < 4:
+                raise FormatProblem(f"line {lineno}: a vertex needs 3 coordinates")
+            coords.append(parts[1:4])
+            coord_lines.append(lineno)
+        elif key == "vt":
+            if len(parts) < 2:
+                raise FormatProblem(f"line {lineno}: a texture coordinate needs a value")
+            uvs.append((parts[1:3] + ["0"])[:2])
+            uv_lines.append(lineno)
+        elif key == "vn":
+            if len(parts) < 4:
+                raise FormatProblem(f"line {lineno}: a normal needs 3 coordinates")
+            normals.append(parts[1:4])
+            normal_lines.append(lineno)
+        elif key in ("f", "fo"):
+            if len(parts) < 4:
+                raise FormatProblem(
+                    f"line {lineno}: a face needs at least 3 vertices, got {len(parts) - 1}"
+                )
+            counts = (len(coords), len(uvs), len(normals))
+            for tok in parts[1:]:
+                fields = tok.split("/")
+                if len(fields) > 3:
+                    raise FormatProblem(f"line {lineno}: bad vertex index {tok!r}")
+                out = []
+                for k, (target, count) in enumerate(
+                    zip((conn, conn_uv, conn_n), counts, strict=True)
+                ):
+                    value = fields[k] if k < len(fields) else ""
+                    if value == "":
+                        if k == 0:
+                            raise FormatProblem(f"line {lineno}: bad vertex index {tok!r}")
+                        out.append((target, -1))
+                        continue
+                    try:
+                        index = int(value)
+                    except ValueError:
+                        raise FormatProblem(f"line {lineno}: bad vertex index {tok!r}") from None
+                    if index == 0:
+                        raise FormatProblem(f"line {lineno}: vertex index 0 (OBJ counts from 1)")
+                    out.append((target, index - 1 if index > 0 else count + index))
+                for target, index in out:
+                    target.append(index)
+            sizes.append(len(parts) - 1)
+            face_lines.append(lineno)
+            face_mat.append(current_mat)
+            face_group.append(current_group)
+        elif key == "usemtl":
+            name = " ".join(parts[1:])
+            if name not in mat_names:
+                mat_names.append(name)
+            current_mat = mat_names.index(name)
+        elif key == "mtllib":
+            libs.append(" ".join(parts[1:]))
+        elif key in ("g", "o"):
+            name = " ".join(parts[1:]) or "default"
+            if name not in groups:
+                groups.append(name)
+            current_group = groups.index(name)
+    vertices = _floats(coords, 3, lambda i: f"line {coord_lines[i]}")
+    uv = _floats(uvs, 2, lambda i: f"line {uv_lines[i]}") if uvs else None
+    nrm = _floats(normals, 3, lambda i: f"line {normal_lines[i]}") if normals else None
+    offsets = np.concatenate([[0], np.cumsum(sizes, dtype=np.int64)])
+    conn_arr = np.asarray(conn, dtype=np.int64)
+    where = _face_line(face_lines)
+    _check_range(conn_arr, offsets, len(vertices), where, "vertex", "vertices")
+    uv_arr = np.asarray(conn_uv, dtype=np.int64)
+    n_arr = np.asarray(conn_n, dtype=np.int64)
+    _check_range(uv_arr, offsets, len(uvs), where, "texture coordinate", "texture coordinates", -1)
+    _check_range(n_arr, offsets, len(normals), where, "normal", "normals", -1)
+    return _result(
+        vertices, conn_arr, offsets, uv, uv_arr, nrm, n_arr,
+        np.asarray(face_mat, dtype=np.int64), mat_names, libs,
+        np.asarray(face_group, dtype=np.int64), groups, folder,
+    )  # fmt: skip
+
+
+def _face_line(face_lines):
+    return lambda i: f"line {face_lines[i]}"
+
+
+def _check_range(conn, offsets, n, where, what, plural, allow=None) -> None:
+    bad = (conn < 0) | (conn >= n)
+    if allow is not None:
+        bad &= conn != allow
+    if bad.any():
+        first = int(np.flatnonzero(bad)[0])
+        face = int(np.searchsorted(offsets, first, side="right")) - 1
+        raise FormatProblem(
+            f"{where(face)}: face refers to {what} {int(conn[first]) + 1} "
+            f"but the file has {n} {plural}"
+        )
+
+
+def _result(
+    vertices, conn, offsets, uv, uv_index, normal, normal_index,
+    face_mat, mat_names, libs, face_group, groups, folder,
+) -> Result:  # fmt: skip
+    faces = triangulate_polygons(conn, offsets, "face")
+    materials = _materials(libs, folder) if folder is not None and libs else []
+    by_name = {m.name: i for i, m in enumerate(materials)}
+    for name in mat_names:
+        if name not in by_name:
+            by_name[name] = len(materials)
+            materials.append(Material(name))
+    if mat_names:
+        lookup = np.array([by_name[n] for n in mat_names] + [-1], dtype=np.int64)
+        polygon_material = lookup[face_mat]  # -1 indexes the trailing -1
+    else:
+        polygon_material = None
+    has_uv = uv is not None and len(uv_index) and (uv_index >= 0).any()
+    has_n = normal is not None and len(normal_index) and (normal_index >= 0).any()
+    attrs = fan_attributes(
+        conn,
+        offsets,
+        uv=uv if has_uv else None,
+        uv_index=uv_index if has_uv else None,
+        normal=normal if has_n else None,
+        normal_index=normal_index if has_n else None,
+        materials=materials,
+        polygon_material=polygon_material,
+        groups=list(groups),
+        polygon_group=face_group if groups else None,
+        mtllib=list(libs),
+    )
+    return vertices, faces, attrs
+
+
+# -------------------------------------------------------------------------- fast reader
+
+
+class _Unusual(Exception):
+    """The file needs the line-by-line reader."""
+
+
+_SPACE = np.array([32, 9, 13], dtype=np.uint8)
+
+
+def _numbers(blob: bytes, dtype, expected: int) -> np.ndarray:
+    if expected == 0:
+        return np.empty(0, dtype=dtype)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # numpy warns (DeprecationWarning) on a bad token
+        try:
+            values = np.fromstring(blob, dtype=dtype, sep=" ")  # type: ignore[call-overload]
+        except (DeprecationWarning, ValueError):
+            raise _Unusual from None
+    if len(values) != expected:
+        raise _Unusual
+    return values
+
+
+def _read_fast(data: bytes, folder: Path | None) -> Result:
+    if b"\\\n" in data or b"\\\r\n" in data:
+        raise _Unusual
+    buf = np.frombuffer(data, dtype=np.uint8)
+    newlines = np.flatnonzero(buf == 10)
+    starts = np.concatenate([[0], newlines + 1])
+    ends = np.concatenate([newlines, [len(buf)]])
+    keep = starts < ends
+    starts, ends = starts[keep], ends[keep]
+    padded = np.concatenate([buf, np.zeros(3, dtype=np.uint8)])
+    c0, c1, c2 = padded[starts], padded[starts + 1], padded[starts + 2]
+    space1 = np.isin(c1, _SPACE)
+    is_v = (c0 == ord("v")) & space1
+    is_vt = (c0 == ord("v")) & (c1 == ord("t")) & np.isin(c2, _SPACE)
+    is_vn = (c0 == ord("v")) & (c1 == ord("n")) & np.isin(c2, _SPACE)
+    is_f = (c0 == ord("f")) & space1
+    if np.isin(c0, _SPACE).any():
+        # indented lines: fine if blank, otherwise the reference reader
+        indented = np.isin(c0, _SPACE)
+        for s, e in zip(starts[indented].tolist(), ends[indented].tolist(), strict=True):
+            if data[s:e].strip():
+                raise _Unusual
+    hashes = int(np.count_nonzero(buf == ord("#")))
+    if hashes and hashes != int(np.count_nonzero(c0 == ord("#"))):
+        raise _Unusual  # a comment after data on a line
+    other = ~(is_v | is_vt | is_vn | is_f) & (c0 != ord("#")) & ~np.isin(c0, _SPACE)
+    libs: list[str] = []
+    mat_names: list[str] = []
+    groups: list[str] = []
+    events: list[tuple[int, str, int]] = []  # (line rank, kind, index)
+    for rank in np.flatnonzero(other).tolist():
+        parts = data[starts[rank] : ends[rank]].decode("utf-8", errors="replace").split()
+        if not parts:
+            continue
+        key = parts[0]
+        if key == "fo" or key.startswith(("v", "f")) and key not in ("vp",):
+            raise _Unusual  # e.g. "fo", or a record glued to its numbers
+        if key == "mtllib":
+            libs.append(" ".join(parts[1:]))
+        elif key == "usemtl":
+            name = " ".join(parts[1:])
+            if name not in mat_names:
+                mat_names.append(name)
+            events.append((rank, "m", mat_names.index(name)))
+        elif key in ("g", "o"):
+            name = " ".join(parts[1:]) or "default"
+            if name not in groups:
+                groups.append(name)
+            events.append((rank, "g", groups.index(name)))
+
+    def blob(mask: np.ndarray, key: bytes) -> bytes:
+        return _gather(data, starts[mask], ends[mask], key)
+
+    n_v, n_vt, n_vn, n_f = (int(m.sum()) for m in (is_v, is_vt, is_vn, is_f))
+    vertices = _numbers(blob(is_v, b"v"), np.float64, 3 * n_v).reshape(-1, 3)
+    uv_text = blob(is_vt, b"vt")
+    uv = None
+    if n_vt:
+        try:
+            uv = _numbers(uv_text, np.float64, 2 * n_vt).reshape(-1, 2)
+        except _Unusual:
+            uv = _numbers(uv_text, np.float64, 3 * n_vt).reshape(-1, 3)[:, :2]
+    normal = _numbers(blob(is_vn, b"vn"), np.float64, 3 * n_vn).reshape(-1, 3) if n_vn else None
+    if not np.isfinite(vertices).all() or (uv is not None and not np.isfinite(uv).all()):
+        raise _Unusual
+    if normal is not None and not np.isfinite(normal).all():
+        raise _Unusual
+    # faces: corners per line from token starts, then the numbers of every corner at once
+    face_text = blob(is_f, b"f")
+    fb = np.frombuffer(face_text, dtype=np.uint8)
+    white = fb <= 32
+    token_pos = np.flatnonzero(~white[1:] & white[:-1])
+    line_end = np.flatnonzero(fb == 10)[1:]  # the text starts with a newline
+    sizes = np.diff(np.concatenate([[0], np.searchsorted(token_pos, line_end)])).astype(np.int64)
+    sizes = sizes[sizes > 0]  # blank lines inside a run of faces
+    if len(sizes) != n_f:
+        raise _Unusual
+    n_corners = int(sizes.sum())
+    if n_f and sizes.min() < 3:
+        raise _Unusual
+    first = face_text.split(None, 1)[0] if n_f else b"1"
+    slashes = first.count(b"/")
+    if slashes > 2 or face_text.count(b"/") != slashes * n_corners:
+        raise _Unusual
+    double = b"//" in first
+    if double and face_text.count(b"//") != n_corners:
+        raise _Unusual
+    width = 1 + slashes - (1 if double else 0)
+    numbers_text = face_text.replace(b"//", b" ").replace(b"/", b" ") if slashes else face_text
+    values = _numbers(numbers_text, np.int64, width * n_corners).reshape(-1, width)
+    conn = values[:, 0]
+    uv_col = values[:, 1] if slashes and not double else None
+    n_col = values[:, -1] if (slashes == 2) else None
+    offsets = np.concatenate([[0], np.cumsum(sizes)])
+    face_rank = np.flatnonzero(is_f)
+    if (values <= 0).any():
+        if (values == 0).any():
+            raise _Unusual
+        # relative indices: counts of each record kind before each face line
+        before = [np.searchsorted(np.flatnonzero(m), face_rank) for m in (is_v, is_vt, is_vn)]
+        per_corner = [np.repeat(b, sizes) for b in before]
+        conn = np.where(conn < 0, per_corner[0] + conn + 1, conn)
+        if uv_col is not None:
+            uv_col = np.where(uv_col < 0, per_corner[1] + uv_col + 1, uv_col)
+        if n_col is not None:
+            n_col = np.where(n_col < 0, per_corner[2] + n_col + 1, n_col)
+    conn = conn - 1
+    uv_index = uv_col - 1 if uv_col is not None else np.full(n_corners, -1, dtype=np.int64)
+    n_index = n_col - 1 if n_col is not None else np.full(n_corners, -1, dtype=np.int64)
+    for index, n in ((conn, n_v), (uv_index, n_vt), (n_index, n_vn)):
+        if len(index) and (index.max() >= n or index.min() < (0 if index is conn else -1)):
+            raise _Unusual  # the reference reader names the line
+    face_mat = np.full(n_f, -1, dtype=np.int64)
+    face_group = np.full(n_f, -1, dtype=np.int64)
+    for kind, target in (("m", face_mat), ("g", face_group)):
+        ranks = np.array([r for r, k, _ in events if k == kind], dtype=np.int64)
+        if len(ranks):
+            which = np.searchsorted(ranks, face_rank) - 1
+            ids = np.array([i for _, k, i in events if k == kind], dtype=np.int64)
+            target[:] = np.where(which >= 0, ids[np.maximum(which, 0)], -1)
+    return _result(
+        vertices, conn, offsets, uv, uv_index, normal, n_index,
+        face_mat, mat_names, libs, face_group, groups, folder,
+    )  # fmt: skip
+
+
+def _gather(data: bytes, s: np.ndarray, e: np.ndarray, key: bytes) -> bytes:
+    """The lines ``[s, e)`` of ``data`` (all starting with ``key`` and a space), without that
+    key, each ending with a newline. Lines of one kind usually come in a few long runs: each
+    run is one slice, its keys removed with ``bytes.replace``."""
+    if not len(s):
+        return b""
+    breaks = np.flatnonzero(s[1:] != e[:-1] + 1) + 1  # not the next line: a new run
+    run_start = np.concatenate([[0], breaks])
+    run_end = np.concatenate([breaks, [len(s)]]) - 1
+    chunks = []
+    for a, b in zip(s[run_start].tolist(), e[run_end].tolist(), strict=True):
+        chunks.append(b"\n" + data[a:b])
+    text = b"".join(chunks) + b"\n"
+    return text.replace(b"\n" + key + b" ", b"\n ").replace(b"\n" + key + b"\t", b"\n ")
+
+
+def read_obj(data: bytes, folder: Path | None = None) -> Result:
+    """Read an OBJ (see the module docstring): ``(vertices, faces, attributes)``."""
+    try:
+        return _read_fast(data, folder)
+    except _Unusual:
+        return read_obj_reference(data, folder)
+
+
+# ------------------------------------------------------------------------------ writing
+
+
+def _fmt(values: np.ndarray) -> list[str]:
+    # repr() of a Python float is the shortest string that reads back to the same double
+    return [" ".join(map(repr, row)) for row in values.tolist()]
+
+
+def obj_text(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    name: str,
+    attributes: SurfaceAttributes | None,
+    mtl_name: str | None,
+) -> str:
+    """The OBJ text: the original polygons with ``vt``/``vn``/``usemtl``/``g`` when the
+    attributes have them, else the triangles."""
+    head = f"# {name}: {len(vertices)} vertices"
+    lines = []
+    if attributes is None:
+        lines.append(f"{head}, {len(faces)} triangles")
+        lines += ["v " + r for r in _fmt(vertices)]
+        lines += [f"f {a} {b} {c}" for a, b, c in (faces + 1).tolist()]
+        return "\n".join(lines) + "\n"
+    a = attributes
+    lines.append(f"{head}, {a.n_polygons} polygons, {len(faces)} triangles")
+    if mtl_name and a.materials and a.polygon_material is not None:
+        lines.append(f"mtllib {mtl_name}")
+    lines += ["v " + r for r in _fmt(vertices)]
+    uv_i = a.uv_index if a.has_uv else None
+    n_i = a.normal_index if a.has_normals else None
+    if uv_i is not None:
+        assert a.uv is not None
+        lines += ["vt " + r for r in _fmt(a.uv)]
+    if n_i is not None:
+        assert a.normal is not None
+        lines += ["vn " + r for r in _fmt(a.normal)]
+    v1 = (a.corner_vertex + 1).astype(str)
+    if uv_i is not None and n_i is not None:
+        corner = np.char.add(np.char.add(np.char.add(v1, "/"), (uv_i + 1).astype(str)), "/")
+        corner = np.char.add(corner, (n_i + 1).astype(str))
+        corner = np.where(
+            uv_i < 0, np.char.add(np.char.add(v1, "//"), (n_i + 1).astype(str)), corner
+        )
+        corner = np.where(
+            n_i < 0, np.char.add(np.char.add(v1, "/"), (uv_i + 1).astype(str)), corner
+        )
+        corner = np.where((uv_i < 0) & (n_i < 0), v1, corner)
+    elif uv_i is not None:
+        corner = np.where(uv_i < 0, v1, np.char.add(np.char.add(v1, "/"), (uv_i + 1).astype(str)))
+    elif n_i is not None:
+        corner = np.where(n_i < 0, v1, np.char.add(np.char.add(v1, "//"), (n_i + 1).astype(str)))
+    else:
+        corner = v1
+    corners = corner.tolist()
+    mat = a.polygon_material if (mtl_name and a.materials) else None
+    grp = a.polygon_group if a.groups else None
+    cur_m, cur_g = -2, -2
+    offsets = a.offsets.tolist()
+    mat_l = mat.tolist() if mat is not None else None
+    grp_l = grp.tolist() if grp is not None else None
+    for p in range(a.n_polygons):
+        if grp_l is not None and grp_l[p] != cur_g:
+            cur_g = grp_l[p]
+            lines.append(f"g {a.groups[cur_g]}" if cur_g >= 0 else "g default")
+        if mat_l is not None and mat_l[p] != cur_m:
+            cur_m = mat_l[p]
+            if cur_m >= 0:
+                lines.append(f"usemtl {a.materials[cur_m].name}")
+        lines.append("f " + " ".join(corners[offsets[p] : offsets[p + 1]]))
+    return "\n".join(lines) + "\n"
+
+
+def mtl_text(materials: list[Material], images: dict[int, str]) -> str:
+    """An MTL of ``materials``: each one's own statements, its image paths replaced by the
+    names in ``images`` (keyed by ``id`` of the source path), else Kd / d / map_Kd."""
+    out = ["# materials written by expression-cloning"]
+    for m in materials:
+        out.append(f"newmtl {m.name}")
+        if m.mtl_lines:
+            for k, line in enumerate(m.mtl_lines):
+                if k in m.maps:
+                    head = line.split()[0]
+                    opts = _map_options(line)
+                    out.append(" ".join([head, *opts, images[id(m.maps[k])]]))
+                else:
+                    out.append(line)
+        else:
+            r, g, b, d = m.base_color
+            out.append(f"Kd {r!r} {g!r} {b!r}")
+            if d < 1.0:
+                out.append(f"d {d!r}")
+            if id(m) in images:
+                out.append(f"map_Kd {images[id(m)]}")
+        out.append("")
+    return "\n".join(out)
+
+
+def _map_options(line: str) -> list[str]:
+    """The options of a map statement (everything between the keyword and the file)."""
+    parts = line.split()[1:]
+    opts: list[str] = []
+    i = 0
+    while i < len(parts) - 1 and parts[i].startswith("-"):
+        j = i + 1
+        while j < len(parts) - 1 and not parts[j].startswith("-"):
+            try:
+                float(parts[j])
+            except ValueError:
+                if parts[i] not in ("-imfchan", "-type", "-clamp", "-blendu", "-blendv"):
+                    break
+            j += 1
+            if parts[i] in ("-imfchan", "-type", "-clamp", "-blendu", "-blendv", "-bm"):
+                break
+        opts += parts[i:j]
+        i = j
+    return opts
+
+
+def material_files(
+    materials: list[Material], folder: Path, stem: str
+) -> tuple[dict[int, str], list[tuple[Path | bytes, Path]]]:
+    """The names the MTL gives each image and what to copy (or write) where."""
+    names: dict[int, str] = {}
+    todo: list[tuple[Path | bytes, Path]] = []
+    used: dict[str, object] = {}
+
+    def claim(wanted: str, source) -> str:
+        name, k = wanted, 1
+        while name in used and used[name] != source:
+            base, ext = os.path.splitext(wanted)
+            name = f"{base}_{k}{ext}"
+            k += 1
+        used[name] = source
+        return name
+
+    for m in materials:
+        sources = list(m.maps.values()) if m.mtl_lines else []
+        for src in sources:
+            names[id(src)] = claim(src.name, src)
+            todo.append((src, folder / names[id(src)]))
+        if not m.mtl_lines and (m.texture is not None or m.texture_bytes is not None):
+            image = m.image()
+            if image is not None and m.texture is None:
+                ext = ".jpg" if image[1] == "image/jpeg" else ".png"
+                safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in m.name)
+                names[id(m)] = claim(f"{stem}_{safe}{ext}", image[0])
+                todo.append((image[0], folder / names[id(m)]))
+            elif m.texture is not None:
+                names[id(m)] = claim(m.texture.name, m.texture)
+                todo.append((m.texture, folder / names[id(m)]))
+    return names, todo
+
+
+def copy_images(todo: list[tuple[Path | bytes, Path]], write_bytes) -> list[str]:
+    """Copy (or write) the images; an image file that is missing is named in the returned
+    notes rather than failing the export."""
+    notes = []
+    for source, dest in todo:
+        if isinstance(source, bytes):
+            if not (dest.is_file() and dest.read_bytes() == source):
+                write_bytes(dest, source)
+            continue
+        if not source.is_file():
+            notes.append(f"texture {source} is missing: not copied")
+            continue
+        if dest.resolve() == source.resolve():
+            continue
+        if dest.is_file() and dest.stat().st_size == source.stat().st_size:
+            if dest.read_bytes() == source.read_bytes():
+                continue
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(source, dest)
+    return notes
