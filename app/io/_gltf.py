@@ -18,6 +18,7 @@ from urllib.parse import unquote
 
 import numpy as np
 
+from app.core.surface import Material, SurfaceAttributes
 from app.deform.geometry import vertex_normals
 from app.io._polygons import FormatProblem, triangulate_polygons, triangulate_strips, weld_exact
 
@@ -241,6 +242,10 @@ class Part:
     positions: np.ndarray
     faces: np.ndarray
     targets: list[tuple[str, np.ndarray]] = field(default_factory=list)
+    uv: np.ndarray | None = None  # (n, 2) TEXCOORD_0, OBJ convention (origin bottom left)
+    normals: np.ndarray | None = None  # (n, 3) NORMAL, world frame
+    material: int | None = None
+    group: str = ""
 
 
 def _target_names(mesh: dict, primitive: dict, count: int) -> list[str]:
@@ -306,6 +311,7 @@ def _scene_parts(doc: Document, with_targets: bool) -> list[Part]:
             if np.linalg.det(linear) < 0:
                 faces = faces[:, [0, 2, 1]]
             part = Part(local @ linear.T + shift, faces)
+            _part_attributes(doc, primitive, part, linear, mesh.get("name") or f"mesh {mesh_index}")
             if with_targets:
                 targets = primitive.get("targets", [])
                 names = _target_names(mesh, primitive, len(targets))
@@ -321,6 +327,109 @@ def _scene_parts(doc: Document, with_targets: bool) -> list[Part]:
     return parts
 
 
+def _part_attributes(doc: Document, primitive: dict, part: Part, linear, group: str) -> None:
+    attributes = primitive.get("attributes", {})
+    n = len(part.positions)
+    if "TEXCOORD_0" in attributes:
+        uv = _accessor(doc, attributes["TEXCOORD_0"])
+        if uv.shape == (n, 2) and np.isfinite(uv).all():
+            part.uv = np.stack([uv[:, 0], 1.0 - uv[:, 1]], axis=1)
+    if "NORMAL" in attributes:
+        normals = _accessor(doc, attributes["NORMAL"])
+        if normals.shape == (n, 3) and np.isfinite(normals).all():
+            world = normals @ np.linalg.inv(linear)  # the inverse transpose, row vectors
+            length = np.linalg.norm(world, axis=1, keepdims=True)
+            part.normals = world / np.where(length > 0, length, 1.0)
+    material = primitive.get("material")
+    part.material = material if isinstance(material, int) else None
+    part.group = str(group)
+
+
+def _image_bytes(doc: Document, image: dict) -> tuple[bytes, str] | None:
+    """An embedded image (a bufferView or a data URI) and its MIME type, or None."""
+    try:
+        if "bufferView" in image:
+            v = doc.json["bufferViews"][image["bufferView"]]
+            start = int(v.get("byteOffset", 0))
+            data = doc.buffers[v["buffer"]][start : start + int(v["byteLength"])]
+            return bytes(data), str(image.get("mimeType", "image/png"))
+        uri = image.get("uri", "")
+        if uri.startswith("data:"):
+            head, body = uri.split(",", 1)
+            return base64.b64decode(body), head[5:].split(";")[0] or "image/png"
+    except (KeyError, IndexError, TypeError, ValueError, binascii.Error):
+        return None
+    return None
+
+
+def _materials(doc: Document) -> list[Material]:
+    out = []
+    for i, m in enumerate(doc.json.get("materials", [])):
+        pbr = m.get("pbrMetallicRoughness", {}) if isinstance(m, dict) else {}
+        colour = pbr.get("baseColorFactor", [1.0, 1.0, 1.0, 1.0])
+        mat = Material(str(m.get("name") or f"material_{i}"), tuple(float(c) for c in colour))
+        tex = pbr.get("baseColorTexture")
+        if isinstance(tex, dict):
+            try:
+                image = doc.json["images"][doc.json["textures"][tex["index"]]["source"]]
+            except (KeyError, IndexError, TypeError):
+                image = None
+            found = _image_bytes(doc, image) if isinstance(image, dict) else None
+            if found is not None:
+                mat.texture_bytes, mat.texture_mime = found
+        out.append(mat)
+    return out
+
+
+def merge_with_attributes(parts: list[Part], doc: Document):
+    """:func:`merge`, and the parts' UVs, normals, materials and mesh names as
+    :class:`SurfaceAttributes` (each triangle a polygon; a corner's UV and normal are its
+    glTF vertex's, keyed to the welded vertices)."""
+    vertices, faces, targets, kept, remap, raw_faces = _merge(parts)
+    m = len(raw_faces)
+    materials = _materials(doc)
+    used_materials = [p.material for p in parts if p.material is not None]
+    if any(not 0 <= k < len(materials) for k in used_materials):
+        raise FormatProblem("a primitive's material does not exist")
+    tri_part = (
+        np.concatenate([np.full(len(p.faces), i, dtype=np.int64) for i, p in enumerate(parts)])
+        if parts
+        else np.empty(0, dtype=np.int64)
+    )
+
+    def table(get, width):
+        if not any(get(p) is not None for p in parts):
+            return None, None
+        values = np.concatenate(
+            [get(p) if get(p) is not None else np.zeros((len(p.positions), width)) for p in parts]
+        )
+        has = np.concatenate([np.full(len(p.positions), get(p) is not None) for p in parts])
+        corner = raw_faces.reshape(-1)
+        return values, np.where(has[corner], corner, -1)
+
+    uv, uv_index = table(lambda p: p.uv, 2)
+    normal, normal_index = table(lambda p: p.normals, 3)
+    groups = list(dict.fromkeys(p.group for p in parts))
+    part_group = np.array([groups.index(p.group) for p in parts] or [0], dtype=np.int64)
+    part_mat = np.array(
+        [p.material if p.material is not None else -1 for p in parts] or [-1], dtype=np.int64
+    )
+    attributes = SurfaceAttributes(
+        offsets=np.arange(0, 3 * m + 1, 3, dtype=np.int64),
+        corner_vertex=faces.reshape(-1).copy(),
+        triangle_corners=np.arange(3 * m, dtype=np.int64).reshape(m, 3),
+        uv=uv,
+        uv_index=uv_index,
+        normal=normal,
+        normal_index=normal_index,
+        materials=materials,
+        polygon_material=part_mat[tri_part] if used_materials else None,
+        groups=groups,
+        polygon_group=part_group[tri_part],
+    )
+    return vertices, faces, targets, attributes
+
+
 def merge(parts: list[Part]) -> tuple[np.ndarray, np.ndarray, list[tuple[str, np.ndarray]]]:
     """Concatenate parts and weld exactly coincident vertices.
 
@@ -330,6 +439,11 @@ def merge(parts: list[Part]) -> tuple[np.ndarray, np.ndarray, list[tuple[str, np
     in a target stay apart). Targets are matched by name across parts; a part without a target
     keeps its neutral positions there.
     """
+    vertices, faces, targets, _, _, _ = _merge(parts)
+    return vertices, faces, targets
+
+
+def _merge(parts: list[Part]):
     names: list[str] = []
     for part in parts:
         for name, _ in part.targets:
@@ -352,32 +466,95 @@ def merge(parts: list[Part]) -> tuple[np.ndarray, np.ndarray, list[tuple[str, np
     all_faces = np.concatenate(faces) if faces else np.empty((0, 3), dtype=np.int64)
     targets = [(name, np.concatenate(moved[name])) for name in names]
     if not np.isfinite(vertices).all() or not all(np.isfinite(t).all() for _, t in targets):
-        return vertices, all_faces, targets  # leave the non-finite report to TriMesh
+        # leave the non-finite report to TriMesh
+        everything = np.arange(len(vertices))
+        return vertices, all_faces, targets, everything, everything, all_faces
     kept, remap = weld_exact(np.hstack([vertices] + [t for _, t in targets]))
-    return vertices[kept], remap[all_faces], [(n, t[kept]) for n, t in targets]
+    welded = [(n, t[kept]) for n, t in targets]
+    return vertices[kept], remap[all_faces], welded, kept, remap, all_faces
 
 
 # ---------------------------------------------------------------------------------- writing
 
 
+def gltf_layout(
+    n_vertices: int, attributes: SurfaceAttributes | None
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """How a mesh's vertices become glTF vertices, which carry one UV and one normal each.
+
+    Returns ``source`` ((g,) int: the mesh vertex of each glTF vertex; the first ``n`` are
+    the mesh's vertices in their order, then a copy for each further (UV, normal) pair a
+    vertex has at a seam) and ``corner`` ((k,) int: the glTF vertex of each attribute
+    corner), or ``(arange(n), None)`` without attributes.
+    """
+    if attributes is None or not (attributes.has_uv or attributes.has_normals):
+        source = np.arange(n_vertices)
+        corner = None if attributes is None else attributes.corner_vertex.copy()
+        return source, corner
+    a = attributes
+    k = len(a.corner_vertex)
+    uv_i = a.uv_index if a.has_uv else np.full(k, -1, dtype=np.int64)
+    n_i = a.normal_index if a.has_normals else np.full(k, -1, dtype=np.int64)
+    assert uv_i is not None and n_i is not None
+    keys = np.stack([a.corner_vertex, uv_i, n_i], axis=1)
+    uniq, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    # each vertex's first corner (by corner order) keeps the vertex's own index
+    vertex_of = uniq[:, 0]
+    earliest = np.full(n_vertices, k, dtype=np.int64)
+    np.minimum.at(earliest, vertex_of, first)
+    owns = first == earliest[vertex_of]
+    gl = np.full(len(uniq), -1, dtype=np.int64)
+    gl[owns] = vertex_of[owns]
+    extra = np.flatnonzero(gl < 0)
+    extra = extra[np.argsort(first[extra], kind="stable")]
+    gl[extra] = n_vertices + np.arange(len(extra))
+    source = np.concatenate([np.arange(n_vertices), vertex_of[extra]])
+    return source, gl[inverse]
+
+
+def _gl_values(table, index, corner, count, width):
+    """(count, width) per-glTF-vertex values from a per-corner indexed table (0 if none)."""
+    out = np.zeros((count, width))
+    has = index >= 0
+    out[corner[has]] = table[index[has]]
+    return out, np.bincount(corner[has], minlength=count) > 0
+
+
 def build_glb(
-    vertices: np.ndarray, faces: np.ndarray, targets: list[tuple[str, np.ndarray]], name: str
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    targets: list[tuple[str, np.ndarray]],
+    name: str,
+    *,
+    attributes: SurfaceAttributes | None = None,
+    normal_deltas: bool = False,
+    sparse: bool = True,
 ) -> bytes:
-    """GLB bytes of one mesh with morph targets (positions already validated by the caller)."""
+    """GLB bytes of one mesh with morph targets (positions already validated by the caller).
+
+    With ``attributes``: TEXCOORD_0 and the authored NORMALs (split at seams, see
+    :func:`gltf_layout`), one primitive per material with its base colour and embedded
+    base-colour image. Morph targets whose deltas are mostly zero are stored sparse;
+    ``normal_deltas`` adds each target's change of the area-weighted vertex normals.
+    """
     import pygltflib as g
 
-    neutral32 = vertices.astype(np.float32)
+    source, corner = gltf_layout(len(vertices), attributes)
+    n_gl = len(source)
     chunks: list[bytes] = []
     views: list[g.BufferView] = []
     accessors: list[g.Accessor] = []
 
-    def add(array: np.ndarray, component: int, kind: str, target: int, bounds: bool) -> int:
-        data = np.ascontiguousarray(array).tobytes()
+    def view(data: bytes, target: int | None) -> int:
         offset = sum(len(c) for c in chunks)
         chunks.append(data + b"\0" * (-len(data) % 4))  # 4-byte alignment of every view
         views.append(g.BufferView(buffer=0, byteOffset=offset, byteLength=len(data), target=target))
+        return len(views) - 1
+
+    def add(array: np.ndarray, component: int, kind: str, target: int | None, bounds: bool) -> int:
         accessor = g.Accessor(
-            bufferView=len(views) - 1,
+            bufferView=view(np.ascontiguousarray(array).tobytes(), target),
             byteOffset=0,
             componentType=component,
             count=len(array),
@@ -390,40 +567,126 @@ def build_glb(
         accessors.append(accessor)
         return len(accessors) - 1
 
-    position = add(neutral32, g.FLOAT, g.VEC3, g.ARRAY_BUFFER, bounds=True)
-    normal = add(
-        # glTF requires unit normals: a vertex on no face gets an arbitrary unit vector
-        vertex_normals(vertices, faces, fallback=(0.0, 0.0, 1.0)).astype(np.float32),
-        g.FLOAT,
-        g.VEC3,
-        g.ARRAY_BUFFER,
-        bounds=False,
+    def add_delta(delta: np.ndarray, bounds: bool) -> int:
+        """A VEC3 float accessor: sparse over a zero base when most rows are zero."""
+        moving = np.flatnonzero(np.any(delta != 0, axis=1))
+        if not sparse or len(moving) > len(delta) // 2:
+            return add(delta, g.FLOAT, g.VEC3, g.ARRAY_BUFFER, bounds)
+        accessor = g.Accessor(componentType=g.FLOAT, count=len(delta), type=g.VEC3, byteOffset=None)
+        if len(moving):
+            small = len(delta) <= 65536
+            index_type = g.UNSIGNED_SHORT if small else g.UNSIGNED_INT
+            indices = moving.astype(np.uint16 if small else np.uint32)
+            accessor.sparse = g.Sparse(
+                count=len(moving),
+                indices=g.AccessorSparseIndices(
+                    bufferView=view(indices.tobytes(), None), componentType=index_type
+                ),
+                values=g.AccessorSparseValues(
+                    bufferView=view(np.ascontiguousarray(delta[moving]).tobytes(), None)
+                ),
+            )
+        if bounds:
+            accessor.min = [float(v) for v in delta.min(axis=0)]
+            accessor.max = [float(v) for v in delta.max(axis=0)]
+        accessors.append(accessor)
+        return len(accessors) - 1
+
+    a = attributes
+    computed = vertex_normals(vertices, faces, fallback=(0.0, 0.0, 1.0))
+    gl_normals = computed[source]
+    gl_uv = None
+    if a is not None and corner is not None:
+        if a.has_normals:
+            assert a.normal is not None and a.normal_index is not None
+            authored, has = _gl_values(a.normal, a.normal_index, corner, n_gl, 3)
+            length = np.linalg.norm(authored, axis=1)
+            good = has & (length > 1e-12)
+            gl_normals[good] = authored[good] / length[good, None]
+        if a.has_uv:
+            assert a.uv is not None and a.uv_index is not None
+            gl_uv, _ = _gl_values(a.uv, a.uv_index, corner, n_gl, 2)
+            gl_uv[:, 1] = 1.0 - gl_uv[:, 1]  # glTF's origin is the top left
+    position = add(
+        vertices[source].astype(np.float32), g.FLOAT, g.VEC3, g.ARRAY_BUFFER, bounds=True
     )
-    indices = add(
-        faces.astype(np.uint32).reshape(-1),
-        g.UNSIGNED_INT,
-        g.SCALAR,
-        g.ELEMENT_ARRAY_BUFFER,
-        bounds=False,
-    )
+    # glTF requires unit normals: a vertex on no face gets an arbitrary unit vector
+    normal = add(gl_normals.astype(np.float32), g.FLOAT, g.VEC3, g.ARRAY_BUFFER, bounds=False)
+    texcoord = None
+    if gl_uv is not None:
+        texcoord = add(gl_uv.astype(np.float32), g.FLOAT, g.VEC2, g.ARRAY_BUFFER, bounds=False)
     target_refs = []
     for _, moved in targets:
         # deltas from the float64 shapes: a vertex the expression does not move gets exactly
         # zero, not the neutral's float32 rounding error
-        delta = (moved - vertices).astype(np.float32)
-        target_refs.append({"POSITION": add(delta, g.FLOAT, g.VEC3, g.ARRAY_BUFFER, True)})
+        delta = (moved - vertices).astype(np.float32)[source]
+        ref = {"POSITION": add_delta(delta, bounds=True)}
+        if normal_deltas:
+            moved_normals = vertex_normals(moved, faces, fallback=(0.0, 0.0, 1.0))
+            dn = (moved_normals - computed).astype(np.float32)[source]
+            dn[np.abs(dn).max(axis=1) < 1e-6] = 0.0
+            ref["NORMAL"] = add_delta(dn, bounds=False)
+        target_refs.append(ref)
+    # triangles by material: one primitive each
+    if a is not None and corner is not None:
+        gl_faces = corner[a.triangle_corners]
+        if a.polygon_material is not None and a.materials:
+            tri_mat = a.polygon_material[a.polygon_of_corner()[a.triangle_corners[:, 0]]]
+        else:
+            tri_mat = np.full(len(faces), -1, dtype=np.int64)
+    else:
+        gl_faces = faces
+        tri_mat = np.full(len(faces), -1, dtype=np.int64)
+    materials: list[g.Material] = []
+    textures: list[g.Texture] = []
+    images: list[g.Image] = []
+    material_index: dict[int, int] = {}
     names = [n for n, _ in targets]
     extras = {"targetNames": names} if names else {}
-    primitive = g.Primitive(
-        attributes=g.Attributes(POSITION=position, NORMAL=normal),
-        indices=indices,
-        mode=g.TRIANGLES,
-        targets=target_refs,
-        extras=dict(extras),
-    )
-    mesh = g.Mesh(
-        name=name, primitives=[primitive], weights=[0.0] * len(targets), extras=dict(extras)
-    )
+    primitives = []
+    for m in sorted(set(tri_mat.tolist())):
+        tris = gl_faces[tri_mat == m]
+        indices = add(
+            tris.astype(np.uint32).reshape(-1),
+            g.UNSIGNED_INT,
+            g.SCALAR,
+            g.ELEMENT_ARRAY_BUFFER,
+            bounds=False,
+        )
+        attrs = g.Attributes(POSITION=position, NORMAL=normal)
+        if texcoord is not None:
+            attrs.TEXCOORD_0 = texcoord
+        primitive = g.Primitive(
+            attributes=attrs,
+            indices=indices,
+            mode=g.TRIANGLES,
+            targets=target_refs,
+            extras=dict(extras),
+        )
+        if m >= 0:
+            assert a is not None
+            if m not in material_index:
+                mat = a.materials[m]
+                pbr = g.PbrMetallicRoughness(
+                    baseColorFactor=[float(min(max(c, 0.0), 1.0)) for c in mat.base_color],
+                    metallicFactor=0.0,
+                    roughnessFactor=1.0,
+                )
+                image = mat.image() if texcoord is not None else None
+                if image is not None:
+                    images.append(
+                        g.Image(bufferView=view(image[0], None), mimeType=image[1], name=mat.name)
+                    )
+                    textures.append(g.Texture(source=len(images) - 1, sampler=0))
+                    pbr.baseColorTexture = g.TextureInfo(index=len(textures) - 1)
+                alpha = "BLEND" if mat.base_color[3] < 1.0 else None
+                materials.append(
+                    g.Material(name=mat.name, pbrMetallicRoughness=pbr, alphaMode=alpha)
+                )
+                material_index[m] = len(materials) - 1
+            primitive.material = material_index[m]
+        primitives.append(primitive)
+    mesh = g.Mesh(name=name, primitives=primitives, weights=[0.0] * len(targets), extras=extras)
     blob = b"".join(chunks)
     doc = g.GLTF2(
         asset=g.Asset(generator="expression-cloning app.io", version="2.0"),
@@ -434,6 +697,10 @@ def build_glb(
         accessors=accessors,
         bufferViews=views,
         buffers=[g.Buffer(byteLength=len(blob))],
+        materials=materials,
+        textures=textures,
+        images=images,
+        samplers=[g.Sampler()] if textures else [],
     )
     doc.set_binary_blob(blob)
     return b"".join(doc.save_to_bytes())

@@ -44,9 +44,10 @@ def _one_line(message: str) -> str:
 
 
 def _gltf_geometry(data: bytes, path: Path):
-    parts = _gltf.scene_parts(_gltf.load(data, path), with_targets=False)
-    vertices, faces, _ = _gltf.merge(parts)
-    return vertices, faces
+    doc = _gltf.load(data, path)
+    parts = _gltf.scene_parts(doc, with_targets=False)
+    vertices, faces, _, attributes = _gltf.merge_with_attributes(parts, doc)
+    return vertices, faces, attributes
 
 
 def _vtu_geometry(data: bytes, path: Path):
@@ -183,10 +184,11 @@ def read_glb_targets(path: str | os.PathLike) -> tuple[TriMesh, list[tuple[str, 
         )
 
     def parse(data: bytes, p: Path):
-        return _gltf.merge(_gltf.scene_parts(_gltf.load(data, p), with_targets=True))
+        doc = _gltf.load(data, p)
+        return _gltf.merge_with_attributes(_gltf.scene_parts(doc, with_targets=True), doc)
 
-    path, (vertices, faces, targets) = _parse(path, parse)
-    neutral = _to_trimesh(vertices, faces, path.name)
+    path, (vertices, faces, targets, attributes) = _parse(path, parse)
+    neutral = _to_trimesh(vertices, faces, path.name, attributes)
     for name, positions in targets:
         if not np.isfinite(positions).all():
             raise MeshError(_one_line(f"{path.name}: morph target {name!r} is not finite"))
@@ -285,7 +287,11 @@ def write_ply(path: str | os.PathLike, mesh: TriMesh) -> None:
 
 
 def write_glb(
-    path: str | os.PathLike, neutral: TriMesh, targets: list[tuple[str, np.ndarray]]
+    path: str | os.PathLike,
+    neutral: TriMesh,
+    targets: list[tuple[str, np.ndarray]],
+    *,
+    normal_deltas: bool = False,
 ) -> None:
     """Write a blendshape GLB: the neutral mesh plus one morph target per expression.
 
@@ -294,13 +300,19 @@ def write_glb(
     path : str or path-like
         Target ``.glb`` file, written atomically.
     neutral : TriMesh
-        Stored as POSITION (float32), area-weighted unit NORMAL (float32) and uint32 indices.
+        Stored as POSITION (float32), NORMAL (float32; the authored normals when
+        ``neutral.attributes`` has them, else area-weighted) and uint32 indices. With
+        attributes: TEXCOORD_0, one primitive per material with its base colour and its
+        base-colour image embedded; glTF vertices split where a vertex has several UVs or
+        normals, the mesh's own vertices first in their order (each seam copy after them).
     targets : list of (str, (n, 3) float array)
         Name and absolute vertex positions of each expression. Stored as float32 POSITION
-        deltas (``positions - neutral``, computed in double precision) with accessor min/max;
-        no normal deltas. The names go to ``mesh.extras.targetNames`` (what Blender and
-        three.js use as shape-key names) and ``primitive.extras.targetNames``; all
-        ``mesh.weights`` are 0.
+        deltas (``positions - neutral``, computed in double precision) with accessor min/max,
+        sparse when at most half the vertices move. The names go to
+        ``mesh.extras.targetNames`` (what Blender and three.js use as shape-key names) and
+        ``primitive.extras.targetNames``; all ``mesh.weights`` are 0.
+    normal_deltas : bool
+        Also store each target's NORMAL deltas (the change of the area-weighted normals).
 
     Raises
     ------
@@ -338,4 +350,14 @@ def write_glb(
     ):
         raise MeshError(f"{file}: coordinates too large for glTF's float32")
     mesh_name = Path(neutral.name).stem or "mesh"
-    _write(path, _gltf.build_glb(neutral.vertices, neutral.faces, checked, mesh_name))
+    _write(
+        path,
+        _gltf.build_glb(
+            neutral.vertices,
+            neutral.faces,
+            checked,
+            mesh_name,
+            attributes=neutral.attributes,
+            normal_deltas=normal_deltas,
+        ),
+    )
