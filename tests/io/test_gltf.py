@@ -32,9 +32,23 @@ def parse_glb(data: bytes) -> tuple[dict, bytes]:
 
 def read_accessor(doc: dict, blob: bytes, index: int) -> np.ndarray:
     acc = doc["accessors"][index]
-    view = doc["bufferViews"][acc["bufferView"]]
     dtype = {5126: "<f4", 5125: "<u4"}[acc["componentType"]]
-    width = {"SCALAR": 1, "VEC3": 3}[acc["type"]]
+    width = {"SCALAR": 1, "VEC2": 2, "VEC3": 3}[acc["type"]]
+    if "bufferView" not in acc:  # sparse over zeros (morph targets that move few vertices)
+        out = np.zeros((acc["count"], width), dtype=dtype)
+        sparse = acc.get("sparse")
+        if sparse:
+            n = sparse["count"]
+            ind = sparse["indices"]
+            ind_dtype = {5121: "<u1", 5123: "<u2", 5125: "<u4"}[ind["componentType"]]
+            iv = doc["bufferViews"][ind["bufferView"]]
+            where = np.frombuffer(blob, ind_dtype, n, iv.get("byteOffset", 0))
+            assert (np.diff(where.astype(np.int64)) > 0).all()  # strictly increasing
+            vv = doc["bufferViews"][sparse["values"]["bufferView"]]
+            values = np.frombuffer(blob, dtype, n * width, vv.get("byteOffset", 0))
+            out[where] = values.reshape(n, width)
+        return out
+    view = doc["bufferViews"][acc["bufferView"]]
     assert view.get("byteStride", 4 * width) == 4 * width  # tightly packed
     start = view.get("byteOffset", 0) + acc.get("byteOffset", 0)
     assert start % 4 == 0
