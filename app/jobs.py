@@ -30,8 +30,14 @@ from app.model.landmarks import load_landmarks
 from app.model.library import Library, load_library
 
 
-def load_character(mesh_path, landmarks_path=None, name: str | None = None) -> Character:
-    """Read a mesh and its landmarks (default: ``<stem>.landmarks.json`` beside the mesh)."""
+def load_character(
+    mesh_path, landmarks_path=None, name: str | None = None, drop_unused: bool = False
+) -> Character:
+    """Read a mesh and its landmarks (default: ``<stem>.landmarks.json`` beside the mesh).
+
+    The mesh keeps every vertex of the file, in its order, unless ``drop_unused``: then the
+    vertices no face uses are dropped after the landmarks were checked against the file
+    (they refer to triangles, which keep their order)."""
     mesh = read_mesh(mesh_path)
     lpath = Path(landmarks_path) if landmarks_path else landmarks_beside(mesh_path)
     if not lpath.exists():
@@ -40,7 +46,23 @@ def load_character(mesh_path, landmarks_path=None, name: str | None = None) -> C
             "--landmarks or place landmarks in the application"
         )
     lms = load_landmarks(lpath, mesh=mesh)
+    if drop_unused:
+        mesh = mesh.without_unused()
     return Character(mesh, lms, name or Path(mesh_path).stem)
+
+
+def unused_note(mesh, dropped: bool = False) -> str | None:
+    """One line about the vertices no face uses, or None when there are none."""
+    if dropped:
+        return None
+    n = mesh.n_unused
+    if not n:
+        return None
+    return (
+        f"{mesh.name}: {n} of {mesh.n_vertices} vertices are on no face; kept, so vertex "
+        "order and count stay the file's (Blender drops them on import; "
+        "--drop-unused-vertices removes them)"
+    )
 
 
 def load_default_or(path) -> Library:
@@ -94,16 +116,31 @@ def clone_to_target(
 
 
 def export_target(
-    result: TargetResult, out_dir, glb: bool = True, obj: bool = False, ply: bool = False
+    result: TargetResult,
+    out_dir,
+    glb: bool = True,
+    obj: bool = False,
+    ply: bool = False,
+    usd: str | None = None,
+    normal_deltas: bool = False,
 ) -> list[Path]:
-    """Write ``<target>.glb`` (neutral + one morph target per expression) and/or one
-    OBJ/PLY per expression into ``out_dir``; return the files written."""
+    """Write ``<target>.glb`` (neutral + one morph target per expression), optionally
+    ``<target>.usda``/``.usdc`` (``usd``: the extension's format, a UsdSkel blend shape per
+    expression) and/or one OBJ/PLY per expression into ``out_dir``; return the files
+    written. The meshes keep the target's UVs, normals, materials and polygons."""
     out = Path(out_dir)
     written = []
     char = result.character
+    shapes = [(c.expression, c.vertices) for c in result.clones]
     if glb:
         p = out / f"{char.name}.glb"
-        write_glb(p, char.mesh, [(c.expression, c.vertices) for c in result.clones])
+        write_glb(p, char.mesh, shapes, normal_deltas=normal_deltas)
+        written.append(p)
+    if usd:
+        from app.io.usd import write_usd
+
+        p = out / f"{char.name}.{usd.lstrip('.')}"
+        write_usd(p, char.mesh, shapes)
         written.append(p)
     for c in result.clones:
         mesh = char.mesh.with_vertices(c.vertices)

@@ -116,7 +116,7 @@ def run(args) -> int:
     }
     final = review.accept_all().confirmed
     rows = {c: rows[c] for c in final}  # catalog order
-    save_landmarks(args.out, final, name)
+    save_landmarks(args.out, final, name, mesh)
     if args.report:
         from app.io.atomic import atomic_write_text
 

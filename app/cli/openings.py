@@ -79,9 +79,9 @@ def run(args, quiet: bool = False):
         follow_groove=args.follow_groove,
     )
     out = Path(args.out)
-    result = TriMesh(opened.mesh.vertices, opened.mesh.faces, out.name)
+    result = TriMesh(opened.mesh.vertices, opened.mesh.faces, out.name, opened.mesh.attributes)
     write_obj(out, result)
-    save_landmarks(out.with_name(out.stem + ".landmarks.json"), opened.landmarks, out.name)
+    save_landmarks(out.with_name(out.stem + ".landmarks.json"), opened.landmarks, out.name, result)
     if not quiet:
         for name, ids in opened.cut_paths.items():
             print(f"{name}: cut along {len(ids)} vertices")

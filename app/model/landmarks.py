@@ -27,6 +27,7 @@ import numpy as np
 
 from app.core.errors import DocumentError, InputError
 from app.core.mesh import TriMesh
+from app.core.surface import topology_hash
 from app.deform.geometry import (
     SNAP_NEIGHBOURS,
     closest_points,
@@ -62,6 +63,9 @@ LANDMARKS_SCHEMA: dict[str, Any] = document_schema(
     required=["landmarks"],
     properties={
         "mesh": {"type": "string"},
+        # the mesh the landmarks were placed on: its vertex count and topology hash
+        "mesh_vertices": {"type": "integer", "minimum": 1},
+        "mesh_hash": {"type": "string", "pattern": "^sha256:[0-9a-f]{64}$"},
         # Codes are checked against the catalog afterwards, so that an unknown one is reported
         # at $.landmarks.<code> rather than as a schema failure on the whole object.
         "landmarks": {"type": "object", "additionalProperties": _SURFACE_POINT_SCHEMA},
@@ -413,6 +417,8 @@ def landmarks_from_dict(
     catalog = default_catalog() if catalog is None else catalog
     check_version(doc, LANDMARKS_VERSION, source)
     validate(doc, LANDMARKS_SCHEMA, source)
+    if mesh is not None:
+        _check_mesh(doc, source, mesh)
 
     points: dict[str, SurfacePoint] = {}
     for code, entry in doc["landmarks"].items():
@@ -447,7 +453,25 @@ def landmarks_from_dict(
     return LandmarkSet(catalog, points, doc.get("mesh"))
 
 
-def landmarks_to_dict(landmarks: LandmarkSet, mesh_name: str | None = None) -> dict[str, Any]:
+def _check_mesh(doc: dict, source: str, mesh: TriMesh) -> None:
+    """A document that says which mesh it was placed on must be loaded on that mesh."""
+    count, digest = doc.get("mesh_vertices"), doc.get("mesh_hash")
+    if count is None and digest is None:
+        return  # an older file: nothing recorded
+    own = topology_hash(mesh.faces, mesh.n_vertices)
+    if (count is not None and count != mesh.n_vertices) or (digest is not None and digest != own):
+        placed = doc.get("mesh", "a mesh")
+        raise DocumentError(
+            source,
+            "$.mesh_hash" if count == mesh.n_vertices else "$.mesh_vertices",
+            f"placed on {placed} ({count} vertices, {str(digest)[:19]}...), not on "
+            f"{mesh.name} ({mesh.n_vertices} vertices, {own[:19]}...)",
+        )
+
+
+def landmarks_to_dict(
+    landmarks: LandmarkSet, mesh_name: str | None = None, mesh: TriMesh | None = None
+) -> dict[str, Any]:
     """The landmarks document for ``landmarks``, ready for ``json.dumps``.
 
     Parameters
@@ -455,11 +479,18 @@ def landmarks_to_dict(landmarks: LandmarkSet, mesh_name: str | None = None) -> d
     landmarks : LandmarkSet
     mesh_name : str, optional
         Recorded as ``mesh``; defaults to ``landmarks.mesh_name``; omitted if neither is set.
+    mesh : TriMesh, optional
+        The mesh they are placed on: its vertex count and topology hash
+        (:func:`app.core.surface.topology_hash`) are recorded, and loading the file on
+        another mesh is then an error.
     """
     mesh_name = landmarks.mesh_name if mesh_name is None else mesh_name
     doc: dict[str, Any] = {"format": LANDMARKS_FORMAT, "version": LANDMARKS_VERSION}
     if mesh_name is not None:
         doc["mesh"] = mesh_name
+    if mesh is not None:
+        doc["mesh_vertices"] = mesh.n_vertices
+        doc["mesh_hash"] = topology_hash(mesh.faces, mesh.n_vertices)
     entries: dict[str, Any] = {}
     for code, sp in landmarks.items():
         # tolist() gives Python floats, which json writes with repr: the round trip is exact.
@@ -500,7 +531,10 @@ def load_landmarks(
 
 
 def save_landmarks(
-    path: str | os.PathLike[str], landmarks: LandmarkSet, mesh_name: str | None = None
+    path: str | os.PathLike[str],
+    landmarks: LandmarkSet,
+    mesh_name: str | None = None,
+    mesh: TriMesh | None = None,
 ) -> None:
     """Write a landmarks file atomically: a reader sees the old file or the new one, whole.
 
@@ -510,7 +544,7 @@ def save_landmarks(
     ----------
     path : path-like
     landmarks : LandmarkSet
-    mesh_name : str, optional
+    mesh_name, mesh : optional
         See :func:`landmarks_to_dict`.
 
     Raises
@@ -518,5 +552,6 @@ def save_landmarks(
     InputError
         If the file cannot be written; an existing file is then left as it was.
     """
-    text = json.dumps(landmarks_to_dict(landmarks, mesh_name), indent=2, allow_nan=False) + "\n"
+    doc = landmarks_to_dict(landmarks, mesh_name, mesh)
+    text = json.dumps(doc, indent=2, allow_nan=False) + "\n"
     atomic_write_text(path, text)

@@ -97,7 +97,9 @@ def cut_features(
         inner = path[1:-1]
         k = int(np.argmin(np.linalg.norm(v[inner] - points[1], axis=1)))
         middles[name] = (int(inner[k]), int(copies[k]))
-    return TriMesh(v, f, mesh.name), paths, middles
+    # the cut keeps the triangles in their order (it renumbers their corners at the slits)
+    carried = None if mesh.attributes is None else mesh.attributes.carried(np.arange(len(f)), f)
+    return TriMesh(v, f, mesh.name, carried), paths, middles
 
 
 def _hidden_from_front(points: np.ndarray, tri: np.ndarray) -> np.ndarray:
@@ -212,10 +214,11 @@ def remove_pockets(
             remove[teeth] = True
     kept = np.flatnonzero(~remove)
     vertices = _smooth_border(mesh.vertices, f[kept], remove_box_vertices(f, remove), 12)
-    mesh = TriMesh(vertices, mesh.faces, mesh.name)
+    mesh = TriMesh(vertices, mesh.faces, mesh.name, mesh.attributes)
     renumber = np.full(len(f), -1)
     renumber[kept] = np.arange(len(kept))
-    out = TriMesh(mesh.vertices, f[kept], mesh.name)
+    carried = None if mesh.attributes is None else mesh.attributes.carried(kept, f[kept])
+    out = TriMesh(mesh.vertices, f[kept], mesh.name, carried)
     lms = char.landmarks.copy()
     for code, sp in char.landmarks.items():
         if renumber[sp.triangle] >= 0:
@@ -344,5 +347,5 @@ def open_character(
     vertices = closed.vertices
     if ("eye" in cut or "eye" in pockets) and eye_angle:
         vertices = open_eyes(closed, lms_closed, eye_angle, lower_angle)
-    out = TriMesh(np.round(vertices, 6), closed.faces, mesh.name)
+    out = TriMesh(np.round(vertices, 6), closed.faces, mesh.name, closed.attributes)
     return Opened(out, reproject(out, lms_closed), paths, removed, closed, lms_closed)

@@ -251,7 +251,8 @@ class CutOpeningsDialog(QDialog):
         from app.io.meshes import write_obj
 
         path = opened_mesh_path(self.doc.project.path, self.entry)
-        mesh = TriMesh(self.opened.mesh.vertices, self.opened.mesh.faces, path.name)
+        opened = self.opened.mesh
+        mesh = TriMesh(opened.vertices, opened.faces, path.name, opened.attributes)
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             write_obj(path, mesh)
