@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import sys
 from pathlib import Path
 
 from app.cli.common import Command
@@ -21,7 +22,17 @@ def add_arguments(a) -> None:
         action="store_true",
         help="evaluate the rules on the model without the cloning solve",
     )
-    a.add_argument("--out", required=True, help="output mesh (.obj, .ply or .glb)")
+    a.add_argument(
+        "--out", required=True, help="output mesh (.obj, .ply, .glb, or .usda/.usdc/.usd)"
+    )
+    a.add_argument(
+        "--drop-unused-vertices",
+        action="store_true",
+        help="drop the vertices no face uses (default: kept, as in the file)",
+    )
+    a.add_argument(
+        "--normal-deltas", action="store_true", help="store normal deltas in a GLB's target"
+    )
     a.add_argument(
         "--residuals",
         metavar="NPZ",
@@ -32,12 +43,17 @@ def add_arguments(a) -> None:
 
 def run(args) -> int:
     from app.io.meshes import write_glb, write_obj, write_ply
-    from app.jobs import apply_to, load_character, load_default_or
+    from app.io.usd import SUFFIXES as USD_SUFFIXES
+    from app.io.usd import write_usd
+    from app.jobs import apply_to, load_character, load_default_or, unused_note
 
     if not math.isfinite(args.intensity):
         raise InputError(f"--intensity must be a finite number, got {args.intensity}")
     library = load_default_or(args.library)
-    char = load_character(args.mesh, args.landmarks)
+    char = load_character(args.mesh, args.landmarks, drop_unused=args.drop_unused_vertices)
+    unused = unused_note(char.mesh, args.drop_unused_vertices)
+    if unused and not args.quiet:
+        print(unused, file=sys.stderr)
     verts = apply_to(library, char, args.expression, args.intensity, not args.rules_only)
     note = ""
     if args.residuals:
@@ -59,9 +75,11 @@ def run(args) -> int:
     elif ext == ".ply":
         write_ply(out, mesh)
     elif ext == ".glb":
-        write_glb(out, char.mesh, [(args.expression, verts)])
+        write_glb(out, char.mesh, [(args.expression, verts)], normal_deltas=args.normal_deltas)
+    elif ext in USD_SUFFIXES:
+        write_usd(out, char.mesh, [(args.expression, verts)])
     else:
-        raise InputError(f"{out}: output must end in .obj, .ply or .glb")
+        raise InputError(f"{out}: output must end in .obj, .ply, .glb, .usda, .usdc or .usd")
     if not args.quiet:
         print(f"{char.name}: {args.expression} at intensity {args.intensity:g}{note} -> {out}")
     return 0

@@ -14,6 +14,22 @@ def add_arguments(c) -> None:
     c.add_argument("--obj", action="store_true", help="also write one OBJ per expression")
     c.add_argument("--ply", action="store_true", help="also write one PLY per expression")
     c.add_argument("--no-glb", action="store_true", help="do not write the GLB")
+    c.add_argument(
+        "--usd",
+        nargs="?",
+        const="usda",
+        choices=["usda", "usdc"],
+        help="also write <target>.usda (or .usdc): UsdSkel, one blend shape per expression",
+    )
+    c.add_argument(
+        "--normal-deltas", action="store_true", help="store normal deltas in the GLB's targets"
+    )
+    c.add_argument(
+        "--drop-unused-vertices",
+        action="store_true",
+        help="drop the vertices no face uses (default: kept, so vertex order and count stay "
+        "the file's)",
+    )
     c.add_argument("--report", help="report path (default: OUT/clone_report.json)")
     c.add_argument(
         "--residuals",
@@ -24,7 +40,13 @@ def add_arguments(c) -> None:
 
 
 def run(args) -> int:
-    from app.jobs import clone_to_target, export_target, load_character, load_default_or
+    from app.jobs import (
+        clone_to_target,
+        export_target,
+        load_character,
+        load_default_or,
+        unused_note,
+    )
     from app.jobs import write_report as write_json_report
 
     library = load_default_or(args.library)
@@ -34,7 +56,12 @@ def run(args) -> int:
             library.expression(n)
     residuals = read_residuals(args, library)
     # Load every target first: a bad file is reported before any long work starts.
-    chars = [load_character(mesh, lms) for mesh, lms in read_targets(args)]
+    drop = args.drop_unused_vertices
+    chars = [load_character(mesh, lms, drop_unused=drop) for mesh, lms in read_targets(args)]
+    for char in chars:
+        note = unused_note(char.mesh, drop)
+        if note and not args.quiet:
+            print(note, file=sys.stderr)
     n_expr = len(names) if names else len(library.expressions)
     total = n_expr * len(chars)
     out_dir = Path(args.out)
@@ -52,7 +79,15 @@ def run(args) -> int:
             )
             bar.n = (k + 1) * n_expr
             bar.refresh()
-            written = export_target(res, out_dir, glb=not args.no_glb, obj=args.obj, ply=args.ply)
+            written = export_target(
+                res,
+                out_dir,
+                glb=not args.no_glb,
+                obj=args.obj,
+                ply=args.ply,
+                usd=args.usd,
+                normal_deltas=args.normal_deltas,
+            )
             results.append(res)
             if not args.quiet:
                 words = [(c.expression, c.verdict.word) for c in res.clones]
