@@ -493,9 +493,15 @@ def gltf_layout(
         return source, corner
     a = attributes
     k = len(a.corner_vertex)
-    uv_i = a.uv_index if a.has_uv else np.full(k, -1, dtype=np.int64)
-    n_i = a.normal_index if a.has_normals else np.full(k, -1, dtype=np.int64)
-    assert uv_i is not None and n_i is not None
+    # split by value, not by table entry: files often give every corner its own entry
+    uv_i = np.full(k, -1, dtype=np.int64)
+    n_i = np.full(k, -1, dtype=np.int64)
+    for table, index, out in ((a.uv, a.uv_index, uv_i), (a.normal, a.normal_index, n_i)):
+        if table is not None and index is not None and len(table):
+            _, canonical = np.unique(table, axis=0, return_inverse=True)
+            canonical = canonical.reshape(-1)
+            has = index >= 0
+            out[has] = canonical[index[has]]
     keys = np.stack([a.corner_vertex, uv_i, n_i], axis=1)
     uniq, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
     inverse = inverse.reshape(-1)
