@@ -14,7 +14,6 @@ if not hasattr(np, "bool"):
 import bpy  # noqa: E402
 
 
-
 def _feeds_base_color(node, depth=0):
     """Whether the node's output reaches a Principled BSDF's Base Color (through mix nodes)."""
     for output in node.outputs:
@@ -42,7 +41,11 @@ for ob in meshes:
                 if node.type == "TEX_IMAGE" and node.image is not None:
                     linked = _feeds_base_color(node)
                     images.append(
-                        {"name": node.image.name, "size": list(node.image.size), "base_color": linked}
+                        {
+                            "name": node.image.name,
+                            "size": list(node.image.size),
+                            "base_color": linked,
+                        }
                     )
         materials.append({"name": mat.name if mat else None, "images": images})
     keys = []

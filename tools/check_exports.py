@@ -56,9 +56,7 @@ def _character(work: Path) -> Path:
     ij = np.indices((512, 512)).sum(axis=0) // 32 % 2
     rgb = np.stack([80 + 140 * ij, 60 + 60 * ij, 200 - 120 * ij], axis=-1).astype(np.uint8)
     Image.fromarray(rgb).save(work / "checker.png")
-    (work / "lee_perry_smith.mtl").write_text(
-        "newmtl defaultMat\nKd 1 1 1\nmap_Kd checker.png\n"
-    )
+    (work / "lee_perry_smith.mtl").write_text("newmtl defaultMat\nKd 1 1 1\nmap_Kd checker.png\n")
     return mesh
 
 
@@ -75,14 +73,16 @@ def _glb_counts(path: Path) -> tuple[int, list[str]]:
     data = path.read_bytes()
     doc = json.loads(data[20 : 20 + struct.unpack_from("<I", data, 12)[0]])
     prim = doc["meshes"][0]["primitives"][0]
-    return doc["accessors"][prim["attributes"]["POSITION"]]["count"], doc["meshes"][0][
-        "extras"
-    ]["targetNames"]
+    return doc["accessors"][prim["attributes"]["POSITION"]]["count"], doc["meshes"][0]["extras"][
+        "targetNames"
+    ]
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--gltf-validator", required=True, help="folder with node_modules/gltf-validator")
+    ap.add_argument(
+        "--gltf-validator", required=True, help="folder with node_modules/gltf-validator"
+    )
     ap.add_argument("--blender", default="blender")
     ap.add_argument("--out", help="keep the files here (default: a temporary folder)")
     args = ap.parse_args(argv)
@@ -98,7 +98,7 @@ def main(argv=None) -> int:
     mesh = _character(work)
     kept, dropped = work / "kept", work / "dropped"
     note = _run(["clone", "--mesh", str(mesh), "--out", str(kept), "--obj", "--usd", "usda"])
-    print("clone (vertices kept):", next((l for l in note.splitlines() if "no face" in l), ""))
+    print("clone (vertices kept):", next((ln for ln in note.splitlines() if "no face" in ln), ""))
     _run(["clone", "--mesh", str(mesh), "--out", str(dropped), "--usd", "usdc",
           "--normal-deltas", "--drop-unused-vertices"])  # fmt: skip
     _run(["apply", "--mesh", str(mesh), "--expression", "smile", "--out", str(work / "smile.glb")])
@@ -127,14 +127,17 @@ def main(argv=None) -> int:
             [args.blender, "-b", "--factory-startup", "--python", str(inspect), "--", str(glb)],
             capture_output=True, text=True,
         )  # fmt: skip
-        found = [l for l in done.stdout.splitlines() if l.startswith("INSPECT ")]
+        found = [ln for ln in done.stdout.splitlines() if ln.startswith("INSPECT ")]
         if not found:
             check(False, f"Blender could not import {glb}: {done.stderr[-300:]}")
             continue
         (ob,) = json.loads(found[0][8:])["objects"]
         count, names = _glb_counts(glb)
         where = glb.relative_to(work)
-        print(f"Blender {where}: " + json.dumps({k: ob[k] for k in ("vertices", "polygons", "uv_layers", "materials")}))
+        print(
+            f"Blender {where}: "
+            + json.dumps({k: ob[k] for k in ("vertices", "polygons", "uv_layers", "materials")})
+        )
         check(len(ob["uv_layers"]) == 1, f"Blender {where}: one UV layer ({ob['uv_layers']})")
         images = [i for m in ob["materials"] for i in m["images"] if i["base_color"]]
         check(
@@ -168,7 +171,8 @@ def main(argv=None) -> int:
         check(
             not errors,
             f"USD {usd.relative_to(work)}: {len(validators)} validators, {len(errors)} errors; "
-            f"{len(points)} points, {len(shapes)} blend shapes, st {None if uv is None else uv.shape}",
+            f"{len(points)} points, {len(shapes)} blend shapes, "
+            f"st {None if uv is None else uv.shape}",
         )
         for e in errors[:5]:
             print("      ", e.GetMessage())

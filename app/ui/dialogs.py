@@ -71,9 +71,10 @@ class ExportDialog(QDialog):
         self.glb.setChecked(True)
         self.obj = QCheckBox("OBJ per expression")
         self.ply = QCheckBox("PLY per expression")
+        self.usd = QCheckBox("USD (UsdSkel blend shapes)")
         self.library = QCheckBox("the library (JSON)")
         self.library.setChecked(True)
-        for b in (self.glb, self.obj, self.ply, self.library):
+        for b in (self.glb, self.obj, self.ply, self.usd, self.library):
             bl.addWidget(b)
         lay.addWidget(box)
         self.residuals = QCheckBox("Add the captured per-vertex residuals (not rules)")
@@ -113,6 +114,7 @@ class ExportDialog(QDialog):
             "glb": self.glb.isChecked(),
             "obj": self.obj.isChecked(),
             "ply": self.ply.isChecked(),
+            "usd": self.usd.isChecked(),
             "library": self.library.isChecked(),
             "residuals": self.residuals.isChecked(),
             "folder": Path(self.folder.text().strip() or "."),

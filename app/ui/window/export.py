@@ -91,6 +91,7 @@ class Exporter(QObject):
                 glb=c["glb"],
                 obj=c["obj"],
                 ply=c["ply"],
+                usd=c.get("usd", False),
                 library=c["library"],
                 residuals=c["residuals"],
             )
@@ -105,6 +106,7 @@ class Exporter(QObject):
         ply: bool = False,
         library: bool = True,
         residuals: bool = False,
+        usd: bool = False,
     ) -> Job | None:
         """Clone and write the chosen targets × expressions, in a worker thread; with
         ``residuals``, the project's kept per-vertex residuals are added (not rules)."""
@@ -144,7 +146,9 @@ class Exporter(QObject):
                 except InputError as exc:
                     raise InputError(f"{char.name}: {exc}") from None
                 try:
-                    written += export_target(res, folder, glb=glb, obj=obj, ply=ply)
+                    written += export_target(
+                        res, folder, glb=glb, obj=obj, ply=ply, usd="usda" if usd else None
+                    )
                 except MeshError:
                     raise
                 except OSError as exc:
