@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import os
 import shutil
-import warnings
 from pathlib import Path
 
 import numpy as np
 
 from app.core.surface import Material, SurfaceAttributes, fan_attributes
+from app.io import _obj_kernel as _kernel
 from app.io._polygons import FormatProblem, triangulate_polygons
 
 Result = tuple[np.ndarray, np.ndarray, SurfaceAttributes]
@@ -277,18 +277,15 @@ class _Unusual(Exception):
 _SPACE = np.array([32, 9, 13], dtype=np.uint8)
 
 
-def _numbers(blob: bytes, dtype, expected: int) -> np.ndarray:
-    if expected == 0:
-        return np.empty(0, dtype=dtype)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")  # numpy warns (DeprecationWarning) on a bad token
-        try:
-            values = np.fromstring(blob, dtype=dtype, sep=" ")  # type: ignore[call-overload]
-        except (DeprecationWarning, ValueError):
-            raise _Unusual from None
-    if len(values) != expected:
+def _float_records(data: bytes, buf, starts, ends, skip: int, width: int) -> np.ndarray:
+    """The numbers of records (``v``, ``vt``, ``vn`` lines) as (n, width) float64."""
+    out = np.empty((len(starts), width))
+    slow = np.zeros((len(starts), width), dtype=bool)
+    if _kernel.parse_float_lines(buf, starts, ends, skip, width, out, slow, _kernel.POW10) >= 0:
         raise _Unusual
-    return values
+    for i, k in zip(*np.nonzero(slow), strict=True):  # beyond the fast path: float() itself
+        out[i, k] = float(data[starts[i] : ends[i]].split()[k + 1])
+    return out
 
 
 def _read_fast(data: bytes, folder: Path | None) -> Result:
@@ -300,8 +297,10 @@ def _read_fast(data: bytes, folder: Path | None) -> Result:
     ends = np.concatenate([newlines, [len(buf)]])
     keep = starts < ends
     starts, ends = starts[keep], ends[keep]
-    padded = np.concatenate([buf, np.zeros(3, dtype=np.uint8)])
-    c0, c1, c2 = padded[starts], padded[starts + 1], padded[starts + 2]
+    top = len(buf) - 1
+    c0 = buf[starts]
+    c1 = np.where(starts + 1 <= top, buf[np.minimum(starts + 1, top)], 10)
+    c2 = np.where(starts + 2 <= top, buf[np.minimum(starts + 2, top)], 10)
     space1 = np.isin(c1, _SPACE)
     is_v = (c0 == ord("v")) & space1
     is_vt = (c0 == ord("v")) & (c1 == ord("t")) & np.isin(c2, _SPACE)
@@ -313,16 +312,14 @@ def _read_fast(data: bytes, folder: Path | None) -> Result:
         for s, e in zip(starts[indented].tolist(), ends[indented].tolist(), strict=True):
             if data[s:e].strip():
                 raise _Unusual
-    hashes = int(np.count_nonzero(buf == ord("#")))
-    if hashes and hashes != int(np.count_nonzero(c0 == ord("#"))):
-        raise _Unusual  # a comment after data on a line
     other = ~(is_v | is_vt | is_vn | is_f) & (c0 != ord("#")) & ~np.isin(c0, _SPACE)
     libs: list[str] = []
     mat_names: list[str] = []
     groups: list[str] = []
     events: list[tuple[int, str, int]] = []  # (line rank, kind, index)
     for rank in np.flatnonzero(other).tolist():
-        parts = data[starts[rank] : ends[rank]].decode("utf-8", errors="replace").split()
+        text = data[starts[rank] : ends[rank]].decode("utf-8", errors="replace")
+        parts = text.split("#", 1)[0].split()
         if not parts:
             continue
         key = parts[0]
@@ -341,65 +338,35 @@ def _read_fast(data: bytes, folder: Path | None) -> Result:
                 groups.append(name)
             events.append((rank, "g", groups.index(name)))
 
-    def blob(mask: np.ndarray, key: bytes) -> bytes:
-        return _gather(data, starts[mask], ends[mask], key)
-
     n_v, n_vt, n_vn, n_f = (int(m.sum()) for m in (is_v, is_vt, is_vn, is_f))
-    vertices = _numbers(blob(is_v, b"v"), np.float64, 3 * n_v).reshape(-1, 3)
-    uv_text = blob(is_vt, b"vt")
-    uv = None
-    if n_vt:
-        try:
-            uv = _numbers(uv_text, np.float64, 2 * n_vt).reshape(-1, 2)
-        except _Unusual:
-            uv = _numbers(uv_text, np.float64, 3 * n_vt).reshape(-1, 3)[:, :2]
-    normal = _numbers(blob(is_vn, b"vn"), np.float64, 3 * n_vn).reshape(-1, 3) if n_vn else None
+    vertices = _float_records(data, buf, starts[is_v], ends[is_v], 1, 3)
+    uv = _float_records(data, buf, starts[is_vt], ends[is_vt], 2, 2) if n_vt else None
+    normal = _float_records(data, buf, starts[is_vn], ends[is_vn], 2, 3) if n_vn else None
     if not np.isfinite(vertices).all() or (uv is not None and not np.isfinite(uv).all()):
         raise _Unusual
     if normal is not None and not np.isfinite(normal).all():
         raise _Unusual
-    # faces: corners per line from token starts, then the numbers of every corner at once
-    face_text = blob(is_f, b"f")
-    fb = np.frombuffer(face_text, dtype=np.uint8)
-    white = fb <= 32
-    token_pos = np.flatnonzero(~white[1:] & white[:-1])
-    line_end = np.flatnonzero(fb == 10)[1:]  # the text starts with a newline
-    sizes = np.diff(np.concatenate([[0], np.searchsorted(token_pos, line_end)])).astype(np.int64)
-    sizes = sizes[sizes > 0]  # blank lines inside a run of faces
-    if len(sizes) != n_f:
-        raise _Unusual
-    n_corners = int(sizes.sum())
+    fs, fe = starts[is_f], ends[is_f]
+    sizes = np.empty(n_f, dtype=np.int64)
+    n_corners = int(_kernel.count_corners(buf, fs, fe, sizes))
     if n_f and sizes.min() < 3:
         raise _Unusual
-    first = face_text.split(None, 1)[0] if n_f else b"1"
-    slashes = first.count(b"/")
-    if slashes > 2 or face_text.count(b"/") != slashes * n_corners:
+    conn = np.empty(n_corners, dtype=np.int64)
+    uv_col = np.empty(n_corners, dtype=np.int64)
+    n_col = np.empty(n_corners, dtype=np.int64)
+    if _kernel.parse_face_lines(buf, fs, fe, conn, uv_col, n_col) >= 0:
         raise _Unusual
-    double = b"//" in first
-    if double and face_text.count(b"//") != n_corners:
-        raise _Unusual
-    width = 1 + slashes - (1 if double else 0)
-    numbers_text = face_text.replace(b"//", b" ").replace(b"/", b" ") if slashes else face_text
-    values = _numbers(numbers_text, np.int64, width * n_corners).reshape(-1, width)
-    conn = values[:, 0]
-    uv_col = values[:, 1] if slashes and not double else None
-    n_col = values[:, -1] if (slashes == 2) else None
     offsets = np.concatenate([[0], np.cumsum(sizes)])
     face_rank = np.flatnonzero(is_f)
-    if (values <= 0).any():
-        if (values == 0).any():
-            raise _Unusual
+    if (conn < 0).any() or (uv_col < 0).any() or (n_col < 0).any():
         # relative indices: counts of each record kind before each face line
         before = [np.searchsorted(np.flatnonzero(m), face_rank) for m in (is_v, is_vt, is_vn)]
-        per_corner = [np.repeat(b, sizes) for b in before]
-        conn = np.where(conn < 0, per_corner[0] + conn + 1, conn)
-        if uv_col is not None:
-            uv_col = np.where(uv_col < 0, per_corner[1] + uv_col + 1, uv_col)
-        if n_col is not None:
-            n_col = np.where(n_col < 0, per_corner[2] + n_col + 1, n_col)
-    conn = conn - 1
-    uv_index = uv_col - 1 if uv_col is not None else np.full(n_corners, -1, dtype=np.int64)
-    n_index = n_col - 1 if n_col is not None else np.full(n_corners, -1, dtype=np.int64)
+        for col, b in zip((conn, uv_col, n_col), before, strict=True):
+            rel = col < 0
+            col[rel] += np.repeat(b, sizes)[rel] + 1
+    conn -= 1
+    uv_index = uv_col - 1  # absent (0) becomes -1
+    n_index = n_col - 1
     for index, n in ((conn, n_v), (uv_index, n_vt), (n_index, n_vn)):
         if len(index) and (index.max() >= n or index.min() < (0 if index is conn else -1)):
             raise _Unusual  # the reference reader names the line
@@ -415,22 +382,6 @@ def _read_fast(data: bytes, folder: Path | None) -> Result:
         vertices, conn, offsets, uv, uv_index, normal, n_index,
         face_mat, mat_names, libs, face_group, groups, folder,
     )  # fmt: skip
-
-
-def _gather(data: bytes, s: np.ndarray, e: np.ndarray, key: bytes) -> bytes:
-    """The lines ``[s, e)`` of ``data`` (all starting with ``key`` and a space), without that
-    key, each ending with a newline. Lines of one kind usually come in a few long runs: each
-    run is one slice, its keys removed with ``bytes.replace``."""
-    if not len(s):
-        return b""
-    breaks = np.flatnonzero(s[1:] != e[:-1] + 1) + 1  # not the next line: a new run
-    run_start = np.concatenate([[0], breaks])
-    run_end = np.concatenate([breaks, [len(s)]]) - 1
-    chunks = []
-    for a, b in zip(s[run_start].tolist(), e[run_end].tolist(), strict=True):
-        chunks.append(b"\n" + data[a:b])
-    text = b"".join(chunks) + b"\n"
-    return text.replace(b"\n" + key + b" ", b"\n ").replace(b"\n" + key + b"\t", b"\n ")
 
 
 def read_obj(data: bytes, folder: Path | None = None) -> Result:

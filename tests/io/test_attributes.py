@@ -112,14 +112,49 @@ def test_the_fast_obj_reader_agrees_with_the_line_by_line_reference(variant, tmp
     _same_attributes(fast[2], reference[2])
 
 
+def test_mixed_corner_formats_and_comments_after_data_read_as_the_reference_does(tmp_path):
+    data = b"v 0 0 0 # a comment\nv 1 0 0\nv 0 1 0\nf 1 2/1 3 # tri\nvt 0 0\nf 1/1 -2 -1/1\n"
+    fast, reference = _read_fast(data, tmp_path), read_obj_reference(data, tmp_path)
+    for a, b in zip(fast[:2], reference[:2], strict=True):
+        np.testing.assert_array_equal(a, b)
+    _same_attributes(fast[2], reference[2])
+    assert fast[2].uv_index.tolist() == [-1, 0, -1, 0, -1, 0]
+
+
 def test_unusual_obj_layouts_fall_back_to_the_reference(tmp_path):
-    data = b"v 0 0 0 # a comment\nv 1 0 0\nv 0 1 0\nf 1 2/1 3\nvt 0 0\n"
+    data = b"v 0 0 0\nv 1 0 \\\n 0\nv 0 1 0\nf 1 +2 3\n"  # a continuation, a '+' index
     with pytest.raises(_Unusual):
         _read_fast(data, tmp_path)
     (tmp_path / "odd.obj").write_bytes(data)
     mesh = read_mesh(tmp_path / "odd.obj")
-    assert mesh.faces.tolist() == [[0, 1, 2]]
-    assert mesh.attributes.uv_index.tolist() == [-1, 0, -1]
+    assert mesh.faces.tolist() == [[0, 1, 2]] and mesh.vertices[1].tolist() == [1, 0, 0]
+
+
+def test_numbers_outside_the_fast_path_are_parsed_as_float_does(tmp_path):
+    values = [
+        "0.1",
+        "-0.0",
+        "1e-05",
+        "3.141592653589793238",
+        "12345678901234567890",
+        "2.5E+3",
+        "-.5",
+        "7.",
+        "1e300",
+        "4.9406564584124654e-324",
+        "0.30000000000000004",
+    ]
+    text = "".join(
+        f"v {a} {b} {c}\n" for a, b, c in zip(values, values[1:], values[2:], strict=False)
+    )
+    text += "f 1 2 3\n"
+    vertices = _read_fast(text.encode(), tmp_path)[0]
+    expected = [
+        [float(a), float(b), float(c)]
+        for a, b, c in zip(values, values[1:], values[2:], strict=False)
+    ]
+    assert vertices.tolist() == expected
+    assert np.signbit(vertices[1, 0])  # -0.0 keeps its sign
 
 
 def test_obj_round_trip_keeps_everything_and_copies_mtl_and_texture(patch, tmp_path):
