@@ -16,6 +16,7 @@ import struct
 
 import numpy as np
 
+from app.core.surface import fan_attributes
 from app.io._polygons import FormatProblem, triangulate_polygons, weld_exact
 
 # --------------------------------------------------------------------------------------- OBJ
@@ -308,10 +309,15 @@ def _face_list_name(element: _PlyElement) -> str | None:
     return lists[0] if lists else None
 
 
-def read_ply(data: bytes) -> tuple[np.ndarray, np.ndarray]:
-    """Read an ASCII or binary (either endianness) PLY: element ``vertex`` (x, y, z) and
-    element ``face`` (a list property, normally ``vertex_indices``); other properties and
-    elements are skipped. Polygons are fan-triangulated.
+_UV_NAMES = (("s", "t"), ("u", "v"), ("texture_u", "texture_v"), ("texture_s", "texture_t"))
+
+
+def read_ply(data: bytes):
+    """Read an ASCII or binary (either endianness) PLY: element ``vertex`` (x, y, z; and
+    ``s t`` / ``u v`` / ``texture_u texture_v`` UVs and ``nx ny nz`` normals when present) and
+    element ``face`` (a list property, normally ``vertex_indices``; MeshLab's per-corner
+    ``texcoord`` list too); other properties and elements are skipped. Polygons are
+    fan-triangulated and kept as the attributes' polygons.
     """
     fmt, elements, body = _parse_ply_header(data)
     names = [e.name for e in elements]
@@ -338,7 +344,30 @@ def read_ply(data: bytes) -> tuple[np.ndarray, np.ndarray]:
     if face_lists is None:
         return vertices, np.empty((0, 3), dtype=np.int64)
     conn, offsets = face_lists
-    return vertices, triangulate_polygons(conn, offsets, "face")
+    faces = triangulate_polygons(conn, offsets, "face")
+    uv = uv_index = normal = normal_index = None
+    for a, b in _UV_NAMES:
+        if a in vertex_props and b in vertex_props:
+            uv = np.stack([vertex_props[a], vertex_props[b]], axis=1).astype(np.float64)
+            uv_index = conn.copy()
+            break
+    corner_uv = reader.texcoord
+    if corner_uv and len(corner_uv) == len(offsets) - 1:
+        sizes = np.diff(offsets)
+        if all(len(t) == 2 * k for t, k in zip(corner_uv, sizes.tolist(), strict=True)):
+            uv = np.asarray([x for t in corner_uv for x in t], dtype=np.float64).reshape(-1, 2)
+            uv_index = np.arange(len(uv))
+    if all(k in vertex_props for k in ("nx", "ny", "nz")):
+        normal = np.stack([vertex_props[k] for k in ("nx", "ny", "nz")], axis=1).astype(float)
+        normal_index = conn.copy()
+    if uv is not None and not np.isfinite(uv).all():
+        uv = uv_index = None
+    if normal is not None and not np.isfinite(normal).all():
+        normal = normal_index = None
+    attributes = fan_attributes(
+        conn, offsets, uv=uv, uv_index=uv_index, normal=normal, normal_index=normal_index
+    )
+    return vertices, faces, attributes
 
 
 def _truncated(element: _PlyElement) -> FormatProblem:
@@ -352,6 +381,7 @@ class _PlyAscii:
     def __init__(self, data: bytes, body: int):
         self.tokens = data[body:].decode("ascii", errors="replace").split()
         self.pos = 0
+        self.texcoord: list = []
 
     def element(self, element: _PlyElement, list_name: str | None):
         tokens, n = self.tokens, element.count
@@ -381,6 +411,8 @@ class _PlyAscii:
                     if prop[0] == list_name:
                         conn.extend(int(t) for t in items)
                         sizes.append(k)
+                    elif prop[0] == "texcoord":  # MeshLab's per-corner UVs
+                        self.texcoord.append([float(t) for t in items])
                     self.pos += 1 + k
         except IndexError:
             raise _truncated(element) from None
@@ -397,6 +429,7 @@ class _PlyBinary:
         self.data = data
         self.pos = body
         self.endian = "<" if fmt == "binary_little_endian" else ">"
+        self.texcoord: list = []
 
     def element(self, element: _PlyElement, list_name: str | None):
         e, n = self.endian, element.count
@@ -457,6 +490,8 @@ class _PlyBinary:
                     if name == list_name:
                         conn.extend(items)
                         sizes.append(k)
+                    elif name == "texcoord":  # MeshLab's per-corner UVs
+                        self.texcoord.append(items)
         except struct.error:
             raise _truncated(element) from None
         self.pos = pos

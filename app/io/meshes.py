@@ -251,20 +251,65 @@ def write_obj(path: str | os.PathLike, mesh: TriMesh, materials: bool = True) ->
     return notes
 
 
+def _per_vertex(index, table, corner_vertex, n: int):
+    """(n, w) values per vertex if every corner of a vertex has the same one, else None."""
+    if index is None or table is None or (index < 0).any():
+        return None
+    values = table[index]
+    out = np.zeros((n, values.shape[1]))
+    out[corner_vertex] = values
+    if not np.array_equal(out[corner_vertex], values):
+        return None
+    return out
+
+
 def _ply_bytes(mesh: TriMesh) -> bytes:
+    a = mesh.attributes
+    n = mesh.n_vertices
+    columns = [("x", mesh.vertices[:, 0]), ("y", mesh.vertices[:, 1]), ("z", mesh.vertices[:, 2])]
+    corner_uv = None
+    if a is not None:
+        uv = _per_vertex(a.uv_index, a.uv, a.corner_vertex, n) if a.has_uv else None
+        if uv is not None:
+            columns += [("s", uv[:, 0]), ("t", uv[:, 1])]
+        elif a.has_uv:
+            corner_uv = a.corner_uv()
+        nrm = _per_vertex(a.normal_index, a.normal, a.corner_vertex, n) if a.has_normals else None
+        if nrm is not None:
+            columns += [("nx", nrm[:, 0]), ("ny", nrm[:, 1]), ("nz", nrm[:, 2])]
+        sizes, conn = a.sizes, a.corner_vertex
+    else:
+        sizes, conn = np.full(len(mesh.faces), 3), mesh.faces.reshape(-1)
     header = (
         "ply\nformat binary_little_endian 1.0\n"
         f"comment {' '.join(mesh.name.split()) or 'mesh'}\n"
-        f"element vertex {mesh.n_vertices}\n"
-        "property double x\nproperty double y\nproperty double z\n"
-        f"element face {len(mesh.faces)}\n"
-        "property list uchar int vertex_indices\nend_header\n"
+        f"element vertex {n}\n"
+        + "".join(f"property double {name}\n" for name, _ in columns)
+        + f"element face {len(sizes)}\n"
+        "property list uchar int vertex_indices\n"
+        + ("property list uchar float texcoord\n" if corner_uv is not None else "")
+        + "end_header\n"
     )
-    faces = np.empty(len(mesh.faces), dtype=[("n", "u1"), ("i", "<i4", (3,))])
-    faces["n"] = 3
-    faces["i"] = mesh.faces
-    vertices = mesh.vertices.astype("<f8")
-    return header.encode("ascii") + vertices.tobytes() + faces.tobytes()
+    vertex = np.empty(n, dtype=[(name, "<f8") for name, _ in columns])
+    for name, values in columns:
+        vertex[name] = values
+    parts = [header.encode("ascii"), vertex.tobytes()]
+    k0 = int(sizes[0]) if len(sizes) else 3
+    if (sizes == k0).all() and corner_uv is None:  # one polygon size: one numpy record array
+        faces = np.empty(len(sizes), dtype=[("n", "u1"), ("i", "<i4", (k0,))])
+        faces["n"] = k0
+        faces["i"] = conn.reshape(-1, k0)
+        parts.append(faces.tobytes())
+    else:
+        offsets = np.concatenate([[0], np.cumsum(sizes)])
+        conn32 = conn.astype("<i4")
+        uv32 = None if corner_uv is None else np.nan_to_num(corner_uv).astype("<f4")
+        for p, k in enumerate(sizes.tolist()):
+            s, e = offsets[p], offsets[p + 1]
+            parts.append(bytes([k]) + conn32[s:e].tobytes())
+            if uv32 is not None:
+                parts.append(bytes([2 * k]) + uv32[s:e].tobytes())
+    return b"".join(parts)
 
 
 def write_ply(path: str | os.PathLike, mesh: TriMesh) -> None:
@@ -275,14 +320,20 @@ def write_ply(path: str | os.PathLike, mesh: TriMesh) -> None:
     path : str or path-like
         Target file (parent folders are created).
     mesh : TriMesh
+        Every vertex in its order. With ``mesh.attributes``: the original polygons, and the
+        UVs (``s t``) and normals (``nx ny nz``) per vertex where each vertex has one, else
+        the UVs per corner as MeshLab's face ``texcoord`` list.
 
     Raises
     ------
     MeshError
-        If the file cannot be written, or the mesh has 2**31 vertices or more.
+        If the file cannot be written, the mesh has 2**31 vertices or more, or a polygon
+        more than 127 corners.
     """
     if mesh.n_vertices >= 2**31:
         raise MeshError(f"{Path(path).name}: too many vertices for PLY int indices")
+    if mesh.attributes is not None and mesh.attributes.sizes.max(initial=3) > 127:
+        raise MeshError(f"{Path(path).name}: a polygon has more than 127 corners (PLY uchar)")
     _write(path, _ply_bytes(mesh))
 
 

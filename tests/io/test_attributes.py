@@ -174,6 +174,27 @@ def test_obj_round_trip_keeps_everything_and_copies_mtl_and_texture(patch, tmp_p
     _same_attributes(back.attributes, mesh.attributes)
 
 
+@pytest.mark.parametrize("seams", [True, False])
+def test_ply_round_trip_keeps_polygons_uvs_normals_and_vertex_order(patch, tmp_path, seams):
+    from app.io.meshes import write_ply
+
+    mesh = read_mesh(patch)
+    a = mesh.attributes
+    if not seams:  # one UV and one normal per vertex: written as vertex properties
+        a.uv_index = a.corner_vertex.copy()
+        a.uv = np.arange(16.0).reshape(8, 2) / 16
+        a.normal_index = a.corner_vertex.copy()
+        a.normal = np.tile([0.0, 0.0, 1.0], (8, 1))
+    write_ply(tmp_path / "patch.ply", mesh)
+    back = read_mesh(tmp_path / "patch.ply")
+    b = back.attributes
+    np.testing.assert_array_equal(back.vertices, mesh.vertices)
+    np.testing.assert_array_equal(back.faces, mesh.faces)
+    assert b.sizes.tolist() == [4, 5, 3]
+    np.testing.assert_allclose(b.corner_uv(), a.corner_uv(), atol=1e-7)  # float32 per corner
+    assert b.has_normals == (not seams)
+
+
 def _glb_json(path):
     data = path.read_bytes()
     length = struct.unpack_from("<I", data, 12)[0]
