@@ -367,7 +367,8 @@ def _materials(doc: Document) -> list[Material]:
     for i, m in enumerate(doc.json.get("materials", [])):
         pbr = m.get("pbrMetallicRoughness", {}) if isinstance(m, dict) else {}
         colour = pbr.get("baseColorFactor", [1.0, 1.0, 1.0, 1.0])
-        mat = Material(str(m.get("name") or f"material_{i}"), tuple(float(c) for c in colour))
+        r, g, b, a = (float(c) for c in (list(colour) + [1.0] * 4)[:4])
+        mat = Material(str(m.get("name") or f"material_{i}"), (r, g, b, a))
         tex = pbr.get("baseColorTexture")
         if isinstance(tex, dict):
             try:

@@ -152,7 +152,8 @@ def read_mesh(path: str | os.PathLike) -> TriMesh:
         message is one line naming the file.
     """
     path, parsed = _parse(path, lambda data, p: _READERS[p.suffix.lower()](data, p))
-    return _to_trimesh(*parsed[:2], path.name, parsed[2] if len(parsed) > 2 else None)
+    attributes = parsed[2] if len(parsed) > 2 else None
+    return _to_trimesh(parsed[0], parsed[1], path.name, attributes)
 
 
 def read_glb_targets(path: str | os.PathLike) -> tuple[TriMesh, list[tuple[str, np.ndarray]]]:

@@ -91,7 +91,7 @@ def build_stage(
         geom.CreateNormalsAttr(Vt.Vec3fArray.FromNumpy(corner_n.astype(np.float32)))
         geom.SetNormalsInterpolation(UsdGeom.Tokens.faceVarying)
 
-    images: list[tuple[object, str]] = []
+    images: list[tuple[bytes, str]] = []
     if a is not None and a.materials and a.polygon_material is not None:
         images = _materials(stage, root.GetPath(), geom, a, stem or path.stem)
 
@@ -130,11 +130,11 @@ def build_stage(
     return stage, images
 
 
-def _materials(stage, root_path, geom, a, stem: str) -> list[tuple[object, str]]:
+def _materials(stage, root_path, geom, a, stem: str) -> list[tuple[bytes, str]]:
     from pxr import Sdf, UsdGeom, UsdShade
 
     scope = UsdGeom.Scope.Define(stage, root_path.AppendChild("Materials"))
-    images: list[tuple[object, str]] = []
+    images: list[tuple[bytes, str]] = []
     taken: set[str] = set()
     used = sorted(set(a.polygon_material.tolist()) - {-1})
     bound = []
@@ -213,7 +213,7 @@ def write_usd(path: str | os.PathLike, mesh: TriMesh, shapes: list[tuple[str, np
         stage.GetRootLayer().Save()
         del stage
         for data, file_name in images:
-            (path.parent / file_name).write_bytes(data)  # type: ignore[arg-type]
+            (path.parent / file_name).write_bytes(data)
         os.replace(tmp, path)
     except OSError as err:
         raise MeshError(f"{path}: cannot write ({err.strerror or err})") from None
