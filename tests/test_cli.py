@@ -143,7 +143,7 @@ _APPLY_SMALL = ["apply", "--mesh", "{ws}/target.obj", "--library", "{ws}/library
         ),
         (
             [*_APPLY_SMALL, "--expression", "smile", "--out", "{ws}/x.txt"],
-            ".obj, .ply or .glb",
+            ".obj, .ply, .glb, .usda, .usdc or .usd",
         ),
         (
             ["measure", "--mesh", "{ws}/target.obj", "--library", "{ws}/broken.json"],
