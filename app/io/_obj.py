@@ -274,7 +274,6 @@ class _Unusual(Exception):
     """The file needs the line-by-line reader."""
 
 
-_SPACE = np.array([32, 9, 13], dtype=np.uint8)
 
 
 def _float_records(data: bytes, buf, starts, ends, skip: int, width: int) -> np.ndarray:
@@ -292,27 +291,17 @@ def _read_fast(data: bytes, folder: Path | None) -> Result:
     if b"\\\n" in data or b"\\\r\n" in data:
         raise _Unusual
     buf = np.frombuffer(data, dtype=np.uint8)
-    newlines = np.flatnonzero(buf == 10)
-    starts = np.concatenate([[0], newlines + 1])
-    ends = np.concatenate([newlines, [len(buf)]])
-    keep = starts < ends
-    starts, ends = starts[keep], ends[keep]
-    top = len(buf) - 1
-    c0 = buf[starts]
-    c1 = np.where(starts + 1 <= top, buf[np.minimum(starts + 1, top)], 10)
-    c2 = np.where(starts + 2 <= top, buf[np.minimum(starts + 2, top)], 10)
-    space1 = np.isin(c1, _SPACE)
-    is_v = (c0 == ord("v")) & space1
-    is_vt = (c0 == ord("v")) & (c1 == ord("t")) & np.isin(c2, _SPACE)
-    is_vn = (c0 == ord("v")) & (c1 == ord("n")) & np.isin(c2, _SPACE)
-    is_f = (c0 == ord("f")) & space1
-    if np.isin(c0, _SPACE).any():
-        # indented lines: fine if blank, otherwise the reference reader
-        indented = np.isin(c0, _SPACE)
-        for s, e in zip(starts[indented].tolist(), ends[indented].tolist(), strict=True):
-            if data[s:e].strip():
-                raise _Unusual
-    other = ~(is_v | is_vt | is_vn | is_f) & (c0 != ord("#")) & ~np.isin(c0, _SPACE)
+    n_lines = data.count(b"\n") + 1
+    starts = np.empty(n_lines, dtype=np.int64)
+    ends = np.empty(n_lines, dtype=np.int64)
+    kinds = np.empty(n_lines, dtype=np.int8)
+    n_lines = _kernel.split_lines(buf, starts, ends, kinds)
+    starts, ends, kinds = starts[:n_lines], ends[:n_lines], kinds[:n_lines]
+    if (kinds == _kernel.INDENTED).any():
+        raise _Unusual  # text after leading spaces: the reference reader
+    is_v, is_vt = kinds == _kernel.V, kinds == _kernel.VT
+    is_vn, is_f = kinds == _kernel.VN, kinds == _kernel.F
+    other = kinds == _kernel.OTHER
     libs: list[str] = []
     mat_names: list[str] = []
     groups: list[str] = []

@@ -198,3 +198,51 @@ def parse_face_lines(buf, starts, ends, v, t, n):
                 return i
             c += 1
     return -1
+
+
+# line kinds of :func:`split_lines`
+OTHER, V, VT, VN, F, COMMENT, BLANK, INDENTED = 0, 1, 2, 3, 4, 5, 6, 7
+
+
+@_jit
+def split_lines(buf, starts, ends, kinds):
+    """The non-empty lines of ``buf`` (start, end without the newline) and their kind:
+    ``V``/``VT``/``VN``/``F`` records, ``COMMENT``, ``BLANK`` (only spaces), ``INDENTED``
+    (text after leading spaces), ``OTHER``. Returns how many lines were found."""
+    size = len(buf)
+    pos = 0
+    count = 0
+    while pos < size:
+        s = pos
+        while pos < size and buf[pos] != 10:
+            pos += 1
+        e = pos
+        pos += 1
+        if e == s:
+            continue
+        c0 = buf[s]
+        c1 = buf[s + 1] if s + 1 < e else 10
+        c2 = buf[s + 2] if s + 2 < e else 10
+        kind = OTHER
+        if c0 == 118:  # v
+            if _is_space(c1):
+                kind = V
+            elif c1 == 116 and _is_space(c2):
+                kind = VT
+            elif c1 == 110 and _is_space(c2):
+                kind = VN
+        elif c0 == 102 and _is_space(c1):  # f
+            kind = F
+        elif c0 == 35:
+            kind = COMMENT
+        elif _is_space(c0):
+            kind = BLANK
+            for k in range(s, e):
+                if not _is_space(buf[k]):
+                    kind = INDENTED
+                    break
+        starts[count] = s
+        ends[count] = e
+        kinds[count] = kind
+        count += 1
+    return count

@@ -83,7 +83,7 @@ def _file_bytes(path: Path) -> bytes:
         raise MeshError(_one_line(f"{path}: permission denied")) from None
     except OSError as err:
         raise MeshError(_one_line(f"{path}: cannot read ({err.strerror or err})")) from None
-    if not data.strip():
+    if not data or data.isspace():  # (no copy of a big file, as strip() would make)
         raise MeshError(f"{path.name}: the file is empty")
     return data
 
