@@ -362,7 +362,19 @@ def _image_bytes(doc: Document, image: dict) -> tuple[bytes, str] | None:
     return None
 
 
-def _materials(doc: Document) -> list[Material]:
+def _image_file(image: dict, folder: Path | None) -> Path | None:
+    """An image file a relative ``uri`` names inside the glTF's own folder, or None."""
+    uri = image.get("uri")
+    if folder is None or not isinstance(uri, str) or uri.startswith("data:") or ":" in uri:
+        return None
+    candidate = (folder / unquote(uri)).resolve()
+    root = folder.resolve()
+    if root not in candidate.parents or not candidate.is_file():
+        return None
+    return candidate
+
+
+def _materials(doc: Document, folder: Path | None = None) -> list[Material]:
     out = []
     for i, m in enumerate(doc.json.get("materials", [])):
         pbr = m.get("pbrMetallicRoughness", {}) if isinstance(m, dict) else {}
@@ -378,17 +390,20 @@ def _materials(doc: Document) -> list[Material]:
             found = _image_bytes(doc, image) if isinstance(image, dict) else None
             if found is not None:
                 mat.texture_bytes, mat.texture_mime = found
+            elif isinstance(image, dict):
+                mat.texture = _image_file(image, folder)
         out.append(mat)
     return out
 
 
-def merge_with_attributes(parts: list[Part], doc: Document):
+def merge_with_attributes(parts: list[Part], doc: Document, folder: Path | None = None):
     """:func:`merge`, and the parts' UVs, normals, materials and mesh names as
     :class:`SurfaceAttributes` (each triangle a polygon; a corner's UV and normal are its
-    glTF vertex's, keyed to the welded vertices)."""
+    glTF vertex's, keyed to the welded vertices). An image in a file is taken from
+    ``folder`` (the glTF's), and only from inside it."""
     vertices, faces, targets, kept, remap, raw_faces = _merge(parts)
     m = len(raw_faces)
-    materials = _materials(doc)
+    materials = _materials(doc, folder)
     used_materials = [p.material for p in parts if p.material is not None]
     if any(not 0 <= k < len(materials) for k in used_materials):
         raise FormatProblem("a primitive's material does not exist")

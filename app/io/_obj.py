@@ -274,8 +274,6 @@ class _Unusual(Exception):
     """The file needs the line-by-line reader."""
 
 
-
-
 def _float_records(data: bytes, buf, starts, ends, skip: int, width: int) -> np.ndarray:
     """The numbers of records (``v``, ``vt``, ``vn`` lines) as (n, width) float64."""
     out = np.empty((len(starts), width))

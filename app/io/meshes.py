@@ -46,7 +46,7 @@ def _one_line(message: str) -> str:
 def _gltf_geometry(data: bytes, path: Path):
     doc = _gltf.load(data, path)
     parts = _gltf.scene_parts(doc, with_targets=False)
-    vertices, faces, _, attributes = _gltf.merge_with_attributes(parts, doc)
+    vertices, faces, _, attributes = _gltf.merge_with_attributes(parts, doc, path.parent)
     return vertices, faces, attributes
 
 
@@ -186,7 +186,8 @@ def read_glb_targets(path: str | os.PathLike) -> tuple[TriMesh, list[tuple[str, 
 
     def parse(data: bytes, p: Path):
         doc = _gltf.load(data, p)
-        return _gltf.merge_with_attributes(_gltf.scene_parts(doc, with_targets=True), doc)
+        parts = _gltf.scene_parts(doc, with_targets=True)
+        return _gltf.merge_with_attributes(parts, doc, p.parent)
 
     path, (vertices, faces, targets, attributes) = _parse(path, parse)
     neutral = _to_trimesh(vertices, faces, path.name, attributes)

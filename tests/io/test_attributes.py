@@ -316,3 +316,22 @@ def test_a_cut_along_a_quads_diagonal_splits_it_and_keeps_the_rest():
     )
     whole = attrs.carried(np.arange(4), mesh.faces)
     assert whole.sizes.tolist() == [4, 4]
+
+
+@pytest.mark.parametrize("uri, found", [("skin.png", True), ("../skin.png", False)])
+def test_a_gltf_texture_file_is_found_beside_it_and_only_there(patch, tmp_path, uri, found):
+    import pygltflib
+
+    mesh = read_mesh(patch)
+    write_glb(tmp_path / "patch.glb", mesh, [])
+    doc = pygltflib.GLTF2().load(str(tmp_path / "patch.glb"))
+    doc.images[0].bufferView = None
+    doc.images[0].uri = uri
+    doc.convert_buffers(pygltflib.BufferFormat.DATAURI)
+    folder = tmp_path / "scene"
+    folder.mkdir()
+    doc.save(str(folder / "patch.gltf"))
+    (folder / "skin.png").write_bytes((patch.parent / "skin.png").read_bytes())
+    (tmp_path / "skin.png").write_bytes(b"not this one")
+    skin = read_mesh(folder / "patch.gltf").attributes.materials[0]
+    assert skin.texture == ((folder / "skin.png").resolve() if found else None)
