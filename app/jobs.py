@@ -146,7 +146,7 @@ def export_target(
         mesh = char.mesh.with_vertices(c.vertices)
         if obj:
             p = out / f"{char.name}_{_safe(c.expression)}.obj"
-            write_obj(p, mesh)
+            write_obj(p, mesh, mtl=f"{char.name}.mtl")  # one MTL for the character
             written.append(p)
         if ply:
             p = out / f"{char.name}_{_safe(c.expression)}.ply"

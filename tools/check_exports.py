@@ -84,6 +84,11 @@ def main(argv=None) -> int:
         "--gltf-validator", required=True, help="folder with node_modules/gltf-validator"
     )
     ap.add_argument("--blender", default="blender")
+    ap.add_argument(
+        "--app",
+        action="store_true",
+        help="also export from the application (tools/app_export.py under xvfb-run)",
+    )
     ap.add_argument("--out", help="keep the files here (default: a temporary folder)")
     args = ap.parse_args(argv)
     work = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="check_exports_"))
@@ -102,6 +107,18 @@ def main(argv=None) -> int:
     _run(["clone", "--mesh", str(mesh), "--out", str(dropped), "--usd", "usdc",
           "--normal-deltas", "--drop-unused-vertices"])  # fmt: skip
     _run(["apply", "--mesh", str(mesh), "--expression", "smile", "--out", str(work / "smile.glb")])
+    blender_glbs = [kept / "lee_perry_smith.glb", dropped / "lee_perry_smith.glb"]
+    if args.app:
+        done = subprocess.run(
+            ["xvfb-run", "-a", "-s", "-screen 0 1600x1000x24", sys.executable,
+             str(ROOT / "tools" / "app_export.py"), str(mesh), str(work / "app")],
+            capture_output=True, text=True,
+        )  # fmt: skip
+        check(done.returncode == 0, "the application's export: " + (
+            next((ln for ln in done.stdout.splitlines() if ln.startswith("APP_EXPORT")), "")
+            or done.stderr[-300:]
+        ))  # fmt: skip
+        blender_glbs.append(work / "app" / "lee_perry_smith.glb")
     glbs = sorted(work.rglob("*.glb"))
 
     # glTF-Validator
@@ -122,7 +139,7 @@ def main(argv=None) -> int:
 
     # Blender
     inspect = ROOT / "tools" / "blender_inspect_glb.py"
-    for glb in (kept / "lee_perry_smith.glb", dropped / "lee_perry_smith.glb"):
+    for glb in blender_glbs:
         done = subprocess.run(
             [args.blender, "-b", "--factory-startup", "--python", str(inspect), "--", str(glb)],
             capture_output=True, text=True,
@@ -145,7 +162,7 @@ def main(argv=None) -> int:
             f"Blender {where}: material {ob['materials'][0]['name']} with base-colour "
             f"texture {images[0]['size'] if images else None}",
         )
-        unused = 0 if "dropped" in str(where) else _unused(mesh)
+        unused = 0 if where.parts[0] == "dropped" else _unused(mesh)
         check(
             ob["vertices"] == count - unused,
             f"Blender {where}: {ob['vertices']} vertices, the GLB has {count}"

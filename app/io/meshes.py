@@ -212,7 +212,9 @@ def _write(path: str | os.PathLike, data: bytes | str) -> None:
         raise MeshError(str(err)) from err
 
 
-def write_obj(path: str | os.PathLike, mesh: TriMesh, materials: bool = True) -> list[str]:
+def write_obj(
+    path: str | os.PathLike, mesh: TriMesh, materials: bool = True, mtl: str | None = None
+) -> list[str]:
     """Write ``mesh`` as a Wavefront OBJ, atomically.
 
     Parameters
@@ -228,6 +230,9 @@ def write_obj(path: str | os.PathLike, mesh: TriMesh, materials: bool = True) ->
         With materials in the attributes: also write ``<stem>.mtl`` beside the OBJ (each
         material's own MTL statements, image paths renamed) and copy (or, for images
         embedded in a glTF, write) its images there.
+    mtl : str, optional
+        The MTL's file name (default ``<stem>.mtl``): several OBJs of one character can
+        share one.
 
     Returns
     -------
@@ -242,13 +247,14 @@ def write_obj(path: str | os.PathLike, mesh: TriMesh, materials: bool = True) ->
     path = Path(path)
     attrs = mesh.attributes
     with_mtl = bool(materials and attrs is not None and attrs.materials)
-    mtl_name = path.with_suffix(".mtl").name if with_mtl else None
+    mtl_name = (mtl or path.with_suffix(".mtl").name) if with_mtl else None
     notes: list[str] = []
     if with_mtl:
         assert attrs is not None
-        names, todo = _obj.material_files(attrs.materials, path.parent, path.stem)
+        stem = Path(str(mtl_name)).stem
+        names, todo = _obj.material_files(attrs.materials, path.parent, stem)
         notes = _obj.copy_images(todo, _write)
-        _write(path.with_suffix(".mtl"), _obj.mtl_text(attrs.materials, names))
+        _write(path.parent / str(mtl_name), _obj.mtl_text(attrs.materials, names))
     _write(path, _obj.obj_text(mesh.vertices, mesh.faces, mesh.name, attrs, mtl_name))
     return notes
 
