@@ -53,7 +53,7 @@ def _character(work: Path) -> Path:
     shutil.copyfile(
         models / "lee_perry_smith.landmarks.json", work / "lee_perry_smith.landmarks.json"
     )
-    ij = np.indices((512, 512)).sum(axis=0) // 32 % 2
+    ij = (np.indices((512, 512)) // 32).sum(axis=0) % 2
     rgb = np.stack([80 + 140 * ij, 60 + 60 * ij, 200 - 120 * ij], axis=-1).astype(np.uint8)
     Image.fromarray(rgb).save(work / "checker.png")
     (work / "lee_perry_smith.mtl").write_text("newmtl defaultMat\nKd 1 1 1\nmap_Kd checker.png\n")
