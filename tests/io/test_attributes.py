@@ -241,8 +241,7 @@ def test_glb_carries_uvs_normals_materials_texture_and_sparse_targets(patch, tmp
 
 
 def test_usd_export_validates_and_reads_back_points_and_offsets(patch, tmp_path):
-    pytest.importorskip("pxr")  # usd-core is pinned in requirements.txt
-    from pxr import Usd, UsdValidation
+    from pxr import Usd, UsdValidation  # usd-core, pinned in requirements.txt
 
     from app.io.usd import read_usd_shapes, write_usd
 
