@@ -201,40 +201,47 @@ class SurfaceAttributes:
         # a whole polygon: its corners in the old order, each now its single new corner
         old_to_new = np.full(len(self.corner_vertex), -1, dtype=np.int64)
         old_to_new[new_corner_old] = np.arange(len(uniq))
-        # whole polygons, in the order of their first kept triangle; broken ones by triangle
-        first_tri = np.full(self.n_polygons, len(old_tc), dtype=np.int64)
-        np.minimum.at(first_tri, poly_of_tri, np.arange(len(old_tc)))
-        order_key = np.where(whole[poly_of_tri], first_tri[poly_of_tri], np.arange(len(old_tc)))
-        tri_order = np.argsort(order_key, kind="stable")
+        # Output units, in the order of the kept triangles: a whole polygon at its first kept
+        # triangle, and each triangle of a broken polygon on its own.
+        m = len(old_tc)
+        first_tri = np.full(self.n_polygons, m, dtype=np.int64)
+        np.minimum.at(first_tri, poly_of_tri, np.arange(m))
+        tri_whole = whole[poly_of_tri]
+        is_unit = ~tri_whole | (np.arange(m) == first_tri[poly_of_tri])
+        units = np.flatnonzero(is_unit)
+        unit_poly = poly_of_tri[units]
+        unit_whole = tri_whole[units]
+        unit_size = np.where(unit_whole, self.sizes[unit_poly], 3)
+        new_offsets = np.concatenate([[0], np.cumsum(unit_size)])
+        unit_of_tri = np.full(m, -1, dtype=np.int64)
+        unit_of_tri[units] = np.arange(len(units))
+        unit_of_poly = np.full(self.n_polygons, -1, dtype=np.int64)
+        unit_of_poly[unit_poly[unit_whole]] = np.flatnonzero(unit_whole)
+        # the new corner at each output place
+        corners = np.empty(int(new_offsets[-1]), dtype=np.int64)
+        wu = np.flatnonzero(unit_whole)
+        if len(wu):
+            sizes = unit_size[wu]
+            local = np.arange(int(sizes.sum())) - np.repeat(np.cumsum(sizes) - sizes, sizes)
+            old = np.repeat(self.offsets[unit_poly[wu]], sizes) + local
+            corners[np.repeat(new_offsets[wu], sizes) + local] = old_to_new[old]
+        bu = np.flatnonzero(~unit_whole)
+        if len(bu):
+            places = new_offsets[bu][:, None] + np.arange(3)
+            corners[places] = tri_new[units[bu]]
+        # each kept triangle's corners at their output places
         new_tc = np.empty_like(tri_new)
-        seen_whole = np.zeros(self.n_polygons, dtype=bool)
-        new_offsets = [0]
-        new_poly_src: list[int] = []
-        corners_out: list[int] = []
-        remap_corner = np.full(len(uniq), -1, dtype=np.int64)
-        starts = self.offsets
-        for t in tri_order.tolist():
-            p = int(poly_of_tri[t])
-            if whole[p]:
-                if not seen_whole[p]:
-                    seen_whole[p] = True
-                    olds = np.arange(starts[p], starts[p + 1])
-                    news = old_to_new[olds]
-                    base = new_offsets[-1]
-                    remap_corner[news] = base + np.arange(len(news))
-                    corners_out.extend(news.tolist())
-                    new_offsets.append(new_offsets[-1] + len(news))
-                    new_poly_src.append(p)
-                new_tc[t] = remap_corner[tri_new[t]]
-            else:
-                base = new_offsets[-1]
-                corners_out.extend(tri_new[t].tolist())
-                new_tc[t] = base + np.arange(3)
-                new_offsets.append(base + 3)
-                new_poly_src.append(p)
-        corners = np.asarray(corners_out, dtype=np.int64)  # new-corner ids, output order
+        tw = np.flatnonzero(tri_whole)
+        if len(tw):
+            p_of = poly_of_tri[tw]
+            start = new_offsets[unit_of_poly[p_of]]
+            new_tc[tw] = start[:, None] + (old_tc[tw] - self.offsets[p_of][:, None])
+        tb = np.flatnonzero(~tri_whole)
+        if len(tb):
+            new_tc[tb] = new_offsets[unit_of_tri[tb]][:, None] + np.arange(3)
+        new_poly_src = unit_poly
         src_old_corner = new_corner_old[corners]
-        src_poly = np.asarray(new_poly_src, dtype=np.int64)
+        src_poly = new_poly_src
 
         def pick(index):
             return None if index is None else index[src_old_corner]
