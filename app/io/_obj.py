@@ -17,7 +17,6 @@ from pathlib import Path
 import numpy as np
 
 from app.core.surface import Material, SurfaceAttributes, fan_attributes
-from app.io import _obj_kernel as _kernel
 from app.io._polygons import FormatProblem, triangulate_polygons
 
 Result = tuple[np.ndarray, np.ndarray, SurfaceAttributes]
@@ -276,6 +275,8 @@ class _Unusual(Exception):
 
 def _float_records(data: bytes, buf, starts, ends, skip: int, width: int) -> np.ndarray:
     """The numbers of records (``v``, ``vt``, ``vn`` lines) as (n, width) float64."""
+    from app.io import _obj_kernel as _kernel
+
     out = np.empty((len(starts), width))
     slow = np.zeros((len(starts), width), dtype=bool)
     if _kernel.parse_float_lines(buf, starts, ends, skip, width, out, slow, _kernel.POW10) >= 0:
@@ -286,6 +287,8 @@ def _float_records(data: bytes, buf, starts, ends, skip: int, width: int) -> np.
 
 
 def _read_fast(data: bytes, folder: Path | None) -> Result:
+    from app.io import _obj_kernel as _kernel  # numba: loaded at the first OBJ read
+
     if b"\\\n" in data or b"\\\r\n" in data:
         raise _Unusual
     buf = np.frombuffer(data, dtype=np.uint8)
