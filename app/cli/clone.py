@@ -42,6 +42,22 @@ def add_arguments(c) -> None:
     c.add_argument("--obj", action="store_true", help="also write one OBJ per expression")
     c.add_argument("--ply", action="store_true", help="also write one PLY per expression")
     c.add_argument("--no-glb", action="store_true", help="do not write the GLB")
+    c.add_argument(
+        "--usd",
+        nargs="?",
+        const="usda",
+        choices=["usda", "usdc"],
+        help="also write <target>.usda (or .usdc): UsdSkel, one blend shape per expression",
+    )
+    c.add_argument(
+        "--normal-deltas", action="store_true", help="store normal deltas in the GLB's targets"
+    )
+    c.add_argument(
+        "--drop-unused-vertices",
+        action="store_true",
+        help="drop the vertices no face uses (default: kept, so vertex order and count stay "
+        "the file's)",
+    )
     c.add_argument("--report", help="report path (default: OUT/clone_report.json)")
     c.add_argument(
         "--residuals",
@@ -187,6 +203,7 @@ class Outcome:
     entry: dict | None = None  # the report's entry
     verdicts: list[tuple[str, str]] = field(default_factory=list)  # (expression, word)
     details: list[str] = field(default_factory=list)  # one status line per expression
+    notes: list[str] = field(default_factory=list)  # about the target's file (stderr)
     error: str | None = None  # one line, for the user
     internal: bool = False  # the error is a bug (exit status 1), not the input's
     peak_mb: float = 0.0  # the worker process's peak resident memory so far
@@ -220,7 +237,13 @@ def clone_target(args, target: Target, area: str, progress=None) -> Outcome:
     import secrets
 
     from app.io.staging import group_folder
-    from app.jobs import clone_to_target, export_target, load_character, load_default_or
+    from app.jobs import (
+        clone_to_target,
+        export_target,
+        load_character,
+        load_default_or,
+        unused_note,
+    )
 
     out = Outcome(target.index, target.name)
     try:
@@ -230,7 +253,8 @@ def clone_target(args, target: Target, area: str, progress=None) -> Outcome:
             from app.model.capture import load_residuals
 
             residuals = _cached("residuals", args.residuals, load_residuals)
-        char = load_character(target.mesh, target.landmarks, name=target.name)
+        drop = args.drop_unused_vertices
+        char = load_character(target.mesh, target.landmarks, name=target.name, drop_unused=drop)
 
         def tick(done, _total, label):
             if progress is not None:
@@ -238,7 +262,15 @@ def clone_target(args, target: Target, area: str, progress=None) -> Outcome:
 
         res = clone_to_target(library, char, args.expression or None, tick, residuals=residuals)
         group = group_folder(Path(area), f"{target.name}.{secrets.token_hex(4)}")
-        written = export_target(res, group, glb=not args.no_glb, obj=args.obj, ply=args.ply)
+        written = export_target(
+            res,
+            group,
+            glb=not args.no_glb,
+            obj=args.obj,
+            ply=args.ply,
+            usd=args.usd,
+            normal_deltas=args.normal_deltas,
+        )
     except InputError as exc:
         out.error = str(exc)
         return out
@@ -248,6 +280,8 @@ def clone_target(args, target: Target, area: str, progress=None) -> Outcome:
     out.entry["library"] = library.name
     out.entry["files"] = sorted(out.files)
     out.verdicts = [(c.expression, c.verdict.word) for c in res.clones]
+    note = unused_note(char.mesh, drop)
+    out.notes = [note] if note else []
     out.details = [_status_line(target.name, c) for c in res.clones]
     out.peak_mb = _peak_mb()
     return out
@@ -489,6 +523,8 @@ def run(args) -> int:
     failed = [o for o in outcomes if o.error]
     if not args.quiet:
         for o in sorted(outcomes, key=lambda o: o.index):
+            for line in o.notes:
+                print(line, file=sys.stderr)
             for line in o.details:
                 print(line)
         if len(failed) < len(outcomes) or not failed:

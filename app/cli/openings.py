@@ -85,9 +85,9 @@ def run(args, quiet: bool = False):
         follow_groove=args.follow_groove,
     )
     out = Path(args.out)
-    result = TriMesh(opened.mesh.vertices, opened.mesh.faces, out.name)
+    result = TriMesh(opened.mesh.vertices, opened.mesh.faces, out.name, opened.mesh.attributes)
     write_obj(out, result)
-    save_landmarks(out.with_name(out.stem + ".landmarks.json"), opened.landmarks, out.name)
+    save_landmarks(out.with_name(out.stem + ".landmarks.json"), opened.landmarks, out.name, result)
     if not quiet:
         if opened.subdivisions:
             print(f"subdivided {opened.subdivisions}x first (the slits were too coarse to cut)")

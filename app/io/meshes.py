@@ -20,8 +20,10 @@ import numpy as np
 
 from app.core.errors import InputError, MeshError
 from app.core.mesh import TriMesh
-from app.io import _gltf
-from app.io._plainformats import read_obj, read_off, read_ply, read_stl
+from app.core.surface import SurfaceAttributes
+from app.io import _gltf, _obj
+from app.io._obj import read_obj
+from app.io._plainformats import read_off, read_ply, read_stl
 from app.io._polygons import FormatProblem
 from app.io._vtkformats import read_vtk_legacy, read_vtp, read_vtu
 from app.io.atomic import atomic_write_bytes, atomic_write_text
@@ -42,9 +44,10 @@ def _one_line(message: str) -> str:
 
 
 def _gltf_geometry(data: bytes, path: Path):
-    parts = _gltf.scene_parts(_gltf.load(data, path), with_targets=False)
-    vertices, faces, _ = _gltf.merge(parts)
-    return vertices, faces
+    doc = _gltf.load(data, path)
+    parts = _gltf.scene_parts(doc, with_targets=False)
+    vertices, faces, _, attributes = _gltf.merge_with_attributes(parts, doc, path.parent)
+    return vertices, faces, attributes
 
 
 def _vtu_geometry(data: bytes, path: Path):
@@ -57,7 +60,7 @@ def _vtu_geometry(data: bytes, path: Path):
 
 
 _READERS = {
-    ".obj": lambda data, path: read_obj(data),
+    ".obj": lambda data, path: read_obj(data, path.parent),
     ".ply": lambda data, path: read_ply(data),
     ".stl": lambda data, path: read_stl(data),
     ".off": lambda data, path: read_off(data),
@@ -80,7 +83,7 @@ def _file_bytes(path: Path) -> bytes:
         raise MeshError(_one_line(f"{path}: permission denied")) from None
     except OSError as err:
         raise MeshError(_one_line(f"{path}: cannot read ({err.strerror or err})")) from None
-    if not data.strip():
+    if not data or data.isspace():  # (no copy of a big file, as strip() would make)
         raise MeshError(f"{path.name}: the file is empty")
     return data
 
@@ -112,13 +115,15 @@ def _parse(path: str | os.PathLike, parse) -> tuple[Path, Any]:
         ) from err
 
 
-def _to_trimesh(vertices: np.ndarray, faces: np.ndarray, name: str) -> TriMesh:
+def _to_trimesh(
+    vertices: np.ndarray, faces: np.ndarray, name: str, attributes: SurfaceAttributes | None = None
+) -> TriMesh:
     if len(faces) == 0:
         raise MeshError(f"{name}: no triangles or polygons")
     if len(vertices) == 0:
         raise MeshError(f"{name}: no vertices")
     try:
-        return TriMesh(vertices, faces, name)
+        return TriMesh(vertices, faces, name, attributes)
     except MeshError as err:
         raise MeshError(_one_line(str(err))) from None
 
@@ -146,8 +151,9 @@ def read_mesh(path: str | os.PathLike) -> TriMesh:
         out-of-range face index, has no triangles or polygons, or an unknown extension. The
         message is one line naming the file.
     """
-    path, (vertices, faces) = _parse(path, lambda data, p: _READERS[p.suffix.lower()](data, p))
-    return _to_trimesh(vertices, faces, path.name)
+    path, parsed = _parse(path, lambda data, p: _READERS[p.suffix.lower()](data, p))
+    attributes = parsed[2] if len(parsed) > 2 else None
+    return _to_trimesh(parsed[0], parsed[1], path.name, attributes)
 
 
 def read_glb_targets(path: str | os.PathLike) -> tuple[TriMesh, list[tuple[str, np.ndarray]]]:
@@ -179,10 +185,12 @@ def read_glb_targets(path: str | os.PathLike) -> tuple[TriMesh, list[tuple[str, 
         )
 
     def parse(data: bytes, p: Path):
-        return _gltf.merge(_gltf.scene_parts(_gltf.load(data, p), with_targets=True))
+        doc = _gltf.load(data, p)
+        parts = _gltf.scene_parts(doc, with_targets=True)
+        return _gltf.merge_with_attributes(parts, doc, p.parent)
 
-    path, (vertices, faces, targets) = _parse(path, parse)
-    neutral = _to_trimesh(vertices, faces, path.name)
+    path, (vertices, faces, targets, attributes) = _parse(path, parse)
+    neutral = _to_trimesh(vertices, faces, path.name, attributes)
     for name, positions in targets:
         if not np.isfinite(positions).all():
             raise MeshError(_one_line(f"{path.name}: morph target {name!r} is not finite"))
@@ -204,15 +212,9 @@ def _write(path: str | os.PathLike, data: bytes | str) -> None:
         raise MeshError(str(err)) from err
 
 
-def _obj_text(mesh: TriMesh) -> str:
-    # repr() of a Python float is the shortest string that reads back to the same double
-    lines = [f"# {mesh.name}: {mesh.n_vertices} vertices, {len(mesh.faces)} triangles"]
-    lines += [f"v {x!r} {y!r} {z!r}" for x, y, z in mesh.vertices.tolist()]
-    lines += [f"f {a} {b} {c}" for a, b, c in (mesh.faces + 1).tolist()]
-    return "\n".join(lines) + "\n"
-
-
-def write_obj(path: str | os.PathLike, mesh: TriMesh) -> None:
+def write_obj(
+    path: str | os.PathLike, mesh: TriMesh, materials: bool = True, mtl: str | None = None
+) -> list[str]:
     """Write ``mesh`` as a Wavefront OBJ, atomically.
 
     Parameters
@@ -221,30 +223,101 @@ def write_obj(path: str | os.PathLike, mesh: TriMesh) -> None:
         Target file; parent folders are created, an existing file is replaced only once the
         new one is complete.
     mesh : TriMesh
-        Written with full double precision (coordinates read back bit-for-bit).
+        Written with full double precision (coordinates read back bit-for-bit), every
+        vertex in its order (also those no face uses). With ``mesh.attributes`` the original
+        polygons are written with their ``vt``/``vn`` tables, ``g`` groups and ``usemtl``.
+    materials : bool
+        With materials in the attributes: also write ``<stem>.mtl`` beside the OBJ (each
+        material's own MTL statements, image paths renamed) and copy (or, for images
+        embedded in a glTF, write) its images there.
+    mtl : str, optional
+        The MTL's file name (default ``<stem>.mtl``): several OBJs of one character can
+        share one.
+
+    Returns
+    -------
+    list of str
+        Notes for the user (a texture that could not be found), usually empty.
 
     Raises
     ------
     MeshError
         If the file cannot be written (the message names it).
     """
-    _write(path, _obj_text(mesh))
+    path = Path(path)
+    attrs = mesh.attributes
+    with_mtl = bool(materials and attrs is not None and attrs.materials)
+    mtl_name = (mtl or path.with_suffix(".mtl").name) if with_mtl else None
+    notes: list[str] = []
+    if with_mtl:
+        assert attrs is not None
+        stem = Path(str(mtl_name)).stem
+        names, todo = _obj.material_files(attrs.materials, path.parent, stem)
+        notes = _obj.copy_images(todo, _write)
+        _write(path.parent / str(mtl_name), _obj.mtl_text(attrs.materials, names))
+    _write(path, _obj.obj_text(mesh.vertices, mesh.faces, mesh.name, attrs, mtl_name))
+    return notes
+
+
+def _per_vertex(index, table, corner_vertex, n: int):
+    """(n, w) values per vertex if every corner of a vertex has the same one, else None."""
+    if index is None or table is None or (index < 0).any():
+        return None
+    values = table[index]
+    out = np.zeros((n, values.shape[1]))
+    out[corner_vertex] = values
+    if not np.array_equal(out[corner_vertex], values):
+        return None
+    return out
 
 
 def _ply_bytes(mesh: TriMesh) -> bytes:
+    a = mesh.attributes
+    n = mesh.n_vertices
+    columns = [("x", mesh.vertices[:, 0]), ("y", mesh.vertices[:, 1]), ("z", mesh.vertices[:, 2])]
+    corner_uv = None
+    if a is not None:
+        uv = _per_vertex(a.uv_index, a.uv, a.corner_vertex, n) if a.has_uv else None
+        if uv is not None:
+            columns += [("s", uv[:, 0]), ("t", uv[:, 1])]
+        elif a.has_uv:
+            corner_uv = a.corner_uv()
+        nrm = _per_vertex(a.normal_index, a.normal, a.corner_vertex, n) if a.has_normals else None
+        if nrm is not None:
+            columns += [("nx", nrm[:, 0]), ("ny", nrm[:, 1]), ("nz", nrm[:, 2])]
+        sizes, conn = a.sizes, a.corner_vertex
+    else:
+        sizes, conn = np.full(len(mesh.faces), 3), mesh.faces.reshape(-1)
     header = (
         "ply\nformat binary_little_endian 1.0\n"
         f"comment {' '.join(mesh.name.split()) or 'mesh'}\n"
-        f"element vertex {mesh.n_vertices}\n"
-        "property double x\nproperty double y\nproperty double z\n"
-        f"element face {len(mesh.faces)}\n"
-        "property list uchar int vertex_indices\nend_header\n"
+        f"element vertex {n}\n"
+        + "".join(f"property double {name}\n" for name, _ in columns)
+        + f"element face {len(sizes)}\n"
+        "property list uchar int vertex_indices\n"
+        + ("property list uchar float texcoord\n" if corner_uv is not None else "")
+        + "end_header\n"
     )
-    faces = np.empty(len(mesh.faces), dtype=[("n", "u1"), ("i", "<i4", (3,))])
-    faces["n"] = 3
-    faces["i"] = mesh.faces
-    vertices = mesh.vertices.astype("<f8")
-    return header.encode("ascii") + vertices.tobytes() + faces.tobytes()
+    vertex = np.empty(n, dtype=[(name, "<f8") for name, _ in columns])
+    for name, values in columns:
+        vertex[name] = values
+    parts = [header.encode("ascii"), vertex.tobytes()]
+    k0 = int(sizes[0]) if len(sizes) else 3
+    if (sizes == k0).all() and corner_uv is None:  # one polygon size: one numpy record array
+        faces = np.empty(len(sizes), dtype=[("n", "u1"), ("i", "<i4", (k0,))])
+        faces["n"] = k0
+        faces["i"] = conn.reshape(-1, k0)
+        parts.append(faces.tobytes())
+    else:
+        offsets = np.concatenate([[0], np.cumsum(sizes)])
+        conn32 = conn.astype("<i4")
+        uv32 = None if corner_uv is None else np.nan_to_num(corner_uv).astype("<f4")
+        for p, k in enumerate(sizes.tolist()):
+            s, e = offsets[p], offsets[p + 1]
+            parts.append(bytes([k]) + conn32[s:e].tobytes())
+            if uv32 is not None:
+                parts.append(bytes([2 * k]) + uv32[s:e].tobytes())
+    return b"".join(parts)
 
 
 def write_ply(path: str | os.PathLike, mesh: TriMesh) -> None:
@@ -255,19 +328,29 @@ def write_ply(path: str | os.PathLike, mesh: TriMesh) -> None:
     path : str or path-like
         Target file (parent folders are created).
     mesh : TriMesh
+        Every vertex in its order. With ``mesh.attributes``: the original polygons, and the
+        UVs (``s t``) and normals (``nx ny nz``) per vertex where each vertex has one, else
+        the UVs per corner as MeshLab's face ``texcoord`` list.
 
     Raises
     ------
     MeshError
-        If the file cannot be written, or the mesh has 2**31 vertices or more.
+        If the file cannot be written, the mesh has 2**31 vertices or more, or a polygon
+        more than 127 corners.
     """
     if mesh.n_vertices >= 2**31:
         raise MeshError(f"{Path(path).name}: too many vertices for PLY int indices")
+    if mesh.attributes is not None and mesh.attributes.sizes.max(initial=3) > 127:
+        raise MeshError(f"{Path(path).name}: a polygon has more than 127 corners (PLY uchar)")
     _write(path, _ply_bytes(mesh))
 
 
 def write_glb(
-    path: str | os.PathLike, neutral: TriMesh, targets: list[tuple[str, np.ndarray]]
+    path: str | os.PathLike,
+    neutral: TriMesh,
+    targets: list[tuple[str, np.ndarray]],
+    *,
+    normal_deltas: bool = False,
 ) -> None:
     """Write a blendshape GLB: the neutral mesh plus one morph target per expression.
 
@@ -276,13 +359,19 @@ def write_glb(
     path : str or path-like
         Target ``.glb`` file, written atomically.
     neutral : TriMesh
-        Stored as POSITION (float32), area-weighted unit NORMAL (float32) and uint32 indices.
+        Stored as POSITION (float32), NORMAL (float32; the authored normals when
+        ``neutral.attributes`` has them, else area-weighted) and uint32 indices. With
+        attributes: TEXCOORD_0, one primitive per material with its base colour and its
+        base-colour image embedded; glTF vertices split where a vertex has several UVs or
+        normals, the mesh's own vertices first in their order (each seam copy after them).
     targets : list of (str, (n, 3) float array)
         Name and absolute vertex positions of each expression. Stored as float32 POSITION
-        deltas (``positions - neutral``, computed in double precision) with accessor min/max;
-        no normal deltas. The names go to ``mesh.extras.targetNames`` (what Blender and
-        three.js use as shape-key names) and ``primitive.extras.targetNames``; all
-        ``mesh.weights`` are 0.
+        deltas (``positions - neutral``, computed in double precision) with accessor min/max,
+        sparse when at most half the vertices move. The names go to
+        ``mesh.extras.targetNames`` (what Blender and three.js use as shape-key names) and
+        ``primitive.extras.targetNames``; all ``mesh.weights`` are 0.
+    normal_deltas : bool
+        Also store each target's NORMAL deltas (the change of the area-weighted normals).
 
     Raises
     ------
@@ -320,4 +409,14 @@ def write_glb(
     ):
         raise MeshError(f"{file}: coordinates too large for glTF's float32")
     mesh_name = Path(neutral.name).stem or "mesh"
-    _write(path, _gltf.build_glb(neutral.vertices, neutral.faces, checked, mesh_name))
+    _write(
+        path,
+        _gltf.build_glb(
+            neutral.vertices,
+            neutral.faces,
+            checked,
+            mesh_name,
+            attributes=neutral.attributes,
+            normal_deltas=normal_deltas,
+        ),
+    )
