@@ -8,17 +8,15 @@ uses pygltflib's typed objects and its GLB serialiser.
 
 from __future__ import annotations
 
-import base64
-import binascii
 import json
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
-from urllib.parse import unquote
 
 import numpy as np
 
 from app.deform.geometry import vertex_normals
+from app.io import limits
 from app.io._polygons import FormatProblem, triangulate_polygons, triangulate_strips, weld_exact
 
 _COMPONENTS = {5120: "i1", 5121: "u1", 5122: "i2", 5123: "u2", 5125: "u4", 5126: "f4"}
@@ -59,6 +57,7 @@ def load(data: bytes, path: Path) -> Document:
     used = [e for e in _UNSUPPORTED_EXTENSIONS if e in doc.get("extensionsUsed", [])]
     if used:
         raise FormatProblem(f"uses {used[0]}, which is not supported; export uncompressed")
+    _check_image_uris(doc, path)
     buffers = []
     for i, buf in enumerate(doc.get("buffers", [])):
         buffers.append(_load_buffer(i, buf, blob, path))
@@ -101,27 +100,34 @@ def _parse_glb(data: bytes) -> tuple[dict, bytes | None]:
 
 def _load_buffer(i: int, buf: dict, blob: bytes | None, path: Path) -> bytes:
     uri = buf.get("uri")
-    declared = int(buf.get("byteLength", 0))
+    declared = limits.check_count(
+        buf.get("byteLength", 0), f"buffer {i} byteLength", limits.MAX_FILE_BYTES
+    )
     if uri is None:
         if i != 0 or blob is None:
             raise FormatProblem(f"buffer {i} has no uri and there is no GLB binary chunk")
         data = blob
-    elif uri.startswith("data:"):
-        try:
-            data = base64.b64decode(uri.split(",", 1)[1])
-        except (IndexError, binascii.Error):
-            raise FormatProblem(f"buffer {i}: bad base64 data URI") from None
+    elif isinstance(uri, str) and uri.startswith("data:"):
+        data = limits.data_uri_bytes(uri, declared, f"buffer {i}")
     else:
-        file = path.parent / unquote(uri)
-        try:
-            data = file.read_bytes()
-        except OSError:
-            raise FormatProblem(f"buffer file {uri!r} cannot be read (missing?)") from None
+        data = limits.read_prefix(
+            limits.resolve_uri(uri, path.parent, f"buffer {i}"),
+            declared,
+            f"buffer {i} file {str(uri)[:60]!r}",
+        )
     if len(data) < declared:
         raise FormatProblem(
             f"buffer {i} has {len(data)} bytes but declares {declared} (truncated?)"
         )
     return data
+
+
+def _check_image_uris(doc: dict, path: Path) -> None:
+    """Images are not read, but a file that points at one outside its folder is refused."""
+    for k, image in enumerate(doc.get("images", []) or []):
+        uri = image.get("uri") if isinstance(image, dict) else None
+        if uri is not None and not (isinstance(uri, str) and uri.startswith("data:")):
+            limits.resolve_uri(uri, path.parent, f"image {k}")
 
 
 # -------------------------------------------------------------------------------- accessors
@@ -137,7 +143,7 @@ def _accessor(doc: Document, index: int) -> np.ndarray:
     width = _WIDTH.get(acc.get("type"))
     if code is None or width is None:
         raise FormatProblem(f"accessor {index}: unsupported component or element type")
-    count = int(acc["count"])
+    count = limits.check_count(acc["count"], f"accessor {index} count")
     dtype = np.dtype("<" + code)
     if "bufferView" in acc:
         values = _strided(doc, acc, count, width, dtype, f"accessor {index}")
@@ -145,7 +151,7 @@ def _accessor(doc: Document, index: int) -> np.ndarray:
         values = np.zeros((count, width), dtype=dtype)  # all zeros unless sparse says otherwise
     sparse = acc.get("sparse")
     if sparse:
-        n = int(sparse["count"])
+        n = limits.check_count(sparse["count"], f"accessor {index} sparse count")
         ind_code = _COMPONENTS.get(sparse["indices"].get("componentType"))
         if ind_code is None:
             raise FormatProblem(f"accessor {index}: bad sparse index type")
@@ -190,7 +196,10 @@ def _strided(doc: Document, ref: dict, count: int, width: int, dtype: np.dtype, 
 # ------------------------------------------------------------------------------------ scene
 
 
-def _node_matrix(node: dict) -> np.ndarray:
+def _node_matrix(node: dict, index: int = 0) -> np.ndarray:
+    for key in ("matrix", "rotation", "scale", "translation"):
+        if key in node and not np.isfinite(np.asarray(node[key], dtype=np.float64)).all():
+            raise FormatProblem(f"node {index}: its {key} is not finite")
     if "matrix" in node:
         return np.asarray(node["matrix"], dtype=np.float64).reshape(4, 4).T  # column-major
     x, y, z, w = node.get("rotation", (0.0, 0.0, 0.0, 1.0))
@@ -227,7 +236,7 @@ def _mesh_instances(doc: dict) -> list[tuple[int, np.ndarray]]:
         if depth > len(nodes):
             raise FormatProblem("the node hierarchy has a cycle")
         node = nodes[index]
-        world = parent @ _node_matrix(node)
+        world = parent @ _node_matrix(node, index)
         if "mesh" in node:
             out.append((node["mesh"], world))
         stack.extend((c, world, depth + 1) for c in reversed(node.get("children", [])))

@@ -16,6 +16,7 @@ import struct
 
 import numpy as np
 
+from app.io import limits
 from app.io._polygons import FormatProblem, triangulate_polygons, weld_exact
 
 # --------------------------------------------------------------------------------------- OBJ
@@ -285,7 +286,10 @@ def _parse_ply_header(data: bytes) -> tuple[str, list[_PlyElement], int]:
             if t[0] == "format":
                 fmt = t[1]
             elif t[0] == "element":
-                elements.append(_PlyElement(t[1], int(t[2])))
+                limit = limits.MAX_VERTICES if t[1] == "vertex" else limits.MAX_FACES
+                elements.append(
+                    _PlyElement(t[1], limits.check_count(t[2], f"element {t[1]!r}", limit))
+                )
             elif t[0] == "property" and elements:
                 if t[1] == "list":
                     elements[-1].props.append((t[4], _ply_type(t[2]), _ply_type(t[3])))

@@ -13,13 +13,12 @@ from __future__ import annotations
 
 import base64
 import binascii
-import lzma
 import re
-import zlib
 from xml.etree import ElementTree
 
 import numpy as np
 
+from app.io import limits
 from app.io._polygons import FormatProblem, triangulate_polygons, triangulate_strips
 
 _EMPTY_FACES = np.empty((0, 3), dtype=np.int64)
@@ -217,7 +216,8 @@ def read_vtk_legacy(data: bytes) -> tuple[np.ndarray, np.ndarray]:
         key = word.upper()
         if key == "POINTS":
             _, n, type_name = cur.words(3)
-            points = cur.values(3 * _count(n), type_name, "POINTS").reshape(-1, 3)
+            n_points = _count(n, "POINTS", limits.MAX_VERTICES)
+            points = cur.values(3 * n_points, type_name, "POINTS").reshape(-1, 3)
         elif key in ("VERTICES", "LINES", "POLYGONS", "TRIANGLE_STRIPS", "CELLS"):
             _, n, size = cur.words(3)
             section = _legacy_cells(cur, _count(n), _count(size), key)
@@ -253,14 +253,14 @@ def read_vtk_legacy(data: bytes) -> tuple[np.ndarray, np.ndarray]:
     return points, np.concatenate(faces) if faces else _EMPTY_FACES
 
 
-def _count(token: str) -> int:
+def _count(token: str, what: str = "count", limit: int = 4 * limits.MAX_FACES) -> int:
     try:
         value = int(token)
     except ValueError:
         raise FormatProblem(f"bad count {token[:20]!r}") from None
     if value < 0:
         raise FormatProblem(f"negative count {value}")
-    return value
+    return limits.check_count(value, what, limit)
 
 
 def _unstructured_faces(conn, offsets, types) -> list[np.ndarray]:
@@ -329,6 +329,7 @@ class _XmlArrays:
                 "(save with zlib compression or none)"
             )
         self.compressor = compressor
+        self.inflater = limits.Inflater("lzma" if compressor == "vtkLZMADataCompressor" else "zlib")
         self.appended = appended
         self.appended_b64 = appended_b64
 
@@ -417,21 +418,14 @@ class _XmlArrays:
         sizes = header[3 : 3 + n_blocks]
         if sum(sizes) > len(body):
             raise FormatProblem(f"{what}: truncated compressed data")
-        out, pos = [], 0
-        decompress = (
-            zlib.decompress if self.compressor == "vtkZLibDataCompressor" else lzma.decompress
-        )
-        for size in sizes:
-            try:
-                out.append(decompress(body[pos : pos + size]))
-            except (zlib.error, lzma.LZMAError):
-                raise FormatProblem(f"{what}: corrupt compressed data") from None
-            pos += size
-        raw = b"".join(out)
         expected = block_size * n_blocks - (block_size - last_size if last_size else 0)
-        if n_blocks and len(raw) != expected:
-            raise FormatProblem(f"{what}: decompressed size {len(raw)} != {expected}")
-        return raw
+        self.inflater.declare(expected, what)  # the header's claim, before inflating
+        out, pos = [], 0
+        for k, size in enumerate(sizes):
+            full = last_size if k == n_blocks - 1 and last_size else block_size
+            out.append(self.inflater.block(body[pos : pos + size], full, what))
+            pos += size
+        return b"".join(out)
 
 
 def _split_appended(data: bytes) -> tuple[bytes, bytes | None, bool]:
@@ -475,7 +469,7 @@ def read_vtp(data: bytes) -> tuple[np.ndarray, np.ndarray]:
         raise FormatProblem("no <Piece> in <PolyData>")
     all_points, all_faces, base = [], [], 0
     for p, piece in enumerate(pieces):
-        n_points = _count(piece.get("NumberOfPoints", "0"))
+        n_points = _count(piece.get("NumberOfPoints", "0"), "NumberOfPoints", limits.MAX_VERTICES)
         element = piece.find("./Points/DataArray")
         if element is None:
             if n_points:
@@ -525,7 +519,7 @@ def read_vtu(data: bytes, path: str) -> tuple[np.ndarray, np.ndarray, list[str]]
     meshio is called on its reader module, not ``meshio.read``: the latter prints and calls
     ``sys.exit`` when a file cannot be read.
     """
-    xml, _, _ = _split_appended(data)
+    xml, appended, appended_b64 = _split_appended(data)
     try:
         root = ElementTree.fromstring(xml)
     except ElementTree.ParseError as err:
@@ -534,6 +528,11 @@ def read_vtu(data: bytes, path: str) -> tuple[np.ndarray, np.ndarray, list[str]]
         raise FormatProblem(
             f"not a VTK XML UnstructuredGrid (<{root.tag[:30]} type={root.get('type')!r}>)"
         )
+    # meshio inflates without a limit: every array is decoded here first, within the limits
+    # (app.io.limits), so meshio only ever sees data whose headers tell the truth
+    arrays = _XmlArrays(root, appended, appended_b64)
+    for k, element in enumerate(root.iter("DataArray")):
+        arrays.read(element, f"DataArray {element.get('Name') or k}")
     from meshio import vtu  # deferred: meshio's import takes a while
 
     mesh = vtu.read(path)

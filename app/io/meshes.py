@@ -20,7 +20,7 @@ import numpy as np
 
 from app.core.errors import InputError, MeshError
 from app.core.mesh import TriMesh
-from app.io import _gltf
+from app.io import _gltf, limits
 from app.io._plainformats import read_obj, read_off, read_ply, read_stl
 from app.io._polygons import FormatProblem
 from app.io._vtkformats import read_vtk_legacy, read_vtp, read_vtu
@@ -70,6 +70,11 @@ _READERS = {
 
 
 def _file_bytes(path: Path) -> bytes:
+    if path.exists() and not path.is_dir():
+        try:
+            limits.regular_file_size(path, "the file")  # no device, pipe or oversized file
+        except FormatProblem as problem:
+            raise MeshError(_one_line(f"{path}: {problem}")) from None
     try:
         data = path.read_bytes()
     except FileNotFoundError:
@@ -118,9 +123,16 @@ def _to_trimesh(vertices: np.ndarray, faces: np.ndarray, name: str) -> TriMesh:
     if len(vertices) == 0:
         raise MeshError(f"{name}: no vertices")
     try:
-        return TriMesh(vertices, faces, name)
+        limits.check_mesh_size(len(vertices), len(faces))
+        mesh = TriMesh(vertices, faces, name)
+    except FormatProblem as problem:
+        raise MeshError(_one_line(f"{name}: {problem}")) from None
     except MeshError as err:
         raise MeshError(_one_line(str(err))) from None
+    problem = limits.coordinate_problem(mesh.vertices)
+    if problem:
+        raise MeshError(_one_line(f"{name}: {problem}"))
+    return mesh
 
 
 def read_mesh(path: str | os.PathLike) -> TriMesh:
@@ -186,6 +198,9 @@ def read_glb_targets(path: str | os.PathLike) -> tuple[TriMesh, list[tuple[str, 
     for name, positions in targets:
         if not np.isfinite(positions).all():
             raise MeshError(_one_line(f"{path.name}: morph target {name!r} is not finite"))
+        problem = limits.coordinate_problem(positions)
+        if problem:
+            raise MeshError(_one_line(f"{path.name}: morph target {name!r}: {problem}"))
     return neutral, targets
 
 
