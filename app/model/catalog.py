@@ -7,9 +7,7 @@ JSON path at fault, never a half-built :class:`Catalog`.
 
 from __future__ import annotations
 
-import json
 import os
-import re
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from functools import cache
@@ -17,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from app.core.errors import DocumentError
-from app.model.schema import document_schema, read_json, validate
+from app.model.schema import document_schema, format_json_path, read_json, validate
 
 CATALOG_FORMAT = "expression-cloning/landmark-catalog"
 CATALOG_VERSION = 1
@@ -57,34 +55,6 @@ CATALOG_SCHEMA: dict[str, Any] = document_schema(
         },
     },
 )
-
-_IDENTIFIER = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
-
-
-def format_json_path(parts: Iterable[str | int]) -> str:
-    """Write a location inside a JSON document as a JSON path.
-
-    Parameters
-    ----------
-    parts : iterable of str or int
-        Object keys and array indices from the root, e.g. ``["landmarks", 3, "code"]``.
-
-    Returns
-    -------
-    str
-        E.g. ``$.landmarks[3].code``, in the style of ``jsonschema``'s ``json_path`` so that
-        semantic and structural errors read alike; keys that are not identifiers are quoted,
-        ``$.landmarks["a b"]``.
-    """
-    out = "$"
-    for part in parts:
-        if isinstance(part, int):
-            out += f"[{part}]"
-        elif _IDENTIFIER.match(part):
-            out += f".{part}"
-        else:
-            out += f"[{json.dumps(part)}]"
-    return out
 
 
 def check_version(doc: Any, supported: int, source: str) -> None:

@@ -7,11 +7,17 @@ names) are checked by the loaders, which report the same way.
 from __future__ import annotations
 
 import json
+import math
+import re
+import stat
 from pathlib import Path
 
 import jsonschema
 
 from app.core.errors import DocumentError
+from app.io.limits import MAX_COORDINATE
+
+_IDENTIFIER = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
 LIBRARY_FORMAT = "expression-cloning/library"
 LIBRARY_VERSION = 1
@@ -187,8 +193,72 @@ def _deepest(error: jsonschema.ValidationError) -> jsonschema.ValidationError:
     return best
 
 
+MAX_NUMBER = MAX_COORDINATE
+"""Largest magnitude of any number in a document (the mesh coordinates' limit)."""
+MAX_DEPTH = 64
+"""Deepest nesting of objects and arrays in a document (the real ones nest about 8 deep)."""
+MAX_DOCUMENT_BYTES = 256 << 20
+"""Largest JSON document read: 256 MiB."""
+
+
+def format_json_path(parts) -> str:
+    """Write a location inside a JSON document as a JSON path.
+
+    Parameters
+    ----------
+    parts : iterable of str or int
+        Object keys and array indices from the root, e.g. ``["landmarks", 3, "code"]``.
+
+    Returns
+    -------
+    str
+        E.g. ``$.landmarks[3].code``, in the style of ``jsonschema``'s ``json_path`` so that
+        semantic and structural errors read alike; keys that are not identifiers are quoted,
+        ``$.landmarks["a b"]``.
+    """
+    out = "$"
+    for part in parts:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        elif _IDENTIFIER.match(part):
+            out += f".{part}"
+        else:
+            out += f"[{json.dumps(part)}]"
+    return out
+
+
+def number_problem(doc) -> tuple[str, str] | None:
+    """``(JSON path, problem)`` of the first number of ``doc`` (in document order) that is not
+    finite or beyond :data:`MAX_NUMBER`, or of nesting deeper than :data:`MAX_DEPTH`."""
+    stack: list[tuple[tuple, object]] = [((), doc)]
+    while stack:
+        parts, value = stack.pop()
+        if len(parts) > MAX_DEPTH:
+            return format_json_path(parts[:MAX_DEPTH]), f"nested more than {MAX_DEPTH} levels deep"
+        if isinstance(value, dict):
+            stack.extend((parts + (k,), v) for k, v in reversed(list(value.items())))
+        elif isinstance(value, list | tuple):
+            stack.extend((parts + (i,), v) for i, v in reversed(list(enumerate(value))))
+        elif isinstance(value, bool):
+            continue
+        elif isinstance(value, float | int):
+            if isinstance(value, float) and not math.isfinite(value):
+                return format_json_path(parts), f"{value} is not finite"
+            if abs(value) > MAX_NUMBER:
+                shown = f"{float(value):.3g}" if abs(value) < 1e308 else "a number beyond 1e308"
+                return format_json_path(parts), f"{shown} is beyond the limit of {MAX_NUMBER:.0e}"
+    return None
+
+
 def validate(doc, schema: dict, source: str) -> None:
-    """Raise :class:`DocumentError` naming the JSON path of the first fault in ``doc``."""
+    """Raise :class:`DocumentError` naming the JSON path of the first fault in ``doc``.
+
+    Every number must be finite and within :data:`MAX_NUMBER` (checked first, in document
+    order): Python's reader accepts ``NaN`` and ``Infinity``, which JSON does not have.
+    """
+    bad = number_problem(doc)
+    if bad is not None:
+        raise DocumentError(source, *bad)
     validator = jsonschema.Draft202012Validator(schema)
     errors = sorted(validator.iter_errors(doc), key=lambda e: list(e.absolute_path))
     if not errors:
@@ -204,6 +274,17 @@ def read_json(path, what: str = "document"):
     """Read a JSON file; a missing file or bad JSON is a one-line ``DocumentError``."""
     p = Path(path)
     try:
+        info = p.stat()
+        if not stat.S_ISREG(info.st_mode):
+            kind = "a folder" if stat.S_ISDIR(info.st_mode) else "a device or pipe"
+            raise DocumentError(str(p), "$", f"cannot read {what}: {kind}, not a file")
+        if info.st_size > MAX_DOCUMENT_BYTES:
+            raise DocumentError(
+                str(p),
+                "$",
+                f"{what} of {info.st_size >> 20} MiB, more than the limit of "
+                f"{MAX_DOCUMENT_BYTES >> 20} MiB",
+            )
         text = p.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise DocumentError(str(p), "$", f"{what} file not found") from None
@@ -211,6 +292,8 @@ def read_json(path, what: str = "document"):
         raise DocumentError(str(p), "$", f"cannot read {what}: {exc}") from None
     try:
         return json.loads(text)
+    except RecursionError:
+        raise DocumentError(str(p), "$", "not readable JSON (nested too deeply)") from None
     except json.JSONDecodeError as exc:
         raise DocumentError(
             str(p), "$", f"not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})"

@@ -44,6 +44,7 @@ from typing import NamedTuple, Protocol
 import numpy as np
 
 from app.core.errors import InputError
+from app.io import limits
 from app.model.character import Character
 from app.model.cloning import apply_expression
 from app.model.library import Library
@@ -340,16 +341,21 @@ def read_residuals(path, fmt: str | None = None) -> CaptureResiduals | ResidualS
     """
     p = Path(path)
     try:
+        _check_archive(p)
         with np.load(p, allow_pickle=False) as z:
             found = str(z["format"]) if "format" in z else None
             if found not in _WHAT or (fmt is not None and found != fmt):
                 raise InputError(f"{p}: not {_WHAT.get(fmt, 'a residuals file')}")
 
+            def coords(key: str) -> np.ndarray:
+                a = np.asarray(z[key], dtype=np.float64)
+                problem = _coordinates_problem(a)
+                if problem:
+                    raise InputError(f"{p}: {key}: {problem}")
+                return a
+
             def field(i):
-                f = ResidualField(
-                    np.asarray(z[f"points_{i}"], dtype=np.float64),
-                    np.asarray(z[f"vectors_{i}"], dtype=np.float64),
-                )
+                f = ResidualField(coords(f"points_{i}"), coords(f"vectors_{i}"))
                 if f.points.shape != f.vectors.shape or f.points.ndim != 2:
                     raise InputError(f"{p}: residual {i}: points and vectors differ in shape")
                 return f
@@ -358,7 +364,7 @@ def read_residuals(path, fmt: str | None = None) -> CaptureResiduals | ResidualS
                 lms = dict(
                     zip(
                         [str(c) for c in z["landmark_codes"]],
-                        np.asarray(z["landmark_points"], dtype=np.float64),
+                        coords("landmark_points"),
                         strict=True,
                     )
                 )
@@ -373,7 +379,7 @@ def read_residuals(path, fmt: str | None = None) -> CaptureResiduals | ResidualS
                 lms = dict(
                     zip(
                         [str(c) for c in z[f"codes_{i}"]],
-                        np.asarray(z[f"landmarks_{i}"], dtype=np.float64),
+                        coords(f"landmarks_{i}"),
                         strict=True,
                     )
                 )
@@ -385,6 +391,31 @@ def read_residuals(path, fmt: str | None = None) -> CaptureResiduals | ResidualS
         raise InputError(f"{p}: residuals file not found") from None
     except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
         raise InputError(f"{p}: cannot read the residuals: {exc}") from None
+
+
+def _check_archive(p: Path) -> None:
+    """Refuse what is not a regular file, and an archive whose members announce more than
+    :data:`app.io.limits.MAX_DECOMPRESSED` bytes, before anything is inflated."""
+    if p.exists() and not p.is_file():
+        raise InputError(f"{p}: cannot read the residuals: not a regular file")
+    if not zipfile.is_zipfile(p):
+        return  # np.load says what it is not
+    with zipfile.ZipFile(p) as archive:
+        total = sum(info.file_size for info in archive.infolist())
+    if total > limits.MAX_DECOMPRESSED:
+        raise InputError(
+            f"{p}: its arrays announce {total >> 20} MiB uncompressed, more than the limit of "
+            f"{limits.MAX_DECOMPRESSED >> 20} MiB"
+        )
+
+
+def _coordinates_problem(a: np.ndarray) -> str | None:
+    if not np.isfinite(a).all():
+        return f"element {int(np.flatnonzero(~np.isfinite(a.reshape(-1)))[0])} is not finite"
+    limit = limits.MAX_COORDINATE
+    if a.size and np.abs(a).max() > limit:
+        return f"a value of {np.abs(a).max():.3g} is beyond the limit of {limit:.0e}"
+    return None
 
 
 def save_residuals(path, base: Character, fields: dict[str, ResidualField]) -> None:
