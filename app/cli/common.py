@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -74,7 +75,26 @@ def add_common(sp: argparse.ArgumentParser, targets: bool = False) -> argparse.A
 
 
 def run_command(args: argparse.Namespace) -> int:
-    """Run ``args.func(args)`` and turn what it raises into one line and an exit status."""
+    """Run ``args.func(args)`` and turn what it raises into one line and an exit status.
+
+    Warnings (numpy's ``RuntimeWarning`` and the like) are held back while the command runs:
+    a command that fails prints its one line and nothing else; one that succeeds shows each
+    distinct warning afterwards, one line each.
+    """
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("default")
+        status = _run(args)
+    if status == 0:
+        seen = set()
+        for w in caught:
+            line = " ".join(f"warning: {w.category.__name__}: {w.message}".split())
+            if line not in seen:
+                seen.add(line)
+                print(line, file=sys.stderr)
+    return status
+
+
+def _run(args: argparse.Namespace) -> int:
     try:
         return args.func(args)
     except InputError as exc:

@@ -104,10 +104,10 @@ def groove_path(
         near = np.linalg.norm(mid - guide.mean(axis=0), axis=1) < (
             np.linalg.norm(guide - guide.mean(axis=0), axis=1).max() + 4 * length.mean()
         )
-        d = np.full(len(edges), np.inf)
-        d[near] = _distance_to_polyline(mid[near], guide)[0]
-        cost = length * (1.0 + (d / length.mean()) ** 2 * 10.0)
-        cost[~near] = length[~near] * 1e3
+        # edges far from the guide are dear; a zero-length (degenerate) edge costs nothing
+        cost = length * 1e3
+        d = _distance_to_polyline(mid[near], guide)[0]
+        cost[near] = length[near] * (1.0 + (d / max(length.mean(), 1e-300)) ** 2 * 10.0)
     n = len(vertices)
     graph = coo_matrix(
         (np.r_[cost, cost], (np.r_[edges[:, 0], edges[:, 1]], np.r_[edges[:, 1], edges[:, 0]])),

@@ -52,6 +52,7 @@ class Preview(QObject):
         self._bakes: dict[int, OrderedDict] = {}
         self._baked_key: dict[tuple[int, str], tuple] = {}
         self._clones: dict[tuple[int, str], tuple[tuple, CloneResult]] = {}
+        self._landmark_keys: dict[int, tuple] = {}
         self.problems: dict[tuple[int, str], str] = {}
         self.async_min_vertices = ASYNC_BAKE_MIN
         self._pending: dict[tuple[int, str], tuple] = {}
@@ -89,11 +90,32 @@ class Preview(QObject):
         return [(n, w) for n, w in self.weights.items() if w != 0.0 and n in names]
 
     # -- keys ---------------------------------------------------------------------------------
+    def _landmarks_key(self, entry: ModelEntry) -> tuple:
+        """The entry's mesh and landmarks as a value: equal again once an undo restores them
+        (the document's version counter only ever grows), so undo finds the old bake and the
+        old clone. Computed once per version."""
+        version = self.doc.version(entry)
+        got = self._landmark_keys.get(id(entry))
+        if got is not None and got[0] == version and got[1] is entry.mesh:
+            return got[2]
+        points = tuple(
+            (
+                code,
+                sp.point.tobytes(),
+                sp.triangle,
+                None if sp.barycentric is None else sp.barycentric.tobytes(),
+            )
+            for code, sp in entry.landmarks.items()
+        )
+        key = (entry.mesh, points)  # the mesh by identity (TriMesh compares so)
+        self._landmark_keys[id(entry)] = (version, entry.mesh, key)
+        return key
+
     def _key(self, entry: ModelEntry, name: str) -> tuple:
         lib = self.doc.library
         expr = lib.expression(name)
         measures = json.dumps([m.to_dict() for m in lib.measures], sort_keys=True)
-        return (self.doc.version(entry), json.dumps(expr.to_dict(), sort_keys=True), measures)
+        return (self._landmarks_key(entry), json.dumps(expr.to_dict(), sort_keys=True), measures)
 
     def clone_key(self, entry: ModelEntry, name: str) -> tuple:
         return self._key(entry, name)
@@ -294,7 +316,12 @@ class Preview(QObject):
         names = set(self.doc.library.expression_names())
         renamed = _hint.get("renamed") if isinstance(_hint, dict) else None
         if renamed and renamed[0] in self.weights:
-            self.weights[renamed[1]] = self.weights.pop(renamed[0])
+            # in place: the blend adds the weighted targets in this order, so an undone
+            # rename must give the same order back (or the shape differs in the last bits)
+            old, new = renamed
+            self.weights = {
+                (new if k == old else k): w for k, w in self.weights.items() if k != new
+            }
         # weights of expressions that are gone are kept: undoing a delete brings them back
         for _, m in self._mixers.values():
             for n in m.names():
@@ -317,6 +344,7 @@ class Preview(QObject):
         self._baked_key.clear()
         self._pending.clear()
         self._clones.clear()
+        self._landmark_keys.clear()
         self.problems.clear()
         self.weights_changed.emit()
         self.clones_changed.emit()
