@@ -342,7 +342,7 @@ def read_residuals(path, fmt: str | None = None) -> CaptureResiduals | ResidualS
     p = Path(path)
     try:
         _check_archive(p)
-        with np.load(p, allow_pickle=False) as z:
+        with open(p, "rb") as handle, np.load(handle, allow_pickle=False) as z:
             found = str(z["format"]) if "format" in z else None
             if found not in _WHAT or (fmt is not None and found != fmt):
                 raise InputError(f"{p}: not {_WHAT.get(fmt, 'a residuals file')}")
