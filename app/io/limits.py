@@ -68,7 +68,7 @@ def check_file_size(n_bytes: int, what: str = "the file") -> None:
         )
 
 
-def check_count(n: int, what: str, limit: int | None = None) -> int:
+def check_count(n: str | int | float, what: str, limit: int | None = None) -> int:
     """``n`` as an int if it is a count within ``limit`` (default :data:`MAX_VERTICES`)."""
     limit = MAX_VERTICES if limit is None else limit
     try:

@@ -129,9 +129,9 @@ def _to_trimesh(vertices: np.ndarray, faces: np.ndarray, name: str) -> TriMesh:
         raise MeshError(_one_line(f"{name}: {problem}")) from None
     except MeshError as err:
         raise MeshError(_one_line(str(err))) from None
-    problem = limits.coordinate_problem(mesh.vertices)
-    if problem:
-        raise MeshError(_one_line(f"{name}: {problem}"))
+    out_of_range = limits.coordinate_problem(mesh.vertices)
+    if out_of_range:
+        raise MeshError(_one_line(f"{name}: {out_of_range}"))
     return mesh
 
 
