@@ -236,8 +236,7 @@ def _mesh_instances(doc: dict) -> list[tuple[int, np.ndarray]]:
         if depth > len(nodes):
             raise FormatProblem("the node hierarchy has a cycle")
         node = nodes[index]
-        with np.errstate(all="ignore"):
-            world = parent @ _node_matrix(node, index)
+        world = parent @ _node_matrix(node, index)
         if "mesh" in node:
             out.append((node["mesh"], world))
         stack.extend((c, world, depth + 1) for c in reversed(node.get("children", [])))
@@ -290,7 +289,8 @@ def scene_parts(doc: Document, with_targets: bool) -> list[Part]:
     asks, so normals keep pointing outwards.
     """
     try:
-        return _scene_parts(doc, with_targets)
+        with np.errstate(all="ignore"):  # an overflowing transform gives coordinates that
+            return _scene_parts(doc, with_targets)  # the mesh's checks refuse, without warnings
     except FormatProblem:
         raise
     except (KeyError, IndexError, TypeError, ValueError, AttributeError) as err:
@@ -313,9 +313,9 @@ def _scene_parts(doc: Document, with_targets: bool) -> list[Part]:
             if faces is None:
                 continue
             linear, shift = world[:3, :3], world[:3, 3]
-            with np.errstate(all="ignore"):  # an overflowing transform is refused by the
-                mirrored = np.linalg.det(linear) < 0  # coordinates' checks, without a warning
-                part = Part(local @ linear.T + shift, faces[:, [0, 2, 1]] if mirrored else faces)
+            if np.linalg.det(linear) < 0:
+                faces = faces[:, [0, 2, 1]]
+            part = Part(local @ linear.T + shift, faces)
             if with_targets:
                 targets = primitive.get("targets", [])
                 names = _target_names(mesh, primitive, len(targets))
@@ -326,8 +326,7 @@ def _scene_parts(doc: Document, with_targets: bool) -> list[Part]:
                         if delta.shape != local.shape:
                             raise FormatProblem(f"{what}: target {name!r} has a wrong size")
                         moved += delta
-                    with np.errstate(all="ignore"):
-                        part.targets.append((name, moved @ linear.T + shift))
+                    part.targets.append((name, moved @ linear.T + shift))
             parts.append(part)
     return parts
 

@@ -16,8 +16,8 @@ import struct
 
 import numpy as np
 
-from app.io import limits
 from app.io._polygons import FormatProblem, triangulate_polygons, weld_exact
+from app.io.limits import MAX_FACES, MAX_VERTICES, check_count
 
 # --------------------------------------------------------------------------------------- OBJ
 
@@ -286,10 +286,8 @@ def _parse_ply_header(data: bytes) -> tuple[str, list[_PlyElement], int]:
             if t[0] == "format":
                 fmt = t[1]
             elif t[0] == "element":
-                limit = limits.MAX_VERTICES if t[1] == "vertex" else limits.MAX_FACES
-                elements.append(
-                    _PlyElement(t[1], limits.check_count(t[2], f"element {t[1]!r}", limit))
-                )
+                limit = MAX_VERTICES if t[1] == "vertex" else MAX_FACES
+                elements.append(_PlyElement(t[1], check_count(t[2], f"element {t[1]!r}", limit)))
             elif t[0] == "property" and elements:
                 if t[1] == "list":
                     elements[-1].props.append((t[4], _ply_type(t[2]), _ply_type(t[3])))

@@ -90,8 +90,8 @@ def check_mesh_size(n_vertices: int, n_faces: int) -> None:
 
 def coordinate_problem(vertices: np.ndarray) -> str | None:
     """Why finite ``(n, 3)`` coordinates are out of the engine's range, or ``None``."""
-    if len(vertices) == 0:
-        return None
+    if len(vertices) == 0 or vertices.ndim != 2 or not np.isfinite(vertices).all():
+        return None  # empty, misshapen or non-finite: the mesh's own checks say so
     big = np.abs(vertices).max(axis=1)
     worst = int(np.argmax(big))
     if big[worst] > MAX_COORDINATE:

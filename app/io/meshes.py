@@ -20,11 +20,12 @@ import numpy as np
 
 from app.core.errors import InputError, MeshError
 from app.core.mesh import TriMesh
-from app.io import _gltf, limits
+from app.io import _gltf
 from app.io._plainformats import read_obj, read_off, read_ply, read_stl
 from app.io._polygons import FormatProblem
 from app.io._vtkformats import read_vtk_legacy, read_vtp, read_vtu
 from app.io.atomic import atomic_write_bytes, atomic_write_text
+from app.io.limits import check_mesh_size, coordinate_problem, regular_file_size
 
 SUPPORTED_READ = (".obj", ".ply", ".stl", ".off", ".vtk", ".vtp", ".vtu", ".gltf", ".glb")
 """File extensions :func:`read_mesh` understands (lower case; matching ignores case)."""
@@ -72,7 +73,7 @@ _READERS = {
 def _file_bytes(path: Path) -> bytes:
     if path.exists() and not path.is_dir():
         try:
-            limits.regular_file_size(path, "the file")  # no device, pipe or oversized file
+            regular_file_size(path, "the file")  # no device, pipe or oversized file
         except FormatProblem as problem:
             raise MeshError(_one_line(f"{path}: {problem}")) from None
     try:
@@ -123,16 +124,16 @@ def _to_trimesh(vertices: np.ndarray, faces: np.ndarray, name: str) -> TriMesh:
     if len(vertices) == 0:
         raise MeshError(f"{name}: no vertices")
     try:
-        limits.check_mesh_size(len(vertices), len(faces))
-        mesh = TriMesh(vertices, faces, name)
+        check_mesh_size(len(vertices), len(faces))  # the limits of app.io.limits
     except FormatProblem as problem:
         raise MeshError(_one_line(f"{name}: {problem}")) from None
-    except MeshError as err:
-        raise MeshError(_one_line(str(err))) from None
-    out_of_range = limits.coordinate_problem(mesh.vertices)
+    out_of_range = coordinate_problem(np.asarray(vertices, dtype=np.float64))
     if out_of_range:
         raise MeshError(_one_line(f"{name}: {out_of_range}"))
-    return mesh
+    try:
+        return TriMesh(vertices, faces, name)
+    except MeshError as err:
+        raise MeshError(_one_line(str(err))) from None
 
 
 def read_mesh(path: str | os.PathLike) -> TriMesh:
@@ -198,7 +199,7 @@ def read_glb_targets(path: str | os.PathLike) -> tuple[TriMesh, list[tuple[str, 
     for name, positions in targets:
         if not np.isfinite(positions).all():
             raise MeshError(_one_line(f"{path.name}: morph target {name!r} is not finite"))
-        problem = limits.coordinate_problem(positions)
+        problem = coordinate_problem(positions)
         if problem:
             raise MeshError(_one_line(f"{path.name}: morph target {name!r}: {problem}"))
     return neutral, targets
