@@ -118,18 +118,23 @@ def _parse(path: str | os.PathLike, parse) -> tuple[Path, Any]:
         ) from err
 
 
-def _to_trimesh(vertices: np.ndarray, faces: np.ndarray, name: str) -> TriMesh:
-    if len(faces) == 0:
-        raise MeshError(f"{name}: no triangles or polygons")
-    if len(vertices) == 0:
-        raise MeshError(f"{name}: no vertices")
+def _check_limits(vertices, faces, name: str) -> None:
+    """Counts and coordinates within :mod:`app.io.limits`, or a one-line ``MeshError``."""
     try:
-        check_mesh_size(len(vertices), len(faces))  # the limits of app.io.limits
+        check_mesh_size(len(vertices), len(faces))
     except FormatProblem as problem:
         raise MeshError(_one_line(f"{name}: {problem}")) from None
     out_of_range = coordinate_problem(np.asarray(vertices, dtype=np.float64))
     if out_of_range:
         raise MeshError(_one_line(f"{name}: {out_of_range}"))
+
+
+def _to_trimesh(vertices: np.ndarray, faces: np.ndarray, name: str) -> TriMesh:
+    if len(faces) == 0:
+        raise MeshError(f"{name}: no triangles or polygons")
+    _check_limits(vertices, faces, name)
+    if len(vertices) == 0:
+        raise MeshError(f"{name}: no vertices")
     try:
         return TriMesh(vertices, faces, name)
     except MeshError as err:
