@@ -108,6 +108,15 @@ def coordinate_problem(vertices: np.ndarray) -> str | None:
     return None
 
 
+def mesh_problem(vertices, faces) -> str | None:
+    """Why a mesh is beyond the limits (counts, then coordinates), or ``None``."""
+    try:
+        check_mesh_size(len(vertices), len(faces))
+    except FormatProblem as problem:
+        return str(problem)
+    return coordinate_problem(np.asarray(vertices, dtype=np.float64))
+
+
 # ------------------------------------------------------------------------------- reading
 
 

@@ -25,7 +25,7 @@ from app.io._plainformats import read_obj, read_off, read_ply, read_stl
 from app.io._polygons import FormatProblem
 from app.io._vtkformats import read_vtk_legacy, read_vtp, read_vtu
 from app.io.atomic import atomic_write_bytes, atomic_write_text
-from app.io.limits import check_mesh_size, coordinate_problem, regular_file_size
+from app.io.limits import coordinate_problem, mesh_problem, regular_file_size
 
 SUPPORTED_READ = (".obj", ".ply", ".stl", ".off", ".vtk", ".vtp", ".vtu", ".gltf", ".glb")
 """File extensions :func:`read_mesh` understands (lower case; matching ignores case)."""
@@ -118,21 +118,11 @@ def _parse(path: str | os.PathLike, parse) -> tuple[Path, Any]:
         ) from err
 
 
-def _check_limits(vertices, faces, name: str) -> None:
-    """Counts and coordinates within :mod:`app.io.limits`, or a one-line ``MeshError``."""
-    try:
-        check_mesh_size(len(vertices), len(faces))
-    except FormatProblem as problem:
-        raise MeshError(_one_line(f"{name}: {problem}")) from None
-    out_of_range = coordinate_problem(np.asarray(vertices, dtype=np.float64))
-    if out_of_range:
-        raise MeshError(_one_line(f"{name}: {out_of_range}"))
-
-
 def _to_trimesh(vertices: np.ndarray, faces: np.ndarray, name: str) -> TriMesh:
     if len(faces) == 0:
         raise MeshError(f"{name}: no triangles or polygons")
-    _check_limits(vertices, faces, name)
+    if beyond := mesh_problem(vertices, faces):  # the limits of app.io.limits
+        raise MeshError(_one_line(f"{name}: {beyond}"))
     if len(vertices) == 0:
         raise MeshError(f"{name}: no vertices")
     try:
