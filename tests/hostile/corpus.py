@@ -260,13 +260,13 @@ def _mesh_cases(ws: Workspace, d: Path) -> list[Case]:
         add(name, _write(folder / "model.gltf", json.dumps(doc)), finding)
 
     # --- glTF reading outside its folder (the first finding)
-    gl("uri-absolute", _gltf("/etc/passwd", 36), "read-outside")
-    gl("uri-parent", _gltf("../../../../../../../../etc/passwd", 36), "read-outside")
-    gl("uri-parent-encoded", _gltf("%2E%2E/%2E%2E/%2E%2E/%2E%2E/etc/passwd", 36), "read-outside")
+    gl("uri-absolute", _gltf("/etc/passwd"), "read-outside")
+    gl("uri-parent", _gltf("../../../../../../../../etc/passwd"), "read-outside")
+    gl("uri-parent-encoded", _gltf("%2E%2E/%2E%2E/%2E%2E/%2E%2E/etc/passwd"), "read-outside")
     gl("uri-dev-zero", _gltf("/dev/zero", 1 << 20), "read-outside")
-    gl("uri-proc", _gltf("/proc/self/environ", 36), "read-outside")
+    gl("uri-proc", _gltf("/proc/self/environ"), "read-outside")
     gl("uri-http", _gltf("http://example.com/buffer.bin"), "read-outside")
-    gl("uri-file-url", _gltf("file:///etc/passwd", 36), "read-outside")
+    gl("uri-file-url", _gltf("file:///etc/passwd"), "read-outside")
     gl("uri-windows-drive", _gltf("C:\\Windows\\win.ini", 36), "read-outside")
     gl("uri-unc", _gltf("\\\\server\\share\\b.bin", 36), "read-outside")
     gl("uri-backslash-parent", _gltf("..\\..\\..\\etc\\passwd", 36), "read-outside")
@@ -279,7 +279,7 @@ def _mesh_cases(ws: Workspace, d: Path) -> list[Case]:
     os.symlink("/etc/passwd", folder / "buffer.bin")
     add(
         "uri-link-out",
-        _write(folder / "model.gltf", json.dumps(_gltf("buffer.bin", 36))),
+        _write(folder / "model.gltf", json.dumps(_gltf("buffer.bin"))),
         "read-outside",
     )
     folder = d / "gltf" / "uri-link-dev"

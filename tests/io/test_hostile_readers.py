@@ -90,12 +90,12 @@ def test_a_buffer_beside_the_file_and_a_data_uri_are_read(folder):
     ],
 )
 def test_a_buffer_uri_outside_the_folder_is_refused_unread(folder, uri, words):
-    expect_mesh_error(write(folder, gltf(uri, 36)), "buffer 0", *words)
+    expect_mesh_error(write(folder, gltf(uri)), "buffer 0", *words)
 
 
 def test_links_out_of_the_folder_and_devices_are_refused(folder):
     os.symlink("/etc/passwd", folder / "passwd.bin")
-    expect_mesh_error(write(folder, gltf("passwd.bin", 36)), "outside")
+    expect_mesh_error(write(folder, gltf("passwd.bin")), "outside")
     os.symlink("/dev/zero", folder / "zero.bin")
     start = time.perf_counter()
     expect_mesh_error(write(folder, gltf("zero.bin", 1 << 20), "zero.gltf"), "outside")
