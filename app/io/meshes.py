@@ -27,6 +27,7 @@ from app.io._plainformats import read_off, read_ply, read_stl
 from app.io._polygons import FormatProblem
 from app.io._vtkformats import read_vtk_legacy, read_vtp, read_vtu
 from app.io.atomic import atomic_write_bytes, atomic_write_text
+from app.io.limits import coordinate_problem, mesh_problem, regular_file_size
 
 SUPPORTED_READ = (".obj", ".ply", ".stl", ".off", ".vtk", ".vtp", ".vtu", ".gltf", ".glb")
 """File extensions :func:`read_mesh` understands (lower case; matching ignores case)."""
@@ -73,6 +74,11 @@ _READERS = {
 
 
 def _file_bytes(path: Path) -> bytes:
+    if path.exists() and not path.is_dir():
+        try:
+            regular_file_size(path, "the file")  # no device, pipe or oversized file
+        except FormatProblem as problem:
+            raise MeshError(_one_line(f"{path}: {problem}")) from None
     try:
         data = path.read_bytes()
     except FileNotFoundError:
@@ -120,6 +126,8 @@ def _to_trimesh(
 ) -> TriMesh:
     if len(faces) == 0:
         raise MeshError(f"{name}: no triangles or polygons")
+    if beyond := mesh_problem(vertices, faces):  # the limits of app.io.limits
+        raise MeshError(_one_line(f"{name}: {beyond}"))
     if len(vertices) == 0:
         raise MeshError(f"{name}: no vertices")
     try:
@@ -194,6 +202,9 @@ def read_glb_targets(path: str | os.PathLike) -> tuple[TriMesh, list[tuple[str, 
     for name, positions in targets:
         if not np.isfinite(positions).all():
             raise MeshError(_one_line(f"{path.name}: morph target {name!r} is not finite"))
+        problem = coordinate_problem(positions)
+        if problem:
+            raise MeshError(_one_line(f"{path.name}: morph target {name!r}: {problem}"))
     return neutral, targets
 
 
