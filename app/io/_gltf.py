@@ -364,24 +364,30 @@ def _image_bytes(doc: Document, image: dict) -> tuple[bytes, str] | None:
             data = doc.buffers[v["buffer"]][start : start + int(v["byteLength"])]
             return bytes(data), str(image.get("mimeType", "image/png"))
         uri = image.get("uri", "")
-        if uri.startswith("data:"):
-            head, body = uri.split(",", 1)
-            return base64.b64decode(body), head[5:].split(";")[0] or "image/png"
-    except (KeyError, IndexError, TypeError, ValueError, binascii.Error):
+        if isinstance(uri, str) and uri.startswith("data:"):
+            head = uri.split(",", 1)[0]
+            data = limits.data_uri_bytes(uri, _data_uri_size(uri), "an image's data URI")
+            return data, head[5:].split(";")[0] or "image/png"
+    except (KeyError, IndexError, TypeError, ValueError, FormatProblem):
         return None
     return None
+
+
+def _data_uri_size(uri: str) -> int:
+    """The decoded size of a base64 data URI's payload, from its length alone."""
+    payload = uri.partition(",")[2].strip()
+    return max(len(payload) * 3 // 4 - min(len(payload) - len(payload.rstrip("=")), 2), 0)
 
 
 def _image_file(image: dict, folder: Path | None) -> Path | None:
     """An image file a relative ``uri`` names inside the glTF's own folder, or None."""
     uri = image.get("uri")
-    if folder is None or not isinstance(uri, str) or uri.startswith("data:") or ":" in uri:
+    if folder is None or not isinstance(uri, str) or uri.startswith("data:"):
         return None
-    candidate = (folder / unquote(uri)).resolve()
-    root = folder.resolve()
-    if root not in candidate.parents or not candidate.is_file():
+    try:  # the same rule as the buffers: inside the glTF's folder, a regular file
+        return limits.resolve_uri(uri, folder, "an image")
+    except FormatProblem:
         return None
-    return candidate
 
 
 def _materials(doc: Document, folder: Path | None = None) -> list[Material]:
