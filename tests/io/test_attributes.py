@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from app.core.errors import DocumentError
+from app.core.errors import DocumentError, MeshError
 from app.core.mesh import TriMesh
 from app.core.surface import topology_hash
 from app.io._obj import _read_fast, _Unusual, read_obj_reference
@@ -332,5 +332,9 @@ def test_a_gltf_texture_file_is_found_beside_it_and_only_there(patch, tmp_path, 
     doc.save(str(folder / "patch.gltf"))
     (folder / "skin.png").write_bytes((patch.parent / "skin.png").read_bytes())
     (tmp_path / "skin.png").write_bytes(b"not this one")
+    if not found:  # a uri out of the glTF's folder refuses the file (issue 17), in one line
+        with pytest.raises(MeshError, match="outside the glTF file's folder"):
+            read_mesh(folder / "patch.gltf")
+        return
     skin = read_mesh(folder / "patch.gltf").attributes.materials[0]
-    assert skin.texture == ((folder / "skin.png").resolve() if found else None)
+    assert skin.texture == (folder / "skin.png").resolve()
