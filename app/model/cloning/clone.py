@@ -10,6 +10,7 @@ import numpy as np
 
 from app.core.errors import InputError
 from app.deform.compression import guard_compression
+from app.deform.contact import separate_sheets
 from app.deform.geometry import creased_faces
 from app.deform.intersect import created_intersections
 from app.deform.measures import (
@@ -95,6 +96,7 @@ class CloneResult:
     folded_triangles: int | None = None
     intersecting_triangles: int | None = None
     squeezed_triangles: int = 0  # squeezed below the floor before the guard relaxed them
+    pressed_pairs: int = 0  # triangle pairs pressed through each other, pushed back
     # ... of which where an opening's two margins meet (lips or lids pressing through)
     crossings_at_openings: int | None = None
     # The solve's settings the clone was made with (the verdict weighs measures as they did).
@@ -122,6 +124,7 @@ class CloneResult:
             "residual_applied": self.residual,
             "folded_triangles": self.folded_triangles,
             "squeezed_triangles_relaxed": self.squeezed_triangles,
+            "pressed_pairs_separated": self.pressed_pairs,
             "intersecting_triangles": self.intersecting_triangles,
             "crossings_at_openings": self.crossings_at_openings,
             "zones": [
@@ -173,20 +176,56 @@ def surface_damage(target: Character, vertices: np.ndarray) -> tuple[int, int, i
     return folded, int(len(crossing)), int(near.sum())
 
 
-def guard_squeeze(result: CloneResult, target: Character) -> CloneResult:
-    """The result with no triangle squeezed below its options' ``squeeze_floor``
-    (:func:`app.deform.compression.guard_compression`; unchanged when the floor is 0), and
-    how many were, added to its :attr:`CloneResult.squeezed_triangles`."""
-    floor = (result.options or DEFAULT_OPTIONS).squeeze_floor
-    if not floor:
-        return result
+LIP_REACH = 0.5  # iod from the mouth's line (ch_r - sto - ch_l): where the lips are
+
+
+def _near_mouth(target: Character) -> np.ndarray | None:
+    """Triangles within :data:`LIP_REACH` of the mouth's line (None without its landmarks)."""
+    if not all(target.has(c) for c in ("ch_r", "sto", "ch_l")):
+        return None
     mesh = target.mesh
-    verts, low = guard_compression(
-        mesh.vertices, result.vertices, mesh.faces, floor, frames=mesh.squeeze_frames
-    )
-    if not low:
+    centres = mesh.vertices[mesh.faces].mean(axis=1)
+    a, b, c = (target.point(k) for k in ("ch_r", "sto", "ch_l"))
+    d = np.full(len(centres), np.inf)
+    for p, q in ((a, b), (b, c)):
+        t = np.clip((centres - p) @ (q - p) / max(float((q - p) @ (q - p)), 1e-300), 0.0, 1.0)
+        d = np.minimum(d, np.linalg.norm(centres - (p + t[:, None] * (q - p)), axis=1))
+    return d <= LIP_REACH * target.frame.scale
+
+
+def guard_squeeze(result: CloneResult, target: Character) -> CloneResult:
+    """The result made safe to mix and free of pressed-through sheets, with what was done
+    counted in :attr:`CloneResult.squeezed_triangles` and :attr:`CloneResult.pressed_pairs`:
+
+    1. the lips pressed through each other pushed back to touch
+       (:func:`app.deform.contact.separate_sheets` on the triangles within
+       :data:`LIP_REACH` iod of the mouth's line, with the options' ``separate_sheets``; the
+       lids are left to meet as the zones close them: pushed apart they stopped a blink 15-20
+       % open on the scan);
+    2. no triangle squeezed below the options' ``squeeze_floor``
+       (:func:`app.deform.compression.guard_compression`; skipped when it is 0);
+    3. the sheets separated again where the guard pushed them back through.
+    """
+    opts = result.options or DEFAULT_OPTIONS
+    mesh = target.mesh
+    verts, squeezed, pressed = result.vertices, 0, 0
+    lips = _near_mouth(target) if opts.separate_sheets else None
+    if lips is not None:
+        verts, pressed = separate_sheets(mesh.vertices, verts, mesh.faces, where=lips)
+    if opts.squeeze_floor:
+        verts, squeezed = guard_compression(
+            mesh.vertices, verts, mesh.faces, opts.squeeze_floor, frames=mesh.squeeze_frames
+        )
+        if lips is not None and squeezed:
+            verts, _ = separate_sheets(mesh.vertices, verts, mesh.faces, where=lips)
+    if not squeezed and not pressed:
         return result
-    return replace(result, vertices=verts, squeezed_triangles=result.squeezed_triangles + low)
+    return replace(
+        result,
+        vertices=verts,
+        squeezed_triangles=result.squeezed_triangles + squeezed,
+        pressed_pairs=result.pressed_pairs + pressed,
+    )
 
 
 def check_surface(result: CloneResult, target: Character) -> CloneResult:

@@ -71,6 +71,9 @@ class CloneOptions:
         The clone's squeeze guard (:func:`app.deform.compression.guard_compression`): no
         triangle of the result is squeezed below this share of its size in any direction, so
         that any two clones mixed at full weight do not fold; 0 turns the guard off.
+    separate_sheets : bool
+        Push sheets of the surface that the clone pressed through each other (the lips, the
+        lids) back to touch (:func:`app.deform.contact.separate_sheets`).
     """
 
     held_weight: float = 0.3
@@ -93,6 +96,7 @@ class CloneOptions:
     map_spline: bool = True
     map_within: float = 0.15
     squeeze_floor: float = SQUEEZE_FLOOR
+    separate_sheets: bool = True
 
 
 DEFAULT_OPTIONS = CloneOptions()
