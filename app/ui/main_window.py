@@ -24,9 +24,11 @@ from app.ui.viewport import ModelView
 from app.ui.window import APP_NAME, ORG_NAME, actions, layout
 from app.ui.window.export import Exporter
 from app.ui.window.files import ProjectFiles, default_recovery_dir, mesh_filter
+from app.ui.window.modes import ToolModes
 from app.ui.window.scene_controller import SceneController
 from app.ui.window.tasks import Tasks
 from app.ui.window.views import ViewController
+from app.ui.window.zone_tool import ZoneTool
 from app.ui.workers import Job
 
 AUTOSAVE_MS = 60_000
@@ -69,12 +71,15 @@ class MainWindow(QMainWindow):
         self.files = ProjectFiles(self, self.settings, self.recovery_dir)
         self.exporter = Exporter(self, self.settings)
         layout.build_views(self)
+        self.modes = ToolModes(self)
+        self.zone_tool = ZoneTool(self)
         self._default_state = layout.build_docks(self, self._thumbnails)
         actions.build_actions(self)
         actions.build_menus(self)
         layout.build_toolbar(self)
         self.status_label = QLabel("")
         self.statusBar().addPermanentWidget(self.status_label)
+        self.statusBar().addPermanentWidget(self.modes.label)
         self._connect()
         self.views.load_models(reset_cameras=True)
         self.resize(1560, 960)

@@ -90,7 +90,19 @@ def test_record_proportions_then_a_rule_edit_makes_them_out_of_date(window):
     assert "recorded" in lib.row("smile").state.text()
     lib.select("smile")
     assert win.rules.set_field("amount_factor", "0.2")
-    assert lib.record_state("smile") == "out of date"
+    assert lib.record_state("smile") == "out of date: rules changed since recorded"
+    assert "out of date" in lib.row("smile").state.toolTip()
+    win.doc.stack.undo()
+    assert lib.record_state("smile") == "recorded"
+
+
+def test_moving_a_base_landmark_says_the_base_moved_since_recorded(window):
+    win = window
+    lib = win.library
+    lib.record_all()
+    base = win.doc.base
+    win.doc.place_landmark(base, "ch_r", base.landmarks["chk_r"])
+    assert lib.record_state("smile") == "out of date: the base's landmarks moved since recorded"
     win.doc.stack.undo()
     assert lib.record_state("smile") == "recorded"
 

@@ -201,6 +201,7 @@ def test_confirming_refines_the_proposals_carried_from_picks(suzanne_window):
 
 def test_dragging_a_proposed_landmark_confirms_it_where_it_is_dropped(suzanne_window, qtbot):
     win = suzanne_window
+    win.modes.set_mode("landmarks")
     t, view = win.doc.target, win.target_view
     win.landmarks.propose()
     win.flush()

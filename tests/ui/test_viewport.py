@@ -26,6 +26,7 @@ def front_triangle_centre(entry, near_code: str) -> np.ndarray:
 
 def test_click_places_the_landmark_on_the_surface_point_under_the_cursor(window, qtbot):
     win = window
+    win.modes.set_mode("landmarks")
     base = win.doc.base
     view = win.base_view
     code = "os_r"
@@ -55,6 +56,7 @@ def test_click_places_the_landmark_on_the_surface_point_under_the_cursor(window,
 
 def test_click_with_nothing_selected_places_nothing(window, qtbot):
     win = window
+    win.modes.set_mode("landmarks")
     win.landmarks.tree.setCurrentItem(None)
     centre = win.base_view.rect().center()
     qtbot.mouseClick(win.base_view.plotter, Qt.MouseButton.LeftButton, pos=centre)
@@ -63,6 +65,7 @@ def test_click_with_nothing_selected_places_nothing(window, qtbot):
 
 def test_drag_moves_a_landmark_along_the_surface_in_one_undo_step(window, qtbot):
     win = window
+    win.modes.set_mode("landmarks")
     base = win.doc.base
     view = win.base_view
     old = base.landmarks["chk_r"]

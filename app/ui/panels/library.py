@@ -38,7 +38,12 @@ from PySide6.QtWidgets import (
 from app.core.errors import InputError
 from app.model.capture import CaptureOptions, CaptureQuality
 from app.model.character import Character
-from app.model.cloning import apply_expression, record_expression, record_library
+from app.model.cloning import (
+    apply_expression,
+    base_landmarks,
+    record_expression,
+    record_library,
+)
 from app.ui import capture_import
 from app.ui.document import Document
 from app.ui.modal import run_loop
@@ -312,8 +317,19 @@ class LibraryPanel(QWidget):
             row.set_weight(self.preview.weights.get(name, 0.0))
 
     # -- states -------------------------------------------------------------------------------
+    #: What each recording state means, in words (the state's tooltip).
+    STATE_MEANING = {
+        "not recorded": "not recorded: no proportions stored yet; cloning uses the rules "
+        "as they are (Record, Ctrl+R, measures them on the base)",
+        "recorded": "recorded: the stored proportions are what the rules give on the base now",
+        "out of date": "out of date: the stored proportions are no longer what the rules give "
+        "on the base; record again (Ctrl+R) before cloning",
+    }
+
     def record_state(self, name: str) -> str:
-        """ "not recorded", "recorded" or "out of date" (rules or measures changed since)."""
+        """ "not recorded", "recorded", or "out of date: ..." naming what changed since the
+        proportions were recorded: "rules changed since recorded" or "the base's landmarks
+        moved since recorded" (see :attr:`STATE_MEANING`)."""
         lib = self.doc.library
         expr = lib.expression(name)
         if not expr.proportions:
@@ -335,7 +351,26 @@ class LibraryPanel(QWidget):
         same = set(fresh) == set(expr.proportions) and all(
             abs(fresh[k] - expr.proportions[k]) <= 1e-9 * max(1.0, abs(fresh[k])) for k in fresh
         )
-        return "recorded" if same else "out of date"
+        if same:
+            return "recorded"
+        return "out of date: " + (
+            "the base's landmarks moved since recorded"
+            if self._base_moved()
+            else "rules changed since recorded"
+        )
+
+    def _base_moved(self) -> bool:
+        """Are the base's landmarks other than where the library says they were recorded?"""
+        stored = self.doc.library.base_landmarks
+        if not stored:
+            return False
+        try:
+            now = base_landmarks(self.doc.character(self.doc.base))
+        except (InputError, ValueError):
+            return True
+        if set(now) != set(stored):
+            return True
+        return any(max(abs(a - b) for a, b in zip(now[c], stored[c])) > 1e-6 for c in now)
 
     def _update_states(self) -> None:
         target = self.doc.target
@@ -359,7 +394,8 @@ class LibraryPanel(QWidget):
                 parts.append("+ residual" if self.residuals.isChecked() else "residual kept")
             text = " · ".join(parts)
             row.state.setText(text)
-            tip = problem or text
+            meaning = self.STATE_MEANING.get(parts[0].split(":")[0], "")
+            tip = problem or (f"{meaning}\n{text}" if meaning else text)
             if quality is not None and not problem:
                 tip = f"{text}\n{self.doc.library.expression(name).description}"
             if judged is not None and judged.reasons:

@@ -10,7 +10,7 @@ Confirmed landmarks are solid spheres coloured by side; proposed ones (awaiting 
 hollow rings lying on the surface, coloured by their confidence
 (:func:`app.ui.viewport.overlays.confidence_colour`), with their labels in italics.
 
-Mouse, with the landmark tool on: a click (press and release without moving) on the surface
+Mouse, in the Landmarks tool mode (:attr:`ModelView.tool`): a click (press and release without moving) on the surface
 emits :attr:`ModelView.surface_clicked`; pressing on a landmark marker (confirmed or
 proposed) selects it and dragging moves it along the surface (:attr:`marker_dragged` for every
 move, :attr:`marker_released` at the end); dragging anywhere else turns the camera as usual.
@@ -80,7 +80,7 @@ class _ToolStyle(vtkInteractorStyleTrackballCamera):
         view = self._view
         pos = self._pos()
         view.activated.emit()
-        code = view.marker_at(*pos) if view.landmark_tool else None
+        code = view.marker_at(*pos) if view.tool == "landmarks" else None
         if code is not None:
             self._drag = code
             view.marker_pressed.emit(code)
@@ -105,7 +105,7 @@ class _ToolStyle(vtkInteractorStyleTrackballCamera):
         self.OnLeftButtonUp()
         press, self._press = self._press, None
         pos = self._pos()
-        if press is None or not view.landmark_tool:
+        if press is None or view.tool == "view":
             return
         if abs(pos[0] - press[0]) <= CLICK_SLOP and abs(pos[1] - press[1]) <= CLICK_SLOP:
             hit = view.pick(*pos)
@@ -336,7 +336,10 @@ class ModelView(QWidget):
         self._picker = SurfacePicker(self.plotter.renderer)
         self._camera_obs = None
         self._watch_camera()
-        self.landmark_tool = True
+        #: The tool mode (:mod:`app.ui.window.modes`): "view" (clicks only turn the camera),
+        #: "landmarks" (markers can be grabbed, clicks are reported) or "zones" (clicks are
+        #: reported; the zone handles take their own drags).
+        self.tool = "view"
         self._poly: pv.PolyData | None = None
         self._actor = None
         self._faces = np.zeros((0, 3), dtype=np.int64)

@@ -151,15 +151,6 @@ def build_actions(win) -> None:
     win.act_clone_all = action(
         win, "Clone &all to target", lambda: win.exporter.clone(lib.names()), "Ctrl+Shift+K"
     )
-    win.act_tool = action(
-        win,
-        "Landmark &tool",
-        views.tool_toggled,
-        "L",
-        "Click places the selected landmark; drag a marker to move it",
-        checkable=True,
-        checked=True,
-    )
 
 
 def build_menus(win) -> None:
@@ -184,7 +175,10 @@ def build_menus(win) -> None:
     e.addAction(win.act_undo)
     e.addAction(win.act_redo)
     e.addSeparator()
-    for a in (win.act_tool, win.act_next, win.act_delete_lm, win.act_mirror_rl, win.act_mirror_lr):
+    for a in win.modes.actions.values():
+        e.addAction(a)
+    e.addSeparator()
+    for a in (win.act_next, win.act_delete_lm, win.act_mirror_rl, win.act_mirror_lr):
         e.addAction(a)
     m = mb.addMenu("&Model")
     for a in (win.act_import_target, win.act_import_base):
@@ -219,9 +213,10 @@ def build_menus(win) -> None:
 
 
 KEYS = [
-    ("Click on a model", "place the landmark selected in the Landmarks panel there"),
+    ("V / L / Z", "tool mode View (the default: drags only turn the camera) / Landmarks / Zones"),
+    ("Click on a model", "Landmarks mode: place the landmark selected in the Landmarks panel"),
     (
-        "Drag a landmark marker",
+        "Drag a landmark marker (Landmarks mode)",
         "move it along the surface (one undo step); a proposed "
         "one (a ring) is confirmed where it is dropped",
     ),
@@ -233,7 +228,12 @@ KEYS = [
     ("Drag elsewhere", "turn the camera; wheel: zoom; middle drag: pan"),
     ("N", "next landmark that is not placed"),
     ("Delete", "remove the selected landmark"),
-    ("L", "landmark tool on / off (off: clicks only turn the camera)"),
+    (
+        "Zones mode",
+        "drag the selected zone's handles: the centre over the surface, the arrow tip "
+        "(direction and amount), the ring (radius), the arc's end (angle); a click on the base "
+        "offers 'centre here'",
+    ),
     ("Ctrl+Z / Ctrl+Shift+Z", "undo / redo (the History tab lists every step)"),
     ("Ctrl+L", "link the two cameras (each in its own face frame)"),
     ("Ctrl+M", "landmark markers on / off"),

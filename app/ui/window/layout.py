@@ -115,7 +115,7 @@ def build_toolbar(win) -> None:
         win.tb_undo,
         win.tb_redo,
         None,
-        win.act_tool,
+        *win.modes.actions.values(),
         win.act_next,
         None,
         win.act_link,

@@ -132,10 +132,6 @@ class ViewController(QObject):
         else:
             self.activate_view(self.win.base_view if index == 0 else self.win.target_view)
 
-    def tool_toggled(self, on: bool) -> None:
-        for view in self.all_views():
-            view.landmark_tool = on
-
     # -- picking --------------------------------------------------------------------------
     def surface_point(self, entry: ModelEntry, hit: PickResult) -> SurfacePoint:
         """The hit as a point of the *neutral* surface (the view may show an expression)."""
@@ -147,6 +143,11 @@ class ViewController(QObject):
         if entry is None:
             return
         self.activate_view(view)
+        if self.win.modes.mode == "zones":
+            self.win.zone_tool.surface_clicked(entry, hit)
+            return
+        if self.win.modes.mode != "landmarks":
+            return
         code = self.win.landmarks.selected()
         status = self.win.statusBar()
         if not code:
@@ -154,12 +155,21 @@ class ViewController(QObject):
                 "Select a landmark in the Landmarks panel, then click on the model.", 6000
             )
             return
+        if entry is self.doc.base and not self.win.modes.confirm_base_edit(
+            f"Placing {code} on the base", code
+        ):
+            return
         self.doc.place_landmark(entry, code, self.surface_point(entry, hit))
         status.showMessage(f"Placed {code} on {entry.name} (triangle {hit.triangle})", 4000)
 
     def marker_pressed(self, view: ModelView, code: str) -> None:
         self.activate_view(view)
         self.win.landmarks.select(code)
+        if self.entry_of(view) is self.doc.base and not self.win.modes.confirm_base_edit(
+            f"Moving {code} on the base", code
+        ):
+            self._drag_id = None
+            return
         self._drag_id = self.doc.begin_drag()
 
     def marker_dragged(self, view: ModelView, code: str, hit: PickResult) -> None:
