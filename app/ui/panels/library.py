@@ -370,7 +370,9 @@ class LibraryPanel(QWidget):
             return True
         if set(now) != set(stored):
             return True
-        return any(max(abs(a - b) for a, b in zip(now[c], stored[c])) > 1e-6 for c in now)
+        return any(
+            max(abs(a - b) for a, b in zip(now[c], stored[c], strict=True)) > 1e-6 for c in now
+        )
 
     def _update_states(self) -> None:
         target = self.doc.target

@@ -10,10 +10,12 @@ Confirmed landmarks are solid spheres coloured by side; proposed ones (awaiting 
 hollow rings lying on the surface, coloured by their confidence
 (:func:`app.ui.viewport.overlays.confidence_colour`), with their labels in italics.
 
-Mouse, in the Landmarks tool mode (:attr:`ModelView.tool`): a click (press and release without moving) on the surface
-emits :attr:`ModelView.surface_clicked`; pressing on a landmark marker (confirmed or
-proposed) selects it and dragging moves it along the surface (:attr:`marker_dragged` for every
-move, :attr:`marker_released` at the end); dragging anywhere else turns the camera as usual.
+Mouse, in the Landmarks tool mode (:attr:`ModelView.tool`): a click (press and release
+without moving) on the surface emits :attr:`ModelView.surface_clicked`; pressing on a landmark
+marker (confirmed or proposed) selects it and dragging moves it along the surface
+(:attr:`marker_dragged` for every move, :attr:`marker_released` at the end); dragging anywhere
+else turns the camera as usual. In the Zones mode clicks are reported too; the zone handles
+(:mod:`app.ui.viewport.handles`) take their own drags.
 """
 
 from __future__ import annotations
