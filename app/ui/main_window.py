@@ -106,6 +106,9 @@ class MainWindow(QMainWindow):
         self.library.message.connect(lambda m: self.statusBar().showMessage(m, 8000))
         self.library.job_started.connect(self.tasks.keep_job)
         self.rules.zone_selected.connect(scene.zone_selected)
+        self.rules.zone_selected.connect(lambda _r: self.zone_tool.refresh())
+        self.library.selection_changed.connect(lambda _n: self.zone_tool.refresh())
+        self.act_zones.toggled.connect(lambda _on: self.zone_tool.refresh())
         self.rules.edited.connect(scene.rule_edited)
         self.measures.measure_selected.connect(scene.measure_selected)
         self.landmarks.selected_changed.connect(

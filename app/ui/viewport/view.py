@@ -42,6 +42,7 @@ from vtkmodules.vtkRenderingLabel import vtkLabelPlacementMapper, vtkPointSetToL
 
 from app.render.sheets import LIP_LINE  # where closed lips and lids meet, as in the sheets
 from app.ui.viewport import overlays
+from app.ui.viewport.handles import ZoneHandles
 from app.ui.viewport.picking import PickResult, SurfacePicker
 
 SKIN = (0.86, 0.72, 0.62)
@@ -305,6 +306,9 @@ class ModelView(QWidget):
     marker_released = Signal(str)
     activated = Signal()
     camera_moved = Signal()
+    handle_pressed = Signal(str)  # zone handle kind
+    handle_dragged = Signal(str, object)  # kind, PickResult (centre) or (3,) point
+    handle_released = Signal(str)
 
     def __init__(self, title: str = "", parent: QWidget | None = None):
         super().__init__(parent)
@@ -356,6 +360,9 @@ class ModelView(QWidget):
         self.scale = 1.0
         self._closed = False
         self._lines_key = None
+        self.handles = ZoneHandles(
+            self, self.handle_pressed.emit, self.handle_dragged.emit, self.handle_released.emit
+        )
 
     # -- surface -------------------------------------------------------------------------------
     def set_mesh(self, vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray) -> None:
@@ -625,4 +632,5 @@ class ModelView(QWidget):
         """Release the GL resources; call before the window holding this view is destroyed."""
         if not self._closed:
             self._closed = True
+            self.handles.hide()
             self.plotter.close()
