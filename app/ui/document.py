@@ -57,6 +57,9 @@ class Document(QObject):
         self._drag = 0
         self._bundled_template: LandmarkSet | None = None
         self._propose_check: tuple | None = None
+        #: ``f(old, new, hint) -> new``, run on every library edit before it is pushed, so a
+        #: follow-up (e.g. "edit both sides") lands in the same undo step.
+        self.edit_filters: list = []
 
     # -- reading ------------------------------------------------------------------------------
     @property
@@ -386,7 +389,10 @@ class Document(QObject):
         undo_hint: dict | None = None,
         merge_key: str | None = None,
     ) -> None:
-        """Push a library change (``new`` must already be validated)."""
+        """Push a library change (``new`` must already be validated); the
+        :attr:`edit_filters` may add to it first."""
+        for f in self.edit_filters:
+            new = f(self.project.library, new, hint or {})
         if new == self.project.library:
             return
         self.stack.push(undo.SetLibrary(self, new, text, hint, undo_hint, merge_key))

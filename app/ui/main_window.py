@@ -26,6 +26,7 @@ from app.ui.window.export import Exporter
 from app.ui.window.files import ProjectFiles, default_recovery_dir, mesh_filter
 from app.ui.window.modes import ToolModes
 from app.ui.window.scene_controller import SceneController
+from app.ui.window.symmetric import SymmetricEditing
 from app.ui.window.tasks import Tasks
 from app.ui.window.views import ViewController
 from app.ui.window.zone_tool import ZoneTool
@@ -73,6 +74,7 @@ class MainWindow(QMainWindow):
         layout.build_views(self)
         self.modes = ToolModes(self)
         self.zone_tool = ZoneTool(self)
+        self.symmetric = SymmetricEditing(self)
         self._default_state = layout.build_docks(self, self._thumbnails)
         actions.build_actions(self)
         actions.build_menus(self)

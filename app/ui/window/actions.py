@@ -190,6 +190,10 @@ def build_menus(win) -> None:
         x.addAction(a)
     x.addAction(win.library.import_action)
     x.addSeparator()
+    sym = win.symmetric
+    for a in (sym.act_mirror_expression, sym.act_mirror_zone, sym.act_both_sides):
+        x.addAction(a)
+    x.addSeparator()
     for a in (win.act_record, win.act_clone, win.act_clone_all):
         x.addAction(a)
     v = mb.addMenu("&View")

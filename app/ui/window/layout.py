@@ -116,6 +116,7 @@ def build_toolbar(win) -> None:
         win.tb_redo,
         None,
         *win.modes.actions.values(),
+        win.symmetric.act_both_sides,
         win.act_next,
         None,
         win.act_link,
