@@ -364,6 +364,15 @@ class LibraryPanel(QWidget):
         stored = self.doc.library.base_landmarks
         if not stored:
             return False
+        key = (id(self.doc.base), self.doc.version(self.doc.base), json.dumps(stored))
+        cached = getattr(self, "_moved_cache", None)
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        moved = self._base_moved_now(stored)
+        self._moved_cache = (key, moved)
+        return moved
+
+    def _base_moved_now(self, stored) -> bool:
         try:
             now = base_landmarks(self.doc.character(self.doc.base))
         except (InputError, ValueError):

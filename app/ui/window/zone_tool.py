@@ -27,6 +27,17 @@ from app.core.errors import InputError
 from app.model.cloning import NeutralValues
 from app.ui import edits, zone_drag
 
+
+def _finite(rule) -> bool:
+    """Are all the numbers a drag writes into ``rule`` finite (and its radius positive)?"""
+    nums = [rule.radius.factor, rule.angle_deg, *rule.centre.offset]
+    if rule.amount is not None:
+        nums.append(rule.amount.factor)
+    if rule.direction is not None and rule.direction.vector is not None:
+        nums.extend(rule.direction.vector)
+    return bool(np.all(np.isfinite(nums))) and rule.radius.factor > 0
+
+
 HANDLE_WORDS = {
     "centre": "centre",
     "tip": "direction and amount",
@@ -97,7 +108,7 @@ class ZoneTool(QObject):
         if not view.has_mesh():
             return
         view.handles.show(self.handle_points())
-        view.render()
+        self.win.scene.mark([view], "handles")  # rendered with the next coalesced redraw
 
     # -- drags ----------------------------------------------------------------------------
     def _pressed(self, kind: str) -> None:
@@ -118,7 +129,14 @@ class ZoneTool(QObject):
         self.move(kind, point, merge=f"handle {self._drag[0]}")
 
     def _released(self, kind: str) -> None:
-        self._drag = None
+        drag, self._drag = self._drag, None
+        if drag is not None and self.doc.stack.count():
+            # the moves skipped the library's schema (see move); the dropped rule gets it
+            try:
+                edits.validated(self.doc.library)
+            except InputError as exc:
+                self.win.statusBar().showMessage(f"Drag undone: {exc}", 8000)
+                self.doc.stack.undo()
         self.refresh()
 
     def move(self, kind: str, point: np.ndarray, merge: str | None = None) -> bool:
@@ -137,15 +155,22 @@ class ZoneTool(QObject):
             return False
         if new_rule == rule:
             return False
+        if not _finite(new_rule):
+            return False
         zones = list(expr.zones)
         zones[row] = new_rule
-        try:
-            lib = edits.replace_expression(
-                self.doc.library, expr.name, replace(expr, zones=tuple(zones))
-            )
-        except InputError as exc:
-            self.win.statusBar().showMessage(f"{rule.id}: {exc}", 6000)
-            return False
+        new_expr = replace(expr, zones=tuple(zones))
+        if merge is None:
+            try:
+                lib = edits.replace_expression(self.doc.library, expr.name, new_expr)
+            except InputError as exc:
+                self.win.statusBar().showMessage(f"{rule.id}: {exc}", 6000)
+                return False
+        else:
+            # While dragging, the library's schema (a third of a second on the default
+            # library) is left for the drop: a drag only writes finite numbers into the
+            # rule's existing form; the dropped rule is validated at release.
+            lib = self.doc.library.with_expression(new_expr)
         self.doc.edit_library(
             lib,
             f"Drag the {HANDLE_WORDS[kind]} of {rule.id} in {expr.name}",
