@@ -22,6 +22,7 @@ from app.ui.modal import run_loop
 from app.ui.preview import Preview
 from app.ui.viewport import ModelView
 from app.ui.window import APP_NAME, ORG_NAME, actions, layout
+from app.ui.window.cameras import Cameras
 from app.ui.window.export import Exporter
 from app.ui.window.files import ProjectFiles, default_recovery_dir, mesh_filter
 from app.ui.window.modes import ToolModes
@@ -75,6 +76,7 @@ class MainWindow(QMainWindow):
         self.modes = ToolModes(self)
         self.zone_tool = ZoneTool(self)
         self.symmetric = SymmetricEditing(self)
+        self.cameras = Cameras(self)
         self._default_state = layout.build_docks(self, self._thumbnails)
         actions.build_actions(self)
         actions.build_menus(self)
@@ -86,6 +88,7 @@ class MainWindow(QMainWindow):
         self.views.load_models(reset_cameras=True)
         self.resize(1560, 960)
         layout.restore_layout(self, self.settings)
+        self.cameras.link_shown(self.act_link.isChecked())
         self.files.update_title()
         self.files.start_autosave(autosave_ms)
 

@@ -192,6 +192,41 @@ def front_camera(
     return centre + axes[2] * d, centre, axes[1], 30.0
 
 
+#: The standard views: per name, the direction from the face to the camera and the view up,
+#: in the face frame (x across the face, y up, z out of the face).
+STANDARD_VIEWS = {
+    "front": ((0.0, 0.0, 1.0), (0.0, 1.0, 0.0)),
+    "right side": ((-1.0, 0.0, 0.0), (0.0, 1.0, 0.0)),
+    "left side": ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0)),
+    "top": ((0.0, 1.0, 0.0), (0.0, 0.0, -1.0)),
+    "three-quarter": ((-0.7071067811865476, 0.0, 0.7071067811865476), (0.0, 1.0, 0.0)),
+}
+
+
+def standard_camera(
+    name: str,
+    axes: np.ndarray,
+    landmark_points: np.ndarray | None,
+    vertices: np.ndarray,
+    focus: tuple[np.ndarray, float] | None = None,
+) -> tuple:
+    """``(position, focal point, view up, view angle)`` of a standard view (one of
+    :data:`STANDARD_VIEWS`) in the model's own face frame (``axes`` rows x, y, z), whatever
+    the mesh's axes: at the landmarks' centre when at least three are given, else at the
+    mesh's bounding box; ``focus`` ``(point, extent)`` frames that instead (a selection)."""
+    towards, up = STANDARD_VIEWS[name]
+    if focus is not None:
+        centre, extent = np.asarray(focus[0], dtype=np.float64), float(focus[1])
+    else:
+        _, centre, _, _ = front_camera(axes, landmark_points, vertices)
+        if landmark_points is not None and len(landmark_points) >= 3:
+            extent = float(np.linalg.norm(landmark_points - centre, axis=1).max())
+        else:
+            extent = float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0))) / 2
+    d = 4.0 * max(extent, 1e-9)
+    return centre + np.asarray(towards) @ axes * d, centre, np.asarray(up) @ axes, 30.0
+
+
 def linked_camera(src_frame: tuple, dst_frame: tuple, state: tuple) -> tuple:
     """The camera ``state`` (position, focal point, view up, angle) of one model carried to
     the other, each in its own ``(origin, axes, scale)`` frame (:func:`frame_or_box`)."""

@@ -103,7 +103,10 @@ def test_dragging_the_background_turns_the_camera_not_a_landmark(window, qtbot):
 
 def test_camera_link_turns_the_target_in_its_own_face_frame(window, qtbot):
     win = window
-    assert win.act_link.isChecked()
+    assert not win.act_link.isChecked()  # off by default
+    assert win.base_view.linked.isHidden()
+    win.act_link.setChecked(True)
+    assert not win.base_view.linked.isHidden() and not win.target_view.linked.isHidden()
     cam = win.base_view.plotter.renderer.GetActiveCamera()
     cam.Azimuth(35)
     cam.Elevation(10)

@@ -327,7 +327,16 @@ class ModelView(QWidget):
         self.status.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Fixed)
         self.status.setAlignment(Qt.AlignmentFlag.AlignRight | Qt.AlignmentFlag.AlignVCenter)
         self.status.setTextInteractionFlags(Qt.TextInteractionFlag.TextSelectableByMouse)
+        self.linked = QLabel("linked", head)
+        self.linked.setToolTip(
+            "The cameras are linked: turning one view turns the other (View ▸ Link cameras)"
+        )
+        self.linked.setStyleSheet(
+            "color: white; background: #1f6fd1; border-radius: 3px; padding: 0 4px;"
+        )
+        self.linked.setVisible(False)
         hl.addWidget(self.title)
+        hl.addWidget(self.linked)
         hl.addWidget(self.status, 1)
         self.header = head
         self.extra = hl  # a place for a header widget (the target chooser)
@@ -360,6 +369,7 @@ class ModelView(QWidget):
         self.scale = 1.0
         self._closed = False
         self._lines_key = None
+        self.display = "shaded"
         self.handles = ZoneHandles(
             self, self.handle_pressed.emit, self.handle_dragged.emit, self.handle_released.emit
         )
@@ -384,9 +394,24 @@ class ModelView(QWidget):
         prop.SetSpecularPower(20)
         self.plotter.add_actor(actor, name="surface", reset_camera=False, render=False)
         self._poly, self._actor = poly, actor
+        self.set_display(self.display)
         self._picker.set_surface(actor, poly)
         self.size = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0))) or 1.0
         self.scale = 0.15 * self.size
+
+    def set_display(self, style: str) -> None:
+        """Draw the surface "shaded", as a "wireframe", or "both" (shaded with its edges)."""
+        self.display = style
+        if self._actor is None:
+            return
+        prop = self._actor.GetProperty()
+        if style == "wireframe":
+            prop.SetRepresentationToWireframe()
+            prop.EdgeVisibilityOff()
+        else:
+            prop.SetRepresentationToSurface()
+            prop.SetEdgeVisibility(style == "both")
+            prop.SetEdgeColor(0.35, 0.27, 0.22)
 
     def set_opening_lines(self, cells: np.ndarray) -> None:
         """Draw the margins of the mouth and eye openings (:func:`app.render.sheets.opening_lines`:

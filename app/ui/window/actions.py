@@ -97,9 +97,10 @@ def build_actions(win) -> None:
         "&Link cameras",
         views.link_toggled,
         "Ctrl+L",
-        "Turn both views together (in each face's own frame)",
+        "Turn both views together (in each face's own frame); off by default, each view's "
+        "header says 'linked' while on",
         checkable=True,
-        checked=True,
+        checked=False,
     )
     win.act_markers = action(
         win,
@@ -197,6 +198,15 @@ def build_menus(win) -> None:
     for a in (win.act_record, win.act_clone, win.act_clone_all):
         x.addAction(a)
     v = mb.addMenu("&View")
+    cams = win.cameras
+    win.views_menu = v.addMenu("Standard &views")
+    for a in cams.view_actions.values():
+        win.views_menu.addAction(a)
+    v.addAction(cams.act_frame)
+    display = v.addMenu("&Display")
+    for a in cams.display_actions.values():
+        display.addAction(a)
+    v.addSeparator()
     for a in (
         win.act_link,
         win.act_markers,
@@ -242,6 +252,8 @@ KEYS = [
     ("Ctrl+L", "link the two cameras (each in its own face frame)"),
     ("Ctrl+M", "landmark markers on / off"),
     ("Ctrl+0", "reset the cameras to the front views"),
+    ("1 / 3 / Ctrl+3 / 7 / 5", "front / right side / left side / top / three-quarter views"),
+    ("F", "frame the selection (the selected zone or landmark)"),
     ("Ctrl+R", "record the proportions of every expression on the base"),
     ("Ctrl+K / Ctrl+Shift+K", "clone the selected / every expression onto the target"),
     ("Ctrl+E", "export targets × expressions (GLB morph targets, OBJ, PLY)"),

@@ -195,6 +195,12 @@ class ViewController(QObject):
         finally:
             self._syncing = False
 
+    def set_camera(self, view: ModelView, pose: tuple) -> None:
+        """Put ``view``'s camera at ``pose`` (position, focal point, up, angle) and render;
+        a linked other view follows."""
+        view.set_camera_state(*pose)
+        view.render()
+
     def reset_cameras(self) -> None:
         for view in self.all_views():
             entry = self.entry_of(view)
@@ -203,6 +209,7 @@ class ViewController(QObject):
                 view.render()
 
     def link_toggled(self, on: bool) -> None:
+        self.win.cameras.link_shown(on)
         if on:
             self.camera_moved(self.win.base_view)
 
