@@ -149,3 +149,27 @@ def test_mirror_without_enough_landmarks_says_why(window):
     win.landmarks.mirror_rl.click()
     assert "mirror plane" in win.landmarks.message.text()
     assert win.doc.stack.count() == n
+
+
+def test_the_landmark_filter_ranks_and_selects_an_exact_code_first(window, qtbot):
+    panel = window.landmarks
+    panel.filter.clear()
+    qtbot.keyClicks(panel.filter, "n")
+    assert panel.selected() == "n"  # the nasion, not trichion (whose name has an n)
+    first = next(
+        panel.tree.topLevelItem(i)
+        for i in range(panel.tree.topLevelItemCount())
+        if not panel.tree.topLevelItem(i).isHidden()
+    )
+    assert first.text(0) == "n"
+    panel.filter.setText("ch")
+    visible = [
+        panel.tree.topLevelItem(i).text(0)
+        for i in range(panel.tree.topLevelItemCount())
+        if not panel.tree.topLevelItem(i).isHidden()
+    ]
+    starts = [c.startswith("ch") for c in visible]
+    assert starts[0] and starts == sorted(starts, reverse=True)  # code prefixes first
+    panel.filter.clear()
+    order = [panel.tree.topLevelItem(i).text(0) for i in range(panel.tree.topLevelItemCount())]
+    assert order == list(window.doc.catalog.codes)

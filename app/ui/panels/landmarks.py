@@ -530,10 +530,43 @@ class LandmarkPanel(QWidget):
         self.say("" if n else f"No {side}-side landmarks to mirror.", error=not n)
 
     def _apply_filter(self, text: str) -> None:
+        """Show the landmarks matching ``text``, best first: the exact code (selected, so
+        typing ``n`` gives the nasion), then codes starting with it, then names starting
+        with it, then any other match; an empty filter gives the catalog's order back."""
         t = text.strip().lower()
-        for lm in self.doc.catalog:
-            hay = f"{lm.code} {lm.name} {lm.region}".lower()
-            self._items[lm.code].setHidden(bool(t) and t not in hay)
+        ranked = []
+        for k, lm in enumerate(self.doc.catalog):
+            code, name = lm.code.lower(), lm.name.lower()
+            hay = f"{code} {name} {lm.region}".lower()
+            if t and t not in hay:
+                rank = None
+            elif not t:
+                rank = 0
+            elif code == t:
+                rank = 0
+            elif code.startswith(t):
+                rank = 1
+            elif name.startswith(t) or f" {t}" in f" {name}":
+                rank = 2
+            else:
+                rank = 3
+            ranked.append((4 if rank is None else rank, k, lm.code, rank is None))
+        current = self.tree.currentItem()
+        self.tree.blockSignals(True)
+        for _ in range(self.tree.topLevelItemCount()):
+            self.tree.takeTopLevelItem(0)
+        for _, _, code, hidden in sorted(ranked):
+            item = self._items[code]
+            self.tree.addTopLevelItem(item)
+            item.setHidden(hidden)
+        self.tree.blockSignals(False)
+        exact = next((c for r, _, c, _h in sorted(ranked) if r == 0 and c.lower() == t), None)
+        if exact is not None:
+            self.select(exact)
+        elif current is not None and not current.isHidden():
+            self.tree.setCurrentItem(current)
+        else:  # the selection was filtered away
+            self._current_changed()
 
     # -- proposals ----------------------------------------------------------------------------
     def _plain_job(self, title: str, fn, on_done):
