@@ -31,8 +31,10 @@ $(STAMP): requirements.txt requirements-dev.txt requirements-nodeps.txt
 	$(BIN)/python -m pip install -q --no-deps -r requirements-nodeps.txt
 	touch $(STAMP)
 
+# Without a display, the main job on the bundled content instead (tools/run_headless.py)
 run: setup
-	$(BIN)/python main.py
+	@if [ -n "$$DISPLAY$$WAYLAND_DISPLAY" ]; then $(BIN)/python main.py; \
+	else $(BIN)/python tools/run_headless.py; fi
 
 # Python sources the style checks cover (the same list as .pre-commit-config.yaml)
 SOURCES := app tests benchmarks tools docs main.py

@@ -223,3 +223,24 @@ def test_the_command_list_is_the_one_source_of_the_subcommands(capsys):
     assert list(sub.choices) == names
     for c in COMMANDS:
         assert sub.choices[c.name].get_default("func") is c.run
+
+
+def test_main_py_project_opens_the_project_not_invalid_choice(tmp_path):
+    from app.cli import _with_ui_for_a_project
+
+    project = tmp_path / "face.json"
+    project.write_text("{}")
+    assert _with_ui_for_a_project([str(project)]) == ["ui", str(project)]
+    assert _with_ui_for_a_project(["--debug", "new.json"]) == ["--debug", "ui", "new.json"]
+    assert _with_ui_for_a_project(["clone", "--out", "x"]) == ["clone", "--out", "x"]
+    assert _with_ui_for_a_project(["nonsense"]) == ["nonsense"]  # argparse says why
+    env = {"PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT)}
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "main.py"), str(project)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+    )
+    assert "invalid choice" not in r.stderr
+    assert r.returncode == 2 and "cannot open the application window" in r.stderr

@@ -10,6 +10,8 @@ shows the traceback); see :mod:`app.cli.common`.
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 
 from app.cli import (
     apply,
@@ -60,10 +62,24 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _with_ui_for_a_project(argv: list[str]) -> list[str]:
+    """``main.py PROJECT.json`` means ``main.py ui PROJECT.json``: a first word that is not a
+    command but a project file (an existing file, or a name ending in ``.json``) opens it."""
+    names = {c.name for c in COMMANDS}
+    for i, word in enumerate(argv):
+        if word.startswith("-"):
+            continue
+        if word not in names and (word.lower().endswith(".json") or Path(word).is_file()):
+            return [*argv[:i], "ui", *argv[i:]]
+        break
+    return argv
+
+
 def main(argv=None) -> int:
     """Run ``python main.py`` with ``argv`` (default: ``sys.argv[1:]``); the exit status."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = parser.parse_args(_with_ui_for_a_project(argv))
     if args.command is None:
         args.command, args.func, args.project = "ui", ui.run, None
     return run_command(args)

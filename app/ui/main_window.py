@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 from PySide6.QtCore import QSettings, Qt
-from PySide6.QtGui import QCloseEvent
+from PySide6.QtGui import QCloseEvent, QDragEnterEvent, QDropEvent
 from PySide6.QtWidgets import QApplication, QFileDialog, QLabel, QMainWindow, QMessageBox
 
 from app.core.errors import InputError
@@ -21,7 +21,7 @@ from app.ui.document import Document, default_project, entry_from_mesh
 from app.ui.modal import run_loop
 from app.ui.preview import Preview
 from app.ui.viewport import ModelView
-from app.ui.window import APP_NAME, ORG_NAME, actions, layout
+from app.ui.window import APP_NAME, ORG_NAME, actions, drops, layout
 from app.ui.window.cameras import Cameras
 from app.ui.window.export import Exporter
 from app.ui.window.files import ProjectFiles, default_recovery_dir, mesh_filter
@@ -62,6 +62,7 @@ class MainWindow(QMainWindow):
         self._thumbnails = None
         self.setWindowTitle(APP_NAME)
         self.setDockNestingEnabled(True)
+        self.setAcceptDrops(True)  # projects and meshes dropped on the window
         if thumbnails:
             from app.ui.viewport.thumbnails import ThumbnailRenderer
 
@@ -257,6 +258,12 @@ class MainWindow(QMainWindow):
             self._thumbnails = None
         self.base_view.close_plotter()
         self.target_view.close_plotter()
+
+    def dragEnterEvent(self, event: QDragEnterEvent) -> None:  # noqa: N802
+        drops.drag_enter(self, event)
+
+    def dropEvent(self, event: QDropEvent) -> None:  # noqa: N802
+        drops.drop(self, event)
 
     def closeEvent(self, event: QCloseEvent) -> None:  # noqa: N802
         if not self.files.maybe_save():

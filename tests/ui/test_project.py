@@ -172,3 +172,52 @@ def test_new_project_from_a_mesh_keeps_the_library(window, qtbot):
     win.flush()
     assert "⚠" in win.base_view.status.text()
     assert "not placed" in win.base_view.status.toolTip()
+
+
+def _drop(win, paths):
+    from PySide6.QtCore import QMimeData, QPointF, Qt, QUrl
+    from PySide6.QtGui import QDragEnterEvent, QDropEvent
+    from PySide6.QtWidgets import QApplication
+
+    mime = QMimeData()
+    mime.setUrls([QUrl.fromLocalFile(str(p)) for p in paths])
+    pos = win.rect().center()
+    enter = QDragEnterEvent(
+        pos,
+        Qt.DropAction.CopyAction,
+        mime,
+        Qt.MouseButton.LeftButton,
+        Qt.KeyboardModifier.NoModifier,
+    )
+    QApplication.sendEvent(win, enter)
+    drop = QDropEvent(
+        QPointF(pos),
+        Qt.DropAction.CopyAction,
+        mime,
+        Qt.MouseButton.LeftButton,
+        Qt.KeyboardModifier.NoModifier,
+    )
+    QApplication.sendEvent(win, drop)
+    return enter.isAccepted()
+
+
+def test_dropping_a_mesh_imports_it_and_a_project_opens_it(
+    window_factory, project, tmp_path, qtbot
+):
+    win = window_factory(project)
+    n = len(win.doc.project.targets)
+    mesh = project.targets[0].mesh_path
+    assert _drop(win, [mesh])
+    qtbot.waitUntil(lambda: len(win.doc.project.targets) == n + 1, timeout=20000)
+    assert win.doc.target.mesh.n_vertices == project.targets[0].mesh.n_vertices
+    # a project file dropped opens that project
+    saved = tmp_path / "dropped.json"
+    assert win.save_to(saved)
+    other = window_factory(project)
+    assert _drop(other, [saved])
+    assert other.doc.project.path == saved
+    assert len(other.doc.project.targets) == n + 1
+    # something else is refused in one line
+    junk = tmp_path / "notes.txt"
+    junk.write_text("x")
+    assert not _drop(other, [junk])
