@@ -29,6 +29,12 @@ Usage (needs an X display; ``make screenshots`` runs it under Xvfb)::
    target's viewport (the dialog painted over the window's grab). ``--only diagnosis`` makes
    these two.
 
+9. ``handle_centre.png``, ``handle_ring.png``, ``handle_tip.png``, ``handle_arc.png`` -- a new
+   expression authored on the base with the zone handles only (Zones mode), each handle
+   photographed while it is dragged (the arc's on ``jaw_open``'s jaw); its other side by
+   *Mirror zone*, recorded, its library written to ``docs/authored/library.json``;
+10. ``views_menu.png`` -- View ▸ Standard views, open. ``--only authoring`` makes these.
+
 The window uses a throw-away settings file, so the layout is the default one.
 """
 
@@ -169,6 +175,108 @@ def diagnosis_shots(app, win, out: Path) -> None:
     settle(app, win)
 
 
+def _press_move(app, win, view, start, end, steps: int = 10):
+    """Press on ``start`` and move to ``end`` with the left button held (a real drag in the
+    viewport; released by :func:`_release`)."""
+    from PySide6.QtCore import QPoint, Qt
+    from PySide6.QtTest import QTest
+
+    plot = view.plotter
+    QTest.mousePress(plot, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier, start)
+    for k in range(1, steps + 1):
+        p = QPoint(
+            start.x() + (end.x() - start.x()) * k // steps,
+            start.y() + (end.y() - start.y()) * k // steps,
+        )
+        QTest.mouseMove(plot, p)
+        app.processEvents()
+    return end
+
+
+def _release(view, at) -> None:
+    from PySide6.QtCore import Qt
+    from PySide6.QtTest import QTest
+
+    QTest.mouseRelease(view.plotter, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier, at)
+
+
+def authoring_shots(app, win, out: Path, authored: Path) -> None:
+    """9-13. A new expression authored on the base with the zone handles only (no typing):
+    each handle photographed while it is dragged, the arc's on the jaw; the Views menu; the
+    expression recorded and its library written to ``authored`` (docs/authored/)."""
+    import json
+
+    from PySide6.QtCore import QPoint
+
+    view = win.base_view
+    tool = win.zone_tool
+    win.activate_view(view)
+    win.cameras.view_actions["front"].trigger()
+    win.rules_dock.raise_()
+    lib = win.library
+
+    def widget(kind):
+        return view.to_widget(tool.handle_points()[kind])
+
+    # a new expression: one default zone on the nose tip; the Zones mode
+    name = lib.new_expression()
+    lib.select(name)
+    win.modes.set_mode("zones")
+    win.landmarks.labels.setChecked(False)
+    settle(app, win)
+    base = win.doc.base
+    # 9. the centre dragged over the surface to the right mouth corner's cheek side
+    aim = view.to_widget(base.landmarks["ch_r"].point) + QPoint(-6, -4)
+    at = _press_move(app, win, view, widget("centre"), aim, steps=16)
+    shoot(app, win, out / "handle_centre.png")
+    _release(view, at)
+    settle(app, win)
+    # 10. the ring dragged in: a smaller zone
+    c, r = widget("centre"), widget("ring")
+    at = _press_move(app, win, view, r, QPoint((2 * r.x() + c.x()) // 3, r.y()))
+    shoot(app, win, out / "handle_ring.png")
+    _release(view, at)
+    settle(app, win)
+    # 11. the arrow tip dragged out and up: the corner pulled towards the cheekbone
+    t, c = widget("tip"), widget("centre")
+    at = _press_move(app, win, view, t, QPoint(c.x() - 45, c.y() - 40))
+    shoot(app, win, out / "handle_tip.png")
+    _release(view, at)
+    settle(app, win)
+    # the other side: Mirror zone, then recorded (menu actions, no typing)
+    win.symmetric.act_mirror_zone.trigger()
+    win.act_record.trigger()
+    settle(app, win)
+    expr = win.doc.library.expression(name)
+    authored.mkdir(parents=True, exist_ok=True)
+    doc = win.doc.library.to_dict()
+    doc["expressions"] = [e for e in doc["expressions"] if e["name"] == name]
+    (authored / "library.json").write_text(json.dumps(doc, indent=1) + "\n")
+    print(f"wrote {authored / 'library.json'}: {name}, zones {[z.id for z in expr.zones]}")
+    print(f"undo steps: {[win.doc.stack.text(i) for i in range(win.doc.stack.count())]}")
+    # 12. an arc's angle: the jaw of jaw_open
+    jaw = "jaw_open" if "jaw_open" in lib.names() else None
+    if jaw is not None:
+        lib.select(jaw)
+        rows = [i for i, z in enumerate(win.doc.library.expression(jaw).zones) if z.motion == "arc"]
+        win.rules.table.setCurrentCell(rows[0], 0)
+        settle(app, win)
+        a = widget("arc")
+        at = _press_move(app, win, view, a, QPoint(a.x(), a.y() + 30))
+        shoot(app, win, out / "handle_arc.png")
+        _release(view, at)
+        win.doc.stack.undo()
+    # 13. the Views menu, open
+    win.cameras.view_actions["three-quarter"].trigger()
+    menu = win.views_menu
+    menu.popup(win.mapToGlobal(QPoint(300, 120)))
+    settle(app, win)
+    pm = _grab_with(win, menu)
+    pm.save(str(out / "views_menu.png"))
+    print(f"wrote {out / 'views_menu.png'}")
+    menu.close()
+
+
 def choose_target(win, name: str) -> None:
     names = [t.name for t in win.doc.project.targets]
     if name in names:
@@ -179,7 +287,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "screenshots")
     ap.add_argument(
-        "--only", choices=["capture_import", "diagnosis"], help="make just this picture (these)"
+        "--only",
+        choices=["capture_import", "diagnosis", "authoring"],
+        help="make just this picture (these)",
     )
     args = ap.parse_args(argv)
     if not os.environ.get("DISPLAY"):
@@ -208,6 +318,12 @@ def main(argv=None) -> int:
     settle(app, win, 1.0)
     if args.only == "diagnosis":
         diagnosis_shots(app, win, args.out)
+        win.doc.stack.setClean()
+        win.files.dirty_without_undo = False
+        win.close()
+        return 0
+    if args.only == "authoring":
+        authoring_shots(app, win, args.out, ROOT / "docs" / "authored")
         win.doc.stack.setClean()
         win.files.dirty_without_undo = False
         win.close()

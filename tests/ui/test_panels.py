@@ -173,3 +173,17 @@ def test_the_landmark_filter_ranks_and_selects_an_exact_code_first(window, qtbot
     panel.filter.clear()
     order = [panel.tree.topLevelItem(i).text(0) for i in range(panel.tree.topLevelItemCount())]
     assert order == list(window.doc.catalog.codes)
+
+
+def test_long_header_and_state_texts_are_elided_with_the_full_text_as_tooltip(window):
+    win = window
+    view = win.target_view
+    long = "happiness 100 % (clone), surprise 40 % (rules), anger 25 % (clone) " * 3
+    view.status.setToolTip("")  # (the window sets its own, fuller one)
+    view.status.setText(long)
+    assert view.status.text() == long and view.status.toolTip() == long
+    shown = view.status.shown()
+    assert shown.endswith("…") and len(shown) < len(long)
+    assert view.status.fontMetrics().horizontalAdvance(shown) <= view.status.width()
+    row = win.library.row("smile")
+    assert row.state.fontMetrics().horizontalAdvance(row.state.shown()) <= row.state.width()

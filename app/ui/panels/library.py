@@ -46,6 +46,7 @@ from app.model.cloning import (
 )
 from app.ui import capture_import
 from app.ui.document import Document
+from app.ui.elided import ElidedLabel
 from app.ui.modal import run_loop
 from app.ui.panels.widgets import VERDICT_COLOUR, VERDICT_MARK
 from app.ui.preview import Preview
@@ -82,10 +83,10 @@ class ExpressionRow(QWidget):
         self.thumb.setFixedSize(THUMB, THUMB)
         self.thumb.setPixmap(placeholder())
         g.addWidget(self.thumb, 0, 0, 3, 1)
-        self.label = QLabel(name)
+        self.label = ElidedLabel(name)
         self.label.setStyleSheet("font-weight: bold;")
         g.addWidget(self.label, 0, 1, 1, 2)
-        self.state = QLabel("")
+        self.state = ElidedLabel("")  # fits the row; the full text (and more) is the tooltip
         self.state.setStyleSheet("color: #555; font-size: 11px;")
         g.addWidget(self.state, 1, 1, 1, 2)
         self.slider = QSlider(Qt.Orientation.Horizontal)

@@ -1,9 +1,11 @@
 """Handles on a zone in the 3D view: one ``vtkHandleWidget`` per handle.
 
 The widgets do the hit test and the drag (a sphere representation, moved in the plane
-facing the camera, sized in pixels so it stays grabbable at any zoom); this module only
-places them and reports their moves. The ``centre`` handle is kept on the surface: at every
-move it is put where the ray under the cursor meets the displayed surface.
+facing the camera, sized in pixels so it stays grabbable at any zoom); they are drawn in a
+layer over the view (same camera), so a handle is seen and grabbed even where the skin or a
+landmark marker would hide it. This module only places them and reports their moves. The
+``centre`` handle is kept on the surface: at every move it is put where the ray under the
+cursor meets the displayed surface.
 
 Nothing here knows about rules: :class:`ZoneHandles` reports ``(kind, point)`` to the
 callbacks it is given and the window turns that into an edit (:mod:`app.ui.zone_drag`).
@@ -15,13 +17,14 @@ from collections.abc import Callable
 
 import numpy as np
 from vtkmodules.vtkInteractionWidgets import vtkHandleWidget, vtkSphereHandleRepresentation
+from vtkmodules.vtkRenderingCore import vtkRenderer
 
-#: Per handle kind: its colour and what its tooltip-like status line says.
+#: Per handle kind, its colour (none of the landmark markers' red, blue and green).
 HANDLE_COLOURS = {
     "centre": (1.0, 0.85, 0.0),
-    "tip": (0.9, 0.1, 0.1),
-    "ring": (0.1, 0.45, 0.95),
-    "arc": (0.1, 0.7, 0.3),
+    "tip": (1.0, 0.45, 0.0),
+    "ring": (0.0, 0.8, 0.9),
+    "arc": (0.55, 0.9, 0.1),
 }
 HANDLE_PIXELS = 14  # the handles' size on screen
 
@@ -44,6 +47,23 @@ class ZoneHandles:
         self._on_start, self._on_move, self._on_end = on_start, on_move, on_end
         self._widgets: dict[str, tuple[vtkHandleWidget, vtkSphereHandleRepresentation]] = {}
         self.dragging: str | None = None
+        self._layer: vtkRenderer | None = None
+
+    def layer(self) -> vtkRenderer:
+        """The renderer the handles are drawn in: a layer over the view's own, sharing its
+        camera, so a handle under the skin or behind a marker is still seen and grabbed."""
+        if self._layer is None:
+            main = self._view.plotter.renderer
+            win = self._view.plotter.ren_win
+            win.SetNumberOfLayers(max(2, win.GetNumberOfLayers()))
+            layer = vtkRenderer()
+            layer.SetLayer(1)
+            layer.SetActiveCamera(main.GetActiveCamera())
+            layer.InteractiveOff()
+            layer.SetViewport(main.GetViewport())
+            win.AddRenderer(layer)
+            self._layer = layer
+        return self._layer
 
     def kinds(self) -> list[str]:
         """The handles shown now."""
@@ -75,7 +95,7 @@ class ZoneHandles:
         rep.GetProperty().SetAmbient(0.4)
         widget = vtkHandleWidget()
         widget.SetInteractor(self._view.plotter.iren.interactor)
-        widget.SetCurrentRenderer(self._view.plotter.renderer)
+        widget.SetCurrentRenderer(self.layer())
         widget.SetRepresentation(rep)
         widget.EnableAxisConstraintOff()
         widget.SetPriority(1.0)  # before the view's own style (markers, camera)

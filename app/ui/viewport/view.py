@@ -40,7 +40,8 @@ from vtkmodules.vtkRenderingCore import (
 )
 from vtkmodules.vtkRenderingLabel import vtkLabelPlacementMapper, vtkPointSetToLabelHierarchy
 
-from app.render.sheets import LIP_LINE  # where closed lips and lids meet, as in the sheets
+from app.render.sheets import LIP_LINE
+from app.ui.elided import ElidedLabel  # where closed lips and lids meet, as in the sheets
 from app.ui.viewport import overlays
 from app.ui.viewport.handles import ZoneHandles
 from app.ui.viewport.picking import PickResult, SurfacePicker
@@ -322,11 +323,9 @@ class ModelView(QWidget):
         self.title = QLabel(title, head)
         self.title.setStyleSheet("font-weight: bold;")
         self.title.setSizePolicy(QSizePolicy.Policy.Preferred, QSizePolicy.Policy.Fixed)
-        self.status = QLabel("", head)
-        # long texts must not widen the view: they are cut, the full text is the tooltip
-        self.status.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Fixed)
+        # long texts must not widen the view: elided ("…"), the full text is the tooltip
+        self.status = ElidedLabel("", head)
         self.status.setAlignment(Qt.AlignmentFlag.AlignRight | Qt.AlignmentFlag.AlignVCenter)
-        self.status.setTextInteractionFlags(Qt.TextInteractionFlag.TextSelectableByMouse)
         self.linked = QLabel("linked", head)
         self.linked.setToolTip(
             "The cameras are linked: turning one view turns the other (View ▸ Link cameras)"

@@ -30,14 +30,14 @@ VIEW, LANDMARKS, ZONES = "view", "landmarks", "zones"
 
 #: Per mode: the action's text, its shortcut, and what the status bar says it does.
 MODES = {
-    VIEW: ("&View", "V", "View: drag turns the camera; nothing changes the project"),
+    VIEW: ("&View mode", "V", "View: drag turns the camera; nothing changes the project"),
     LANDMARKS: (
-        "&Landmarks",
+        "&Landmarks mode",
         "L",
         "Landmarks: a click places the selected landmark; drag a marker to move it",
     ),
     ZONES: (
-        "&Zones",
+        "&Zones mode",
         "Z",
         "Zones: drag a handle of the selected zone (centre, arrow tip, ring, arc); "
         "a click on the base offers 'centre here'",

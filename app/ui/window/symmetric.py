@@ -16,21 +16,35 @@ from PySide6.QtCore import QObject
 from PySide6.QtGui import QAction
 
 from app.core.errors import InputError
+from app.model.cloning.symmetry import catalog_of, mirror_ref
 from app.model.mirror import mirror_expression, mirror_name, mirror_zone
 from app.ui import edits
 
+MIRRORED = " mirrored"
+
+
+def partner_id(zid: str) -> str | None:
+    """The id of a zone's mirror partner: its mirror name (``corner_r`` / ``corner_l``), or
+    for an id without a side, ``<id> mirrored`` (and back); ``None`` for neither."""
+    other = mirror_name(zid)
+    if other != zid:
+        return other
+    return zid[: -len(MIRRORED)] if zid.endswith(MIRRORED) else zid + MIRRORED
+
 
 def partner_index(expr, row: int) -> int | None:
-    """The index of zone ``row``'s mirror partner in ``expr`` (same expression, id the
-    mirror name of its id), or ``None``."""
-    zid = expr.zones[row].id
-    other = mirror_name(zid)
-    if other == zid:
-        return None
+    """The index of zone ``row``'s mirror partner in ``expr`` (:func:`partner_id`), or
+    ``None``."""
+    other = partner_id(expr.zones[row].id)
     for i, z in enumerate(expr.zones):
-        if z.id == other:
+        if i != row and z.id == other:
             return i
     return None
+
+
+def on_midline(rule) -> bool:
+    """Is the zone its own mirror image's place (its centre on the face's midline)?"""
+    return mirror_ref(rule.centre, catalog_of()) == rule.centre and not rule.centre.offset[0]
 
 
 class SymmetricEditing(QObject):
@@ -78,8 +92,8 @@ class SymmetricEditing(QObject):
 
     # -- one undo step each ---------------------------------------------------------------
     def mirror_zone(self) -> bool:
-        """Mirror the selected zone onto its partner (added when missing); a zone without
-        a side (``jaw``) is reflected in place."""
+        """Mirror the selected zone onto its partner (:func:`partner_id`, added when
+        missing); a zone centred on the midline without a partner is reflected in place."""
         expr, row = self._selected()
         if expr is None or not 0 <= row < len(expr.zones):
             self._say("Select a zone in the Rule editor first.")
@@ -93,10 +107,10 @@ class SymmetricEditing(QObject):
             return False
         zones = list(expr.zones)
         other = partner_index(expr, row)
-        if image.id == rule.id:
-            other = row
+        if other is None and image.id == rule.id and on_midline(rule):
+            other = row  # a midline zone: reflected in place
         if other is None:
-            zones.insert(row + 1, image)
+            zones.insert(row + 1, replace(image, id=partner_id(rule.id)))
             other = row + 1
         else:
             zones[other] = replace(image, id=zones[other].id)
