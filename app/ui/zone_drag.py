@@ -35,7 +35,7 @@ DECIMALS = 4
 
 
 def _r(v: float) -> float:
-    return float(round(float(v), DECIMALS))
+    return float(round(float(v), DECIMALS)) + 0.0  # no "-0"
 
 
 def handle_points(char, values, rule: ZoneRule) -> dict[str, np.ndarray]:
