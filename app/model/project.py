@@ -55,6 +55,17 @@ _model_entry = {
         "mesh": {"type": "string"},
         "landmarks": {"type": "object"},
         "proposals": {"type": "object", "additionalProperties": _proposal},
+        "camera": {
+            "type": "object",
+            "additionalProperties": False,
+            "required": ["position", "focal_point", "view_up"],
+            "properties": {
+                "position": _vec3,
+                "focal_point": _vec3,
+                "view_up": _vec3,
+                "view_angle": {"type": "number", "exclusiveMinimum": 0, "maximum": 180},
+            },
+        },
     },
 }
 PROJECT_SCHEMA = {
@@ -104,6 +115,10 @@ class ModelEntry:
     mesh: TriMesh
     landmarks: LandmarkSet
     proposals: dict[str, Proposal] = field(default_factory=dict)
+    #: Where the application's camera looked at this model when the project was saved
+    #: (``position``, ``focal_point``, ``view_up`` in the mesh's coordinates, ``view_angle``
+    #: in degrees), or ``None``: a view state, not an edit (no undo).
+    camera: dict | None = None
 
     def character(self) -> Character:
         return Character(self.mesh, self.landmarks, self.name)
@@ -131,6 +146,11 @@ class Project:
             }
             if e.proposals:
                 out["proposals"] = proposals_to_dict(e.proposals, e.landmarks.catalog)
+            if e.camera is not None:
+                out["camera"] = {
+                    k: ([float(x) for x in v] if k != "view_angle" else float(v))
+                    for k, v in e.camera.items()
+                }
             return out
 
         doc = {
@@ -236,7 +256,8 @@ def project_from_dict(
         props = proposals_from_dict(
             d.get("proposals", {}), source, jpath + ".proposals", catalog, mesh, lms
         )
-        return ModelEntry(d["name"], mesh_path, mesh, lms, props)
+        camera = d.get("camera")
+        return ModelEntry(d["name"], mesh_path, mesh, lms, props, dict(camera) if camera else None)
 
     base = entry(doc["base"], "$.base")
     targets = [entry(t, f"$.targets[{i}]") for i, t in enumerate(doc["targets"])]

@@ -52,3 +52,25 @@ def test_frame_selection_centres_the_selected_landmark_then_the_zone(window):
     assert win.cameras.frame_selection() == "zone corner_r"
     _, foc, _, _ = win.base_view.camera_state()
     assert np.allclose(foc, win.zone_tool.handle_points()["centre"])
+
+
+def test_each_models_camera_is_saved_with_the_project(window_factory, project, tmp_path):
+    from app.model.project import load_project
+
+    win = window_factory(project)
+    win.cameras.view_actions["three-quarter"].trigger()
+    base_cam = win.base_view.camera_state()
+    win.cameras.view_actions["top"].trigger()
+    # only the target from the top: the base's camera goes back to three-quarter
+    win.views.set_camera(win.base_view, base_cam)
+    target_cam = win.target_view.camera_state()
+    path = tmp_path / "cams.json"
+    assert win.save_to(path)
+    again = window_factory(load_project(path))
+    for view, cam in ((again.base_view, base_cam), (again.target_view, target_cam)):
+        got = view.camera_state()
+        for a, b in zip(got, cam, strict=True):
+            assert np.allclose(a, b, atol=1e-9)
+    # Reset cameras goes back to the front, not the saved one
+    again.reset_cameras()
+    assert not np.allclose(again.base_view.camera_state()[0], base_cam[0])

@@ -120,6 +120,7 @@ class ProjectFiles(QObject):
         return self.save_to(Path(path))
 
     def save_to(self, path: Path) -> bool:
+        self.win.views.store_cameras()  # each model's camera is saved with the project
         try:
             save_project(path, self.doc.project)
         except (InputError, OSError) as exc:
@@ -250,6 +251,7 @@ class ProjectFiles(QObject):
         from app.io.atomic import atomic_write_text
         from app.model.project import write_project
 
+        self.win.views.store_cameras()
         f = self.recovery_file()
         try:
             f.parent.mkdir(parents=True, exist_ok=True)

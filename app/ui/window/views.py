@@ -23,6 +23,7 @@ class ViewController(QObject):
         self._drag_id: int | None = None
         self._syncing = False  # a camera moved by the link must not move the other back
         self._shown_meshes: dict[str, object] = {}
+        self._shown_entries: dict[int, ModelEntry] = {}  # view id -> the model it shows
 
     def all_views(self) -> tuple[ModelView, ModelView]:
         """The base's view and the current target's."""
@@ -70,6 +71,10 @@ class ViewController(QObject):
                 view.setEnabled(False)
                 continue
             view.setEnabled(True)
+            left = self._shown_entries.get(id(view))
+            if left is not None and left is not entry and view.has_mesh():
+                self.store_camera(view, left)  # back where it was when it is shown again
+            self._shown_entries[id(view)] = entry
             if self._shown_meshes.get(key) is not entry.mesh:
                 mixer = win.preview.mixer(entry)
                 view.set_mesh(mixer.neutral, entry.mesh.faces, mixer.neutral_normals)
@@ -101,6 +106,7 @@ class ViewController(QObject):
     def project_replaced(self) -> None:
         """A new project: every mesh is shown afresh, the base is active."""
         self._shown_meshes.clear()
+        self._shown_entries.clear()
         self.active_entry = self.doc.base
 
     def set_active(self, entry: ModelEntry) -> None:
@@ -182,13 +188,18 @@ class ViewController(QObject):
         self._drag_id = None
 
     # -- cameras --------------------------------------------------------------------------
-    def place_camera(self, view: ModelView, entry: ModelEntry) -> None:
-        """Look at the model from the front of its face."""
-        _, axes, _ = self.frame_or_box(entry)
-        lms = entry.landmarks
-        pose = scene.front_camera(
-            axes, lms.points() if len(lms) >= 3 else None, entry.mesh.vertices
-        )
+    def place_camera(self, view: ModelView, entry: ModelEntry, saved: bool = True) -> None:
+        """Look at the model where the project's saved camera did (``saved``), else from
+        the front of its face."""
+        cam = entry.camera if saved else None
+        if cam is not None:
+            pose = (cam["position"], cam["focal_point"], cam["view_up"], cam.get("view_angle"))
+        else:
+            _, axes, _ = self.frame_or_box(entry)
+            lms = entry.landmarks
+            pose = scene.front_camera(
+                axes, lms.points() if len(lms) >= 3 else None, entry.mesh.vertices
+            )
         self._syncing = True
         try:
             view.set_camera_state(*pose)
@@ -205,8 +216,24 @@ class ViewController(QObject):
         for view in self.all_views():
             entry = self.entry_of(view)
             if entry is not None:
-                self.place_camera(view, entry)
+                self.place_camera(view, entry, saved=False)
                 view.render()
+
+    def store_cameras(self) -> None:
+        """Write each shown model's camera into its entry (saved with the project)."""
+        for view in self.all_views():
+            entry = self._shown_entries.get(id(view))
+            if entry is not None and view.has_mesh():
+                self.store_camera(view, entry)
+
+    def store_camera(self, view: ModelView, entry: ModelEntry) -> None:
+        pos, foc, up, angle = view.camera_state()
+        entry.camera = {
+            "position": [float(x) for x in pos],
+            "focal_point": [float(x) for x in foc],
+            "view_up": [float(x) for x in up],
+            "view_angle": float(angle),
+        }
 
     def link_toggled(self, on: bool) -> None:
         self.win.cameras.link_shown(on)
