@@ -64,6 +64,7 @@ bench-ui: setup
 # docs/screenshots/*.png: the application in its main states, on the default project
 screenshots: setup
 	$(XVFB) $(BIN)/python tools/screenshots.py
+	$(XVFB) $(BIN)/python tools/screenshots.py --only authoring
 
 sheet: setup
 	$(BIN)/python main.py render --out docs/expressions.png

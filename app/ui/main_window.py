@@ -131,6 +131,7 @@ class MainWindow(QMainWindow):
                 lambda code, hit, v=view: views.marker_dragged(v, code, hit)
             )
             view.marker_released.connect(lambda _c: views.marker_released())
+            view.marker_hovered.connect(lambda code, at, v=view: views.marker_hovered(v, code, at))
             view.activated.connect(lambda v=view: views.activate_view(v))
             view.camera_moved.connect(lambda v=view: views.camera_moved(v))
 

@@ -155,3 +155,18 @@ def test_lips_and_lids_are_outlined_and_the_outline_rides_the_surface(window_fac
     before = view.plotter.actors["openings"]
     win.refresh_markers()
     assert view.plotter.actors["openings"] is before
+
+
+def test_hovering_a_marker_names_it(window, qtbot):
+    from PySide6.QtWidgets import QToolTip
+
+    win = window
+    view = win.base_view
+    said = []
+    view.marker_hovered.connect(lambda code, _at: said.append(code))
+    at = view.to_widget(win.doc.base.landmarks["prn"].point)
+    qtbot.mouseMove(view.plotter, at + QPoint(30, 30))
+    qtbot.mouseMove(view.plotter, at)
+    assert said and said[-1] == "prn"
+    assert QToolTip.text().startswith("prn — ") and "confirmed" in QToolTip.text()
+    assert win.doc.stack.count() == 0

@@ -98,6 +98,8 @@ class _ToolStyle(vtkInteractorStyleTrackballCamera):
             if hit is not None:
                 self._view.marker_dragged.emit(self._drag, hit)
             return
+        if self._press is None:  # no button held: say which marker is under the cursor
+            self._view.hover(*self._pos())
         self.OnMouseMove()
 
     def _on_release(self, *_):
@@ -307,6 +309,7 @@ class ModelView(QWidget):
     marker_released = Signal(str)
     activated = Signal()
     camera_moved = Signal()
+    marker_hovered = Signal(str, object)  # code ("" when none), QPoint (global)
     handle_pressed = Signal(str)  # zone handle kind
     handle_dragged = Signal(str, object)  # kind, PickResult (centre) or (3,) point
     handle_released = Signal(str)
@@ -369,6 +372,7 @@ class ModelView(QWidget):
         self._closed = False
         self._lines_key = None
         self.display = "shaded"
+        self._hovered: str | None = None
         self.handles = ZoneHandles(
             self, self.handle_pressed.emit, self.handle_dragged.emit, self.handle_released.emit
         )
@@ -600,6 +604,18 @@ class ModelView(QWidget):
         h = self.plotter.renderer.GetSize()[1]
         ratio = self.plotter.devicePixelRatioF() or 1.0
         return QPoint(round(x / ratio), round((h - 1 - y) / ratio))
+
+    def hover(self, x: int, y: int) -> None:
+        """The mouse rests at display ``(x, y)`` with no button held: report the marker or
+        ring under it (its label on hover, where labels would crowd)."""
+        code = self.marker_at(x, y) if len(self._marker_points) else None
+        if code == self._hovered:
+            return
+        self._hovered = code
+        h = self.plotter.renderer.GetSize()[1]
+        ratio = self.plotter.devicePixelRatioF() or 1.0
+        at = self.plotter.mapToGlobal(QPoint(round(x / ratio), round((h - 1 - y) / ratio)))
+        self.marker_hovered.emit(code or "", at)
 
     def marker_at(self, x: int, y: int) -> str | None:
         """The visible landmark marker under display coordinates ``(x, y)``, if any."""

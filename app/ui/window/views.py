@@ -168,6 +168,24 @@ class ViewController(QObject):
         self.doc.place_landmark(entry, code, self.surface_point(entry, hit))
         status.showMessage(f"Placed {code} on {entry.name} (triangle {hit.triangle})", 4000)
 
+    def marker_hovered(self, view: ModelView, code: str, at) -> None:
+        """The marker or ring under the mouse: its code, name and state as a tooltip."""
+        from PySide6.QtWidgets import QToolTip
+
+        entry = self.entry_of(view)
+        if not code or entry is None:
+            QToolTip.hideText()
+            return
+        try:
+            name = self.doc.catalog[code].name
+        except (KeyError, TypeError):
+            name = ""
+        if code in entry.proposals and code not in entry.landmarks:
+            state = f"proposed {entry.proposals[code].confidence:.2f}: drag to confirm"
+        else:
+            state = "confirmed"
+        QToolTip.showText(at, f"{code} — {name} ({state})" if name else f"{code} ({state})", view)
+
     def marker_pressed(self, view: ModelView, code: str) -> None:
         self.activate_view(view)
         self.win.landmarks.select(code)
