@@ -78,6 +78,18 @@ def test_thumbnails_are_rendered(window_factory, project, qtbot):
         ]
     )
     assert arr.std() > 10  # a rendered face, not a flat placeholder
+    # the current target's beside it: rendered too, of the target (the moved face)
+    row = win.library.row("smile")
+    assert row.target_thumb.isVisible()
+    assert row.target_thumb.toolTip() == "On moved (rules)"
+    timg: QImage = row.target_thumb.pixmap().toImage()
+    tarr = np.array(
+        [
+            [timg.pixelColor(x, y).red() for x in range(0, timg.width(), 4)]
+            for y in range(0, timg.height(), 4)
+        ]
+    )
+    assert tarr.std() > 10
 
 
 def test_record_proportions_then_a_rule_edit_makes_them_out_of_date(window):

@@ -82,7 +82,14 @@ class ExpressionRow(QWidget):
         self.thumb = QLabel()
         self.thumb.setFixedSize(THUMB, THUMB)
         self.thumb.setPixmap(placeholder())
+        self.thumb.setToolTip("On the base")
         g.addWidget(self.thumb, 0, 0, 3, 1)
+        # the current target's thumbnail, beside the base's
+        self.target_thumb = QLabel()
+        self.target_thumb.setFixedSize(THUMB, THUMB)
+        self.target_thumb.setPixmap(placeholder())
+        self.target_thumb.setVisible(False)
+        g.addWidget(self.target_thumb, 0, 3, 3, 1)
         self.label = ElidedLabel(name)
         self.label.setStyleSheet("font-weight: bold;")
         g.addWidget(self.label, 0, 1, 1, 2)
@@ -216,7 +223,8 @@ class LibraryPanel(QWidget):
 
         self._rows: dict[str, ExpressionRow] = {}
         self._thumb_cache: dict[tuple, QPixmap] = {}
-        self._thumb_queue: list[str] = []
+        self._thumb_queue: list[tuple[str, str]] = []  # (base | target, expression)
+        self._target_thumbnails = None
         self._thumb_busy = False
         self._thumb_timer = QTimer(self)
         self._thumb_timer.setInterval(0)
@@ -240,6 +248,9 @@ class LibraryPanel(QWidget):
         doc.models_changed.connect(lambda: self.rebuild(keep=True))
         preview.weights_changed.connect(self._sync_sliders)
         preview.clones_changed.connect(self._update_states)
+        # the target's thumbnails follow the target shown and its clones
+        doc.current_target_changed.connect(self._queue_thumbnails)
+        preview.clones_changed.connect(self._queue_thumbnails)
         self.rebuild()
 
     # -- list ---------------------------------------------------------------------------------
@@ -293,7 +304,7 @@ class LibraryPanel(QWidget):
 
     def _landmarks_changed(self, entry, _code) -> None:
         # during a drag this fires many times a second: refresh once the landmark rests
-        if entry is self.doc.base:
+        if entry is self.doc.base or entry is self.doc.target:
             self._thumbs_later = True
         self._later.start()
 
@@ -424,41 +435,63 @@ class LibraryPanel(QWidget):
             row.state.setStyleSheet(f"color: {colour}; font-size: 11px;")
 
     # -- thumbnails ---------------------------------------------------------------------------
-    def _thumb_key(self, name: str) -> tuple:
+    def _thumb_key(self, name: str, which: str = "base") -> tuple:
         lib = self.doc.library
+        entry = self.doc.base if which == "base" else self.doc.target
         return (
-            id(self.doc.base.mesh),
-            self.doc.version(self.doc.base),
+            which,
+            id(entry.mesh),
+            self.doc.version(entry),
             json.dumps(lib.expression(name).to_dict(), sort_keys=True),
             json.dumps([m.to_dict() for m in lib.measures], sort_keys=True),
+            "" if which == "base" else self.preview.source(entry, name),
         )
+
+    def _thumb_label(self, row, which: str):
+        return row.thumb if which == "base" else row.target_thumb
 
     def _queue_thumbnails(self) -> None:
         if self.thumbnails is None:
             return
         self._thumb_queue = []
+        target = self.doc.target
+        sides = ["base"] + (["target"] if target is not None else [])
         for name, row in self._rows.items():
-            pm = self._thumb_cache.get(self._thumb_key(name))
-            if pm is not None:
-                row.thumb.setPixmap(pm)
-            else:
-                self._thumb_queue.append(name)
+            row.target_thumb.setVisible(target is not None)
+            if target is not None:
+                row.target_thumb.setToolTip(
+                    f"On {target.name} ({self.preview.source(target, name)})"
+                )
+            for which in sides:
+                pm = self._thumb_cache.get(self._thumb_key(name, which))
+                if pm is not None:
+                    self._thumb_label(row, which).setPixmap(pm)
+                else:
+                    self._thumb_queue.append((which, name))
         if self._thumb_queue:
             self._thumb_timer.start()
 
+    def _renderer_for(self, which: str):
+        """One off-screen renderer per side (base, target), so they do not take turns."""
+        if which == "base":
+            return self.thumbnails
+        if self._target_thumbnails is None:
+            self._target_thumbnails = type(self.thumbnails)(self.thumbnails.size)
+        return self._target_thumbnails
+
     def _render_one_thumbnail(self) -> None:
         """One thumbnail per event-loop turn, so the window stays responsive; on a large
-        base the expression is computed in the worker thread first."""
+        model the expression is computed in the worker thread first."""
         if self._thumb_busy:
             return
         while self._thumb_queue:
-            name = self._thumb_queue.pop(0)
-            if name not in self._rows:
+            which, name = self._thumb_queue.pop(0)
+            entry = self.doc.base if which == "base" else self.doc.target
+            if name not in self._rows or entry is None:
                 continue
-            key = self._thumb_key(name)
-            base = self.doc.base
-            char = self.doc.character(base)
-            if base.mesh.n_vertices >= self.preview.async_min_vertices:
+            key = self._thumb_key(name, which)
+            char = self.doc.character(entry)
+            if which == "base" and entry.mesh.n_vertices >= self.preview.async_min_vertices:
                 lib = self.doc.library
                 expr = lib.expression(name)
                 self._thumb_busy = True
@@ -469,7 +502,7 @@ class LibraryPanel(QWidget):
                 )
                 return
             try:
-                verts = self.preview.expression_vertices(base, name)
+                verts = self.preview.expression_vertices(entry, name)
             except (InputError, ValueError) as exc:
                 verts = exc
             self._thumbnail_ready(name, key, char, verts, resume=False)
@@ -479,14 +512,15 @@ class LibraryPanel(QWidget):
 
     def _thumbnail_ready(self, name: str, key: tuple, char, verts, resume: bool = True) -> None:
         self._thumb_busy = False
+        which = key[0]
         if self.thumbnails is not None:
             if isinstance(verts, BaseException):
                 pm = placeholder("?")
             else:
-                pm = self.thumbnails.render(char, verts)
+                pm = self._renderer_for(which).render(char, verts)
             self._thumb_cache[key] = pm
-            if name in self._rows and self._thumb_key(name) == key:
-                self._rows[name].thumb.setPixmap(pm)
+            if name in self._rows and self._thumb_key(name, which) == key:
+                self._thumb_label(self._rows[name], which).setPixmap(pm)
         if resume and self._thumb_queue:
             self._thumb_timer.start()
 
@@ -496,6 +530,10 @@ class LibraryPanel(QWidget):
     def stop_thumbnails(self) -> None:
         """Render no more thumbnails (the window is shutting down)."""
         self._thumb_timer.stop()
+        self._thumb_queue = []
+        if self._target_thumbnails is not None:
+            self._target_thumbnails.close()
+            self._target_thumbnails = None
 
     # -- operations ---------------------------------------------------------------------------
     def _try(self, fn, *args):
