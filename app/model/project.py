@@ -55,6 +55,7 @@ _model_entry = {
         "mesh": {"type": "string"},
         "landmarks": {"type": "object"},
         "proposals": {"type": "object", "additionalProperties": _proposal},
+        "cloned": {"type": "array", "items": {"type": "string", "minLength": 1}},
         "camera": {
             "type": "object",
             "additionalProperties": False,
@@ -119,6 +120,9 @@ class ModelEntry:
     #: (``position``, ``focal_point``, ``view_up`` in the mesh's coordinates, ``view_angle``
     #: in degrees), or ``None``: a view state, not an edit (no undo).
     camera: dict | None = None
+    #: The expressions cloned onto this model when the project was saved: the application
+    #: clones them again on open (the results depend only on the saved rules and landmarks).
+    cloned: list[str] = field(default_factory=list)
 
     def character(self) -> Character:
         return Character(self.mesh, self.landmarks, self.name)
@@ -146,6 +150,8 @@ class Project:
             }
             if e.proposals:
                 out["proposals"] = proposals_to_dict(e.proposals, e.landmarks.catalog)
+            if e.cloned:
+                out["cloned"] = list(e.cloned)
             if e.camera is not None:
                 out["camera"] = {
                     k: ([float(x) for x in v] if k != "view_angle" else float(v))
@@ -257,7 +263,9 @@ def project_from_dict(
             d.get("proposals", {}), source, jpath + ".proposals", catalog, mesh, lms
         )
         camera = d.get("camera")
-        return ModelEntry(d["name"], mesh_path, mesh, lms, props, dict(camera) if camera else None)
+        entry = ModelEntry(d["name"], mesh_path, mesh, lms, props, dict(camera) if camera else None)
+        entry.cloned = [n for n in d.get("cloned", []) if n in lib.expression_names()]
+        return entry
 
     base = entry(doc["base"], "$.base")
     targets = [entry(t, f"$.targets[{i}]") for i, t in enumerate(doc["targets"])]

@@ -124,6 +124,8 @@ class MainWindow(QMainWindow):
         self.landmarks.labels_toggled.connect(scene.labels_toggled)
         self.landmarks.cure_requested.connect(lambda _cure: self.cut_openings())
         self.target_box.activated.connect(self.doc.set_current_target)
+        # a target of an opened project that had clones gets them again when it is shown
+        d.current_target_changed.connect(self._clone_again_if_needed)
         for view in views.all_views():
             view.surface_clicked.connect(lambda hit, v=view: views.surface_clicked(v, hit))
             view.marker_pressed.connect(lambda code, v=view: views.marker_pressed(v, code))
@@ -134,6 +136,15 @@ class MainWindow(QMainWindow):
             view.marker_hovered.connect(lambda code, at, v=view: views.marker_hovered(v, code, at))
             view.activated.connect(lambda v=view: views.activate_view(v))
             view.camera_moved.connect(lambda v=view: views.camera_moved(v))
+
+    def _clone_again_if_needed(self) -> None:
+        t = self.doc.target
+        if (
+            t is not None
+            and t.cloned
+            and not any(self.preview.clone_of(t, n) is not None for n in t.cloned)
+        ):
+            self.files.clone_again()
 
     def _project_replaced(self) -> None:
         self.views.project_replaced()

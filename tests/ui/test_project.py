@@ -3,6 +3,7 @@ recovery, recent files, import, layout."""
 
 from __future__ import annotations
 
+import json
 import shutil
 
 import numpy as np
@@ -221,3 +222,25 @@ def test_dropping_a_mesh_imports_it_and_a_project_opens_it(
     junk = tmp_path / "notes.txt"
     junk.write_text("x")
     assert not _drop(other, [junk])
+
+
+def test_clone_results_come_back_when_the_project_is_opened(
+    window_factory, project, tmp_path, qtbot
+):
+    win = window_factory(project)
+    win.library.record_all()
+    job = win.clone(["smile"])
+    qtbot.waitUntil(lambda: job.done, timeout=60000)
+    target = win.doc.target
+    first = win.preview.clone_of(target, "smile")
+    assert first is not None
+    path = tmp_path / "cloned.json"
+    assert win.save_to(path)
+    assert json.loads(path.read_text())["targets"][0]["cloned"] == ["smile"]
+    other = window_factory(project)
+    assert other.load(path)
+    assert other.jobs  # cloning again, in the background, with its progress
+    qtbot.waitUntil(lambda: not other.jobs or all(j.done for j in other.jobs), timeout=60000)
+    again = other.preview.clone_of(other.doc.target, "smile")
+    assert again is not None
+    assert np.array_equal(again.vertices, first.vertices)

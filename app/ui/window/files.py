@@ -119,8 +119,16 @@ class ProjectFiles(QObject):
             path += ".json"
         return self.save_to(Path(path))
 
+    def store_view_state(self) -> None:
+        """What the project keeps besides its edits: each model's camera and which
+        expressions were cloned onto it (cloned again on open)."""
+        self.win.views.store_cameras()
+        preview, lib = self.win.preview, self.doc.library
+        for t in self.doc.project.targets:
+            t.cloned = [n for n in lib.expression_names() if preview.clone_of(t, n) is not None]
+
     def save_to(self, path: Path) -> bool:
-        self.win.views.store_cameras()  # each model's camera is saved with the project
+        self.store_view_state()
         try:
             save_project(path, self.doc.project)
         except (InputError, OSError) as exc:
@@ -167,7 +175,16 @@ class ProjectFiles(QObject):
         self.dirty_without_undo = bool(relocated)  # the new mesh locations are unsaved
         self.add_recent(path)
         self.update_title()
+        self.clone_again()
         return True
+
+    def clone_again(self):
+        """Clone again, in the background with its progress, what the opened project had
+        cloned onto its current target; returns the job (``None``: nothing to clone)."""
+        target = self.doc.target
+        if target is None or not target.cloned:
+            return None
+        return self.win.exporter.clone(list(target.cloned))
 
     def _ask_for_mesh(self, missing: Path) -> str:
         QMessageBox.information(
@@ -251,7 +268,7 @@ class ProjectFiles(QObject):
         from app.io.atomic import atomic_write_text
         from app.model.project import write_project
 
-        self.win.views.store_cameras()
+        self.store_view_state()
         f = self.recovery_file()
         try:
             f.parent.mkdir(parents=True, exist_ok=True)
