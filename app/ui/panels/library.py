@@ -276,9 +276,11 @@ class LibraryPanel(QWidget):
         prev = self.selected()
         want = select if select is not None else (prev if keep else "")
         self.list.blockSignals(True)
-        self.list.clear()
-        self._rows.clear()
-        for name in self.names():
+        same = list(self._rows) == self.names()  # an edit of one (a drag): keep the rows
+        if not same:
+            self.list.clear()
+            self._rows.clear()
+        for name in self.names() if not same else ():
             item = QListWidgetItem()
             item.setData(Qt.ItemDataRole.UserRole, name)
             row = ExpressionRow(name, self._weight_moved)
@@ -287,6 +289,8 @@ class LibraryPanel(QWidget):
             self.list.addItem(item)
             self.list.setItemWidget(item, row)
             self._rows[name] = row
+        for name, row in self._rows.items():
+            row.label.setToolTip(self.doc.library.expression(name).description)
         if want in self._rows:
             self.select(want)
         else:
