@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 from PySide6.QtCore import QSettings, Qt
-from PySide6.QtGui import QCloseEvent
+from PySide6.QtGui import QCloseEvent, QDragEnterEvent, QDropEvent
 from PySide6.QtWidgets import QApplication, QFileDialog, QLabel, QMainWindow, QMessageBox
 
 from app.core.errors import InputError
@@ -21,12 +21,16 @@ from app.ui.document import Document, default_project, entry_from_mesh
 from app.ui.modal import run_loop
 from app.ui.preview import Preview
 from app.ui.viewport import ModelView
-from app.ui.window import APP_NAME, ORG_NAME, actions, layout
+from app.ui.window import APP_NAME, ORG_NAME, actions, drops, layout
+from app.ui.window.cameras import Cameras
 from app.ui.window.export import Exporter
 from app.ui.window.files import ProjectFiles, default_recovery_dir, mesh_filter
+from app.ui.window.modes import ToolModes
 from app.ui.window.scene_controller import SceneController
+from app.ui.window.symmetric import SymmetricEditing
 from app.ui.window.tasks import Tasks
 from app.ui.window.views import ViewController
+from app.ui.window.zone_tool import ZoneTool
 from app.ui.workers import Job
 
 AUTOSAVE_MS = 60_000
@@ -58,6 +62,7 @@ class MainWindow(QMainWindow):
         self._thumbnails = None
         self.setWindowTitle(APP_NAME)
         self.setDockNestingEnabled(True)
+        self.setAcceptDrops(True)  # projects and meshes dropped on the window
         if thumbnails:
             from app.ui.viewport.thumbnails import ThumbnailRenderer
 
@@ -69,16 +74,22 @@ class MainWindow(QMainWindow):
         self.files = ProjectFiles(self, self.settings, self.recovery_dir)
         self.exporter = Exporter(self, self.settings)
         layout.build_views(self)
+        self.modes = ToolModes(self)
+        self.zone_tool = ZoneTool(self)
+        self.symmetric = SymmetricEditing(self)
+        self.cameras = Cameras(self)
         self._default_state = layout.build_docks(self, self._thumbnails)
         actions.build_actions(self)
         actions.build_menus(self)
         layout.build_toolbar(self)
         self.status_label = QLabel("")
         self.statusBar().addPermanentWidget(self.status_label)
+        self.statusBar().addPermanentWidget(self.modes.label)
         self._connect()
         self.views.load_models(reset_cameras=True)
         self.resize(1560, 960)
         layout.restore_layout(self, self.settings)
+        self.cameras.link_shown(self.act_link.isChecked())
         self.files.update_title()
         self.files.start_autosave(autosave_ms)
 
@@ -101,6 +112,9 @@ class MainWindow(QMainWindow):
         self.library.message.connect(lambda m: self.statusBar().showMessage(m, 8000))
         self.library.job_started.connect(self.tasks.keep_job)
         self.rules.zone_selected.connect(scene.zone_selected)
+        self.rules.zone_selected.connect(lambda _r: self.zone_tool.refresh())
+        self.library.selection_changed.connect(lambda _n: self.zone_tool.refresh())
+        self.act_zones.toggled.connect(lambda _on: self.zone_tool.refresh())
         self.rules.edited.connect(scene.rule_edited)
         self.measures.measure_selected.connect(scene.measure_selected)
         self.landmarks.selected_changed.connect(
@@ -110,6 +124,8 @@ class MainWindow(QMainWindow):
         self.landmarks.labels_toggled.connect(scene.labels_toggled)
         self.landmarks.cure_requested.connect(lambda _cure: self.cut_openings())
         self.target_box.activated.connect(self.doc.set_current_target)
+        # a target of an opened project that had clones gets them again when it is shown
+        d.current_target_changed.connect(self._clone_again_if_needed)
         for view in views.all_views():
             view.surface_clicked.connect(lambda hit, v=view: views.surface_clicked(v, hit))
             view.marker_pressed.connect(lambda code, v=view: views.marker_pressed(v, code))
@@ -117,8 +133,18 @@ class MainWindow(QMainWindow):
                 lambda code, hit, v=view: views.marker_dragged(v, code, hit)
             )
             view.marker_released.connect(lambda _c: views.marker_released())
+            view.marker_hovered.connect(lambda code, at, v=view: views.marker_hovered(v, code, at))
             view.activated.connect(lambda v=view: views.activate_view(v))
             view.camera_moved.connect(lambda v=view: views.camera_moved(v))
+
+    def _clone_again_if_needed(self) -> None:
+        t = self.doc.target
+        if (
+            t is not None
+            and t.cloned
+            and not any(self.preview.clone_of(t, n) is not None for n in t.cloned)
+        ):
+            self.files.clone_again()
 
     def _project_replaced(self) -> None:
         self.views.project_replaced()
@@ -244,6 +270,12 @@ class MainWindow(QMainWindow):
             self._thumbnails = None
         self.base_view.close_plotter()
         self.target_view.close_plotter()
+
+    def dragEnterEvent(self, event: QDragEnterEvent) -> None:  # noqa: N802
+        drops.drag_enter(self, event)
+
+    def dropEvent(self, event: QDropEvent) -> None:  # noqa: N802
+        drops.drop(self, event)
 
     def closeEvent(self, event: QCloseEvent) -> None:  # noqa: N802
         if not self.files.maybe_save():

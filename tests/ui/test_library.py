@@ -78,6 +78,18 @@ def test_thumbnails_are_rendered(window_factory, project, qtbot):
         ]
     )
     assert arr.std() > 10  # a rendered face, not a flat placeholder
+    # the current target's beside it: rendered too, of the target (the moved face)
+    row = win.library.row("smile")
+    assert row.target_thumb.isVisible()
+    assert row.target_thumb.toolTip() == "On moved (rules)"
+    timg: QImage = row.target_thumb.pixmap().toImage()
+    tarr = np.array(
+        [
+            [timg.pixelColor(x, y).red() for x in range(0, timg.width(), 4)]
+            for y in range(0, timg.height(), 4)
+        ]
+    )
+    assert tarr.std() > 10
 
 
 def test_record_proportions_then_a_rule_edit_makes_them_out_of_date(window):
@@ -90,7 +102,19 @@ def test_record_proportions_then_a_rule_edit_makes_them_out_of_date(window):
     assert "recorded" in lib.row("smile").state.text()
     lib.select("smile")
     assert win.rules.set_field("amount_factor", "0.2")
-    assert lib.record_state("smile") == "out of date"
+    assert lib.record_state("smile") == "out of date: rules changed since recorded"
+    assert "out of date" in lib.row("smile").state.toolTip()
+    win.doc.stack.undo()
+    assert lib.record_state("smile") == "recorded"
+
+
+def test_moving_a_base_landmark_says_the_base_moved_since_recorded(window):
+    win = window
+    lib = win.library
+    lib.record_all()
+    base = win.doc.base
+    win.doc.place_landmark(base, "ch_r", base.landmarks["chk_r"])
+    assert lib.record_state("smile") == "out of date: the base's landmarks moved since recorded"
     win.doc.stack.undo()
     assert lib.record_state("smile") == "recorded"
 

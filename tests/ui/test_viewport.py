@@ -26,6 +26,7 @@ def front_triangle_centre(entry, near_code: str) -> np.ndarray:
 
 def test_click_places_the_landmark_on_the_surface_point_under_the_cursor(window, qtbot):
     win = window
+    win.modes.set_mode("landmarks")
     base = win.doc.base
     view = win.base_view
     code = "os_r"
@@ -55,6 +56,7 @@ def test_click_places_the_landmark_on_the_surface_point_under_the_cursor(window,
 
 def test_click_with_nothing_selected_places_nothing(window, qtbot):
     win = window
+    win.modes.set_mode("landmarks")
     win.landmarks.tree.setCurrentItem(None)
     centre = win.base_view.rect().center()
     qtbot.mouseClick(win.base_view.plotter, Qt.MouseButton.LeftButton, pos=centre)
@@ -63,6 +65,7 @@ def test_click_with_nothing_selected_places_nothing(window, qtbot):
 
 def test_drag_moves_a_landmark_along_the_surface_in_one_undo_step(window, qtbot):
     win = window
+    win.modes.set_mode("landmarks")
     base = win.doc.base
     view = win.base_view
     old = base.landmarks["chk_r"]
@@ -100,7 +103,10 @@ def test_dragging_the_background_turns_the_camera_not_a_landmark(window, qtbot):
 
 def test_camera_link_turns_the_target_in_its_own_face_frame(window, qtbot):
     win = window
-    assert win.act_link.isChecked()
+    assert not win.act_link.isChecked()  # off by default
+    assert win.base_view.linked.isHidden()
+    win.act_link.setChecked(True)
+    assert not win.base_view.linked.isHidden() and not win.target_view.linked.isHidden()
     cam = win.base_view.plotter.renderer.GetActiveCamera()
     cam.Azimuth(35)
     cam.Elevation(10)
@@ -149,3 +155,18 @@ def test_lips_and_lids_are_outlined_and_the_outline_rides_the_surface(window_fac
     before = view.plotter.actors["openings"]
     win.refresh_markers()
     assert view.plotter.actors["openings"] is before
+
+
+def test_hovering_a_marker_names_it(window, qtbot):
+    from PySide6.QtWidgets import QToolTip
+
+    win = window
+    view = win.base_view
+    said = []
+    view.marker_hovered.connect(lambda code, _at: said.append(code))
+    at = view.to_widget(win.doc.base.landmarks["prn"].point)
+    qtbot.mouseMove(view.plotter, at + QPoint(30, 30))
+    qtbot.mouseMove(view.plotter, at)
+    assert said and said[-1] == "prn"
+    assert QToolTip.text().startswith("prn — ") and "confirmed" in QToolTip.text()
+    assert win.doc.stack.count() == 0

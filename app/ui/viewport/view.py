@@ -10,10 +10,12 @@ Confirmed landmarks are solid spheres coloured by side; proposed ones (awaiting 
 hollow rings lying on the surface, coloured by their confidence
 (:func:`app.ui.viewport.overlays.confidence_colour`), with their labels in italics.
 
-Mouse, with the landmark tool on: a click (press and release without moving) on the surface
-emits :attr:`ModelView.surface_clicked`; pressing on a landmark marker (confirmed or
-proposed) selects it and dragging moves it along the surface (:attr:`marker_dragged` for every
-move, :attr:`marker_released` at the end); dragging anywhere else turns the camera as usual.
+Mouse, in the Landmarks tool mode (:attr:`ModelView.tool`): a click (press and release
+without moving) on the surface emits :attr:`ModelView.surface_clicked`; pressing on a landmark
+marker (confirmed or proposed) selects it and dragging moves it along the surface
+(:attr:`marker_dragged` for every move, :attr:`marker_released` at the end); dragging anywhere
+else turns the camera as usual. In the Zones mode clicks are reported too; the zone handles
+(:mod:`app.ui.viewport.handles`) take their own drags.
 """
 
 from __future__ import annotations
@@ -38,8 +40,10 @@ from vtkmodules.vtkRenderingCore import (
 )
 from vtkmodules.vtkRenderingLabel import vtkLabelPlacementMapper, vtkPointSetToLabelHierarchy
 
-from app.render.sheets import LIP_LINE  # where closed lips and lids meet, as in the sheets
+from app.render.sheets import LIP_LINE
+from app.ui.elided import ElidedLabel  # where closed lips and lids meet, as in the sheets
 from app.ui.viewport import overlays
+from app.ui.viewport.handles import ZoneHandles
 from app.ui.viewport.picking import PickResult, SurfacePicker
 
 SKIN = (0.86, 0.72, 0.62)
@@ -80,7 +84,7 @@ class _ToolStyle(vtkInteractorStyleTrackballCamera):
         view = self._view
         pos = self._pos()
         view.activated.emit()
-        code = view.marker_at(*pos) if view.landmark_tool else None
+        code = view.marker_at(*pos) if view.tool == "landmarks" else None
         if code is not None:
             self._drag = code
             view.marker_pressed.emit(code)
@@ -94,6 +98,8 @@ class _ToolStyle(vtkInteractorStyleTrackballCamera):
             if hit is not None:
                 self._view.marker_dragged.emit(self._drag, hit)
             return
+        if self._press is None:  # no button held: say which marker is under the cursor
+            self._view.hover(*self._pos())
         self.OnMouseMove()
 
     def _on_release(self, *_):
@@ -105,7 +111,7 @@ class _ToolStyle(vtkInteractorStyleTrackballCamera):
         self.OnLeftButtonUp()
         press, self._press = self._press, None
         pos = self._pos()
-        if press is None or not view.landmark_tool:
+        if press is None or view.tool == "view":
             return
         if abs(pos[0] - press[0]) <= CLICK_SLOP and abs(pos[1] - press[1]) <= CLICK_SLOP:
             hit = view.pick(*pos)
@@ -303,6 +309,10 @@ class ModelView(QWidget):
     marker_released = Signal(str)
     activated = Signal()
     camera_moved = Signal()
+    marker_hovered = Signal(str, object)  # code ("" when none), QPoint (global)
+    handle_pressed = Signal(str)  # zone handle kind
+    handle_dragged = Signal(str, object)  # kind, PickResult (centre) or (3,) point
+    handle_released = Signal(str)
 
     def __init__(self, title: str = "", parent: QWidget | None = None):
         super().__init__(parent)
@@ -316,12 +326,19 @@ class ModelView(QWidget):
         self.title = QLabel(title, head)
         self.title.setStyleSheet("font-weight: bold;")
         self.title.setSizePolicy(QSizePolicy.Policy.Preferred, QSizePolicy.Policy.Fixed)
-        self.status = QLabel("", head)
-        # long texts must not widen the view: they are cut, the full text is the tooltip
-        self.status.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Fixed)
+        # long texts must not widen the view: elided ("…"), the full text is the tooltip
+        self.status = ElidedLabel("", head)
         self.status.setAlignment(Qt.AlignmentFlag.AlignRight | Qt.AlignmentFlag.AlignVCenter)
-        self.status.setTextInteractionFlags(Qt.TextInteractionFlag.TextSelectableByMouse)
+        self.linked = QLabel("linked", head)
+        self.linked.setToolTip(
+            "The cameras are linked: turning one view turns the other (View ▸ Link cameras)"
+        )
+        self.linked.setStyleSheet(
+            "color: white; background: #1f6fd1; border-radius: 3px; padding: 0 4px;"
+        )
+        self.linked.setVisible(False)
         hl.addWidget(self.title)
+        hl.addWidget(self.linked)
         hl.addWidget(self.status, 1)
         self.header = head
         self.extra = hl  # a place for a header widget (the target chooser)
@@ -336,7 +353,10 @@ class ModelView(QWidget):
         self._picker = SurfacePicker(self.plotter.renderer)
         self._camera_obs = None
         self._watch_camera()
-        self.landmark_tool = True
+        #: The tool mode (:mod:`app.ui.window.modes`): "view" (clicks only turn the camera),
+        #: "landmarks" (markers can be grabbed, clicks are reported) or "zones" (clicks are
+        #: reported; the zone handles take their own drags).
+        self.tool = "view"
         self._poly: pv.PolyData | None = None
         self._actor = None
         self._faces = np.zeros((0, 3), dtype=np.int64)
@@ -351,6 +371,11 @@ class ModelView(QWidget):
         self.scale = 1.0
         self._closed = False
         self._lines_key = None
+        self.display = "shaded"
+        self._hovered: str | None = None
+        self.handles = ZoneHandles(
+            self, self.handle_pressed.emit, self.handle_dragged.emit, self.handle_released.emit
+        )
 
     # -- surface -------------------------------------------------------------------------------
     def set_mesh(self, vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray) -> None:
@@ -372,9 +397,24 @@ class ModelView(QWidget):
         prop.SetSpecularPower(20)
         self.plotter.add_actor(actor, name="surface", reset_camera=False, render=False)
         self._poly, self._actor = poly, actor
+        self.set_display(self.display)
         self._picker.set_surface(actor, poly)
         self.size = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0))) or 1.0
         self.scale = 0.15 * self.size
+
+    def set_display(self, style: str) -> None:
+        """Draw the surface "shaded", as a "wireframe", or "both" (shaded with its edges)."""
+        self.display = style
+        if self._actor is None:
+            return
+        prop = self._actor.GetProperty()
+        if style == "wireframe":
+            prop.SetRepresentationToWireframe()
+            prop.EdgeVisibilityOff()
+        else:
+            prop.SetRepresentationToSurface()
+            prop.SetEdgeVisibility(style == "both")
+            prop.SetEdgeColor(0.35, 0.27, 0.22)
 
     def set_opening_lines(self, cells: np.ndarray) -> None:
         """Draw the margins of the mouth and eye openings (:func:`app.render.sheets.opening_lines`:
@@ -565,6 +605,18 @@ class ModelView(QWidget):
         ratio = self.plotter.devicePixelRatioF() or 1.0
         return QPoint(round(x / ratio), round((h - 1 - y) / ratio))
 
+    def hover(self, x: int, y: int) -> None:
+        """The mouse rests at display ``(x, y)`` with no button held: report the marker or
+        ring under it (its label on hover, where labels would crowd)."""
+        code = self.marker_at(x, y) if len(self._marker_points) else None
+        if code == self._hovered:
+            return
+        self._hovered = code
+        h = self.plotter.renderer.GetSize()[1]
+        ratio = self.plotter.devicePixelRatioF() or 1.0
+        at = self.plotter.mapToGlobal(QPoint(round(x / ratio), round((h - 1 - y) / ratio)))
+        self.marker_hovered.emit(code or "", at)
+
     def marker_at(self, x: int, y: int) -> str | None:
         """The visible landmark marker under display coordinates ``(x, y)``, if any."""
         if not len(self._marker_points):
@@ -620,4 +672,5 @@ class ModelView(QWidget):
         """Release the GL resources; call before the window holding this view is destroyed."""
         if not self._closed:
             self._closed = True
+            self.handles.hide()
             self.plotter.close()

@@ -23,6 +23,7 @@ class ViewController(QObject):
         self._drag_id: int | None = None
         self._syncing = False  # a camera moved by the link must not move the other back
         self._shown_meshes: dict[str, object] = {}
+        self._shown_entries: dict[int, ModelEntry] = {}  # view id -> the model it shows
 
     def all_views(self) -> tuple[ModelView, ModelView]:
         """The base's view and the current target's."""
@@ -70,6 +71,10 @@ class ViewController(QObject):
                 view.setEnabled(False)
                 continue
             view.setEnabled(True)
+            left = self._shown_entries.get(id(view))
+            if left is not None and left is not entry and view.has_mesh():
+                self.store_camera(view, left)  # back where it was when it is shown again
+            self._shown_entries[id(view)] = entry
             if self._shown_meshes.get(key) is not entry.mesh:
                 mixer = win.preview.mixer(entry)
                 view.set_mesh(mixer.neutral, entry.mesh.faces, mixer.neutral_normals)
@@ -101,6 +106,7 @@ class ViewController(QObject):
     def project_replaced(self) -> None:
         """A new project: every mesh is shown afresh, the base is active."""
         self._shown_meshes.clear()
+        self._shown_entries.clear()
         self.active_entry = self.doc.base
 
     def set_active(self, entry: ModelEntry) -> None:
@@ -132,10 +138,6 @@ class ViewController(QObject):
         else:
             self.activate_view(self.win.base_view if index == 0 else self.win.target_view)
 
-    def tool_toggled(self, on: bool) -> None:
-        for view in self.all_views():
-            view.landmark_tool = on
-
     # -- picking --------------------------------------------------------------------------
     def surface_point(self, entry: ModelEntry, hit: PickResult) -> SurfacePoint:
         """The hit as a point of the *neutral* surface (the view may show an expression)."""
@@ -147,6 +149,11 @@ class ViewController(QObject):
         if entry is None:
             return
         self.activate_view(view)
+        if self.win.modes.mode == "zones":
+            self.win.zone_tool.surface_clicked(entry, hit)
+            return
+        if self.win.modes.mode != "landmarks":
+            return
         code = self.win.landmarks.selected()
         status = self.win.statusBar()
         if not code:
@@ -154,12 +161,39 @@ class ViewController(QObject):
                 "Select a landmark in the Landmarks panel, then click on the model.", 6000
             )
             return
+        if entry is self.doc.base and not self.win.modes.confirm_base_edit(
+            f"Placing {code} on the base", code
+        ):
+            return
         self.doc.place_landmark(entry, code, self.surface_point(entry, hit))
         status.showMessage(f"Placed {code} on {entry.name} (triangle {hit.triangle})", 4000)
+
+    def marker_hovered(self, view: ModelView, code: str, at) -> None:
+        """The marker or ring under the mouse: its code, name and state as a tooltip."""
+        from PySide6.QtWidgets import QToolTip
+
+        entry = self.entry_of(view)
+        if not code or entry is None:
+            QToolTip.hideText()
+            return
+        try:
+            name = self.doc.catalog[code].name
+        except (KeyError, TypeError):
+            name = ""
+        if code in entry.proposals and code not in entry.landmarks:
+            state = f"proposed {entry.proposals[code].confidence:.2f}: drag to confirm"
+        else:
+            state = "confirmed"
+        QToolTip.showText(at, f"{code} — {name} ({state})" if name else f"{code} ({state})", view)
 
     def marker_pressed(self, view: ModelView, code: str) -> None:
         self.activate_view(view)
         self.win.landmarks.select(code)
+        if self.entry_of(view) is self.doc.base and not self.win.modes.confirm_base_edit(
+            f"Moving {code} on the base", code
+        ):
+            self._drag_id = None
+            return
         self._drag_id = self.doc.begin_drag()
 
     def marker_dragged(self, view: ModelView, code: str, hit: PickResult) -> None:
@@ -172,27 +206,55 @@ class ViewController(QObject):
         self._drag_id = None
 
     # -- cameras --------------------------------------------------------------------------
-    def place_camera(self, view: ModelView, entry: ModelEntry) -> None:
-        """Look at the model from the front of its face."""
-        _, axes, _ = self.frame_or_box(entry)
-        lms = entry.landmarks
-        pose = scene.front_camera(
-            axes, lms.points() if len(lms) >= 3 else None, entry.mesh.vertices
-        )
+    def place_camera(self, view: ModelView, entry: ModelEntry, saved: bool = True) -> None:
+        """Look at the model where the project's saved camera did (``saved``), else from
+        the front of its face."""
+        cam = entry.camera if saved else None
+        if cam is not None:
+            pose = (cam["position"], cam["focal_point"], cam["view_up"], cam.get("view_angle"))
+        else:
+            _, axes, _ = self.frame_or_box(entry)
+            lms = entry.landmarks
+            pose = scene.front_camera(
+                axes, lms.points() if len(lms) >= 3 else None, entry.mesh.vertices
+            )
         self._syncing = True
         try:
             view.set_camera_state(*pose)
         finally:
             self._syncing = False
 
+    def set_camera(self, view: ModelView, pose: tuple) -> None:
+        """Put ``view``'s camera at ``pose`` (position, focal point, up, angle) and render;
+        a linked other view follows."""
+        view.set_camera_state(*pose)
+        view.render()
+
     def reset_cameras(self) -> None:
         for view in self.all_views():
             entry = self.entry_of(view)
             if entry is not None:
-                self.place_camera(view, entry)
+                self.place_camera(view, entry, saved=False)
                 view.render()
 
+    def store_cameras(self) -> None:
+        """Write each shown model's camera into its entry (saved with the project)."""
+        for view in self.all_views():
+            entry = self._shown_entries.get(id(view))
+            if entry is not None and view.has_mesh():
+                self.store_camera(view, entry)
+
+    def store_camera(self, view: ModelView, entry: ModelEntry) -> None:
+        pos, foc, up, angle = view.camera_state()
+        entry.camera = {
+            "position": [float(x) for x in pos],
+            "focal_point": [float(x) for x in foc],
+            "view_up": [float(x) for x in up],
+            "view_angle": float(angle),
+        }
+
     def link_toggled(self, on: bool) -> None:
+        self.win.cameras.link_shown(on)
         if on:
             self.camera_moved(self.win.base_view)
 
