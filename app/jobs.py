@@ -44,7 +44,11 @@ def load_character(mesh_path, landmarks_path=None, name: str | None = None) -> C
 
 
 def load_default_or(path) -> Library:
-    return load_library(path if path else DEFAULT_LIBRARY)
+    """The library at ``path``, or the bundled one of that name (``arkit``, ``ict``,
+    ``default``), or the default library when ``path`` is empty."""
+    from app.core.resources import library_path
+
+    return load_library(library_path(path) if path else DEFAULT_LIBRARY)
 
 
 @dataclass
@@ -142,3 +146,43 @@ def apply_to(
 
 def _safe(name: str) -> str:
     return "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in name)
+
+
+@dataclass
+class PerformanceExport:
+    """What :func:`export_performance` wrote: the clones, and which of the track's shapes
+    drive which expression."""
+
+    result: TargetResult
+    names: list[str]  # the expressions the animation drives (its morph targets)
+    unmatched: list[str]  # the track's shapes no expression of the library matches
+
+
+def export_performance(
+    library: Library,
+    target: Character,
+    perf,
+    out,
+    interpolation: str = "LINEAR",
+    progress: Progress | None = None,
+) -> PerformanceExport:
+    """Clone the expressions a performance moves onto ``target`` and write one GLB: the
+    neutral, one morph target per expression, and the performance as a weight animation
+    (:mod:`app.io.animation`) at the performance's own frame times."""
+    from app.io.animation import animate_glb_file
+    from app.model.performance import library_weights
+
+    names, weights, unmatched = library_weights(perf, library.expression_names())
+    moving = [n for j, n in enumerate(names) if np.any(np.abs(weights[:, j]) > 1e-6)]
+    if not moving:
+        raise InputError(
+            f"{perf.source or 'the track'}: none of its shapes moves an expression of the "
+            f"library {library.name!r} (its shapes: {', '.join(perf.names[:6])}...)"
+        )
+    cols = [names.index(n) for n in moving]
+    result = clone_to_target(library, target, moving, progress)
+    write_glb(out, target.mesh, [(c.expression, c.vertices) for c in result.clones])
+    animate_glb_file(
+        out, moving, perf.times, weights[:, cols], interpolation, "performance", perf.fps
+    )
+    return PerformanceExport(result, moving, unmatched)

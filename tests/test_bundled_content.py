@@ -118,3 +118,29 @@ def test_the_models_readme_gives_the_same_opening_commands():
     text = " ".join((RESOURCES / "models" / "README.md").read_text().replace("\\\n", " ").split())
     for name, argv in _tool("open_features").SHIPPED.items():
         assert "python tools/open_features.py " + " ".join(argv) in text, name
+
+
+def test_the_arkit_library_was_built_from_today_s_inputs():
+    # Capturing 31 shapes takes minutes: the build records the hashes of everything it reads
+    # (the ICT GLB, the landmarks, the measures, its own code and the mirror's) and the
+    # capture options; any change makes the shipped library stale.
+    tool = _tool("build_arkit_library")
+    stale = tool.check()
+    assert not stale, (
+        f"resources/library/arkit_library.json is stale ({', '.join(stale)} changed); "
+        "rebuild it with: python tools/build_arkit_library.py"
+    )
+
+
+def test_the_arkit_library_has_arkit_s_52_names_and_mirror_image_pairs():
+    from app.model.arkit import ARKIT_NAMES, pairs
+    from app.model.library import load_library
+    from app.model.mirror import mirror_expression
+
+    lib = load_library(RESOURCES / "library" / "arkit_library.json")
+    assert tuple(lib.expression_names()) == ARKIT_NAMES
+    for left, right in pairs():
+        mirrored = mirror_expression(lib.expression(left), lib).expression
+        assert lib.expression(right).zones == mirrored.zones, right
+        assert lib.expression(right).steps == mirrored.steps, right
+    assert lib.expression("tongueOut").zones == ()

@@ -21,6 +21,11 @@ def add_arguments(c) -> None:
         help="add the per-vertex residuals of a capture (capture --residual writes "
         "<library>.residuals.npz) after the zones: not rules, off by default",
     )
+    c.add_argument(
+        "--rename",
+        metavar="MAP.json",
+        help='rename the expressions for the output: a JSON object {"old": "new", ...}',
+    )
 
 
 def run(args) -> int:
@@ -28,6 +33,10 @@ def run(args) -> int:
     from app.jobs import write_report as write_json_report
 
     library = load_default_or(args.library)
+    if args.rename:
+        from app.model.rename import load_name_map, rename_expressions
+
+        library = rename_expressions(library, load_name_map(args.rename), args.rename)
     names = args.expression or None
     if names:
         for n in names:

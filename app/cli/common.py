@@ -54,7 +54,11 @@ class Command:
 def add_common(sp: argparse.ArgumentParser, targets: bool = False) -> argparse.ArgumentParser:
     """Add ``--library`` and ``--quiet`` (and, with ``targets``, ``--mesh`` and
     ``--landmarks`` for several targets) to a command's parser."""
-    sp.add_argument("--library", help="expression library JSON (default: the bundled one)")
+    sp.add_argument(
+        "--library",
+        help="expression library JSON, or a bundled library by name: default, arkit (ARKit's "
+        "52 shapes), ict (default: the bundled default library)",
+    )
     sp.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
     if targets:
         sp.add_argument(
