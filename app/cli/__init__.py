@@ -18,6 +18,7 @@ from app.cli import (
     landmarks,
     measure,
     openings,
+    perform,
     record,
     render,
     ui,
@@ -38,6 +39,7 @@ COMMANDS: tuple[Command, ...] = (
     capture.COMMAND,
     landmarks.COMMAND,
     openings.COMMAND,
+    perform.COMMAND,
     ui.COMMAND,
 )
 
