@@ -438,6 +438,28 @@ class Document(QObject):
         lib = edits.delete_expression(self.library, name)
         self.edit_library(lib, f"Delete expression {name}", {}, {"expression": name})
 
+    def mirror_expression(self, name: str) -> str:
+        """Add (or replace) the mirror image of ``name`` (Left -> Right, Right -> Left:
+        :func:`app.model.mirror.mirror_expression`), with any partner measure it needs, as
+        one undo step; returns the new expression's name."""
+        from app.model.mirror import mirror_expression
+
+        m = mirror_expression(self.library.expression(name), self.library)
+        new = m.expression.name
+        verb = "Replace" if new in self.library.expression_names() else "Add"
+        self.edit_library(
+            m.library(self.library),
+            f"Mirror {name} ({verb.lower()} {new})",
+            {"expression": new},
+            {"expression": name},
+        )
+        return new
+
+    def use_library(self, lib: Library, text: str) -> None:
+        """Replace the whole library (e.g. by a bundled one) as one undo step."""
+        first = lib.expressions[0].name if lib.expressions else None
+        self.edit_library(lib, text, {"expression": first} if first else {}, {})
+
     def move_expression(self, name: str, delta: int) -> None:
         lib = edits.move_expression(self.library, name, delta)
         self.edit_library(lib, f"Move {name} {'up' if delta < 0 else 'down'}", {"expression": name})

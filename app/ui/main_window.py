@@ -100,6 +100,7 @@ class MainWindow(QMainWindow):
         self.library.clone_requested.connect(self.exporter.clone)
         self.library.message.connect(lambda m: self.statusBar().showMessage(m, 8000))
         self.library.job_started.connect(self.tasks.keep_job)
+        self.timeline.message.connect(lambda m: self.statusBar().showMessage(m, 8000))
         self.rules.zone_selected.connect(scene.zone_selected)
         self.rules.edited.connect(scene.rule_edited)
         self.measures.measure_selected.connect(scene.measure_selected)
@@ -237,6 +238,7 @@ class MainWindow(QMainWindow):
         self.files.stop_autosave()
         self.scene.stop()
         self.library.stop_thumbnails()
+        self.timeline.close_timeline()
         self.tasks.stop()
         self.preview.close()
         if self._thumbnails is not None:

@@ -48,6 +48,12 @@ from app.ui.workers import Job
 
 THUMB = 76
 SLIDER_MAX = 150  # percent
+#: The bundled libraries the Expression menu offers (keys of ``BUNDLED_LIBRARIES``).
+BUNDLED_LABELS = (
+    ("default", "&Default library (13 expressions)"),
+    ("arkit", "&ARKit 52 library (captured from ICT-FaceKit)"),
+    ("ict", "&ICT captured library (17 expressions)"),
+)
 
 
 #: The mark before a clone's verdict in a row.
@@ -177,6 +183,20 @@ class LibraryPanel(QWidget):
             "of the base as rule-based expressions"
         )
         self.import_action.triggered.connect(self.import_blendshapes_dialog)
+        self.mirror_action = QAction("&Mirror expression (Left ↔ Right)", self)
+        self.mirror_action.setStatusTip(
+            "Add the mirror image of the selected expression (eyeBlinkLeft -> "
+            "eyeBlinkRight), replacing one of that name; one undo step"
+        )
+        self.mirror_action.triggered.connect(self.mirror)
+        self.library_actions = []
+        for key, label in BUNDLED_LABELS:
+            a = QAction(label, self)
+            a.setStatusTip(f"Replace the library with the bundled {key!r} library (undoable)")
+            a.triggered.connect(lambda _c=False, k=key: self.use_bundled(k))
+            self.library_actions.append(a)
+        self.list.setContextMenuPolicy(Qt.ContextMenuPolicy.ActionsContextMenu)
+        self.list.addAction(self.mirror_action)
         self.import_button = button(
             "Import from blendshapes…",
             "Capture a folder of meshes "
@@ -485,6 +505,30 @@ class LibraryPanel(QWidget):
     def move(self, delta: int) -> None:
         if self.selected():
             self._try(self.doc.move_expression, self.selected(), delta)
+
+    def mirror(self) -> str | None:
+        """Mirror the selected expression (one undo step); returns the new name."""
+        if not self.selected():
+            return None
+        new = self._try(self.doc.mirror_expression, self.selected())
+        if new:
+            self.select(new)
+            self.message.emit(f"Mirrored {new}")
+        return new
+
+    def use_bundled(self, key: str) -> None:
+        """Replace the library by a bundled one (:data:`BUNDLED_LIBRARIES`), one undo step."""
+        from app.core.resources import BUNDLED_LIBRARIES
+        from app.model.library import load_library
+
+        try:
+            lib = load_library(BUNDLED_LIBRARIES[key])
+        except InputError as exc:
+            self._error(str(exc))
+            return
+        label = dict(BUNDLED_LABELS)[key].replace("&", "")
+        self.doc.use_library(lib, f"Use the {label}")
+        self.message.emit(f"{label}: {len(lib.expressions)} expressions")
 
     def clone_names(self) -> list[str]:
         return [self.selected()] if self.selected() else self.names()

@@ -70,9 +70,14 @@ def build_docks(win, thumbnails) -> QByteArray:
     win.rules_dock = add_dock(win, "Rule editor", "rules", win.rules, B)
     win.measures_dock = add_dock(win, "Measures", "measures", win.measures, B)
     win.residuals_dock = add_dock(win, "Clone residuals", "residuals", win.residuals, B)
+    from app.ui.timeline import TimelinePanel
+
+    win.timeline = TimelinePanel(win.doc, win.preview, start_job=win.tasks.start_job)
+    win.timeline_dock = add_dock(win, "Timeline", "timeline", win.timeline, B)
     win.tabifyDockWidget(win.rules_dock, win.measures_dock)
     win.tabifyDockWidget(win.measures_dock, win.residuals_dock)
     win.tabifyDockWidget(win.residuals_dock, win.history_dock)
+    win.tabifyDockWidget(win.history_dock, win.timeline_dock)
     win.rules_dock.raise_()
     win.resizeDocks([win.landmarks_dock, win.library_dock], [330, 330], Qt.Orientation.Horizontal)
     win.resizeDocks([win.rules_dock], [250], Qt.Orientation.Vertical)
@@ -87,6 +92,7 @@ def docks(win) -> tuple[QDockWidget, ...]:
         win.rules_dock,
         win.measures_dock,
         win.residuals_dock,
+        win.timeline_dock,
     )
 
 
