@@ -7,7 +7,11 @@ performances").
 ``grids``: the ARKit contact sheet's per-model rows (52 cells wide, written by
 ``python main.py render --library arkit ... --out docs/arkit/arkit_sheet.png``) cut into
 grids of 13 columns, one image per model (``docs/arkit/arkit_grid_<model>.png``), which one
-can read.
+can read (the rows themselves, 8,100 pixels wide, are not kept in the repository; they are
+read from ``docs/arkit/`` or ``out/arkit/``).
+
+``screenshot`` (under Xvfb, after ``perform``): the application playing that performance
+on the cat, ``docs/arkit/timeline.png``.
 
 ``perform``: a performance played on the bundled cat, the whole way a user runs it:
 
@@ -52,9 +56,11 @@ FRAMES, FPS = 48, 24.0
 
 def grids(size: int = 150, columns: int = 13) -> list[Path]:
     written = []
-    for row in sorted(HERE.glob("arkit_sheet_*.png")):
+    rows_dir = HERE if any(HERE.glob("arkit_sheet_*.png")) else OUT
+    for row in sorted(rows_dir.glob("arkit_sheet_*.png")):
         img = Image.open(row)
         n = (img.width - 150) // size
+        labels = (["neutral"] if n == len(ARKIT_NAMES) + 1 else []) + list(ARKIT_NAMES)
         rows = -(-n // columns)
         cap = 18
         grid = Image.new("RGB", (columns * size, rows * (size + cap) + 30), "white")
@@ -65,7 +71,7 @@ def grids(size: int = 150, columns: int = 13) -> list[Path]:
             cell = img.crop((150 + k * size, 28, 150 + (k + 1) * size, 28 + size))
             x, y = (k % columns) * size, 30 + (k // columns) * (size + cap)
             grid.paste(cell, (x, y))
-            draw.text((x + size // 2, y + size + 2), ARKIT_NAMES[k], fill="black", font=font(11),
+            draw.text((x + size // 2, y + size + 2), labels[k], fill="black", font=font(11),
                       anchor="ma")  # fmt: skip
         out = HERE / f"arkit_grid_{model}.png"
         grid.save(out)
@@ -192,15 +198,53 @@ def _compare(weights: Path) -> None:
     print("\n".join(lines))
 
 
+def screenshot() -> Path:
+    """The application with the ARKit library, the cat as target and the cat performance's
+    weights in the timeline at frame 18 (run under Xvfb): ``docs/arkit/timeline.png``."""
+    from PySide6.QtCore import QSettings
+    from PySide6.QtWidgets import QApplication
+
+    from app.ui.document import default_project
+    from app.ui.main_window import MainWindow
+
+    app = QApplication.instance() or QApplication([])
+    settings = QSettings(str(OUT / "settings.ini"), QSettings.Format.IniFormat)
+    win = MainWindow(default_project(), settings=settings, recovery_dir=OUT / "recovery",
+                     thumbnails=False, autosave_ms=10**9)  # fmt: skip
+    try:
+        win.show()
+        names = [t.name for t in win.doc.project.targets]
+        win.doc.set_current_target(names.index("cat_head"))
+        win.library.follow.setChecked(False)
+        win.library.use_bundled("arkit")
+        win.timeline.load(HERE / "cat_performance_weights.json")
+        win.timeline_dock.raise_()
+        win.timeline.slider.setValue(18)
+        for _ in range(50):
+            app.processEvents()
+        win.preview.ensure(win.doc.base, win.preview.weights, wait=True)
+        win.preview.ensure(win.doc.target, win.preview.weights, wait=True)
+        win.flush()
+        app.processEvents()
+        out = HERE / "timeline.png"
+        win.grab().save(str(out))
+        return out
+    finally:
+        win.doc.stack.setClean()
+        win.shutdown()
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("what", choices=("grids", "perform"))
+    ap.add_argument("what", choices=("grids", "perform", "screenshot"))
     ap.add_argument("--validator", help="glTF-Validator node script (prints errors/warnings)")
     ap.add_argument("--blender", default="blender")
     args = ap.parse_args(argv)
     if args.what == "grids":
         for p in grids():
             print(p)
+    elif args.what == "screenshot":
+        print(screenshot())
     else:
         perform(args.validator, args.blender)
     return 0
