@@ -212,6 +212,7 @@ def test_the_command_list_is_the_one_source_of_the_subcommands(capsys):
         "capture",
         "landmarks",
         "openings",
+        "perform",
         "ui",
     ]
     with pytest.raises(SystemExit) as exc:
