@@ -148,6 +148,9 @@ def _safe(name: str) -> str:
     return "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in name)
 
 
+MOVING_WEIGHT = 1e-3  # below this all along, a track's shape is left out of the export
+
+
 @dataclass
 class PerformanceExport:
     """What :func:`export_performance` wrote: the clones, and which of the track's shapes
@@ -173,7 +176,9 @@ def export_performance(
     from app.model.performance import library_weights
 
     names, weights, unmatched = library_weights(perf, library.expression_names())
-    moving = [n for j, n in enumerate(names) if np.any(np.abs(weights[:, j]) > 1e-6)]
+    # A shape whose weight never reaches MOVING_WEIGHT moves nothing one could see (MediaPipe
+    # scores every shape a little on every frame): it gets no morph target.
+    moving = [n for j, n in enumerate(names) if np.abs(weights[:, j]).max() >= MOVING_WEIGHT]
     if not moving:
         raise InputError(
             f"{perf.source or 'the track'}: none of its shapes moves an expression of the "
