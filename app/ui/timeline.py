@@ -37,6 +37,16 @@ VIDEO_FILTER = "Videos (*.mp4 *.mov *.avi *.mkv *.webm)"
 WEIGHTS_FILTER = "Weights (*.csv *.json)"
 
 
+def _import_here(load) -> None:
+    """Import a heavy module on the GUI thread before a worker needs it: an import in the
+    worker allocates enough to run the garbage collector there, which can finalise a closed
+    viewport's VTK objects off the GUI thread and hang (seen in the tests)."""
+    import gc
+
+    load()
+    gc.collect()
+
+
 class TimelinePanel(QWidget):
     """Play a performance on the previews (see the module's docstring)."""
 
@@ -207,7 +217,14 @@ class TimelinePanel(QWidget):
 
     def load_video(self, path):
         """Read a video's ARKit weights in a worker (MediaPipe), then show them."""
+        from app.detect.landmarker import import_mediapipe
         from app.detect.video_weights import weights_from_video
+
+        try:
+            _import_here(import_mediapipe)
+        except InputError as exc:
+            self._error(str(exc))
+            return None
 
         def work(progress):
             return weights_from_video(path, lambda d, t: progress(d, t, f"frame {d} of {t}"))
@@ -229,6 +246,7 @@ class TimelinePanel(QWidget):
         """Write the current target with the track as a weight animation (a worker job)."""
         from app.jobs import export_performance
 
+        _import_here(lambda: __import__("pygltflib"))
         target = self.doc.target
         if self.performance is None or target is None:
             self._error("Load a performance and add a target first.")
