@@ -213,12 +213,17 @@ def screenshot() -> Path:
                      thumbnails=False, autosave_ms=10**9)  # fmt: skip
     try:
         win.show()
-        names = [t.name for t in win.doc.project.targets]
-        win.doc.set_current_target(names.index("cat_head"))
+        from app.io.meshes import read_mesh
+        from app.ui.document import entry_from_mesh
+
+        win.doc.add_target(entry_from_mesh(CAT, read_mesh(CAT)))
+        win.doc.set_current_target(len(win.doc.project.targets) - 1)
         win.library.follow.setChecked(False)
         win.library.use_bundled("arkit")
         win.timeline.load(HERE / "cat_performance_weights.json")
         win.timeline_dock.raise_()
+        for act in (win.act_zones, win.act_markers, win.act_labels):
+            act.setChecked(False)  # the faces, not the overlays
         win.timeline.slider.setValue(18)
         for _ in range(50):
             app.processEvents()
