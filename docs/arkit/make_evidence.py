@@ -135,11 +135,13 @@ def perform(validator: str | None, blender: str) -> None:
     bl = HERE / "cat_performance_blender.json"
     subprocess.run(
         [blender, "-b", "--factory-startup", "--python",
-         str(ROOT / "tools" / "blender_check_animation.py"), "--", str(glb), str(bl)],
-        check=True, stdout=subprocess.DEVNULL,
+         str(ROOT / "tools" / "blender_check_animation.py"), "--",
+         str(glb.relative_to(ROOT)), str(bl)],
+        check=True, stdout=subprocess.DEVNULL, cwd=ROOT,
     )  # fmt: skip
     if validator:
-        got = subprocess.run(["node", validator, str(glb)], capture_output=True, text=True)
+        cmd = ["node", validator, str(glb.relative_to(ROOT))]
+        got = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
         (HERE / "cat_performance_validator.txt").write_text(got.stdout + got.stderr)
     frame_grid(glb, frames)
     _compare(weights)
