@@ -21,6 +21,7 @@ from app.cli import (
     landmarks,
     measure,
     openings,
+    perform,
     record,
     render,
     ui,
@@ -41,6 +42,7 @@ COMMANDS: tuple[Command, ...] = (
     capture.COMMAND,
     landmarks.COMMAND,
     openings.COMMAND,
+    perform.COMMAND,
     ui.COMMAND,
 )
 

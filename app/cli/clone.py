@@ -66,6 +66,11 @@ def add_arguments(c) -> None:
         "<library>.residuals.npz) after the zones: not rules, off by default",
     )
     c.add_argument(
+        "--rename",
+        metavar="MAP.json",
+        help='rename the expressions for the output: a JSON object {"old": "new", ...}',
+    )
+    c.add_argument(
         "--name",
         choices=("stem", "folder"),
         default="stem",
@@ -212,6 +217,15 @@ class Outcome:
 _CACHE: dict = {}
 
 
+def _renamed(args, library):
+    """The library with its expressions renamed by ``--rename`` (unchanged without it)."""
+    if not getattr(args, "rename", None):
+        return library
+    from app.model.rename import load_name_map, rename_expressions
+
+    return rename_expressions(library, load_name_map(args.rename), args.rename)
+
+
 def _cached(kind: str, path, load):
     """``load(path)`` once per process and file version (a Dask worker lives across runs)."""
     try:
@@ -247,7 +261,7 @@ def clone_target(args, target: Target, area: str, progress=None) -> Outcome:
 
     out = Outcome(target.index, target.name)
     try:
-        library = _cached("library", args.library, load_default_or)
+        library = _renamed(args, _cached("library", args.library, load_default_or))
         residuals = None
         if args.residuals:
             from app.model.capture import load_residuals
@@ -502,7 +516,11 @@ def run(args) -> int:
     from app.io.staging import folder_lock
     from app.jobs import load_default_or
 
-    library = load_default_or(args.library)
+    library = _renamed(args, load_default_or(args.library))
+    if args.rename:
+        from app.model.rename import load_name_map, rename_expressions
+
+        library = rename_expressions(library, load_name_map(args.rename), args.rename)
     names = args.expression or None
     for n in names or []:
         library.expression(n)
