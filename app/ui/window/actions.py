@@ -190,7 +190,6 @@ def build_menus(win) -> None:
     for a in (win.act_new_expr, win.act_dup_expr, win.act_rename_expr, win.act_delete_expr):
         x.addAction(a)
     x.addAction(win.library.import_action)
-    x.addAction(win.library.mirror_action)
     libs = x.addMenu("Use bundled &library")
     for a in win.library.library_actions:
         libs.addAction(a)
