@@ -113,6 +113,15 @@ class TriMesh:
         )
 
     @cached_property
+    def triangle_spheres(self):
+        """The triangles' bounding spheres with their KD-trees, built once: what checking a
+        deformation for new self-intersections and folds needs of the neutral
+        (:class:`app.deform.intersect.TriangleSpheres`)."""
+        from app.deform.intersect import TriangleSpheres
+
+        return TriangleSpheres(self.vertices, self.faces)
+
+    @cached_property
     def warp_index(self):
         """The spatial index the warp culls with, built once (see ``GridIndex``)."""
         from app.deform.warp import GridIndex

@@ -69,7 +69,11 @@ class GeodesicPaths:
         On wrong shapes, non-finite vertices or face indices out of range.
     """
 
-    def __init__(self, vertices: np.ndarray, faces: np.ndarray):
+    #: Meshes with more triangles than this solve each path on a piece of the surface around
+    #: its two ends (:meth:`_local_path`) instead of building the solver on the whole mesh.
+    LOCAL_ABOVE = 100_000
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, local_above: int | None = None):
         v = np.array(vertices, dtype=np.float64)
         f = np.array(faces)
         if v.ndim != 2 or v.shape[1] != 3 or len(v) == 0:
@@ -88,6 +92,7 @@ class GeodesicPaths:
         self.vertices = v
         self.faces = f
         self._solver_error: str | None = None
+        self.local_above = self.LOCAL_ABOVE if local_above is None else int(local_above)
 
     # The expensive structures are built lazily and once: a measure set asks many paths.
 
@@ -176,6 +181,11 @@ class GeodesicPaths:
         a = _check_point(a_point, "a_point")
         b = _check_point(b_point, "b_point")
         va, vb = self.nearest_vertex(a), self.nearest_vertex(b)
+        local = None
+        if va != vb and len(self.faces) > self.local_above and self._solver_would_build:
+            local = self._local_path(va, vb)
+        if local is not None:
+            return self._with_ends(a, local[1:-1], b)
         if self._component[va] != self._component[vb]:
             raise ValueError(
                 f"the two points are on different connected components of the mesh "
@@ -190,6 +200,10 @@ class GeodesicPaths:
             else:
                 poly = self._edge_path(va, vb)
             inner = poly[1:-1]
+        return self._with_ends(a, inner, b)
+
+    @staticmethod
+    def _with_ends(a: np.ndarray, inner: np.ndarray, b: np.ndarray) -> np.ndarray:
         out = np.vstack([a, inner, b])
         # Drop a point equal to its predecessor (e.g. an end point exactly on the next vertex).
         keep = np.r_[True, np.any(out[1:] != out[:-1], axis=1)]
@@ -198,6 +212,76 @@ class GeodesicPaths:
         if len(out) > 2 and np.array_equal(out[-1], out[-2]):
             out = np.delete(out, -2, axis=0)
         return out
+
+    @cached_property
+    def _solver_would_build(self) -> bool:
+        """Whether the whole mesh passes the checks the geodesic solver makes (every vertex on
+        a face, no half-edge twice, one fan of triangles around each vertex), without building
+        it: where it would not build, paths follow the mesh's edges, and a piece of the mesh
+        must not answer otherwise."""
+        if "_solver" in vars(self):
+            return self._solver is not None
+        f, n = self.faces, len(self.vertices)
+        if len(self._surface_vertices) != n:
+            return False
+        half = np.sort(f[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2) @ np.array([n, 1]))
+        if len(half) > 1 and (half[1:] == half[:-1]).any():
+            return False
+        degree = np.bincount(edges(f).ravel(), minlength=n)  # neighbours of each vertex
+        around = np.bincount(f.ravel(), minlength=n)  # triangles around it
+        # a fan of k triangles has k + 1 neighbours (open) or k (closed); more: several fans
+        gap = degree - around
+        return bool(((gap == 0) | (gap == 1)).all())
+
+    @cached_property
+    def _longest_edge(self) -> float:
+        t = self.vertices[self.faces]
+        return float(np.linalg.norm(t - np.roll(t, 1, axis=1), axis=2).max())
+
+    def _local_path(self, va: int, vb: int) -> np.ndarray | None:
+        """The path from vertex ``va`` to ``vb`` solved on the part of the mesh that can hold
+        it, or ``None`` (then the whole mesh's solver answers).
+
+        The part is the triangles with a corner in the ellipsoid ``|v - a| + |v - b| <= f d``
+        (``d = |a - b|``) widened by a few of the longest edges. Along the surface no path is
+        shorter than the straight line, so every vertex of an edge path of length ``L`` lies in
+        the ellipsoid of ``L``: when the shortest edge path found on the part is shorter than
+        the part's ellipsoid, the whole mesh's shortest edge path (the flips' start, never
+        longer) lies in it too, and the flips, which only shorten the path and change the
+        triangles along it, stay inside the widening. The answer is then the whole mesh's
+        (a test compares them), at the cost of the part. ``f`` is tried at 1.5 and 3.
+        """
+        v, f = self.vertices, self.faces
+        pa, pb = v[va], v[vb]
+        d = float(np.linalg.norm(pa - pb))
+        margin = 6.0 * self._longest_edge
+        ends = np.linalg.norm(v - pa, axis=1) + np.linalg.norm(v - pb, axis=1)
+        for factor in (1.5, 3.0):
+            reach = factor * d + margin
+            if len(v) and reach >= ends.max():
+                return None  # the part would be the whole mesh
+            inside = ends <= reach
+            faces = f[inside[f].any(axis=1)]
+            used = np.unique(faces)
+            if len(faces) > len(f) // 2:
+                return None
+            sub_faces = np.searchsorted(used, faces)
+            sub_v = v[used]
+            sa, sb = int(np.searchsorted(used, va)), int(np.searchsorted(used, vb))
+            e = edges(sub_faces)
+            w = np.maximum(
+                np.linalg.norm(sub_v[e[:, 0]] - sub_v[e[:, 1]], axis=1), np.finfo(float).tiny
+            )
+            g = sp.coo_matrix((w, (e[:, 0], e[:, 1])), shape=(len(used), len(used))).tocsr()
+            dist = dijkstra(g, directed=False, indices=sa, limit=reach - margin)
+            if not np.isfinite(dist[sb]) or dist[sb] > reach - margin:
+                continue
+            try:
+                solver = pp3d.EdgeFlipGeodesicSolver(sub_v, sub_faces)
+            except (RuntimeError, ValueError):
+                return None
+            return np.asarray(solver.find_geodesic_path(sa, sb), dtype=np.float64)
+        return None
 
     def _edge_path(self, va: int, vb: int) -> np.ndarray:
         """Vertex positions of the Dijkstra shortest edge path from ``va`` to ``vb``."""

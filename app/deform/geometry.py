@@ -84,15 +84,33 @@ def face_normals(vertices, faces, unit: bool = True) -> np.ndarray:
     return n / np.where(length > 0, length, 1.0)
 
 
-def folded_faces(neutral, deformed, faces) -> np.ndarray:
+def folded_faces(neutral, deformed, faces, among=None, median_area=None) -> np.ndarray:
     """Triangles whose normal turns by more than 90 degrees from ``neutral`` to ``deformed``,
     as a bool mask ``(m,)``; degenerate neutral triangles (area below 1e-9 of the median) are
-    never folded."""
-    n0 = face_normals(neutral, faces, unit=False)
-    n1 = face_normals(deformed, faces, unit=False)
-    area = np.linalg.norm(n0, axis=1)
-    ok = area > 1e-9 * (np.median(area) if len(area) else 0.0)
-    return ok & ((n0 * n1).sum(axis=1) < 0)
+    never folded.
+
+    ``among`` (indices): only these triangles can be folded (those with a moved corner: an
+    unmoved triangle keeps its normal), so only they are tested; ``median_area``: the median
+    of the neutral's ``|n0|`` (twice the areas), when the caller has it cached. Both leave the
+    answer as it is and make it cost in proportion to the moved triangles.
+    """
+    if among is None:
+        n0 = face_normals(neutral, faces, unit=False)
+        n1 = face_normals(deformed, faces, unit=False)
+        area = np.linalg.norm(n0, axis=1)
+        ok = area > 1e-9 * (np.median(area) if len(area) else 0.0)
+        return ok & ((n0 * n1).sum(axis=1) < 0)
+    f = np.asarray(faces)
+    sel = np.asarray(among, dtype=np.int64)
+    if median_area is None:
+        area = np.linalg.norm(face_normals(neutral, f, unit=False), axis=1)
+        median_area = float(np.median(area)) if len(area) else 0.0
+    n0 = face_normals(neutral, f[sel], unit=False)
+    n1 = face_normals(deformed, f[sel], unit=False)
+    ok = np.linalg.norm(n0, axis=1) > 1e-9 * median_area
+    out = np.zeros(len(f), dtype=bool)
+    out[sel] = ok & ((n0 * n1).sum(axis=1) < 0)
+    return out
 
 
 def vertex_normals(vertices, faces, fallback=None) -> np.ndarray:

@@ -17,6 +17,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from app.deform import _broadphase
+
 # Signed distances below this share of the pair's size count as on the plane.
 _EPS = 1e-12
 
@@ -178,20 +180,158 @@ def intersecting_pairs(vertices, faces, among=None, pairs=None) -> np.ndarray:
     return cand[hit]
 
 
-def created_intersections(neutral, deformed, faces, moved_tolerance: float = 0.0) -> np.ndarray:
+def _spheres(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Bounding spheres of triangles ``f``: centres ``(k, 3)`` (corner means), radii ``(k,)``.
+
+    Row by row the same arithmetic as :func:`candidate_pairs`, so the same bits on any subset.
+    """
+    tri = v[f]
+    centre = tri.mean(axis=1)
+    radius = np.linalg.norm(tri - centre[:, None], axis=2).max(axis=1)
+    return centre, radius
+
+
+class TriangleSpheres:
+    """The triangles' bounding spheres of a mesh in one pose (its neutral), with a KD-tree per
+    size class (radii within a factor sqrt 2, as in :func:`candidate_pairs`): built once per
+    mesh, so that checking a deformation that moves a part of a large mesh
+    (:func:`created_intersections` with ``index``) costs in proportion to the moved part.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+    faces : (m, 3) int
+    """
+
+    def __init__(self, vertices, faces):
+        v, f = _as_mesh(vertices, faces)
+        centre, radius = _spheres(v, f)
+        self._index(centre, radius)
+        area = np.linalg.norm(_cross_of(v, f), axis=1)
+        self.median_area = float(np.median(area)) if len(area) else 0.0
+
+    @classmethod
+    def of_spheres(cls, centre: np.ndarray, radius: np.ndarray) -> TriangleSpheres:
+        """The index of given spheres (``median_area`` is then 0)."""
+        out = cls.__new__(cls)
+        out._index(centre, radius)
+        out.median_area = 0.0
+        return out
+
+    def _index(self, centre: np.ndarray, radius: np.ndarray) -> None:
+        self.centre, self.radius = centre, radius
+        size_class = _size_classes(radius)
+        order = np.argsort(size_class, kind="stable")
+        bounds = np.searchsorted(size_class[order], np.unique(size_class), side="left")
+        self.classes = np.split(order, bounds[1:]) if len(order) else []
+        self.trees = [cKDTree(centre[c]) for c in self.classes]
+        self.reach = [float(radius[c].max()) for c in self.classes]
+
+    def meeting(self, centre: np.ndarray, radius: np.ndarray) -> np.ndarray:
+        """Pairs ``(query, triangle)`` ``(k, 2)`` of query spheres and the index's spheres
+        that meet (centres no farther apart than the sum of the radii)."""
+        if len(centre) == 0 or not self.classes:
+            return np.zeros((0, 2), dtype=np.int64)
+        qclass = _size_classes(radius)
+        found = []
+        for k in np.unique(qclass):
+            rows = np.flatnonzero(qclass == k)
+            sub = cKDTree(centre[rows])
+            r_q = float(radius[rows].max())
+            for cls, tree, reach in zip(self.classes, self.trees, self.reach, strict=True):
+                m = sub.sparse_distance_matrix(tree, r_q + reach, output_type="ndarray")
+                if len(m):
+                    q, j = rows[m["i"]], cls[m["j"]]
+                    ok = np.linalg.norm(centre[q] - self.centre[j], axis=1) <= (
+                        radius[q] + self.radius[j]
+                    )
+                    found.append(np.stack([q[ok], j[ok]], axis=1))
+        if not found:
+            return np.zeros((0, 2), dtype=np.int64)
+        return np.concatenate(found).astype(np.int64)
+
+
+def _size_classes(radius: np.ndarray) -> np.ndarray:
+    typical = max(float(np.median(radius)), 1e-300) if len(radius) else 1.0
+    return np.floor(2.0 * np.log2(np.maximum(radius, typical) / typical)).astype(np.int64)
+
+
+def _cross_of(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    t = v[f]
+    return np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+
+
+def moved_faces(neutral, deformed, faces) -> np.ndarray:
+    """Indices of the triangles with a corner whose coordinates changed at all (exact)."""
+    v0, f = _as_mesh(neutral, faces)
+    v1, _ = _as_mesh(deformed, faces)
+    changed = np.flatnonzero(np.any(v1 != v0, axis=1))
+    if len(changed) == 0:
+        return np.zeros(0, dtype=np.int64)
+    mark = np.zeros(len(v0), dtype=bool)
+    mark[changed] = True
+    return np.flatnonzero(mark[f].any(axis=1))
+
+
+def _pairs_near_moved(v1, f, wanted, changed, index: TriangleSpheres) -> np.ndarray:
+    """:func:`candidate_pairs` ``(v1, f, wanted)`` from the index of the neutral pose:
+    ``changed`` (sorted indices, a superset of ``wanted``'s) are the only triangles whose
+    sphere differs from the index's. Every pair of triangles that cross is among the pairs
+    returned, so :func:`intersecting_pairs` on them gives the same answer."""
+    c_m, r_m = _spheres(v1, f[changed])
+    # unchanged triangles that may meet a changed one: in the changed ones' box, widened
+    reach = float(r_m.max()) + float(index.radius.max())
+    lo = c_m.min(axis=0) - reach
+    hi = c_m.max(axis=0) + reach
+    box = ((index.centre >= lo) & (index.centre <= hi)).all(axis=1)
+    box[changed] = False
+    near = np.flatnonzero(box)
+    ids = np.concatenate([changed, near])
+    centre = np.concatenate([c_m, index.centre[near]])
+    radius = np.concatenate([r_m, index.radius[near]])
+    local = _broadphase.grid_pairs(centre, radius, f[ids], wanted[ids])
+    pairs = np.sort(ids[local], axis=1)
+    key = np.unique(pairs[:, 0] * len(f) + pairs[:, 1])
+    return np.stack([key // len(f), key % len(f)], axis=1)
+
+
+def created_intersections(
+    neutral,
+    deformed,
+    faces,
+    moved_tolerance: float = 0.0,
+    index: TriangleSpheres | None = None,
+) -> np.ndarray:
     """Triangles that cross another in ``deformed`` but did not cross it in ``neutral``.
 
     Only pairs with a triangle that moved (a corner displaced by more than
     ``moved_tolerance``) can be new, so only those are tested. Returns the sorted indices of
     the triangles in such new pairs.
+
+    ``index``: :class:`TriangleSpheres` of ``neutral`` (cached by the mesh that owns it,
+    :attr:`app.core.mesh.TriMesh.triangle_spheres`); with it the broad phase visits only the
+    moved triangles and their neighbours instead of the whole mesh (the same answer).
     """
     v0, f = _as_mesh(neutral, faces)
     v1, _ = _as_mesh(deformed, faces)
-    moved_vertex = np.linalg.norm(v1 - v0, axis=1) > moved_tolerance
-    moved = moved_vertex[f].any(axis=1)
-    if not moved.any():
-        return np.zeros(0, dtype=np.int64)
-    now = intersecting_pairs(v1, f, among=moved)
+    if index is not None:
+        changed = moved_faces(v0, v1, f)
+        if len(changed) == 0:
+            return np.zeros(0, dtype=np.int64)
+        c = np.unique(f[changed])
+        moved_vertex = np.zeros(len(v0), dtype=bool)
+        moved_vertex[c] = np.linalg.norm(v1[c] - v0[c], axis=1) > moved_tolerance
+        moved = np.zeros(len(f), dtype=bool)
+        moved[changed] = moved_vertex[f[changed]].any(axis=1)
+        if not moved.any():
+            return np.zeros(0, dtype=np.int64)
+        now = intersecting_pairs(v1, f, pairs=_pairs_near_moved(v1, f, moved, changed, index))
+    else:
+        moved_vertex = np.linalg.norm(v1 - v0, axis=1) > moved_tolerance
+        moved = moved_vertex[f].any(axis=1)
+        if not moved.any():
+            return np.zeros(0, dtype=np.int64)
+        now = intersecting_pairs(v1, f, among=moved)
     if len(now) == 0:
         return np.zeros(0, dtype=np.int64)
     before = triangles_intersect(v0[f[now[:, 0]]], v0[f[now[:, 1]]])

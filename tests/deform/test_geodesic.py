@@ -164,3 +164,50 @@ def test_polyline_length():
         polyline_length([1.0, 2.0, 3.0])
     with pytest.raises(ValueError, match="finite"):
         polyline_length([[0, 0, 0], [np.inf, 0, 0]])
+
+
+def _library_pairs():
+    from app.core.resources import DEFAULT_LIBRARY
+    from app.model.library import load_library
+
+    lib = load_library(DEFAULT_LIBRARY)
+    # the tangential measures' pairs and, for more cases, every other measure's first two
+    return sorted({tuple(m.landmarks[:2]) for m in lib.measures if len(m.landmarks) >= 2})
+
+
+@pytest.mark.parametrize("model", ["base_face", "cat_head", "suzanne", "lee_perry_smith"])
+def test_local_paths_equal_the_whole_mesh_solver(model):
+    """A path solved on the piece of the surface around its ends (what meshes above
+    ``LOCAL_ABOVE`` triangles do) is the whole mesh's path, on every tangential measure of
+    the default library and on every bundled model."""
+    from app.core.resources import MODELS
+    from app.jobs import load_character
+
+    char = load_character(MODELS / f"{model}.obj")
+    v, f = char.mesh.vertices, char.mesh.faces
+    whole = GeodesicPaths(v, f, local_above=10**9)
+    local = GeodesicPaths(v, f, local_above=0)
+    pairs = _library_pairs()
+    assert len(pairs) >= 20
+    used_local = 0
+    for a, b in pairs:
+        pa, pb = char.point(a), char.point(b)
+        try:
+            ref = whole.path(pa, pb)
+        except ValueError:  # on two parts of the mesh (Suzanne's eyes): the same refusal
+            with pytest.raises(ValueError, match="different connected components"):
+                local.path(pa, pb)
+            continue
+        got = local.path(pa, pb)
+        va, vb = local.nearest_vertex(pa), local.nearest_vertex(pb)
+        used_local += local._solver_would_build and (
+            va == vb or local._local_path(va, vb) is not None
+        )
+        assert got.shape == ref.shape, (a, b)
+        np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12 * char.frame.scale)
+    # the solver refuses Suzanne (a duplicate half-edge) and the scan (a stray vertex):
+    # there every path follows the edges, as on the whole mesh; elsewhere most were solved
+    # on a piece (the rest span more than half of these small meshes)
+    builds = GeodesicPaths(v, f, local_above=10**9)._solver is not None
+    assert local._solver_would_build == builds == (model in ("base_face", "cat_head"))
+    assert used_local >= len(pairs) // 2 if builds else used_local == 0

@@ -127,3 +127,33 @@ def test_only_intersections_the_deformation_creates_count():
     v2[2 * len(v) :] -= [7.5, 0, 0]  # at x = 2.5: into the second (x = 1), not the first
     new = created_intersections(v0, v2, f0)
     assert len(new) > 0 and (new >= len(f)).all()
+
+
+def test_indexed_check_equals_the_whole_mesh_check():
+    """With the neutral's cached spheres (the grid broad phase over the moved triangles and
+    their neighbours) the same triangles are found as by the whole-mesh KD-tree broad phase,
+    and ``folded_faces`` restricted to the moved triangles gives the same mask."""
+    from app.deform.geometry import folded_faces
+    from app.deform.intersect import TriangleSpheres, moved_faces
+
+    s = trimesh.creation.icosphere(subdivisions=4)
+    v0, f = np.asarray(s.vertices), np.asarray(s.faces, dtype=np.int64)
+    index = TriangleSpheres(v0, f)
+    rng = np.random.default_rng(3)
+    found = 0
+    for trial in range(6):
+        # a bump pushed through the far side on part of the sphere, and noise elsewhere
+        c = v0[rng.integers(len(v0))]
+        w = np.clip(1 - np.linalg.norm(v0 - c, axis=1) / (0.4 + 0.1 * trial), 0, 1) ** 2
+        v1 = v0 - (1.2 + 0.3 * trial) * w[:, None] * c
+        v1[: 30 * trial] += rng.normal(scale=0.02, size=(30 * trial, 3))
+        ref = created_intersections(v0, v1, f, 1e-9)
+        got = created_intersections(v0, v1, f, 1e-9, index=index)
+        np.testing.assert_array_equal(got, ref)
+        found += len(ref)
+        moved = moved_faces(v0, v1, f)
+        np.testing.assert_array_equal(
+            folded_faces(v0, v1, f, moved, index.median_area), folded_faces(v0, v1, f)
+        )
+    assert found > 50  # the deformations did pierce the surface
+    assert len(created_intersections(v0, v0.copy(), f, index=index)) == 0

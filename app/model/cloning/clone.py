@@ -10,7 +10,7 @@ import numpy as np
 
 from app.core.errors import InputError
 from app.deform.geometry import folded_faces
-from app.deform.intersect import created_intersections
+from app.deform.intersect import created_intersections, moved_faces
 from app.deform.measures import (
     MeasureRefused,
     check_proportionable,
@@ -162,8 +162,12 @@ def surface_damage(target: Character, vertices: np.ndarray) -> tuple[int, int, i
     :data:`AT_OPENING` iod of an opening's line (:data:`OPENING_LINES`), where the lips or the
     lids press through each other rather than the surface piercing itself elsewhere."""
     mesh = target.mesh
-    folded = int(folded_faces(mesh.vertices, vertices, mesh.faces).sum())
-    crossing = created_intersections(mesh.vertices, vertices, mesh.faces, 1e-9 * target.frame.scale)
+    index = mesh.triangle_spheres  # cached: the checks cost in proportion to what moved
+    moved = moved_faces(mesh.vertices, vertices, mesh.faces)
+    folded = int(folded_faces(mesh.vertices, vertices, mesh.faces, moved, index.median_area).sum())
+    crossing = created_intersections(
+        mesh.vertices, vertices, mesh.faces, 1e-9 * target.frame.scale, index=index
+    )
     centres = mesh.vertices[mesh.faces[crossing]].mean(axis=1)
     near = _distance_to_lines(centres, target) <= AT_OPENING * target.frame.scale
     return folded, int(len(crossing)), int(near.sum())
