@@ -63,6 +63,14 @@ def add_arguments(p) -> None:
         "off by default)",
     )
     p.add_argument(
+        "--jobs",
+        type=int,
+        default=1,
+        metavar="N",
+        help="fit the examples in N worker processes (default 1; the same library and "
+        "report, faster on a machine with cores to spare)",
+    )
+    p.add_argument(
         "--symmetry",
         choices=("auto", "on", "off"),
         default="auto",
@@ -114,6 +122,8 @@ def cmd_capture(args) -> int:
 
     if args.steps < 1:
         raise InputError(f"--steps must be >= 1, got {args.steps}")
+    if args.jobs < 1:
+        raise InputError(f"--jobs must be >= 1, got {args.jobs}")
     if args.max_zones is not None and args.max_zones < 1:
         raise InputError(f"--max-zones must be >= 1, got {args.max_zones}")
     out = Path(args.out)
@@ -155,7 +165,7 @@ def cmd_capture(args) -> int:
 
     try:
         lib, results = capture_library(
-            base, examples, measures, options, progress, name=args.name or out.stem
+            base, examples, measures, options, progress, name=args.name or out.stem, jobs=args.jobs
         )
     finally:
         bar.close()

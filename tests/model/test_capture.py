@@ -267,6 +267,30 @@ def test_command_line_capture(tmp_path, capsys):
     assert report["symmetry"] == "on" and report["expressions"][0]["symmetric"] is True
 
 
+def test_capture_jobs_gives_the_serial_library(tmp_path, capsys):
+    """``capture --jobs 2`` fits the examples in two worker processes: the library is the
+    serial run's byte for byte, and so is the report but for the seconds."""
+    names = ["--expression", "smile_L", "blink", "--max-zones", "4", "-q"]
+    serial, parallel = tmp_path / "serial.json", tmp_path / "parallel.json"
+    assert _capture_ict(serial, *names) == 0
+    assert _capture_ict(parallel, *names, "--jobs", "2") == 0
+    assert serial.read_bytes() == parallel.read_bytes().replace(b"parallel", b"serial")
+
+    def report(path):
+        doc = json.loads(path.with_name(path.stem + ".report.json").read_text())
+        doc.pop("library", None)
+        doc["summary"].pop("seconds")
+        for q in doc["expressions"]:
+            q.pop("seconds")
+        return doc
+
+    assert report(serial) == report(parallel)
+    in_file_order = ["blink", "smile_L"]
+    assert [e["expression"] for e in report(serial)["expressions"]] == in_file_order
+    assert _capture_ict(parallel, *names, "--jobs", "0") == 2
+    assert "--jobs" in capsys.readouterr().err
+
+
 def test_command_line_errors_are_one_line(tmp_path, capsys):
     code = main(["capture", "--examples", str(FIXTURE), "--out", str(tmp_path / "x.json")])
     assert code == 2

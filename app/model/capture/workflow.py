@@ -163,6 +163,66 @@ def capture_expression(
     return CaptureResult(expr, quality, verts, rec.refused, timings, res.rounds, field_, symmetric)
 
 
+# --- many examples in worker processes ---------------------------------------------------------
+
+_WORKER_SETUP: CaptureSetup | None = None
+
+
+def _start_worker(vertices, faces, mesh_name, landmarks, base_name, library) -> None:
+    """A worker process's one setup (the base's candidate zones, sides), built once."""
+    global _WORKER_SETUP
+    from app.core.mesh import TriMesh
+
+    base = Character(TriMesh(vertices, faces, mesh_name), landmarks, base_name)
+    _WORKER_SETUP = CaptureSetup(base, library)
+
+
+def _capture_in_worker(name: str, example: np.ndarray, options: CaptureOptions) -> CaptureResult:
+    assert _WORKER_SETUP is not None
+    return capture_expression(_WORKER_SETUP, name, example, options)
+
+
+def _capture_parallel(base, examples, library, opt, progress, jobs) -> list[CaptureResult]:
+    """:func:`capture_expression` of each example in ``jobs`` worker processes (each builds
+    the setup once). Every worker runs the same code on the same inputs as one process does,
+    so the results are the same; progress counts finished examples."""
+    import multiprocessing as mp
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    per = opt.iterations
+    total = len(examples) * per
+    mesh = base.mesh
+    init = (mesh.vertices, mesh.faces, mesh.name, base.landmarks, base.name, library)
+    # spawn, not fork: a fork of a process with threads (a GUI, a progress monitor) can hang
+    with ProcessPoolExecutor(
+        min(jobs, len(examples)),
+        mp_context=mp.get_context("spawn"),
+        initializer=_start_worker,
+        initargs=init,
+    ) as pool:
+        futures = {
+            pool.submit(_capture_in_worker, n, np.asarray(v), opt): i
+            for i, (n, v) in enumerate(examples)
+        }
+        results: list[CaptureResult | None] = [None] * len(examples)
+        pending = set(futures)
+        done_count = 0
+        if progress is not None and progress(0, total, examples[0][0]) is False:
+            pool.shutdown(cancel_futures=True)
+            raise Cancelled()
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done:
+                i = futures[fut]
+                results[i] = fut.result()  # a worker's InputError comes through as it is
+                done_count += 1
+                label = examples[i][0]
+                if progress is not None and progress(done_count * per, total, label) is False:
+                    pool.shutdown(cancel_futures=True)
+                    raise Cancelled()
+    return [r for r in results if r is not None]
+
+
 def capture_library(
     base: Character,
     examples: list[tuple[str, np.ndarray]],
@@ -170,6 +230,7 @@ def capture_library(
     options: CaptureOptions | None = None,
     progress: Progress | None = None,
     name: str = "captured",
+    jobs: int = 1,
 ) -> tuple[Library, list[CaptureResult]]:
     """Capture every example; return a library and the per-expression results.
 
@@ -179,6 +240,9 @@ def capture_library(
     warp evaluations (``total`` = examples x the per-expression budget) and ``label`` the
     expression being fitted; returning ``False`` cancels with :class:`Cancelled`
     before anything is returned, so there is nothing half-done to undo.
+
+    ``jobs`` > 1 fits the examples in that many worker processes (the same results; progress
+    then advances per finished example).
     """
     opt = options or CaptureOptions()
     if not examples:
@@ -190,11 +254,15 @@ def capture_library(
         if n in seen:
             raise InputError(f"two examples are named {n!r}")
         seen.add(n)
+    if jobs < 1:
+        raise InputError(f"jobs must be >= 1, got {jobs}")
     setup = CaptureSetup(base, library)
     per = opt.iterations
     total = len(examples) * per
     results = []
-    for i, (n, verts) in enumerate(examples):
+    if jobs > 1 and len(examples) > 1:
+        results = _capture_parallel(base, examples, library, opt, progress, jobs)
+    for i, (n, verts) in enumerate(examples if not results else []):
 
         def inner(k, _budget, i=i, n=n):
             if progress is None:
