@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from app.cli.common import Command
-from app.model.openings import EYE_ANGLE, LOWER_ANGLE
+from app.model.opening_defaults import EYE_ANGLE, LOWER_ANGLE
 
 
 def add_arguments(p) -> None:

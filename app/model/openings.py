@@ -39,6 +39,7 @@ from app.model.landmarks import (
     reproject,
 )
 from app.model.library import library_from_dict
+from app.model.opening_defaults import EYE_ANGLE, LOWER_ANGLE
 
 #: The landmarks each opening needs.
 NEEDS = {
@@ -46,9 +47,6 @@ NEEDS = {
     "mouth": ("ch_r", "ch_l", "sto"),
 }
 FRAME = ("ex_r", "ex_l", "n")
-# How far the opened lids are turned apart by default (degrees): upper raised, lower lowered.
-EYE_ANGLE = 14.0
-LOWER_ANGLE = 4.0
 
 
 def _vertex(mesh: TriMesh, p: np.ndarray) -> int:

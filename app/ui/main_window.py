@@ -11,7 +11,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from PySide6.QtCore import QSettings, Qt
+from PySide6.QtCore import QSettings, Qt, QTimer
 from PySide6.QtGui import QCloseEvent
 from PySide6.QtWidgets import QApplication, QFileDialog, QLabel, QMainWindow, QMessageBox
 
@@ -48,6 +48,7 @@ class MainWindow(QMainWindow):
         recovery_dir: Path | None = None,
         thumbnails: bool = True,
         autosave_ms: int = AUTOSAVE_MS,
+        quick_start: bool = False,
     ):
         super().__init__()
         self.settings = settings if settings is not None else QSettings(ORG_NAME, "app")
@@ -69,7 +70,10 @@ class MainWindow(QMainWindow):
         self.files = ProjectFiles(self, self.settings, self.recovery_dir)
         self.exporter = Exporter(self, self.settings)
         layout.build_views(self)
-        self._default_state = layout.build_docks(self, self._thumbnails)
+        # quick_start (python main.py): what the first window can do without (the library's
+        # states and thumbnails) waits until it is on the screen (see showEvent)
+        self._quick_start = quick_start
+        self._default_state = layout.build_docks(self, self._thumbnails, deferred=quick_start)
         actions.build_actions(self)
         actions.build_menus(self)
         layout.build_toolbar(self)
@@ -81,6 +85,20 @@ class MainWindow(QMainWindow):
         layout.restore_layout(self, self.settings)
         self.files.update_title()
         self.files.start_autosave(autosave_ms)
+
+    def showEvent(self, event) -> None:  # noqa: N802 (Qt's name)
+        super().showEvent(event)
+        if self._quick_start:
+            self._quick_start = False
+            self._when_exposed(self.library.start)
+
+    def _when_exposed(self, then, tries: int = 100) -> None:
+        """Run ``then`` once the native window is mapped and painted (or after a second)."""
+        handle = self.windowHandle()
+        if tries <= 0 or (handle is not None and handle.isExposed()):
+            QTimer.singleShot(0, then)
+        else:
+            QTimer.singleShot(10, lambda: self._when_exposed(then, tries - 1))
 
     def _connect(self) -> None:
         d, views, scene, files = self.doc, self.views, self.scene, self.files
@@ -315,7 +333,7 @@ def run(project_path: str | None = None) -> int:
         except InputError as exc:
             QMessageBox.critical(None, APP_NAME, str(exc))
             return 1
-    win = MainWindow(project)
+    win = MainWindow(project, quick_start=True)
     _install_excepthook(win)
     win.show()
     if missing_mesh_path is not None:

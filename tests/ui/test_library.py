@@ -80,6 +80,22 @@ def test_thumbnails_are_rendered(window_factory, project, qtbot):
     assert arr.std() > 10  # a rendered face, not a flat placeholder
 
 
+def test_quick_start_fills_states_and_thumbnails_once_the_window_is_shown(
+    window_factory, project, qtbot
+):
+    """What ``python main.py`` does: the library's states and thumbnails wait for the window
+    to be on the screen, then fill in without being asked."""
+    win = window_factory(project, thumbnails=True, show=False, quick_start=True)
+    lib = win.library
+    assert lib.row("smile").state.text() == "" and lib.thumbnails_pending()
+    qtbot.wait(50)
+    assert lib.thumbnails_pending()  # nothing happens before the window is shown
+    win.show()
+    qtbot.waitUntil(lambda: not lib.thumbnails_pending(), timeout=20000)
+    assert lib.row("smile").state.text().startswith("not recorded")
+    assert lib.row("smile").thumb.pixmap().toImage().width() > 0
+
+
 def test_record_proportions_then_a_rule_edit_makes_them_out_of_date(window):
     win = window
     lib = win.library

@@ -115,7 +115,12 @@ class LibraryPanel(QWidget):
     job_started = Signal(object)  # a Job the window keeps (and stops when it closes)
 
     def __init__(
-        self, doc: Document, preview: Preview, thumbnails=None, parent: QWidget | None = None
+        self,
+        doc: Document,
+        preview: Preview,
+        thumbnails=None,
+        parent: QWidget | None = None,
+        deferred: bool = False,
     ):
         super().__init__(parent)
         self.doc = doc
@@ -234,7 +239,19 @@ class LibraryPanel(QWidget):
         doc.models_changed.connect(lambda: self.rebuild(keep=True))
         preview.weights_changed.connect(self._sync_sliders)
         preview.clones_changed.connect(self._update_states)
+        # With ``deferred`` (the application's start) the rows' states (a recording of each
+        # expression on the base) and the thumbnails wait for :meth:`start`, once the window
+        # is on the screen.
+        self._started = not deferred
         self.rebuild()
+
+    def start(self) -> None:
+        """Fill in what the deferred start left out: the rows' states and the thumbnails."""
+        if self._started:
+            return
+        self._started = True
+        self._update_states()
+        self._queue_thumbnails()
 
     # -- list ---------------------------------------------------------------------------------
     def names(self) -> list[str]:
@@ -276,8 +293,9 @@ class LibraryPanel(QWidget):
             self.list.setCurrentRow(-1)
         self.list.blockSignals(False)
         self._sync_sliders()
-        self._update_states()
-        self._queue_thumbnails()
+        if self._started:
+            self._update_states()
+            self._queue_thumbnails()
         if self.selected() != prev:
             self._current_changed()
 
@@ -338,6 +356,8 @@ class LibraryPanel(QWidget):
         return "recorded" if same else "out of date"
 
     def _update_states(self) -> None:
+        if not self._started:
+            return
         target = self.doc.target
         kept = set(self.doc.project.residuals.names(self.doc.library))
         self.residuals.setEnabled(bool(kept) or self.residuals.isChecked())
@@ -386,7 +406,7 @@ class LibraryPanel(QWidget):
         )
 
     def _queue_thumbnails(self) -> None:
-        if self.thumbnails is None:
+        if self.thumbnails is None or not self._started:
             return
         self._thumb_queue = []
         for name, row in self._rows.items():
@@ -443,7 +463,7 @@ class LibraryPanel(QWidget):
             self._thumb_timer.start()
 
     def thumbnails_pending(self) -> bool:
-        return bool(self._thumb_queue) or self._thumb_busy
+        return bool(self._thumb_queue) or self._thumb_busy or not self._started
 
     def stop_thumbnails(self) -> None:
         """Render no more thumbnails (the window is shutting down)."""

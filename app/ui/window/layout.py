@@ -49,7 +49,7 @@ def add_dock(win, title: str, name: str, widget: QWidget, area) -> QDockWidget:
     return d
 
 
-def build_docks(win, thumbnails) -> QByteArray:
+def build_docks(win, thumbnails, deferred: bool = False) -> QByteArray:
     """The panels and their docks (``win.landmarks``, ``win.landmarks_dock``, ...); returns
     the default layout (see :func:`reset_layout`)."""
     L, R, B = (
@@ -58,7 +58,7 @@ def build_docks(win, thumbnails) -> QByteArray:
         Qt.DockWidgetArea.BottomDockWidgetArea,
     )
     win.landmarks = LandmarkPanel(win.doc, start_job=win.tasks.start_job)
-    win.library = LibraryPanel(win.doc, win.preview, thumbnails)
+    win.library = LibraryPanel(win.doc, win.preview, thumbnails, deferred=deferred)
     win.rules = RuleEditor(win.doc)
     win.measures = MeasuresPanel(win.doc)
     win.residuals = ResidualsPanel()
