@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from app.deform._arrays import unique
+
 try:
     import numba
 except ImportError:  # pragma: no cover - numba is a pinned dependency
@@ -108,5 +110,5 @@ def grid_pairs(centre: np.ndarray, radius: np.ndarray, faces: np.ndarray, wanted
     n = _pairs(starts, owner, c, r, f, w, out, False)
     out = np.empty((n, 2), dtype=np.int64)
     _pairs(starts, owner, c, r, f, w, out, True)
-    key = np.unique(out[:, 0] * t + out[:, 1])  # a pair in several cells comes once
+    key = unique(out[:, 0] * t + out[:, 1])  # a pair in several cells comes once
     return np.stack([key // t, key % t], axis=1)

@@ -15,6 +15,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
+from app.deform._arrays import unique
 from app.deform._checks import as_points, as_vec3
 from app.deform.geometry import edges
 
@@ -73,7 +74,13 @@ class GeodesicPaths:
     #: its two ends (:meth:`_local_path`) instead of building the solver on the whole mesh.
     LOCAL_ABOVE = 100_000
 
-    def __init__(self, vertices: np.ndarray, faces: np.ndarray, local_above: int | None = None):
+    def __init__(
+        self,
+        vertices: np.ndarray,
+        faces: np.ndarray,
+        local_above: int | None = None,
+        edges: np.ndarray | None = None,
+    ):
         v = np.array(vertices, dtype=np.float64)
         f = np.array(faces)
         if v.ndim != 2 or v.shape[1] != 3 or len(v) == 0:
@@ -93,13 +100,16 @@ class GeodesicPaths:
         self.faces = f
         self._solver_error: str | None = None
         self.local_above = self.LOCAL_ABOVE if local_above is None else int(local_above)
+        # the unique edges (app.deform.geometry.edges), when the caller has them cached
+        self._edges = None if edges is None else np.asarray(edges, dtype=np.int64)
 
     # The expensive structures are built lazily and once: a measure set asks many paths.
 
     @cached_property
     def _surface_vertices(self) -> np.ndarray:
         """Indices of vertices that are on some face; a stray vertex is not on the surface."""
-        return np.unique(self.faces)
+        used = np.bincount(self.faces.ravel(), minlength=len(self.vertices)) > 0
+        return np.flatnonzero(used)  # = np.unique(faces), in linear time
 
     @cached_property
     def _tree(self) -> cKDTree:
@@ -227,42 +237,41 @@ class GeodesicPaths:
         half = np.sort(f[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2) @ np.array([n, 1]))
         if len(half) > 1 and (half[1:] == half[:-1]).any():
             return False
-        degree = np.bincount(edges(f).ravel(), minlength=n)  # neighbours of each vertex
+        e = self._edges if self._edges is not None else edges(f)
+        degree = np.bincount(e.ravel(), minlength=n)  # neighbours of each vertex
         around = np.bincount(f.ravel(), minlength=n)  # triangles around it
         # a fan of k triangles has k + 1 neighbours (open) or k (closed); more: several fans
         gap = degree - around
         return bool(((gap == 0) | (gap == 1)).all())
-
-    @cached_property
-    def _longest_edge(self) -> float:
-        t = self.vertices[self.faces]
-        return float(np.linalg.norm(t - np.roll(t, 1, axis=1), axis=2).max())
 
     def _local_path(self, va: int, vb: int) -> np.ndarray | None:
         """The path from vertex ``va`` to ``vb`` solved on the part of the mesh that can hold
         it, or ``None`` (then the whole mesh's solver answers).
 
         The part is the triangles with a corner in the ellipsoid ``|v - a| + |v - b| <= f d``
-        (``d = |a - b|``) widened by a few of the longest edges. Along the surface no path is
+        (``d = |a - b|``) widened by a few of the longest edges there. Along the surface no path is
         shorter than the straight line, so every vertex of an edge path of length ``L`` lies in
         the ellipsoid of ``L``: when the shortest edge path found on the part is shorter than
         the part's ellipsoid, the whole mesh's shortest edge path (the flips' start, never
         longer) lies in it too, and the flips, which only shorten the path and change the
         triangles along it, stay inside the widening. The answer is then the whole mesh's
-        (a test compares them), at the cost of the part. ``f`` is tried at 1.5 and 3.
+        (a test compares them), at the cost of the part. ``f`` is tried at 1.15, 1.5 and 3.
         """
         v, f = self.vertices, self.faces
         pa, pb = v[va], v[vb]
         d = float(np.linalg.norm(pa - pb))
-        margin = 6.0 * self._longest_edge
         ends = np.linalg.norm(v - pa, axis=1) + np.linalg.norm(v - pb, axis=1)
-        for factor in (1.5, 3.0):
+        for factor in (1.15, 1.5, 3.0):
+            t = v[f[(ends[f] <= factor * d).any(axis=1)]]
+            if len(t) == 0:
+                continue
+            margin = 6.0 * float(np.linalg.norm(t - np.roll(t, 1, axis=1), axis=2).max())
             reach = factor * d + margin
             if len(v) and reach >= ends.max():
                 return None  # the part would be the whole mesh
             inside = ends <= reach
             faces = f[inside[f].any(axis=1)]
-            used = np.unique(faces)
+            used = unique(faces)
             if len(faces) > len(f) // 2:
                 return None
             sub_faces = np.searchsorted(used, faces)

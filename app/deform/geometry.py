@@ -27,6 +27,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from app.deform._arrays import unique
+
 #: Nearest vertices whose triangles :func:`snap_points` searches.
 SNAP_NEIGHBOURS = 24
 
@@ -180,7 +182,7 @@ def edges(faces) -> np.ndarray:
         Lower index first, sorted by the lower then the higher index.
     """
     keys, n = _edge_keys(faces)
-    k = np.unique(keys)
+    k = unique(keys)
     return np.stack([k // n, k % n], axis=1)
 
 
@@ -406,7 +408,7 @@ def surface_index(
     when given."""
     v, f = _mesh(vertices, faces)
     tree = cKDTree(v) if tree is None else tree
-    used = np.unique(f)
+    used = unique(f)
     # The KD-tree over all vertices serves when every vertex is on a face; a stray vertex must
     # not be taken for the nearest surface point.
     if len(used) == len(v):
@@ -505,7 +507,7 @@ def closest_points(
     offsets = np.arange(len(pair_q)) - np.repeat(np.cumsum(n_faces_at) - n_faces_at, n_faces_at)
     pair_t = corner_faces[np.repeat(indptr[flat_v], n_faces_at) + offsets]
     m = len(f)
-    key = np.unique(pair_q * m + pair_t)
+    key = unique(pair_q * m + pair_t)
     qid, tid = key // m, key % m
     first, closest, bary = _nearest_of_pairs(v, f, q, qid, tid)
     return closest[first], tid[first], bary[first]
@@ -537,7 +539,7 @@ def snap_points(
     counts = (indptr[near + 1] - indptr[near]).sum(axis=1)
     pair_q = np.repeat(np.arange(len(q)), counts)
     m = len(f)
-    key = np.unique(pair_q * m + faces_around(index.adjacency, near.ravel()))
+    key = unique(pair_q * m + faces_around(index.adjacency, near.ravel()))
     qid, tid = key // m, key % m
     first, closest, bary = _nearest_of_pairs(v, f, q, qid, tid)
     out_p, out_t, out_b = (

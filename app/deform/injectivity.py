@@ -69,6 +69,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from app.deform._arrays import unique
 from app.deform.warp import Zone, warp
 
 #: Largest ``|df/ds|`` of each falloff (:mod:`app.deform.falloff`): linear 1; smoothstep
@@ -346,7 +347,7 @@ def plan_mesh(
     used = [b for b in bands if b is not None and len(b)]
     if not used:
         return plan_steps(zones, steps, None, hard, margin, max_steps, tight)
-    band_points = np.unique(np.concatenate(used).ravel())
+    band_points = unique(np.concatenate(used).ravel())
     index = np.full(len(v), -1, dtype=np.int64)
     index[band_points] = np.arange(len(band_points))
     band_w = [None if w is None else np.asarray(w)[band_points] for w in weights]

@@ -18,6 +18,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from app.deform import _broadphase
+from app.deform._arrays import unique
 
 # Signed distances below this share of the pair's size count as on the plane.
 _EPS = 1e-12
@@ -291,7 +292,7 @@ def _pairs_near_moved(v1, f, wanted, changed, index: TriangleSpheres) -> np.ndar
     radius = np.concatenate([r_m, index.radius[near]])
     local = _broadphase.grid_pairs(centre, radius, f[ids], wanted[ids])
     pairs = np.sort(ids[local], axis=1)
-    key = np.unique(pairs[:, 0] * len(f) + pairs[:, 1])
+    key = unique(pairs[:, 0] * len(f) + pairs[:, 1])
     return np.stack([key // len(f), key % len(f)], axis=1)
 
 
@@ -318,7 +319,7 @@ def created_intersections(
         changed = moved_faces(v0, v1, f)
         if len(changed) == 0:
             return np.zeros(0, dtype=np.int64)
-        c = np.unique(f[changed])
+        c = unique(f[changed])
         moved_vertex = np.zeros(len(v0), dtype=bool)
         moved_vertex[c] = np.linalg.norm(v1[c] - v0[c], axis=1) > moved_tolerance
         moved = np.zeros(len(f), dtype=bool)
@@ -335,4 +336,4 @@ def created_intersections(
     if len(now) == 0:
         return np.zeros(0, dtype=np.int64)
     before = triangles_intersect(v0[f[now[:, 0]]], v0[f[now[:, 1]]])
-    return np.unique(now[~before])
+    return unique(now[~before])

@@ -29,6 +29,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from app.deform import _kernel
+from app.deform._arrays import unique
 from app.deform._checks import as_points, as_vec3
 from app.deform.falloff import FALLOFF_CODES, FALLOFFS, falloff_weight
 
@@ -220,15 +221,56 @@ def _check_steps(steps) -> int:
     return int(steps)
 
 
-def _check_weights(weights, n_zones: int, n_points: int) -> list:
+class LazyWeights:
+    """Restriction weights of one zone evaluated only at the points the warp asks about.
+
+    ``LazyWeights(n, fn)`` stands for an ``(n,)`` array whose values at indices ``ids`` are
+    ``fn(ids)`` (finite, within [0, 1]); each value is computed once. The culled warp asks
+    only about its candidates, so a restricted zone on a large mesh costs in proportion to the
+    points near it, not to the mesh (``app.model.cloning.record.apply_expression``).
+    """
+
+    def __init__(self, n: int, fn):
+        self.shape = (int(n),)
+        self._fn = fn
+        self._values = np.full(int(n), np.nan)
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def __getitem__(self, ids) -> np.ndarray:
+        ids = np.arange(self.shape[0])[ids] if not isinstance(ids, np.ndarray) else ids
+        ids = np.asarray(ids, dtype=np.int64)
+        todo = ids[np.isnan(self._values[ids])]
+        if len(todo):
+            todo = unique(todo)
+            got = np.asarray(self._fn(todo), dtype=np.float64)
+            if got.shape != todo.shape or not np.isfinite(got).all():
+                raise ValueError("restriction weights must be finite, one per point asked")
+            if len(got) and (got.min() < 0 or got.max() > 1):
+                raise ValueError("restriction weights must be within [0, 1]")
+            self._values[todo] = got
+        return self._values[ids]
+
+
+def _check_weights(weights, n_zones: int, n_points: int, lazy: bool = False) -> list:
+    """The weights as a list (``None`` per unrestricted zone); :class:`LazyWeights` are kept
+    as they are with ``lazy``, else evaluated everywhere."""
     if weights is None:
         return [None] * n_zones
     if len(weights) != n_zones:
         raise ValueError(f"got {len(weights)} restriction weights for {n_zones} zones")
-    out: list[np.ndarray | None] = []
+    out: list = []
     for i, w in enumerate(weights):
         if w is None:
             out.append(None)
+            continue
+        if isinstance(w, LazyWeights):
+            if w.shape != (n_points,):
+                raise ValueError(
+                    f"restriction weight {i} must have shape ({n_points},), got {w.shape}"
+                )
+            out.append(w if lazy else w[np.arange(n_points)])
             continue
         arr = np.asarray(w, dtype=np.float64)
         if arr.shape != (n_points,):
@@ -573,9 +615,10 @@ def warp(points, zones: Sequence[Zone], steps: int, weights=None, tree=None) -> 
     zones : sequence of Zone
     steps : int
         The step count ``N`` (>= 1). ``N = 1`` is the paper's one-shot Figure 6.
-    weights : sequence of ((n,) float in [0, 1] or None), optional
+    weights : sequence of ((n,) float in [0, 1], LazyWeights or None), optional
         Restriction weight per zone and point, evaluated on the neutral positions; it
         multiplies the falloff, so 0 means the zone cannot move that point.
+        :class:`LazyWeights` are evaluated at the points a zone may reach only.
     tree : GridIndex or scipy.spatial.cKDTree, optional
         A spatial index over ``points``, built once per mesh (``TriMesh.warp_index``); a
         :class:`GridIndex` is built on demand for large inputs.
@@ -591,14 +634,17 @@ def warp(points, zones: Sequence[Zone], steps: int, weights=None, tree=None) -> 
     for z in zones:
         if not isinstance(z, Zone):
             raise ValueError(f"expected Zone objects, got {type(z).__name__}")
-    weights = _check_weights(weights, len(zones), len(pts))
+    weights = _check_weights(weights, len(zones), len(pts), lazy=True)
     out = pts.copy()
     if not zones or len(pts) == 0:
         return out
     if tree is None and len(pts) * len(zones) <= _DENSE_MAX_PAIRS:
         dense_w = None
         if any(w is not None for w in weights):
-            dense_w = np.stack([np.ones(len(pts)) if w is None else w for w in weights])
+            every = np.arange(len(pts))
+            dense_w = np.stack(
+                [np.ones(len(pts)) if w is None else np.asarray(w[every]) for w in weights]
+            )
         return warp_dense(pts, ZoneArrays.from_zones(zones), steps, dense_w)[0]
     if tree is None and len(pts) > _BRUTE_FORCE_MAX:
         tree = GridIndex(pts)

@@ -15,6 +15,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from app.core.errors import InputError
 from app.core.mesh import TriMesh
+from app.deform._arrays import unique
 from app.deform.falloff import falloff_weight
 from app.deform.features import slit_margins
 from app.deform.frame import DegenerateFrameError, FaceFrame, face_frame
@@ -31,6 +32,9 @@ CORNER_SHARE = 0.45
 # Two landmarks face each other across an opening when the way between them over the surface
 # is at least this many times their straight distance (see Character.opening_margins).
 DETOUR = 1.5
+# Above this many vertices the sides of a restriction are measured only as far over the surface
+# as the vertices asked about (Character.surface_side_at), not over the whole mesh.
+BOUNDED_ABOVE = 100_000
 
 
 class Character:
@@ -50,6 +54,7 @@ class Character:
         self.name = name or mesh.name
         self._polylines: dict[tuple, np.ndarray] = {}
         self._sides: dict[tuple, np.ndarray] = {}
+        self._bounded: dict[tuple, tuple[float, np.ndarray]] = {}  # see _bounded_distance
 
     # -- landmarks ---------------------------------------------------------------------------
     def has(self, code: str) -> bool:
@@ -79,7 +84,7 @@ class Character:
     # -- derived on the neutral surface ------------------------------------------------------
     @cached_property
     def geodesics(self) -> GeodesicPaths:
-        return GeodesicPaths(self.mesh.vertices, self.mesh.faces)
+        return GeodesicPaths(self.mesh.vertices, self.mesh.faces, edges=self.mesh.edges)
 
     def polyline(self, a: str, b: str) -> np.ndarray:
         """Surface polyline from landmark ``a`` to ``b`` on the neutral mesh, ``(k, 3)``."""
@@ -121,6 +126,62 @@ class Character:
                 q = qm + (1.0 - np.abs(qm)) * q
             self._sides[key] = q
         return self._sides[key]
+
+    def surface_side_at(self, closer_to: str, than: str, ids: np.ndarray) -> np.ndarray:
+        """:meth:`surface_side` at the vertices ``ids`` only, ``(k,)``: the same values.
+
+        On a large mesh the distances over the surface are then searched only as far as these
+        vertices need (:meth:`_bounded_distance`), not over the whole mesh; once the whole
+        field is known (or the mesh is small) it is read from it.
+        """
+        ids = np.asarray(ids, dtype=np.int64)
+        key = (closer_to, than)
+        if key in self._sides or self.mesh.n_vertices <= BOUNDED_ABOVE:
+            return self.surface_side(closer_to, than)[ids]
+        need = unique(ids)
+        da = self._bounded_distance(("distance", closer_to), need)
+        db = self._bounded_distance(("distance", than), need)
+        q = self._side_from(da[ids], db[ids])
+        margins = self.opening_margins(closer_to, than)
+        if margins is not None:
+            dm = [self._bounded_distance(("middle", m.tobytes()), need, m) for m in margins]
+            qm = self._side_from(dm[0][ids], dm[1][ids])
+            q = qm + (1.0 - np.abs(qm)) * q
+        return q
+
+    def _bounded_distance(self, key, need: np.ndarray, margin=None) -> np.ndarray:
+        """The distance field of ``key`` (``("distance", code)``: from landmark ``code``'s
+        triangle; ``("middle", ...)``: from :meth:`_middle` of ``margin``), exact at least at
+        the vertices ``need``: Dijkstra stops at a limit (every vertex nearer than the limit
+        gets its exact distance, the others inf), doubled until every needed vertex is
+        reached, then unlimited (a vertex on another part is never reached). Kept per key with
+        its limit; a later call that needs farther vertices searches farther."""
+        full = self._sides.get(key) if key[0] == "distance" else None
+        if full is not None:
+            return full
+        sources = self._source_vertices(key[1]) if margin is None else self._middle(margin)
+        v = self.mesh.vertices
+        got = self._bounded.get(key)
+        if got is not None and np.isfinite(got[1][need]).all():
+            return got[1]
+        start = got[0] * 2.0 if got is not None else None
+        if start is None:
+            reach = np.linalg.norm(v[need][:, None, :] - v[sources][None], axis=2).min(axis=1)
+            start = 2.0 * float(reach.max()) + 4.0 * self.mesh.longest_edge
+        limit = start
+        for _ in range(4):
+            d = dijkstra(
+                self._edge_graph, directed=False, indices=sources, min_only=True, limit=limit
+            )
+            if np.isfinite(d[need]).all():
+                self._bounded[key] = (limit, d)
+                return d
+            limit *= 2.0
+        d = self._distance_from(sources)
+        if key[0] == "distance":
+            self._sides[key] = d
+        self._bounded[key] = (np.inf, d)
+        return d
 
     def _middle(self, margin: np.ndarray) -> np.ndarray:
         """The vertices of a margin farther than CORNER_SHARE of the slit from its corners.
@@ -188,10 +249,12 @@ class Character:
                 best = (d, loop)
         if best is None:
             return None
-        to_a, to_b = (
-            np.where(np.isfinite(d), d, np.nan)
-            for d in (self._distance_to(closer_to), self._distance_to(than))
-        )
+        if self.mesh.n_vertices > BOUNDED_ABOVE:  # read below at these vertices only
+            need = unique(np.concatenate([self._source_vertices(than), best[1]]))
+            fields = [self._bounded_distance(("distance", c), need) for c in (closer_to, than)]
+        else:
+            fields = [self._distance_to(closer_to), self._distance_to(than)]
+        to_a, to_b = (np.where(np.isfinite(d), d, np.nan) for d in fields)
         if not np.nanmin(to_a[self._source_vertices(than)]) >= DETOUR * sep:
             return None  # the surface runs straight from one to the other: nothing between
         arcs = slit_margins(v, self.mesh.faces, best[1])
@@ -286,10 +349,9 @@ class Character:
         exact); other points take the side of their nearest vertex.
         """
         if res.kind == "surface":
-            q = self.surface_side(*res.landmarks)
             if vertex_ids is None:
                 _, vertex_ids = self.mesh.kdtree.query(points)
-            q = q[vertex_ids]
+            q = self.surface_side_at(*res.landmarks, vertex_ids)
             if res.softness > 0:
                 keep = falloff_weight(
                     "smoothstep", np.clip((res.softness - q) / (2 * res.softness), 0.0, 1.0)

@@ -994,3 +994,25 @@ def test_dense_kernel_without_zones_or_points():
     assert np.array_equal(warp_dense(pts, arrays, 3), pts[None])
     arrays = ZoneArrays.from_zones([Zone([0, 0, 0], 1.0, [1, 0, 0])])
     assert warp_dense(np.zeros((0, 3)), arrays, 3).shape == (1, 0, 3)
+
+
+def test_lazy_weights_give_the_dense_weights_result_and_are_asked_near_the_zone_only():
+    """``LazyWeights`` (what apply_expression passes for restricted zones) warp exactly as the
+    same weights given whole, and the warp asks for them only at its candidates."""
+    from app.deform.warp import GridIndex, LazyWeights, Zone, warp
+
+    rng = np.random.default_rng(7)
+    pts = rng.uniform(-1, 1, size=(20000, 3))
+    dense = np.clip(0.5 + pts[:, 0], 0, 1)
+    asked = []
+
+    def fn(ids):
+        asked.append(len(ids))
+        return dense[ids]
+
+    zones = [Zone(center=np.zeros(3), radius=0.3, translation=np.array([0.1, 0.05, 0.0]))]
+    tree = GridIndex(pts)
+    ref = warp(pts, zones, 5, [dense], tree=tree)
+    got = warp(pts, zones, 5, [LazyWeights(len(pts), fn)], tree=tree)
+    np.testing.assert_array_equal(got, ref)
+    assert 0 < sum(asked) < len(pts) // 10

@@ -53,3 +53,39 @@ def test_without_an_opening_between_them_the_landmarks_decide():
         char.surface_side("li", "ls"),
         char._side_from(char._distance_to("li"), char._distance_to("ls")),
     )
+
+
+def test_sides_searched_only_as_far_as_asked_are_the_whole_fields(monkeypatch):
+    """What meshes above ``BOUNDED_ABOVE`` vertices do (here forced on the bundled models):
+    the sides of every surface restriction of the default library, asked at a few vertices
+    near the landmarks and at every vertex, equal the sides from the whole distance fields;
+    the search stops short of the whole mesh when the vertices asked are near."""
+    import app.model.character as character
+    from app.core.resources import MODELS
+    from app.jobs import load_character, load_default_or
+
+    lib = load_default_or(None)
+    pairs = {
+        z.restriction.landmarks
+        for e in lib.expressions
+        for z in e.zones
+        if z.restriction is not None and z.restriction.kind == "surface"
+    }
+    assert len(pairs) >= 2
+    stopped_short = 0
+    for model in ("base_face", "suzanne", "cat_head"):
+        whole = load_character(MODELS / f"{model}.obj")
+        monkeypatch.setattr(character, "BOUNDED_ABOVE", 0)
+        part = load_character(MODELS / f"{model}.obj")
+        for a, b in pairs:
+            ref = whole.surface_side(a, b)
+            near = np.flatnonzero(
+                np.linalg.norm(part.mesh.vertices - part.point(a), axis=1) < 0.3 * part.frame.scale
+            )
+            np.testing.assert_array_equal(part.surface_side_at(a, b, near), ref[near])
+            limit = part._bounded[("distance", a)][0]
+            stopped_short += bool(np.isfinite(limit))
+            every = np.arange(part.mesh.n_vertices)
+            np.testing.assert_array_equal(part.surface_side_at(a, b, every), ref)
+        monkeypatch.setattr(character, "BOUNDED_ABOVE", 100_000)
+    assert stopped_short >= 3

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import sparse
 
+from app.deform._arrays import unique
 from app.deform.falloff import slope_of_t, weight_and_slope, weight_of_t
 from app.deform.fit.zones import (
     ANGLE,
@@ -273,7 +274,7 @@ def interacting_pairs(
             acc[:, dim] = np.bincount(pp, weights=delta[:, dim], minlength=len(y))
         y += acc
         seen.append(pp * n_zones + pz)
-    code = np.unique(np.concatenate(seen)) if seen else np.zeros(0, np.int64)
+    code = unique(np.concatenate(seen)) if seen else np.zeros(0, np.int64)
     return y, code // n_zones, code % n_zones
 
 

@@ -13,7 +13,7 @@ from app.deform.measures import (
     is_length,
     proportion,
 )
-from app.deform.warp import warp
+from app.deform.warp import LazyWeights, warp
 from app.model.character import Character
 from app.model.cloning.options import (
     CloneOptions,
@@ -66,11 +66,15 @@ def apply_expression(
     values = NeutralValues(char, library)
     verts = char.mesh.vertices
     zones = place_zones(expr, library, char, values, options, params, intensity)
-    ids = np.arange(len(verts))
+    # restriction weights evaluated only where the warp asks (its candidates): the same
+    # values, at the cost of the points near each restricted zone rather than of the mesh
     weights = [
         None
         if z.restriction is None
-        else char.restriction_weight(z.restriction, verts, values, ids)
+        else LazyWeights(
+            len(verts),
+            lambda ids, res=z.restriction: char.restriction_weight(res, verts[ids], values, ids),
+        )
         for z in expr.zones
     ]
     return warp(verts, zones, expr.steps, weights, tree=char.mesh.warp_index)
