@@ -31,7 +31,8 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+# --before REV runs this script again on that commit's app (BENCH_TREE, see compare())
+sys.path.insert(0, os.environ.get("BENCH_TREE", str(ROOT)))
 
 from app.core.mesh import TriMesh  # noqa: E402
 from app.io.meshes import read_glb_targets  # noqa: E402
@@ -87,7 +88,16 @@ def main(argv=None) -> int:
     ap.add_argument("--ict", type=Path, help="the full ICT generic face folder (17 shapes)")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "capture_results.json")
     ap.add_argument("--steps", type=int, default=10)
+    ap.add_argument(
+        "--before",
+        metavar="REV",
+        help="also run at this commit (a git archive of its app in benchmarks/.cache) and "
+        "print both side by side, the runs alternating per expression",
+    )
+    ap.add_argument("--expression", nargs="+", help="only these examples")
     args = ap.parse_args(argv)
+    if args.before:
+        return compare(args)
     from app.jobs import load_default_or
 
     base, examples, source = load_base(args.ict)
@@ -108,6 +118,8 @@ def main(argv=None) -> int:
     print(f"{'expression':<12} {'seconds':>8} {'zones':>6} {'share':>6}  phases (s)")
     rows = []
     for name, verts in examples:
+        if args.expression and name not in args.expression:
+            continue
         t0 = time.perf_counter()
         res = capture_expression(setup, name, verts, opts)
         wall = time.perf_counter() - t0
@@ -154,6 +166,56 @@ def main(argv=None) -> int:
     args.out.write_text(json.dumps(doc, indent=1) + "\n")
     print(f"-> {args.out}")
     return 0 if verdict == "PASS" else 1
+
+
+def compare(args) -> int:
+    """This tree against ``--before``'s, one expression at a time in alternation (each in a
+    fresh process of its own tree, the setup excluded), then the table of both."""
+    import subprocess
+    import tempfile
+
+    sha = subprocess.run(
+        ["git", "rev-parse", "--short", args.before],
+        cwd=ROOT,
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout.strip()
+    tree = ROOT / "benchmarks" / ".cache" / "capture" / f"tree-{sha}"
+    if not (tree / "app").exists():
+        tree.mkdir(parents=True, exist_ok=True)
+        archive = subprocess.run(
+            ["git", "archive", sha, "app", "resources"], cwd=ROOT, check=True, capture_output=True
+        ).stdout
+        subprocess.run(["tar", "-x", "-C", str(tree)], input=archive, check=True)
+    names = args.expression or [n for n, _ in load_base(args.ict)[1]]
+    out: dict[str, dict[str, dict]] = {"before": {}, "after": {}}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in names:
+            for label, where in (("before", tree), ("after", ROOT)):
+                res = Path(tmp) / f"{label}-{name}.json"
+                cmd = [sys.executable, __file__, "--steps", str(args.steps), "--out", str(res)]
+                cmd += ["--expression", name] + (["--ict", str(args.ict)] if args.ict else [])
+                env = dict(os.environ, BENCH_TREE=str(where))
+                subprocess.run(cmd, env=env, capture_output=True, text=True)
+                doc = json.loads(res.read_text())
+                out[label][name] = doc["expressions"][0]
+    print(f"capture per expression, before = {args.before} ({sha}), after = this tree")
+    print(
+        f"{'expression':<12} {'s before':>9} {'s after':>8} {'x':>5}  {'share before':>12} "
+        f"{'share after':>11}  {'zones':>9}"
+    )
+    for name in names:
+        b, a = out["before"][name], out["after"][name]
+        print(
+            f"{name:<12} {b['seconds']:>9.2f} {a['seconds']:>8.2f} "
+            f"{b['seconds'] / a['seconds']:>5.2f}  {b['share']:>12.4f} {a['share']:>11.4f}  "
+            f"{b['zones']:>4d}/{a['zones']:<4d}"
+        )
+    sb = [out["before"][n]["seconds"] for n in names]
+    sa = [out["after"][n]["seconds"] for n in names]
+    print(f"mean {np.mean(sb):.2f} s -> {np.mean(sa):.2f} s; load average {os.getloadavg()[0]:.1f}")
+    return 0
 
 
 if __name__ == "__main__":

@@ -122,6 +122,13 @@ def stats(samples: list[float]) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", type=Path, help="also write the results here")
+    ap.add_argument(
+        "--target",
+        type=Path,
+        help="a landmarked mesh to use as the target instead of the subdivided base (e.g. "
+        "benchmarks/.cache/big/cat_3x.ply from bench_big.py); the time to open it (read, "
+        "window, first frame) is printed too",
+    )
     args = ap.parse_args(argv)
     if not os.environ.get("DISPLAY"):
         print(
@@ -133,7 +140,14 @@ def main(argv=None) -> int:
     from app.ui.main_window import MainWindow
 
     t0 = time.perf_counter()
-    project, names = big_project()
+    if args.target:
+        from app.jobs import load_character
+
+        project, names = big_project(0)
+        char = load_character(args.target)
+        project.targets[0] = ModelEntry("big", args.target, char.mesh, char.landmarks)
+    else:
+        project, names = big_project()
     target = project.targets[0]
     print(
         f"target: {target.mesh.n_vertices} vertices, {len(target.mesh.faces)} triangles "
@@ -149,6 +163,13 @@ def main(argv=None) -> int:
     )
     win.resize(1500, 900)
     win.show()
+    handle = win.windowHandle()
+    while handle is None or not handle.isExposed():
+        app.processEvents()
+        handle = win.windowHandle()
+    win.target_view.render_now()
+    open_s = time.perf_counter() - t0
+    print(f"opened: read, window and first frame in {open_s:.2f} s")
     for _ in range(20):
         app.processEvents()
     view = win.target_view
@@ -212,6 +233,7 @@ def main(argv=None) -> int:
         "triangles": len(target.mesh.faces),
         "active_morph_targets": 3,
         "bake_seconds": round(bake_s, 3),
+        "open_seconds": round(open_s, 3),
         "mesh_update": stats(upd),
         "frame": stats(frame),
         "app_frame": stats(app_frame),

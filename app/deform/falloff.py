@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from app.deform._arrays import unique
+
 FALLOFFS = ("linear", "smoothstep", "wendland")
 FALLOFF_CODES = {name: k for k, name in enumerate(FALLOFFS)}
 LINEAR, SMOOTHSTEP, WENDLAND = 0, 1, 2
@@ -96,7 +98,7 @@ def weight_and_slope(
     t = np.clip(1.0 - s, 0.0, 1.0)
     f = np.empty_like(s)
     df = np.empty_like(s) if slope else None
-    for k in np.unique(codes):
+    for k in unique(codes):
         sel = codes == k
         tk = t[sel]
         f[sel] = weight_of_t(k, tk)

@@ -123,7 +123,7 @@ class _Pairs:
         self.metric = (zs.shape / radius[:, None, None])[pz]
         self.w = np.ones(len(pp)) if weights is None else weights[pz, pp]
         codes = zs.falloff[pz]
-        self.kinds = [(k, codes == k) for k in np.unique(codes)]
+        self.kinds = [(k, codes == k) for k in unique(codes)]
         self.t = params[pz, T]
         self.angle = params[pz, ANGLE]
         pivots = _pivots(zs, params)
