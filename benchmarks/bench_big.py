@@ -163,7 +163,7 @@ def main(argv=None) -> int:
     for stage in args.stages:
         for rep in range(args.repeat):
             for label, tree in trees:
-                out = CACHE / "out" / label.split()[0]
+                out = CACHE / "out" / f"{stage}-{label.split()[0]}"
                 shutil.rmtree(out, ignore_errors=True)
                 out.mkdir(parents=True)
                 r = timed(commands(mesh, out)[stage], tree, env)
@@ -178,8 +178,39 @@ def main(argv=None) -> int:
                     + status,
                     flush=True,
                 )
-    print(f"\nmesh {mesh.name} ({mesh.stat().st_size / 2**20:.0f} MiB); nproc {os.cpu_count()}")
+    if args.before:
+        for stage in args.stages:
+            print(same_outputs(CACHE / "out" / f"{stage}-before", CACHE / "out" / f"{stage}-after"))
+    print(
+        f"\nmesh {mesh.name} ({mesh.stat().st_size / 2**20:.0f} MiB); nproc {os.cpu_count()}; "
+        f"load average {os.getloadavg()[0]:.1f}"
+    )
     return 0
+
+
+def same_outputs(before: Path, after: Path) -> str:
+    """Whether two runs wrote the same files: bytes, except the report's timings."""
+    import json
+
+    def report(path: Path):
+        doc = json.loads(path.read_text())
+        for t in doc.get("targets", []):
+            for e in t.get("expressions", []):
+                e.pop("solve_seconds", None)
+        return doc
+
+    lines = []
+    for a in sorted(before.iterdir()):
+        b = after / a.name
+        if not b.exists():
+            lines.append(f"  {a.name}: missing after")
+        elif a.suffix == ".json":
+            same = report(a) == report(b)
+            lines.append(f"  {a.name}: {'same' if same else 'DIFFERENT'} (timings aside)")
+        else:
+            same = a.read_bytes() == b.read_bytes()
+            lines.append(f"  {a.name}: {'same bytes' if same else 'DIFFERENT bytes'}")
+    return f"outputs of {before.name} and {after.name}:\n" + "\n".join(lines)
 
 
 def profile(stage: str, mesh: Path) -> int:
