@@ -27,6 +27,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from app.deform._arrays import unique
+
 #: Nearest vertices whose triangles :func:`snap_points` searches.
 SNAP_NEIGHBOURS = 24
 
@@ -84,15 +86,33 @@ def face_normals(vertices, faces, unit: bool = True) -> np.ndarray:
     return n / np.where(length > 0, length, 1.0)
 
 
-def folded_faces(neutral, deformed, faces) -> np.ndarray:
+def folded_faces(neutral, deformed, faces, among=None, median_area=None) -> np.ndarray:
     """Triangles whose normal turns by more than 90 degrees from ``neutral`` to ``deformed``,
     as a bool mask ``(m,)``; degenerate neutral triangles (area below 1e-9 of the median) are
-    never folded."""
-    n0 = face_normals(neutral, faces, unit=False)
-    n1 = face_normals(deformed, faces, unit=False)
-    area = np.linalg.norm(n0, axis=1)
-    ok = area > 1e-9 * (np.median(area) if len(area) else 0.0)
-    return ok & ((n0 * n1).sum(axis=1) < 0)
+    never folded.
+
+    ``among`` (indices): only these triangles can be folded (those with a moved corner: an
+    unmoved triangle keeps its normal), so only they are tested; ``median_area``: the median
+    of the neutral's ``|n0|`` (twice the areas), when the caller has it cached. Both leave the
+    answer as it is and make it cost in proportion to the moved triangles.
+    """
+    if among is None:
+        n0 = face_normals(neutral, faces, unit=False)
+        n1 = face_normals(deformed, faces, unit=False)
+        area = np.linalg.norm(n0, axis=1)
+        ok = area > 1e-9 * (np.median(area) if len(area) else 0.0)
+        return ok & ((n0 * n1).sum(axis=1) < 0)
+    f = np.asarray(faces)
+    sel = np.asarray(among, dtype=np.int64)
+    if median_area is None:
+        area = np.linalg.norm(face_normals(neutral, f, unit=False), axis=1)
+        median_area = float(np.median(area)) if len(area) else 0.0
+    n0 = face_normals(neutral, f[sel], unit=False)
+    n1 = face_normals(deformed, f[sel], unit=False)
+    ok = np.linalg.norm(n0, axis=1) > 1e-9 * median_area
+    out = np.zeros(len(f), dtype=bool)
+    out[sel] = ok & ((n0 * n1).sum(axis=1) < 0)
+    return out
 
 
 def creased_faces(neutral, deformed, faces) -> np.ndarray:
@@ -192,7 +212,7 @@ def edges(faces) -> np.ndarray:
         Lower index first, sorted by the lower then the higher index.
     """
     keys, n = _edge_keys(faces)
-    k = np.unique(keys)
+    k = unique(keys)
     return np.stack([k // n, k % n], axis=1)
 
 
@@ -418,7 +438,7 @@ def surface_index(
     when given."""
     v, f = _mesh(vertices, faces)
     tree = cKDTree(v) if tree is None else tree
-    used = np.unique(f)
+    used = unique(f)
     # The KD-tree over all vertices serves when every vertex is on a face; a stray vertex must
     # not be taken for the nearest surface point.
     if len(used) == len(v):
@@ -517,7 +537,7 @@ def closest_points(
     offsets = np.arange(len(pair_q)) - np.repeat(np.cumsum(n_faces_at) - n_faces_at, n_faces_at)
     pair_t = corner_faces[np.repeat(indptr[flat_v], n_faces_at) + offsets]
     m = len(f)
-    key = np.unique(pair_q * m + pair_t)
+    key = unique(pair_q * m + pair_t)
     qid, tid = key // m, key % m
     first, closest, bary = _nearest_of_pairs(v, f, q, qid, tid)
     return closest[first], tid[first], bary[first]
@@ -549,7 +569,7 @@ def snap_points(
     counts = (indptr[near + 1] - indptr[near]).sum(axis=1)
     pair_q = np.repeat(np.arange(len(q)), counts)
     m = len(f)
-    key = np.unique(pair_q * m + faces_around(index.adjacency, near.ravel()))
+    key = unique(pair_q * m + faces_around(index.adjacency, near.ravel()))
     qid, tid = key // m, key % m
     first, closest, bary = _nearest_of_pairs(v, f, q, qid, tid)
     out_p, out_t, out_b = (

@@ -169,8 +169,11 @@ def surface_damage(target: Character, vertices: np.ndarray) -> tuple[int, int, i
     :data:`AT_OPENING` iod of an opening's line (:data:`OPENING_LINES`), where the lips or the
     lids press through each other rather than the surface piercing itself elsewhere."""
     mesh = target.mesh
+    index = mesh.triangle_spheres  # cached: the checks cost in proportion to what moved
     folded = int(creased_faces(mesh.vertices, vertices, mesh.faces).sum())
-    crossing = created_intersections(mesh.vertices, vertices, mesh.faces, 1e-9 * target.frame.scale)
+    crossing = created_intersections(
+        mesh.vertices, vertices, mesh.faces, 1e-9 * target.frame.scale, index=index
+    )
     centres = mesh.vertices[mesh.faces[crossing]].mean(axis=1)
     near = _distance_to_lines(centres, target) <= AT_OPENING * target.frame.scale
     return folded, int(len(crossing)), int(near.sum())
