@@ -150,7 +150,7 @@ def test_without_keep_going_the_first_failure_stops_in_one_line(batch, tmp_path,
     err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
     assert len(err) == 1 and err[0].startswith("error: ")
     assert "one/target.landmarks.json" in err[0] and "0 of 2 targets written" in err[0]
-    assert [p.name for p in out.iterdir()] == []  # no staging folder left either
+    assert not out.exists()  # nothing left behind: no staging folder, not even --out
 
 
 def test_a_new_run_replaces_a_target_s_files_from_an_older_run(batch, tmp_path):
@@ -177,7 +177,7 @@ def test_a_second_run_into_a_folder_in_use_is_refused(batch, tmp_path, capsys):
     with folder_lock(out):
         assert _clone(batch, out) == 2
     assert "another run is writing into this folder" in capsys.readouterr().err
-    assert list(out.iterdir()) == []
+    assert not out.exists()  # the holder made it and, writing nothing, removed it
 
 
 def test_version(capsys):

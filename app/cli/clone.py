@@ -517,10 +517,6 @@ def run(args) -> int:
     from app.jobs import load_default_or
 
     library = _renamed(args, load_default_or(args.library))
-    if args.rename:
-        from app.model.rename import load_name_map, rename_expressions
-
-        library = rename_expressions(library, load_name_map(args.rename), args.rename)
     names = args.expression or None
     for n in names or []:
         library.expression(n)

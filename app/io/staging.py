@@ -58,6 +58,7 @@ def folder_lock(folder: str | os.PathLike) -> Iterator[Path]:
         be created.
     """
     path = Path(folder)
+    made = [p for p in (path, *path.parents) if not p.exists()][::-1]  # outermost first
     try:
         path.mkdir(parents=True, exist_ok=True)
         fd = os.open(path, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
@@ -77,6 +78,11 @@ def folder_lock(folder: str | os.PathLike) -> Iterator[Path]:
         yield path
     finally:
         os.close(fd)  # closing the descriptor releases the lock
+        for p in reversed(made):  # a run that wrote nothing leaves no folder behind
+            try:
+                p.rmdir()
+            except OSError:
+                break  # not empty (or not ours to remove): keep it and its parents
 
 
 def new_staging_area(folder: str | os.PathLike) -> Path:

@@ -335,7 +335,10 @@ def auto_subdivisions(mesh: TriMesh, landmarks: LandmarkSet, which) -> int:
     :data:`MAX_AUTO_SUBDIVISIONS`)."""
     times = 0
     while times < MAX_AUTO_SUBDIVISIONS:
-        counts = slit_vertices(mesh, landmarks, which)
+        try:
+            counts = slit_vertices(mesh, landmarks, which)
+        except ValueError:  # no path at all: the cut itself says why, in one line
+            break
         if not counts or min(counts.values()) >= MIN_SLIT_VERTICES:
             break
         mesh, landmarks = subdivide(mesh, landmarks, 1)

@@ -160,7 +160,10 @@ def test_captured_expression_clones_onto_another_model(base, face_mesh, small_li
         target_mesh, {k: similarity(v[None])[0] for k, v in pts.items()}, "similar"
     )
     clone = clone_expression(lib.expression("captured_smile"), lib, target)
-    np.testing.assert_allclose(clone.vertices, similarity(results[0].vertices), atol=1e-6)
+    from app.deform.compression import guard_compression  # a similarity does not change it
+
+    fit = guard_compression(face_mesh.vertices, results[0].vertices, face_mesh.faces)[0]
+    np.testing.assert_allclose(clone.vertices, similarity(fit), atol=1e-6)
 
 
 def test_ict_blink_lids_meet_without_crossing(ict):
@@ -454,9 +457,14 @@ def test_clone_adds_a_captured_residual_only_when_asked(tmp_path, capsys, ict):
             == 0
         )
         halves.append(dict(read_glb_targets(path)[1])["smile_L"])
-    full = dict(read_glb_targets(next((tmp_path / "residual").glob("*.glb")))[1])["smile_L"]
-    zones = dict(read_glb_targets(next((tmp_path / "zones").glob("*.glb")))[1])["smile_L"]
-    np.testing.assert_allclose(halves[1] - halves[0], 0.5 * (full - zones), atol=1e-5)
+    # (the clones above pass the squeeze guard after the residual, so the residual itself is
+    # asked of the file rather than taken as their difference)
+    from app.model.capture import load_residuals
+    from app.model.library import load_library
+
+    lib = load_library(lib_path)
+    field = load_residuals(npz).displacement(lib.expression("smile_L"), ict[0])
+    np.testing.assert_allclose(halves[1] - halves[0], 0.5 * field, atol=1e-5)
 
     other = tmp_path / "other.residuals.npz"
     from app.model.capture import ResidualField, save_residuals

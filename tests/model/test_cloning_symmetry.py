@@ -168,13 +168,19 @@ def test_default_options_reproduce_the_former_solve_and_others_change_it(recorde
         "map_spline": True,
         "map_within": 0.15,
     }
-    assert asdict(CloneOptions()) == {**FORMER_CONSTANTS, **placement}
+    surface = {"squeeze_floor": 0.62, "separate_sheets": True}
+    assert asdict(CloneOptions()) == {**FORMER_CONSTANTS, **placement, **surface}
     assert DEFAULT_OPTIONS == CloneOptions()
     with pytest.raises(FrozenInstanceError):
         DEFAULT_OPTIONS.pull_weight = 0.0
     target = _target(face_mesh, _lopsided)
     expr = recorded.expression("smile")
-    former = clone_expression(expr, recorded, target, options=CloneOptions(placement="rules"))
+    former = clone_expression(
+        expr,
+        recorded,
+        target,
+        options=CloneOptions(placement="rules", squeeze_floor=0.0, separate_sheets=False),
+    )
     np.testing.assert_allclose(
         [(s, *t) for s, t in former.params], FORMER_SMILE_ON_LOPSIDED, rtol=1e-9, atol=1e-12
     )
