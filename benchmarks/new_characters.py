@@ -126,6 +126,7 @@ def run_character(name: str, entry: dict, sheets: Path | None) -> dict:
             "weak": words.count("weak"),
             "broken": words.count("broken"),
             "folded": sum(c.folded_triangles for c in res.clones),
+            "folded_at_openings": sum(c.folds_at_openings for c in res.clones),
             "crossing": sum(c.intersecting_triangles for c in res.clones),
             "crossing_at_openings": sum(c.crossings_at_openings for c in res.clones),
             "verdicts": {c.expression: v.text() for c, v in zip(res.clones, verdicts, strict=True)},
@@ -169,7 +170,7 @@ def _base() -> Character:
 
 def table(rows: list[dict]) -> str:
     head = (
-        "| character | cure | library | reads / weak / broken | folded | crossing "
+        "| character | cure | library | reads / weak / broken | folded (at lips/lids) | crossing "
         "(at lips/lids) | pairs mixed: folded, crossing, broken pairs | worst pair |\n"
         "|---|---|---|---|---|---|---|---|\n"
     )
@@ -187,7 +188,8 @@ def table(rows: list[dict]) -> str:
             worst = f"{m['worst'][2]} ({m['worst'][0]}, {m['worst'][1]})" if m["worst"][2] else "-"
             lines.append(
                 f"| {r['character']} | {r['cure'] or '-'} | {lib} | "
-                f"{s['reads']} / {s['weak']} / {s['broken']} | {s['folded']} | "
+                f"{s['reads']} / {s['weak']} / {s['broken']} | "
+                f"{s['folded']} ({s.get('folded_at_openings', 0)}) | "
                 f"{s['crossing']} ({s['crossing_at_openings']}) | "
                 f"{m['folded']}, {m['crossing']}, {m['broken_pairs']} of {m['pairs']} | {worst} |"
             )

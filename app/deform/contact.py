@@ -5,8 +5,8 @@ ties: a clone that closes the mouth harder than its zones allow for, or lids tha
 little early, presses one sheet through the other. :func:`separate_sheets` finds the
 triangle pairs that cross in the result but not in the neutral
 (:func:`app.deform.intersect.intersecting_pairs`), and for each corner of one that has gone
-behind the other's plane (it was in front of it in the neutral: the sheets faced each other)
-moves it back onto that plane, a small margin in front; the push is spread over the corner's
+that has gone to the other side of the other's plane from the one it was on in the neutral
+moves it back onto that plane, a small margin on its side; the push is spread over the corner's
 neighbours by a few rounds of averaging (the pushed corners held), so the sheets come back
 as surfaces that touch rather than as spikes. It repeats until no new crossing is left or
 the rounds run out. Pure numpy/scipy.
@@ -45,21 +45,27 @@ def _planes(points: np.ndarray, tri: np.ndarray):
 
 
 def _pushes(neutral, x, faces, pairs, margin: float):
-    """Per vertex, the push that brings it back in front of the triangle it went behind."""
+    """Per vertex, the push that brings it back to the side of the triangle it crossed that it
+    was on in the neutral (for a corner lying on that plane in the neutral, as the two lips of
+    a freshly cut closed mouth do, the side its own triangle's centre was on)."""
     push = np.zeros_like(x)
     count = np.zeros(len(x))
+    size = float(np.ptp(neutral, axis=0).max()) if len(neutral) else 1.0
     for a_col, b_col in ((0, 1), (1, 0)):
         ta, tb = faces[pairs[:, a_col]], faces[pairs[:, b_col]]
         pb, nb = _planes(x, tb)
         pb0, nb0 = _planes(neutral, tb)
+        centre = np.einsum("ij,ij->i", neutral[ta].mean(axis=1) - pb0, nb0)
         for k in range(3):
             vid = ta[:, k]
             d = np.einsum("ij,ij->i", x[vid] - pb, nb)
             d0 = np.einsum("ij,ij->i", neutral[vid] - pb0, nb0)
-            behind = (d0 > 0) & (d < margin)
+            side = np.where(np.abs(d0) > 1e-9 * size, np.sign(d0), np.sign(centre))
+            behind = (side != 0) & (side * d < margin)
             if not behind.any():
                 continue
-            np.add.at(push, vid[behind], (margin - d[behind])[:, None] * nb[behind])
+            step = (margin - side * d)[behind] * side[behind]
+            np.add.at(push, vid[behind], step[:, None] * nb[behind])
             np.add.at(count, vid[behind], 1.0)
     hit = count > 0
     push[hit] /= count[hit][:, None]

@@ -71,6 +71,17 @@ class _Counted:
     folded_triangles: int | None = None
     intersecting_triangles: int | None = None
     crossings_at_openings: int | None = None
+    folds_at_openings: int = 0
+
+
+def test_folds_at_the_corners_of_the_openings_are_weak_elsewhere_broken():
+    fine = [_m("eye_opening_r", 0.06, 0.06)]
+    v = verdict(_Counted(fine, 3, 0, 0, folds_at_openings=3))
+    assert v.word == "weak" and v.reasons == [
+        "3 triangles folded at the corners of the lips or lids"
+    ]
+    v = verdict(_Counted(fine, 5, 0, 0, folds_at_openings=3))
+    assert v.word == "broken" and v.reasons[0] == "2 folded triangles"
 
 
 def test_folds_and_intersections_are_broken_when_counted_and_ignored_when_not():

@@ -95,6 +95,7 @@ class CloneResult:
     # check_surface; the jobs check every clone they make).
     folded_triangles: int | None = None
     intersecting_triangles: int | None = None
+    folds_at_openings: int = 0  # of the folded triangles, those at the lips' or lids' lines
     squeezed_triangles: int = 0  # squeezed below the floor before the guard relaxed them
     pressed_pairs: int = 0  # triangle pairs pressed through each other, pushed back
     # ... of which where an opening's two margins meet (lips or lids pressing through)
@@ -123,6 +124,7 @@ class CloneResult:
             "evaluations": self.evaluations,
             "residual_applied": self.residual,
             "folded_triangles": self.folded_triangles,
+            "folds_at_openings": self.folds_at_openings,
             "squeezed_triangles_relaxed": self.squeezed_triangles,
             "pressed_pairs_separated": self.pressed_pairs,
             "intersecting_triangles": self.intersecting_triangles,
@@ -177,6 +179,18 @@ def surface_damage(target: Character, vertices: np.ndarray) -> tuple[int, int, i
     centres = mesh.vertices[mesh.faces[crossing]].mean(axis=1)
     near = _distance_to_lines(centres, target) <= AT_OPENING * target.frame.scale
     return folded, int(len(crossing)), int(near.sum())
+
+
+def folds_at_openings(target: Character, vertices: np.ndarray) -> int:
+    """Of the folded triangles (:func:`surface_damage`), those within :data:`AT_OPENING` iod
+    of an opening's line: the corners of the lids or lips turned against each other where the
+    cut ends, not the skin folding elsewhere."""
+    mesh = target.mesh
+    folded = np.flatnonzero(creased_faces(mesh.vertices, vertices, mesh.faces))
+    if not len(folded):
+        return 0
+    centres = mesh.vertices[mesh.faces[folded]].mean(axis=1)
+    return int((_distance_to_lines(centres, target) <= AT_OPENING * target.frame.scale).sum())
 
 
 LIP_REACH = 0.5  # iod from the mouth's line (ch_r - sto - ch_l): where the lips are
@@ -237,6 +251,7 @@ def check_surface(result: CloneResult, target: Character) -> CloneResult:
     return replace(
         result,
         folded_triangles=folded,
+        folds_at_openings=folds_at_openings(target, result.vertices) if folded else 0,
         intersecting_triangles=crossing,
         crossings_at_openings=at_openings,
     )

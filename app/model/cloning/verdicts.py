@@ -80,10 +80,12 @@ def verdict(result, options: CloneOptions | None = None) -> Verdict:
     opt = options or DEFAULT_OPTIONS
     broken: list[str] = []
     folded = getattr(result, "folded_triangles", None) or 0
+    folds_open = min(getattr(result, "folds_at_openings", None) or 0, folded)
     crossing = getattr(result, "intersecting_triangles", None) or 0
     at_openings = min(getattr(result, "crossings_at_openings", None) or 0, crossing)
-    if folded:
-        broken.append(f"{folded} folded triangle{'s' if folded != 1 else ''}")
+    if folded - folds_open:
+        n = folded - folds_open
+        broken.append(f"{n} folded triangle{'s' if n != 1 else ''}")
     if crossing - at_openings:
         n = crossing - at_openings
         broken.append(f"{n} intersecting triangle{'s' if n != 1 else ''}")
@@ -91,6 +93,8 @@ def verdict(result, options: CloneOptions | None = None) -> Verdict:
         [f"{at_openings} triangles of the lips or lids pass through each other"]
         if at_openings
         else []
+    ) + (
+        [f"{folds_open} triangles folded at the corners of the lips or lids"] if folds_open else []
     )
     reached = [r for r in result.residuals if r.role == "reached"]
     refused = [r for r in reached if r.refused]
