@@ -145,6 +145,22 @@ def face_camera(char: Character, view: str = "front", zoom: float = 1.0, region:
     return [tuple(centre + distance * direction), tuple(centre), tuple(up)]
 
 
+def _wound_away(char: Character, eye: np.ndarray) -> bool:
+    """Do the triangles the camera at ``eye`` sees first (those within one iod of the
+    landmarks' centre) face away from it, on the whole? A mesh wound inside out (the Fran
+    scan) would show only its back faces."""
+    mesh = char.mesh
+    centres = mesh.vertices[mesh.faces].mean(axis=1)
+    middle = np.mean([sp.point for sp in char.landmarks.values()], axis=0)
+    near = np.linalg.norm(centres - middle, axis=1) <= char.frame.scale
+    if not near.any():
+        return False
+    v = mesh.vertices[mesh.faces[near]]
+    normals = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])  # area-weighted
+    to_eye = eye - centres[near]
+    return float(np.einsum("ij,ij->i", normals, to_eye).sum()) < 0.0
+
+
 class Renderer:
     """One off-screen plotter reused for many images of one model."""
 
@@ -154,7 +170,11 @@ class Renderer:
         # A dark background: through the open eyes and mouth of a face mask one sees it, and
         # dark reads as the inside of a head.
         self.plotter.set_background(BACKGROUND)
-        self.poly = _polydata(char.mesh.vertices, char.mesh.faces)
+        camera = face_camera(char, view, region=region)
+        faces = char.mesh.faces
+        if _wound_away(char, np.asarray(camera[0], dtype=np.float64)):
+            faces = faces[:, ::-1]  # a scan wound inside out: shown as its skin, not its inside
+        self.poly = _polydata(char.mesh.vertices, faces)
         self.poly.point_data["Normals"] = self.poly.compute_normals(
             auto_orient_normals=False, consistent_normals=False, split_vertices=False
         ).point_data["Normals"]
@@ -179,7 +199,7 @@ class Renderer:
                 lighting=False,
                 name="openings",
             )
-        self.plotter.camera_position = face_camera(char, view, region=region)
+        self.plotter.camera_position = camera
         self.plotter.camera.view_angle = 30.0
         if region == "face":
             self.plotter.enable_lightkit()
