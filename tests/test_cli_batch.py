@@ -241,7 +241,7 @@ def test_jobs_2_writes_the_serial_run_s_bytes(serial_bundled, tmp_path):
             "suzanne_smile.obj",
         ]
     )
-    assert serial == parallel
+    assert [n for n in serial if serial[n] != parallel[n]] == []
 
 
 def test_a_dask_cluster_writes_the_serial_run_s_bytes_when_a_worker_dies(serial_bundled, tmp_path):

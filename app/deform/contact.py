@@ -5,8 +5,9 @@ ties: a clone that closes the mouth harder than its zones allow for, or lids tha
 little early, presses one sheet through the other. :func:`separate_sheets` finds the
 triangle pairs that cross in the result but not in the neutral
 (:func:`app.deform.intersect.intersecting_pairs`), and for each corner of one that has gone
-that has gone to the other side of the other's plane from the one it was on in the neutral
-moves it back onto that plane, a small margin on its side; the push is spread over the corner's
+that has gone behind the other's plane (it was in front of it in the neutral, or on it, on the
+side of its own triangle's centre: freshly cut closed lips) moves it back onto that plane, a
+small margin on its side; the push is spread over the corner's
 neighbours by a few rounds of averaging (the pushed corners held), so the sheets come back
 as surfaces that touch rather than as spikes. It repeats until no new crossing is left or
 the rounds run out. Pure numpy/scipy.
@@ -45,9 +46,9 @@ def _planes(points: np.ndarray, tri: np.ndarray):
 
 
 def _pushes(neutral, x, faces, pairs, margin: float):
-    """Per vertex, the push that brings it back to the side of the triangle it crossed that it
-    was on in the neutral (for a corner lying on that plane in the neutral, as the two lips of
-    a freshly cut closed mouth do, the side its own triangle's centre was on)."""
+    """Per vertex, the push that brings it back in front of the triangle it crossed, where it
+    was in the neutral (for a corner lying on that plane in the neutral, as the two lips of a
+    freshly cut closed mouth do, the side its own triangle's centre was on)."""
     push = np.zeros_like(x)
     count = np.zeros(len(x))
     size = float(np.ptp(neutral, axis=0).max()) if len(neutral) else 1.0
@@ -60,7 +61,11 @@ def _pushes(neutral, x, faces, pairs, margin: float):
             vid = ta[:, k]
             d = np.einsum("ij,ij->i", x[vid] - pb, nb)
             d0 = np.einsum("ij,ij->i", neutral[vid] - pb0, nb0)
-            side = np.where(np.abs(d0) > 1e-9 * size, np.sign(d0), np.sign(centre))
+            # in front in the neutral (the sheets faced each other), or on the plane (a freshly
+            # cut closed mouth: its triangle's centre says which side); a corner that was
+            # behind the other triangle is not one of two facing sheets and is left alone
+            on = np.abs(d0) <= 1e-9 * size
+            side = np.where(on, np.sign(centre), np.where(d0 > 0, 1.0, 0.0))
             behind = (side != 0) & (side * d < margin)
             if not behind.any():
                 continue
@@ -107,8 +112,10 @@ def separate_sheets(
     f = np.asarray(faces, dtype=np.int64)
     size = float(np.ptp(neutral, axis=0).max()) if len(neutral) else 1.0
     margin = max(margin, 1e-6 * size)
-    moved = (x != neutral).any(axis=1)[f].any(axis=1)
-    keep = (lambda p: p) if where is None else (lambda p: p[where[p].any(axis=1)])
+    region = np.ones(len(f), dtype=bool) if where is None else np.asarray(where, dtype=bool)
+    # only pairs with a moved triangle in the region: the others are not looked at
+    moved = region & (x != neutral).any(axis=1)[f].any(axis=1)
+    keep = (lambda p: p) if where is None else (lambda p: p[region[p].any(axis=1)])
     pairs = keep(new_crossings(neutral, x, f, moved))
     first = len(pairs)
     for _ in range(rounds):
@@ -121,6 +128,6 @@ def separate_sheets(
             _, nb = _planes(x, f[pairs[:, 1]])
             np.add.at(push, f[pairs[:, 0]].ravel(), np.repeat(margin * nb, 3, axis=0))
         x += _spread(push, hit, len(x), f, spread)
-        moved = (x != neutral).any(axis=1)[f].any(axis=1)
+        moved = region & (x != neutral).any(axis=1)[f].any(axis=1)
         pairs = keep(new_crossings(neutral, x, f, moved))
     return x, first
