@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from app.core.surface import Material, SurfaceAttributes, fan_attributes
-from app.io._polygons import FormatProblem, triangulate_polygons
+from app.io._polygons import FormatProblem, float_rows, triangulate_polygons
 
 Result = tuple[np.ndarray, np.ndarray, SurfaceAttributes]
 
@@ -83,24 +83,6 @@ def _materials(libs: list[str], folder: Path) -> list[Material]:
 
 
 # --------------------------------------------------------------------- reference reader
-
-
-def _floats(rows: list[list[str]], width: int, where) -> np.ndarray:
-    try:
-        values = np.array(rows, dtype=np.float64).reshape(-1, width)
-    except ValueError:
-        for i, row in enumerate(rows):
-            for tok in row:
-                try:
-                    float(tok)
-                except ValueError:
-                    raise FormatProblem(f"{where(i)}: bad coordinate {tok!r}") from None
-        raise
-    finite = np.isfinite(values).all(axis=1)
-    if not finite.all():
-        i = int(np.flatnonzero(~finite)[0])
-        raise FormatProblem(f"{where(i)}: non-finite coordinate ({' '.join(rows[i])})")
-    return values
 
 
 def read_obj_reference(data: bytes, folder: Path | None = None) -> Result:
@@ -197,9 +179,9 @@ def read_obj_reference(data: bytes, folder: Path | None = None) -> Result:
             if name not in groups:
                 groups.append(name)
             current_group = groups.index(name)
-    vertices = _floats(coords, 3, lambda i: f"line {coord_lines[i]}")
-    uv = _floats(uvs, 2, lambda i: f"line {uv_lines[i]}") if uvs else None
-    nrm = _floats(normals, 3, lambda i: f"line {normal_lines[i]}") if normals else None
+    vertices = float_rows(coords, 3, lambda i: f"line {coord_lines[i]}")
+    uv = float_rows(uvs, 2, lambda i: f"line {uv_lines[i]}") if uvs else None
+    nrm = float_rows(normals, 3, lambda i: f"line {normal_lines[i]}") if normals else None
     offsets = np.concatenate([[0], np.cumsum(sizes, dtype=np.int64)])
     conn_arr = np.asarray(conn, dtype=np.int64)
     where = _face_line(face_lines)

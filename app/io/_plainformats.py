@@ -17,30 +17,10 @@ import struct
 import numpy as np
 
 from app.core.surface import fan_attributes
-from app.io._polygons import FormatProblem, triangulate_polygons, weld_exact
+from app.io._polygons import FormatProblem, float_rows, triangulate_polygons, weld_exact
 from app.io.limits import MAX_FACES, MAX_VERTICES, check_count
 
 # --------------------------------------------------------------------------------------- OBJ
-
-
-def _float_rows(rows: list[list[str]], where) -> np.ndarray:
-    """(n, 3) float64 from rows of number strings; ``where(i)`` names row ``i`` in a message
-    about the first unreadable or non-finite coordinate."""
-    try:
-        values = np.array(rows, dtype=np.float64).reshape(-1, 3)
-    except ValueError:
-        for i, row in enumerate(rows):
-            for tok in row:
-                try:
-                    float(tok)
-                except ValueError:
-                    raise FormatProblem(f"{where(i)}: bad coordinate {tok!r}") from None
-        raise
-    finite = np.isfinite(values).all(axis=1)
-    if not finite.all():
-        i = int(np.flatnonzero(~finite)[0])
-        raise FormatProblem(f"{where(i)}: non-finite coordinate ({' '.join(rows[i])})")
-    return values
 
 
 def _check_face_range(conn: np.ndarray, offsets: np.ndarray, n_vertices: int, where) -> None:
@@ -100,7 +80,7 @@ def read_obj(data: bytes) -> tuple[np.ndarray, np.ndarray]:
                     raise FormatProblem(f"line {lineno}: vertex index 0 (OBJ counts from 1)")
             sizes.append(len(parts) - 1)
             face_lines.append(lineno)
-    vertices = _float_rows(coords, lambda i: f"line {coord_lines[i]}")
+    vertices = float_rows(coords, 3, lambda i: f"line {coord_lines[i]}")
     conn_arr = np.asarray(conn, dtype=np.int64)
     offsets = np.concatenate([[0], np.cumsum(sizes, dtype=np.int64)])
     _check_face_range(conn_arr, offsets, len(vertices), lambda i: f"line {face_lines[i]}")
@@ -153,7 +133,9 @@ def read_off(data: bytes) -> tuple[np.ndarray, np.ndarray]:
     for lineno, tokens in vertex_lines:
         if len(tokens) < 3:
             raise FormatProblem(f"line {lineno}: a vertex needs 3 coordinates")
-    vertices = _float_rows([t[:3] for _, t in vertex_lines], lambda i: f"line {vertex_lines[i][0]}")
+    vertices = float_rows(
+        [t[:3] for _, t in vertex_lines], 3, lambda i: f"line {vertex_lines[i][0]}"
+    )
     cursor += n_vertices
 
     face_lines = lines[cursor : cursor + n_faces]
@@ -227,7 +209,7 @@ def _read_stl_ascii(data: bytes) -> np.ndarray:
     rows = [tokens[i + 1 : i + 4] for i in at]
     if any(len(r) < 3 for r in rows):
         raise FormatProblem("truncated ASCII STL (a vertex has fewer than 3 coordinates)")
-    return _float_rows(rows, lambda i: f"facet {i // 3 + 1}")
+    return float_rows(rows, 3, lambda i: f"facet {i // 3 + 1}")
 
 
 # --------------------------------------------------------------------------------------- PLY

@@ -124,3 +124,23 @@ def weld_exact(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     rank = np.empty(len(first), dtype=np.int64)
     rank[order] = np.arange(len(first))
     return first[order].astype(np.int64), rank[inverse.reshape(-1)]
+
+
+def float_rows(rows: list[list[str]], width: int, where) -> np.ndarray:
+    """(n, width) float64 from rows of number strings; ``where(i)`` names row ``i`` in a
+    message about the first unreadable or non-finite coordinate."""
+    try:
+        values = np.array(rows, dtype=np.float64).reshape(-1, width)
+    except ValueError:
+        for i, row in enumerate(rows):
+            for tok in row:
+                try:
+                    float(tok)
+                except ValueError:
+                    raise FormatProblem(f"{where(i)}: bad coordinate {tok!r}") from None
+        raise
+    finite = np.isfinite(values).all(axis=1)
+    if not finite.all():
+        i = int(np.flatnonzero(~finite)[0])
+        raise FormatProblem(f"{where(i)}: non-finite coordinate ({' '.join(rows[i])})")
+    return values
