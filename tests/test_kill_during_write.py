@@ -4,7 +4,7 @@ run, the report saying which), and no temporary is left.
 
 The process killed is ``tests/kill_loop.py``: it writes two variants in turn until killed.
 ``KILL_TEST_KILLS`` and ``KILL_TEST_SECONDS`` change how many kills and how long (defaults:
-8 kills, each test stops starting new ones after 30 s).
+at least 8 kills, and more until a kill landed in a write; no new one after 60 s).
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from .test_cli_batch import make_batch_workspace
 
 ROOT = Path(__file__).resolve().parent.parent
 KILLS = int(os.environ.get("KILL_TEST_KILLS", "8"))
-SECONDS = float(os.environ.get("KILL_TEST_SECONDS", "30"))
+SECONDS = float(os.environ.get("KILL_TEST_SECONDS", "60"))
 
 
 def _start(kind: str, workspace: Path, out: Path) -> subprocess.Popen:
@@ -74,7 +74,8 @@ def test_clone_killed_anywhere_leaves_whole_targets_after_the_next_start(tmp_pat
     rng = random.Random(1917)
     deadline = time.monotonic() + SECONDS
     kills, seen = 0, set()
-    while kills < KILLS and time.monotonic() < deadline:
+    # at least KILLS kills, and on until both variants were seen committed (within the time)
+    while (kills < KILLS or seen != set(CLONE_VARIANTS)) and time.monotonic() < deadline:
         p = _start("clone", ws, out)
         # After a first whole run (variant a everywhere), somewhere in the next two and a half
         # runs: the time of one is measured, the machine may be busy.
@@ -130,7 +131,9 @@ def test_project_save_and_autosave_killed_anywhere_leave_old_or_new(tmp_path):
     rng = random.Random(2026)
     deadline = time.monotonic() + SECONDS
     kills, caught = 0, set()
-    while kills < KILLS and time.monotonic() < deadline:
+    # at least KILLS kills, and on until one landed during a write (within the time): on a
+    # quiet machine a write is short and a few random kills can all miss it
+    while (kills < KILLS or True not in caught) and time.monotonic() < deadline:
         p = _start("project", ws, folder)
         _kill_at_random(p, rng, 1.0)
         kills += 1
