@@ -322,7 +322,7 @@ def render_contact_sheet(
         desc="rendering",
         unit="img",
         file=sys.stderr,
-        disable=quiet,
+        disable=quiet or not sys.stderr.isatty(),  # no \r lines in a log
         leave=False,
     )
     rows = []
