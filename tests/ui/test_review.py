@@ -109,6 +109,18 @@ def test_propose_from_picks_lists_and_draws_proposals_and_keeps_the_confirmed(
     assert "proposals" in actors and "landmarks" in actors
     src = view._proposals.src
     assert src.n_points == 47
+    # rings shrink where proposals crowd, so that neighbours do not overlap into one cluster
+    from scipy.spatial import cKDTree
+
+    from app.ui.viewport.view import RING_MIN_SCALE, RING_OUTER, ring_scales
+
+    pts = np.asarray(src.points)
+    scale = np.asarray(src.point_data["scale"])
+    nearest = cKDTree(pts).query(pts, k=2)[0][:, 1]
+    outer = RING_OUTER * view.marker_radius() * scale
+    assert ((2 * outer <= nearest * 1.01) | (scale <= RING_MIN_SCALE + 1e-12)).all()
+    assert 0 < scale.min() < 1.0 == scale.max()  # some shrank (the eye corners), some did not
+    assert np.array_equal(ring_scales(pts[:1], 1.0), [1.0])
     conf = [t.proposals[c].confidence for c in view.proposal_codes()]
     want = (np.array([confidence_colour(c) for c in conf]) * 255).astype(np.uint8)
     assert np.array_equal(np.asarray(src.point_data["rgb"]), want)

@@ -220,13 +220,21 @@ class _MarkerLayer:
         self.halo.VisibilityOn()
 
 
-def _glyph_actor(src, source, orient: bool) -> vtkActor:
+def _glyph_actor(src, source, orient: bool, scaled: bool = False) -> vtkActor:
     """One copy of ``source`` at each point of ``src``, coloured by its ``rgb`` (uint8) and,
-    with ``orient``, turned to its normal; not pickable (picks go to the mesh)."""
+    with ``orient``, turned to its normal; with ``scaled``, sized by its ``scale`` array; not
+    pickable (picks go to the mesh)."""
     glyph = vtkGlyph3D()
     glyph.SetInputData(src)
     glyph.SetSourceConnection(source.GetOutputPort())
-    glyph.ScalingOff()
+    if scaled:
+        glyph.ScalingOn()
+        glyph.SetScaleModeToScaleByScalar()
+        glyph.SetScaleFactor(1.0)
+        glyph.SetInputArrayToProcess(0, 0, 0, 0, "scale")  # the size
+        glyph.SetInputArrayToProcess(3, 0, 0, 0, "rgb")  # the colour
+    else:
+        glyph.ScalingOff()
     if orient:
         glyph.OrientOn()
         glyph.SetVectorModeToUseNormal()
@@ -241,6 +249,24 @@ def _glyph_actor(src, source, orient: bool) -> vtkActor:
     actor.SetMapper(mapper)
     actor.PickableOff()
     return actor
+
+
+#: A proposal's ring never shrinks below this share of its size, however close its neighbour.
+RING_MIN_SCALE = 0.35
+
+
+def ring_scales(points, radius: float) -> np.ndarray:
+    """Each proposal ring's size (a share of its full size): rings closer to a neighbour than
+    their full width shrink so that neighbours do not overlap into one cluster (down to
+    :data:`RING_MIN_SCALE`); the names come on hover."""
+    pts = np.asarray(points, dtype=np.float64)
+    out = np.ones(len(pts))
+    if len(pts) > 1 and radius > 0:
+        from scipy.spatial import cKDTree
+
+        nearest = cKDTree(pts).query(pts, k=2)[0][:, 1]
+        out = np.clip(0.5 * nearest / (RING_OUTER * radius), RING_MIN_SCALE, 1.0)
+    return out
 
 
 class _ProposalLayer:
@@ -263,6 +289,7 @@ class _ProposalLayer:
         src.point_data.active_scalars_name = "rgb"
         src.point_data["Normals"] = np.asarray(glyphs.normals, dtype=np.float64).copy()
         src.point_data.active_normals_name = "Normals"
+        src.point_data["scale"] = ring_scales(glyphs.points, radius)
         disk = vtkDiskSource()
         disk.SetInnerRadius(RING_INNER * radius)
         disk.SetOuterRadius(RING_OUTER * radius)
@@ -272,7 +299,7 @@ class _ProposalLayer:
         axis_x = vtkTransformFilter()
         axis_x.SetTransform(turn)
         axis_x.SetInputConnection(disk.GetOutputPort())
-        actor = _glyph_actor(src, axis_x, orient=True)
+        actor = _glyph_actor(src, axis_x, orient=True, scaled=True)
         actor.GetProperty().LightingOff()  # flat: the colour is the confidence, not shading
         plotter.add_actor(actor, name="proposals", reset_camera=False, render=False)
         self.src = src
