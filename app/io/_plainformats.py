@@ -34,62 +34,6 @@ def _check_face_range(conn: np.ndarray, offsets: np.ndarray, n_vertices: int, wh
         )
 
 
-def read_obj(data: bytes) -> tuple[np.ndarray, np.ndarray]:
-    """Read a Wavefront OBJ: ``v`` and ``f`` records; everything else is ignored.
-
-    Vertices keep the file order (landmarks refer to them by index). Face entries may be
-    ``i``, ``i/t``, ``i//n`` or ``i/t/n``, and negative (relative) indices are resolved.
-    Polygons are fan-triangulated.
-    """
-    text = data.decode("utf-8", errors="replace")
-    if "\\\n" in text or "\\\r\n" in text:  # rare line continuations
-        text = text.replace("\\\r\n", " ").replace("\\\n", " ")
-    coords: list[list[str]] = []
-    coord_lines: list[int] = []
-    conn: list[int] = []
-    sizes: list[int] = []
-    face_lines: list[int] = []
-    for lineno, line in enumerate(text.splitlines(), 1):
-        if "#" in line:
-            line = line[: line.index("#")]
-        parts = line.split()
-        if not parts:
-            continue
-        key = parts[0]
-        if key == "v":
-            if len(parts) < 4:
-                raise FormatProblem(f"line {lineno}: a vertex needs 3 coordinates")
-            coords.append(parts[1:4])  # a 4th value is w or the start of an RGB colour
-            coord_lines.append(lineno)
-        elif key in ("f", "fo"):
-            if len(parts) < 4:
-                raise FormatProblem(
-                    f"line {lineno}: a face needs at least 3 vertices, got {len(parts) - 1}"
-                )
-            n_before = len(coords)
-            for tok in parts[1:]:
-                try:
-                    index = int(tok.split("/", 1)[0])
-                except ValueError:
-                    raise FormatProblem(f"line {lineno}: bad vertex index {tok!r}") from None
-                if index > 0:
-                    conn.append(index - 1)
-                elif index < 0:
-                    conn.append(n_before + index)  # relative to the vertices read so far
-                else:
-                    raise FormatProblem(f"line {lineno}: vertex index 0 (OBJ counts from 1)")
-            sizes.append(len(parts) - 1)
-            face_lines.append(lineno)
-    vertices = float_rows(coords, 3, lambda i: f"line {coord_lines[i]}")
-    conn_arr = np.asarray(conn, dtype=np.int64)
-    offsets = np.concatenate([[0], np.cumsum(sizes, dtype=np.int64)])
-    _check_face_range(conn_arr, offsets, len(vertices), lambda i: f"line {face_lines[i]}")
-    return vertices, triangulate_polygons(conn_arr, offsets, "face")
-
-
-# --------------------------------------------------------------------------------------- OFF
-
-
 def read_off(data: bytes) -> tuple[np.ndarray, np.ndarray]:
     """Read an ASCII OFF (also COFF, NOFF, STOFF...: extra per-vertex/per-face columns ignored).
 

@@ -148,10 +148,11 @@ OPENING_LINES = (
 AT_OPENING = 0.15  # iod: a crossing this close to an opening's line is the margins meeting
 
 
-def _distance_to_lines(points: np.ndarray, target: Character) -> np.ndarray:
-    """Distance of each point to the nearest opening line of ``target`` (inf: none)."""
+def _distance_to_lines(points: np.ndarray, target: Character, lines=OPENING_LINES) -> np.ndarray:
+    """Distance of each point to the nearest of ``lines`` (landmark polylines; default the
+    opening lines) on ``target`` (inf: none whose landmarks are all placed)."""
     out = np.full(len(points), np.inf)
-    for line in OPENING_LINES:
+    for line in lines:
         if not all(target.has(c) for c in line):
             continue
         for a, b in zip(line[:-1], line[1:], strict=True):
@@ -162,6 +163,27 @@ def _distance_to_lines(points: np.ndarray, target: Character) -> np.ndarray:
     return out
 
 
+def _damage(target: Character, vertices: np.ndarray) -> tuple[int, int, int, int]:
+    """``(folded, intersecting, crossings at openings, folds at openings)``: one pass of the
+    surface check (see :func:`surface_damage` and :func:`folds_at_openings`)."""
+    mesh = target.mesh
+    index = mesh.triangle_spheres  # cached: the checks cost in proportion to what moved
+    folded = np.flatnonzero(creased_faces(mesh.vertices, vertices, mesh.faces))
+    crossing = created_intersections(
+        mesh.vertices, vertices, mesh.faces, 1e-9 * target.frame.scale, index=index
+    )
+    reach = AT_OPENING * target.frame.scale
+    at = [
+        int(
+            (_distance_to_lines(mesh.vertices[mesh.faces[ids]].mean(axis=1), target) <= reach).sum()
+        )
+        if len(ids)
+        else 0
+        for ids in (crossing, folded)
+    ]
+    return len(folded), int(len(crossing)), at[0], at[1]
+
+
 def surface_damage(target: Character, vertices: np.ndarray) -> tuple[int, int, int]:
     """``(folded, intersecting, at_openings)`` triangles of ``vertices`` on ``target``'s mesh:
     folded over onto their neighbours (:func:`app.deform.geometry.creased_faces`; a region
@@ -170,27 +192,14 @@ def surface_damage(target: Character, vertices: np.ndarray) -> tuple[int, int, i
     (:func:`app.deform.intersect.created_intersections`); and of those, the ones within
     :data:`AT_OPENING` iod of an opening's line (:data:`OPENING_LINES`), where the lips or the
     lids press through each other rather than the surface piercing itself elsewhere."""
-    mesh = target.mesh
-    index = mesh.triangle_spheres  # cached: the checks cost in proportion to what moved
-    folded = int(creased_faces(mesh.vertices, vertices, mesh.faces).sum())
-    crossing = created_intersections(
-        mesh.vertices, vertices, mesh.faces, 1e-9 * target.frame.scale, index=index
-    )
-    centres = mesh.vertices[mesh.faces[crossing]].mean(axis=1)
-    near = _distance_to_lines(centres, target) <= AT_OPENING * target.frame.scale
-    return folded, int(len(crossing)), int(near.sum())
+    return _damage(target, vertices)[:3]
 
 
 def folds_at_openings(target: Character, vertices: np.ndarray) -> int:
     """Of the folded triangles (:func:`surface_damage`), those within :data:`AT_OPENING` iod
     of an opening's line: the corners of the lids or lips turned against each other where the
     cut ends, not the skin folding elsewhere."""
-    mesh = target.mesh
-    folded = np.flatnonzero(creased_faces(mesh.vertices, vertices, mesh.faces))
-    if not len(folded):
-        return 0
-    centres = mesh.vertices[mesh.faces[folded]].mean(axis=1)
-    return int((_distance_to_lines(centres, target) <= AT_OPENING * target.frame.scale).sum())
+    return _damage(target, vertices)[3]
 
 
 LIP_REACH = 0.5  # iod from the mouth's line (ch_r - sto - ch_l): where the lips are
@@ -202,11 +211,7 @@ def _near_mouth(target: Character) -> np.ndarray | None:
         return None
     mesh = target.mesh
     centres = mesh.vertices[mesh.faces].mean(axis=1)
-    a, b, c = (target.point(k) for k in ("ch_r", "sto", "ch_l"))
-    d = np.full(len(centres), np.inf)
-    for p, q in ((a, b), (b, c)):
-        t = np.clip((centres - p) @ (q - p) / max(float((q - p) @ (q - p)), 1e-300), 0.0, 1.0)
-        d = np.minimum(d, np.linalg.norm(centres - (p + t[:, None] * (q - p)), axis=1))
+    d = _distance_to_lines(centres, target, (OPENING_LINES[0],))  # the mouth's line
     return d <= LIP_REACH * target.frame.scale
 
 
@@ -247,11 +252,11 @@ def guard_squeeze(result: CloneResult, target: Character) -> CloneResult:
 
 def check_surface(result: CloneResult, target: Character) -> CloneResult:
     """The result with its folded and intersecting triangles counted (:func:`surface_damage`)."""
-    folded, crossing, at_openings = surface_damage(target, result.vertices)
+    folded, crossing, at_openings, folds_open = _damage(target, result.vertices)
     return replace(
         result,
         folded_triangles=folded,
-        folds_at_openings=folds_at_openings(target, result.vertices) if folded else 0,
+        folds_at_openings=folds_open,
         intersecting_triangles=crossing,
         crossings_at_openings=at_openings,
     )
