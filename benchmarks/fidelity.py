@@ -90,13 +90,14 @@ OUT_JSON = HERE / "fidelity_results.json"
 IDENTITIES = ("dev0", "dev1", "dev2")
 METHODS = ("rules", "residual", "nearest", "tps")
 # not run by default: the rules as recorded, without the cloning solve (a diagnostic)
-EXTRA_METHODS = ("unsolved",)
+EXTRA_METHODS = ("unsolved", "copied")
 LABEL = {
     "rules": "rules",
     "residual": "rules + residual",
     "nearest": "nearest",
     "tps": "TPS dense",
     "unsolved": "rules unsolved",
+    "copied": "rules copied (TPS)",
 }
 TOPOLOGIES = ("original", "remeshed")
 MARGIN = 0.25  # face region: within this many iod of the landmarks' convex hull
@@ -115,6 +116,7 @@ class Source:
     library: object
     residuals: tuple | None = None  # (base landmarks, fields) of library_residuals
     options: object = None  # the CloneOptions of the rules methods (None: the shipped ones)
+    rule_motion: dict = field(default_factory=dict)  # expression -> the rules' motion on it
 
     @property
     def faces(self):
@@ -158,7 +160,7 @@ def make_target(
         face_region=int(mask.sum()),
         iod=float(char.frame.scale),
     )
-    if {"nearest", "tps"} & set(methods):
+    if {"nearest", "tps", "copied"} & set(methods):
         common = [c for c in src.char.landmarks if c in landmarks]
         t.dense = DenseTransfer(
             src.char.mesh.vertices,
@@ -217,6 +219,13 @@ def remeshed_target(api, src: Source, orig: Target, methods, cache) -> Target:
 def predict(api, src: Source, target: Target, name: str, method: str, cache: dict):
     """The method's prediction of the target wearing ``name``: vertex positions (n, 3)."""
     char = target.char
+    if method == "copied":  # the base's own rule motion, copied as the TPS baseline copies
+        if name not in src.rule_motion:
+            src.rule_motion[name] = (
+                api.apply_expression(src.library.expression(name), src.char, src.library)
+                - src.char.mesh.vertices
+            )
+        return char.mesh.vertices + target.dense.displacement("tps", src.rule_motion[name])
     if method == "unsolved":
         return api.clone_expression(
             src.library.expression(name), src.library, char, solve=False, options=src.options
@@ -256,6 +265,55 @@ def score_target(api, src, target: Target, names, methods, timing) -> dict[str, 
             row[m] = share(pred, gt, neutral, target.mask)
         out[name] = row
     return out
+
+
+def truth_proportions(api, src: Source, target: Target, name: str) -> list[float]:
+    """How far the ground truth on ``target`` is from the stored proportions of ``name``:
+    ``|truth - stored| / tolerance`` for each measure the expression reaches (the truth's
+    displacement carried to the measures' points barycentrically)."""
+    expr = src.library.expression(name)
+    ms = [src.library.measure(n) for n in expr.reached if n in expr.proportions]
+    if not ms:
+        return []
+    char, mesh = target.char, target.char.mesh
+    probe = api.Probe(char, ms)
+    tri, bary = closest_on_surface(mesh.vertices, mesh.faces, probe.points)
+    moved = probe.points + carry(target.truth[name], mesh.faces, tri, bary)
+    before, after = probe.values_batch(np.stack([probe.points, moved]))
+    off = []
+    for i, m in enumerate(ms):
+        try:
+            p = api.proportion(m.kind, before[i], after[i], char.frame.scale, m.name)
+        except api.MeasureRefused:
+            continue
+        off.append(abs(p - expr.proportions[m.name]) / api.tolerance(m.kind))
+    return off
+
+
+def proportion_table(offs: dict, names, identities) -> list[str]:
+    """Rows = expressions: the truth's misses of the stored proportions over the identities."""
+    lines = [
+        "| expression | reached measures | truth within tolerance | median miss / tolerance "
+        "| largest miss / tolerance |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    every = []
+    for n in names:
+        v = [x for i in identities for x in offs[i][n]]
+        every += v
+        if not v:
+            continue
+        lines.append(
+            f"| {n} | {len(v) // len(identities)} | {np.mean(np.array(v) <= 1.0):.0%} | "
+            f"{np.median(v):.1f} | {max(v):.1f} |"
+        )
+    if every:
+        lines.append(
+            f"| **all** | {len(every) // len(identities)} | "
+            f"**{np.mean(np.array(every) <= 1.0):.0%}** | {np.median(every):.1f} | "
+            f"{max(every):.1f} |"
+        )
+    return lines
 
 
 # ------------------------------------------------------------------------------ sanity checks
@@ -424,6 +482,7 @@ def main(argv=None) -> int:
     devs = dict(devs)
     topologies = ["original"] if args.no_remesh else list(TOPOLOGIES)
     results: dict = {t: {} for t in topologies}
+    offs: dict = {}  # identity -> expression -> the truth's misses of the stored proportions
     infos: dict = {t: {} for t in topologies}
     total = len(topologies) * len(idents) * len(names)
     k = 0
@@ -449,6 +508,8 @@ def main(argv=None) -> int:
                     f"({time.perf_counter() - t0:.1f} s)"
                 )
             results[tg.topology][ident] = res
+            if tg.topology == "original":
+                offs[ident] = {n: truth_proportions(api, src, tg, n) for n in names}
     wall = time.perf_counter() - t_start
     for topo in topologies:
         vinfo = infos[topo]
@@ -464,6 +525,18 @@ def main(argv=None) -> int:
             "",
         ]
         lines += table(results[topo], names, methods, idents) + [""]
+    if offs:
+        lines += [
+            "## Does the ground truth keep the stored proportions?",
+            "",
+            "The ICT model moves every identity by the same displacement, so its proportions "
+            "change with the identity. For each measure an expression reaches, the truth's "
+            "own proportion on each unseen identity (original topology) against the one the "
+            "library stores, in tolerances (1 % of a length, 0.01 rad): a clone that kept "
+            "every stored proportion would be this far from the truth in its measures.",
+            "",
+        ]
+        lines += proportion_table(offs, names, list(offs)) + [""]
     lines += [
         f"Run time {wall:.0f} s ("
         + ", ".join(f"{k_} {v:.0f} s" for k_, v in timing.items())
@@ -475,7 +548,13 @@ def main(argv=None) -> int:
     print(text)
     if not args.no_write:
         OUT_MD.write_text(text)
-        doc.update(results=results, targets=infos, seconds=wall, timing=timing)
+        doc.update(
+            results=results,
+            truth_proportion_misses=offs,
+            targets=infos,
+            seconds=wall,
+            timing=timing,
+        )
         OUT_JSON.write_text(json.dumps(doc, indent=1) + "\n")
         log(f"written {OUT_MD.relative_to(ROOT)}, {OUT_JSON.relative_to(ROOT)}")
     return 0

@@ -65,10 +65,13 @@ def app_api():
     from app.core.mesh import TriMesh
     from app.deform.compression import guard_compression
     from app.deform.geometry import closest_points_on_triangles
+    from app.deform.measures import MeasureRefused, proportion
     from app.io.meshes import read_glb_targets
     from app.model.capture import library_residuals, transfer_residual
     from app.model.character import Character
-    from app.model.cloning import DEFAULT_OPTIONS, clone_expression
+    from app.model.cloning import DEFAULT_OPTIONS, apply_expression, clone_expression
+    from app.model.cloning.options import tolerance
+    from app.model.cloning.probe import Probe
     from app.model.landmarks import (
         LandmarkSet,
         SurfacePoint,
@@ -84,6 +87,7 @@ def app_api():
         transfer_residual=transfer_residual,
         Character=Character,
         clone_expression=clone_expression,
+        apply_expression=apply_expression,
         guard_compression=guard_compression,
         DEFAULT_OPTIONS=DEFAULT_OPTIONS,
         LandmarkSet=LandmarkSet,
@@ -92,6 +96,10 @@ def app_api():
         load_landmarks=load_landmarks,
         reproject=reproject,
         load_library=load_library,
+        Probe=Probe,
+        proportion=proportion,
+        MeasureRefused=MeasureRefused,
+        tolerance=tolerance,
     )
 
 

@@ -104,3 +104,28 @@ def test_dense_transfer_moves_the_displacement_with_the_similarity():
     d = DenseTransfer(v, f, lm, tv, 2.0 * lm @ rot.T + [3.0, 0, 0])
     for method in ("nearest", "tps"):
         np.testing.assert_allclose(d.displacement(method, disp), 2.0 * disp @ rot.T, atol=1e-9)
+
+
+def test_truth_proportions_are_the_stored_ones_for_the_rules_own_motion_not_for_a_copy():
+    """The benchmark's "does the truth keep the proportions" column: 0 misses when the truth is
+    the rules' own motion on the base, and misses when the same absolute motion is put on a
+    face 1.3x the size (as the ICT model does across identities)."""
+    from benchmarks import fidelity as F
+    from benchmarks.fidelity_core import app_api
+
+    api = app_api()
+    src = F.load_source(api)
+    name = "jawOpen"
+    motion = (
+        api.apply_expression(src.library.expression(name), src.char, src.library)
+        - src.char.mesh.vertices
+    )
+    own = F.original_target(api, src, "own", src.char.mesh.vertices, [])
+    own.truth = {name: motion}
+    misses = F.truth_proportions(api, src, own, name)
+    assert len(misses) >= 3
+    # (the motion is carried to the measures' points barycentrically: not exactly the warp)
+    assert max(misses) < 0.5
+    big = F.original_target(api, src, "big", 1.3 * src.char.mesh.vertices, [])
+    big.truth = {name: motion}
+    assert max(F.truth_proportions(api, src, big, name)) > 3.0
