@@ -28,6 +28,7 @@ from app.model.cloning.options import (
 )
 from app.model.cloning.placement import place_zones, placed_mirrored_centres
 from app.model.cloning.probe import NeutralValues, Probe
+from app.model.cloning.reach import scale_limits
 from app.model.cloning.record import (
     _check_landmarks,
     apply_expression,
@@ -323,6 +324,8 @@ class _Solve:
         pts = self.probe.points if self.probe else np.zeros((0, 3))
         zones = place_zones(expr, library, target, self.values, opt)
         self.arrays = ZoneArrays.from_zones(zones)
+        # the largest scale each zone may take: no farther than its feature allows (reach)
+        self.limit = scale_limits(expr, zones, self.values)
         # Centre and largest semi-axis of every zone on this target.
         self.centres = self.arrays.centre
         self.radii = (
@@ -476,6 +479,9 @@ class _Solve:
         x0 = np.array([1.0 if k == "scale" else 0.0 for k in self.param_kind])
         lo = np.array([bounds[0] if k == "scale" else -tilt for k in self.param_kind])
         hi = np.array([bounds[1] if k == "scale" else tilt for k in self.param_kind])
+        for z, si in enumerate(self.scale_index):  # a tied scale: the tighter of its zones'
+            hi[si] = max(lo[si], min(hi[si], self.limit[z]))
+        x0 = np.minimum(x0, hi)
         return x0, lo, hi
 
     def _motions(self, X: np.ndarray):
