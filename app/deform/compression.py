@@ -26,6 +26,9 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
+from app.deform._arrays import unique
+from app.deform.geometry import faces_around
+
 #: The least squeeze a guarded clone keeps (``s2 >= SQUEEZE_FLOOR``): ``1 - 2 (1 -
 #: 0.62) = 0.24`` for two clones squeezing the same skin the same way, still unfolded.
 SQUEEZE_FLOOR = 0.62
@@ -137,10 +140,19 @@ def _gradient_operator(frames, faces: np.ndarray, columns: np.ndarray):
     return sp.csr_matrix((vals.ravel(), (rows.ravel(), cols.ravel())), shape=(3 * m, len(columns)))
 
 
-def _rings(faces: np.ndarray, seed_faces: np.ndarray, n_vertices: int, rings: int):
-    """Vertices within ``rings`` face-rings of the seed triangles."""
+def _rings(faces: np.ndarray, seed_faces: np.ndarray, n_vertices: int, rings: int, around=None):
+    """Vertices within ``rings`` face-rings of the seed triangles (``around``: the triangles
+    around each vertex, :func:`app.deform.geometry.vertex_faces`; with it the rings are grown
+    from their edge, in proportion to their size)."""
     mark = np.zeros(n_vertices, dtype=bool)
     mark[faces[seed_faces].ravel()] = True
+    if around is not None:
+        edge = unique(faces[seed_faces])
+        for _ in range(rings):
+            reached = unique(faces[faces_around(around, edge)])
+            edge = reached[~mark[reached]]
+            mark[edge] = True
+        return mark
     for _ in range(rings):
         touch = mark[faces].any(axis=1)
         mark[faces[touch].ravel()] = True
@@ -155,13 +167,16 @@ def guard_compression(
     rings: int = 10,
     rounds: int = 8,
     frames=None,
+    around=None,
 ) -> tuple[np.ndarray, int]:
     """``(vertices, squeezed)``: ``deformed`` with every triangle's squeeze raised to at least
     ``floor`` where it can be (see the module docstring), and how many triangles were below
     it before. Vertices farther than ``rings`` triangle rings from a squeezed triangle do
     not move; each round re-solves with the targets of the current result, the region grown
     by the squeezed triangles left. ``frames``: :func:`neutral_frames` of ``neutral``, to
-    share between the expressions of one target."""
+    share between the expressions of one target; ``around``: the triangles around each
+    vertex (:func:`app.deform.geometry.vertex_faces`), so that only the squeezed triangles'
+    surroundings are visited (the same result)."""
     neutral = np.asarray(neutral, dtype=np.float64)
     x = np.asarray(deformed, dtype=np.float64).copy()
     faces = np.asarray(faces, dtype=np.int64)
@@ -171,17 +186,19 @@ def guard_compression(
     moved = np.flatnonzero((x != neutral).any(axis=1)[faces].any(axis=1))
     moved_frames = tuple(f[moved] for f in frames)
 
-    def squeezed(limit: float) -> np.ndarray:
-        return moved[squeeze(neutral, x, faces[moved], moved_frames) < limit]
-
-    low = squeezed(floor)
+    # each triangle's squeeze; a round changes only those around the region it solved
+    s2 = squeeze(neutral, x, faces[moved], moved_frames)
+    low = moved[s2 < floor]
     first = len(low)
     region = np.zeros(n, dtype=bool)
     for _ in range(rounds if first else 0):
-        region |= _rings(faces, low, n, rings)
-        tris = np.flatnonzero(region[faces].any(axis=1))
+        region |= _rings(faces, low, n, rings, around)
+        if around is None:
+            tris = np.flatnonzero(region[faces].any(axis=1))
+        else:
+            tris = unique(faces_around(around, np.flatnonzero(region)))
         sub = faces[tris]
-        local = np.unique(sub)
+        local = unique(sub)
         sub_frames = tuple(f[tris] for f in frames)
         g = _gradient_operator(sub_frames, sub, local)
         a, ok = tangent_maps(neutral, x, sub, sub_frames)
@@ -199,7 +216,10 @@ def guard_compression(
         for k in range(3):
             rhs = g.T @ (w @ jac[:, k, :].ravel())
             x[local[free], k] = solver.solve(rhs[free] - a_fx @ x[local[fixed], k])
-        low = squeezed(floor - 1e-3)
+        pos = np.searchsorted(moved, tris).clip(max=max(len(moved) - 1, 0))
+        hit = pos[moved[pos] == tris] if len(moved) else pos[:0]
+        s2[hit] = squeeze(neutral, x, faces[moved[hit]], tuple(f[hit] for f in moved_frames))
+        low = moved[s2 < floor - 1e-3]
         if not len(low):
             break
     return x, first

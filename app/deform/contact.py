@@ -18,13 +18,27 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from app.deform.geometry import edges
-from app.deform.intersect import intersecting_pairs, triangles_intersect
+from app.deform._arrays import unique
+from app.deform.geometry import edges, faces_around
+from app.deform.intersect import (
+    TriangleSpheres,
+    intersecting_pairs,
+    near_pairs,
+    triangles_intersect,
+)
 
 
-def new_crossings(neutral, deformed, faces, moved: np.ndarray | None = None) -> np.ndarray:
+def new_crossings(
+    neutral,
+    deformed,
+    faces,
+    moved: np.ndarray | None = None,
+    index: TriangleSpheres | None = None,
+) -> np.ndarray:
     """Pairs of triangles ``(k, 2)`` that cross in ``deformed`` and did not in ``neutral``
-    (``moved``: a triangle mask; only pairs with a moved triangle are looked at)."""
+    (``moved``: a triangle mask; only pairs with a moved triangle are looked at).
+    ``index``: the neutral's :class:`~app.deform.intersect.TriangleSpheres`; with it only
+    the triangles near the moved ones are visited (the same pairs)."""
     f = np.asarray(faces, dtype=np.int64)
     v0 = np.asarray(neutral, dtype=np.float64)
     v1 = np.asarray(deformed, dtype=np.float64)
@@ -32,7 +46,8 @@ def new_crossings(neutral, deformed, faces, moved: np.ndarray | None = None) -> 
         moved = (v1 != v0).any(axis=1)[f].any(axis=1)
     if not moved.any():
         return np.zeros((0, 2), dtype=np.int64)
-    now = intersecting_pairs(v1, f, among=moved)
+    cand = None if index is None else near_pairs(v0, v1, f, moved, index)
+    now = intersecting_pairs(v1, f, among=moved, pairs=cand)
     if not len(now):
         return now.reshape(0, 2)
     before = triangles_intersect(v0[f[now[:, 0]]], v0[f[now[:, 1]]])
@@ -77,11 +92,26 @@ def _pushes(neutral, x, faces, pairs, margin: float):
     return push, hit
 
 
-def _spread(push: np.ndarray, hit: np.ndarray, n: int, faces: np.ndarray, rounds: int):
+def _spread(
+    push: np.ndarray, hit: np.ndarray, n: int, faces: np.ndarray, rounds: int, around=None
+):
     """The pushes carried onto the neighbours by ``rounds`` of averaging, pushed vertices
-    held."""
+    held. ``around``: the triangles around each vertex
+    (:func:`app.deform.geometry.vertex_faces`); with it only the triangles within ``rounds``
+    rings of the pushed vertices are visited (the same bits: the same neighbours, summed in
+    the same order)."""
     if rounds <= 0:
         return push
+    if around is not None:
+        reach = np.flatnonzero(hit)  # the vertices within ``rounds`` rings, all their triangles
+        for _ in range(rounds):
+            reach = unique(faces[faces_around(around, reach)])
+        local = faces[unique(faces_around(around, reach))]
+        ids = unique(local)
+        inner = _spread(push[ids], hit[ids], len(ids), np.searchsorted(ids, local), rounds)
+        out = push.copy()
+        out[ids] = inner
+        return out
     e = edges(faces)
     adj = sp.coo_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])))
     adj = adj.tocsr()[:n, :n] if adj.shape[0] >= n else sp.csr_matrix((n, n))
@@ -101,12 +131,18 @@ def separate_sheets(
     rounds: int = 12,
     spread: int = 1,
     where: np.ndarray | None = None,
+    index: TriangleSpheres | None = None,
+    around=None,
 ) -> tuple[np.ndarray, int]:
     """``(vertices, crossing)``: ``deformed`` with the sheets it pressed through each other
     pushed back to touch (see the module docstring), and how many new crossing pairs there
     were before. ``margin``: how far in front of the other sheet a pushed corner is left
     (a length; default 0, on the plane, nudged by 1e-6 of the mesh's size). ``where``: a
-    triangle mask; only pairs with a triangle in it are separated (default: every pair)."""
+    triangle mask; only pairs with a triangle in it are separated (default: every pair).
+    ``index``: the neutral's :class:`~app.deform.intersect.TriangleSpheres`, so that only
+    the surface near the moved triangles is visited (the same result); ``around``: the
+    triangles around each vertex (:func:`app.deform.geometry.vertex_faces`), so that the
+    pushes spread over the pushed vertices' surroundings only."""
     neutral = np.asarray(neutral, dtype=np.float64)
     x = np.asarray(deformed, dtype=np.float64).copy()
     f = np.asarray(faces, dtype=np.int64)
@@ -116,7 +152,7 @@ def separate_sheets(
     # only pairs with a moved triangle in the region: the others are not looked at
     moved = region & (x != neutral).any(axis=1)[f].any(axis=1)
     keep = (lambda p: p) if where is None else (lambda p: p[region[p].any(axis=1)])
-    pairs = keep(new_crossings(neutral, x, f, moved))
+    pairs = keep(new_crossings(neutral, x, f, moved, index))
     first = len(pairs)
     for _ in range(rounds):
         if not len(pairs):
@@ -127,7 +163,7 @@ def separate_sheets(
                 hit[f[pairs[:, col]].ravel()] = True
             _, nb = _planes(x, f[pairs[:, 1]])
             np.add.at(push, f[pairs[:, 0]].ravel(), np.repeat(margin * nb, 3, axis=0))
-        x += _spread(push, hit, len(x), f, spread)
+        x += _spread(push, hit, len(x), f, spread, around)
         moved = region & (x != neutral).any(axis=1)[f].any(axis=1)
-        pairs = keep(new_crossings(neutral, x, f, moved))
+        pairs = keep(new_crossings(neutral, x, f, moved, index))
     return x, first

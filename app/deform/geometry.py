@@ -115,7 +115,7 @@ def folded_faces(neutral, deformed, faces, among=None, median_area=None) -> np.n
     return out
 
 
-def creased_faces(neutral, deformed, faces) -> np.ndarray:
+def creased_faces(neutral, deformed, faces, among=None, median_area=None) -> np.ndarray:
     """Triangles where the surface folds over onto itself, as a bool mask ``(m,)``: those with
     a neighbour across an edge that faced about the same way in ``neutral`` (normals less
     than 60 degrees apart: not a sharp edge of the model, where the inner corner of the lips
@@ -123,15 +123,27 @@ def creased_faces(neutral, deformed, faces) -> np.ndarray:
 
     Unlike :func:`folded_faces` a region turned as a whole (a lid rolled over the eye, a jaw
     swung open) is not creased: only a triangle turned against its own neighbours is.
-    Degenerate triangles (area below 1e-9 of the median) take no part."""
+    Degenerate triangles (area below 1e-9 of the median) take no part.
+
+    ``among`` (sorted indices): only these triangles and the edges between them are looked
+    at. Given every triangle with a moved corner and every triangle around those corners
+    (two triangles that did not move keep their angle, so cannot crease), the answer is the
+    same, at the cost of the moved part; ``median_area``: the median of the neutral's
+    ``|n0|`` when the caller has it cached."""
     f = _faces(faces)
     out = np.zeros(len(f), dtype=bool)
     if not len(f):
         return out
+    if among is not None:
+        sel = np.asarray(among, dtype=np.int64)
+        if median_area is None:
+            median_area = float(np.median(np.linalg.norm(face_normals(neutral, f, False), axis=1)))
+        out[sel] = creased_faces(neutral, deformed, f[sel], None, median_area)
+        return out
     n0 = face_normals(neutral, f, unit=False)
     n1 = face_normals(deformed, f, unit=False)
     area = np.linalg.norm(n0, axis=1)
-    ok = area > 1e-9 * np.median(area)
+    ok = area > 1e-9 * (np.median(area) if median_area is None else median_area)
     keys, _ = _edge_keys(f)
     owner = np.tile(np.arange(len(f)), 3)
     order = np.argsort(keys, kind="stable")

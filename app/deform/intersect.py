@@ -221,6 +221,7 @@ class TriangleSpheres:
 
     def _index(self, centre: np.ndarray, radius: np.ndarray) -> None:
         self.centre, self.radius = centre, radius
+        self.max_radius = float(radius.max()) if len(radius) else 0.0
         size_class = _size_classes(radius)
         order = np.argsort(size_class, kind="stable")
         bounds = np.searchsorted(size_class[order], np.unique(size_class), side="left")
@@ -280,20 +281,43 @@ def _pairs_near_moved(v1, f, wanted, changed, index: TriangleSpheres) -> np.ndar
     sphere differs from the index's. Every pair of triangles that cross is among the pairs
     returned, so :func:`intersecting_pairs` on them gives the same answer."""
     c_m, r_m = _spheres(v1, f[changed])
-    # unchanged triangles that may meet a changed one: in the changed ones' box, widened
-    reach = float(r_m.max()) + float(index.radius.max())
-    lo = c_m.min(axis=0) - reach
-    hi = c_m.max(axis=0) + reach
+    is_wanted = wanted[changed]
+    if not is_wanted.any():
+        return np.zeros((0, 2), dtype=np.int64)
+    # Every triangle that may meet a wanted one lies in the wanted ones' box, widened by the
+    # largest wanted radius and the largest radius of any triangle: the pairs come from the
+    # triangles (changed or not) in that box only, however far the other changes reach.
+    c_w = c_m[is_wanted]
+    reach = float(r_m[is_wanted].max()) + max(float(r_m.max()), index.max_radius)
+    lo = c_w.min(axis=0) - reach
+    hi = c_w.max(axis=0) + reach
     box = ((index.centre >= lo) & (index.centre <= hi)).all(axis=1)
     box[changed] = False
     near = np.flatnonzero(box)
-    ids = np.concatenate([changed, near])
-    centre = np.concatenate([c_m, index.centre[near]])
-    radius = np.concatenate([r_m, index.radius[near]])
+    in_box = is_wanted | ((c_m >= lo) & (c_m <= hi)).all(axis=1)
+    ids = np.concatenate([changed[in_box], near])
+    centre = np.concatenate([c_m[in_box], index.centre[near]])
+    radius = np.concatenate([r_m[in_box], index.radius[near]])
     local = _broadphase.grid_pairs(centre, radius, f[ids], wanted[ids])
     pairs = np.sort(ids[local], axis=1)
     key = unique(pairs[:, 0] * len(f) + pairs[:, 1])
     return np.stack([key // len(f), key % len(f)], axis=1)
+
+
+def near_pairs(neutral, deformed, faces, among, index: TriangleSpheres) -> np.ndarray:
+    """:func:`candidate_pairs` ``(deformed, faces, among)`` narrowed by the neutral's
+    ``index``: a superset of the crossing pairs with a triangle of ``among`` (a bool mask of
+    moved triangles), so :func:`intersecting_pairs` on them gives the same answer, found
+    among the triangles near ``among`` only."""
+    v0, f = _as_mesh(neutral, faces)
+    v1, _ = _as_mesh(deformed, faces)
+    wanted = np.asarray(among, dtype=bool)
+    if not wanted.any():
+        return np.zeros((0, 2), dtype=np.int64)
+    # spheres from ``deformed`` for the moved triangles and the wanted ones (an unmoved
+    # triangle's are the index's, bit for bit)
+    changed = np.union1d(moved_faces(v0, v1, f), np.flatnonzero(wanted))
+    return _pairs_near_moved(v1, f, wanted, changed, index)
 
 
 def created_intersections(

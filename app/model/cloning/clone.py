@@ -4,15 +4,17 @@ directions the rules leave free), and the per-measure report of what it reached.
 from __future__ import annotations
 
 import time
+import weakref
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from app.core.errors import InputError
+from app.deform._arrays import unique
 from app.deform.compression import guard_compression
 from app.deform.contact import separate_sheets
 from app.deform.geometry import creased_faces
-from app.deform.intersect import created_intersections
+from app.deform.intersect import created_intersections, moved_faces
 from app.deform.measures import (
     MeasureRefused,
     check_proportionable,
@@ -168,7 +170,11 @@ def _damage(target: Character, vertices: np.ndarray) -> tuple[int, int, int, int
     surface check (see :func:`surface_damage` and :func:`folds_at_openings`)."""
     mesh = target.mesh
     index = mesh.triangle_spheres  # cached: the checks cost in proportion to what moved
-    folded = np.flatnonzero(creased_faces(mesh.vertices, vertices, mesh.faces))
+    moved = moved_faces(mesh.vertices, vertices, mesh.faces)
+    around = unique(mesh.faces_around(unique(mesh.faces[moved])))  # and their neighbours
+    folded = np.flatnonzero(
+        creased_faces(mesh.vertices, vertices, mesh.faces, around, index.median_area)
+    )
     crossing = created_intersections(
         mesh.vertices, vertices, mesh.faces, 1e-9 * target.frame.scale, index=index
     )
@@ -205,14 +211,25 @@ def folds_at_openings(target: Character, vertices: np.ndarray) -> int:
 LIP_REACH = 0.5  # iod from the mouth's line (ch_r - sto - ch_l): where the lips are
 
 
+_MOUTHS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
 def _near_mouth(target: Character) -> np.ndarray | None:
-    """Triangles within :data:`LIP_REACH` of the mouth's line (None without its landmarks)."""
+    """Triangles within :data:`LIP_REACH` of the mouth's line (None without its landmarks);
+    made once per target (its mesh and mouth landmarks), not per expression."""
     if not all(target.has(c) for c in ("ch_r", "sto", "ch_l")):
         return None
     mesh = target.mesh
+    key = (mesh, (target.frame.scale, *(target.point(c).tobytes() for c in OPENING_LINES[0])))
+    seen = _MOUTHS.get(target)
+    if seen is not None and seen[0][0] is key[0] and seen[0][1] == key[1]:
+        return seen[1]
     centres = mesh.vertices[mesh.faces].mean(axis=1)
     d = _distance_to_lines(centres, target, (OPENING_LINES[0],))  # the mouth's line
-    return d <= LIP_REACH * target.frame.scale
+    near = d <= LIP_REACH * target.frame.scale
+    near.setflags(write=False)
+    _MOUTHS[target] = (key, near)
+    return near
 
 
 def guard_squeeze(result: CloneResult, target: Character) -> CloneResult:
@@ -232,14 +249,21 @@ def guard_squeeze(result: CloneResult, target: Character) -> CloneResult:
     mesh = target.mesh
     verts, squeezed, pressed = result.vertices, 0, 0
     lips = _near_mouth(target) if opts.separate_sheets else None
+    # the mesh's cached indices: the work costs in proportion to what moved
+    local = {"index": mesh.triangle_spheres, "around": mesh.vertex_faces}
     if lips is not None:
-        verts, pressed = separate_sheets(mesh.vertices, verts, mesh.faces, where=lips)
+        verts, pressed = separate_sheets(mesh.vertices, verts, mesh.faces, where=lips, **local)
     if opts.squeeze_floor:
         verts, squeezed = guard_compression(
-            mesh.vertices, verts, mesh.faces, opts.squeeze_floor, frames=mesh.squeeze_frames
+            mesh.vertices,
+            verts,
+            mesh.faces,
+            opts.squeeze_floor,
+            frames=mesh.squeeze_frames,
+            around=mesh.vertex_faces,
         )
         if lips is not None and squeezed:
-            verts, _ = separate_sheets(mesh.vertices, verts, mesh.faces, where=lips)
+            verts, _ = separate_sheets(mesh.vertices, verts, mesh.faces, where=lips, **local)
     if not squeezed and not pressed:
         return result
     return replace(
