@@ -11,12 +11,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from app.deform._arrays import unique
-
 try:
     import numba
 except ImportError:  # pragma: no cover - numba is a pinned dependency
     numba = None  # type: ignore[assignment]
+
+
+#: A grid cell's side in typical radii (on a surface, larger cells mean fewer entries to sort
+#: and fewer pairs tried than cells of one diameter).
+CELL = 5.0
 
 
 def _jit(fn):
@@ -37,17 +40,28 @@ def _fill(lo, hi, dims, keys, owner):
 
 
 @_jit
-def _pairs(starts, owner, centre, radius, faces, wanted, out, fill):
+def _pairs(starts, keys, owner, lo, dims, centre, radius, faces, wanted, out):
     """Pairs ``(a, b)`` (``a < b``, local indices) in a common cell with meeting spheres, at
-    least one wanted, no shared corner; counts them (``fill`` False) or writes them."""
+    least one wanted, no shared corner, each written once: in the first cell (per axis the
+    larger of the two lower cell bounds) that both boxes enter. Returns how many there are;
+    when more than ``out`` holds, only the count is right (call again with room)."""
     n = 0
+    cap = out.shape[0]
     for g in range(starts.shape[0] - 1):
         s, e = starts[g], starts[g + 1]
+        key = keys[s]
+        cx = key % dims[0]
+        cy = (key // dims[0]) % dims[1]
+        cz = key // (dims[0] * dims[1])
         for p in range(s, e):
             a = owner[p]
             for q in range(p + 1, e):
                 b = owner[q]
                 if not (wanted[a] or wanted[b]):
+                    continue
+                if max(lo[a, 0], lo[b, 0]) != cx or max(lo[a, 1], lo[b, 1]) != cy:
+                    continue
+                if max(lo[a, 2], lo[b, 2]) != cz:
                     continue
                 dx = centre[a, 0] - centre[b, 0]
                 dy = centre[a, 1] - centre[b, 1]
@@ -62,13 +76,9 @@ def _pairs(starts, owner, centre, radius, faces, wanted, out, fill):
                             shared = True
                 if shared:
                     continue
-                if fill:
-                    if a < b:
-                        out[n, 0] = a
-                        out[n, 1] = b
-                    else:
-                        out[n, 0] = b
-                        out[n, 1] = a
+                if n < cap:
+                    out[n, 0] = min(a, b)
+                    out[n, 1] = max(a, b)
                 n += 1
     return n
 
@@ -91,7 +101,7 @@ def grid_pairs(centre: np.ndarray, radius: np.ndarray, faces: np.ndarray, wanted
     origin = (centre - radius[:, None]).min(axis=0)
     extent = float(((centre + radius[:, None]).max(axis=0) - origin).max())
     # cells of twice the typical radius; coarser if the keys would not fit in 63 bits
-    h = max(2.0 * float(np.median(radius)), extent / 2e6, 1e-300)
+    h = max(CELL * float(np.median(radius)), extent / 2e6, 1e-300)
     lo = np.floor((centre - radius[:, None] - origin) / h).astype(np.int64)
     hi = np.floor((centre + radius[:, None] - origin) / h).astype(np.int64)
     dims = hi.max(axis=0) + 1
@@ -99,16 +109,17 @@ def grid_pairs(centre: np.ndarray, radius: np.ndarray, faces: np.ndarray, wanted
     keys = np.empty(count, dtype=np.int64)
     owner = np.empty(count, dtype=np.int64)
     _fill(lo, hi, dims, keys, owner)
-    order = np.argsort(keys, kind="stable")
+    order = np.argsort(keys)  # the order within a cell does not matter: pairs are sorted
     keys, owner = keys[order], owner[order]
     starts = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1], True]).astype(np.int64)
     f = np.ascontiguousarray(faces, dtype=np.int64)
     w = np.ascontiguousarray(wanted, dtype=np.bool_)
     c = np.ascontiguousarray(centre, dtype=np.float64)
     r = np.ascontiguousarray(radius, dtype=np.float64)
-    out = np.empty((0, 2), dtype=np.int64)
-    n = _pairs(starts, owner, c, r, f, w, out, False)
-    out = np.empty((n, 2), dtype=np.int64)
-    _pairs(starts, owner, c, r, f, w, out, True)
-    key = unique(out[:, 0] * t + out[:, 1])  # a pair in several cells comes once
+    out = np.empty((2 * t, 2), dtype=np.int64)  # room for most meshes' pairs in one pass
+    n = _pairs(starts, keys, owner, lo, dims, c, r, f, w, out)
+    if n > len(out):
+        out = np.empty((n, 2), dtype=np.int64)
+        _pairs(starts, keys, owner, lo, dims, c, r, f, w, out)
+    key = np.sort(out[:n, 0] * t + out[:n, 1])  # each pair once (see _pairs)
     return np.stack([key // t, key % t], axis=1)

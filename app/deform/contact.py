@@ -92,9 +92,7 @@ def _pushes(neutral, x, faces, pairs, margin: float):
     return push, hit
 
 
-def _spread(
-    push: np.ndarray, hit: np.ndarray, n: int, faces: np.ndarray, rounds: int, around=None
-):
+def _spread(push: np.ndarray, hit: np.ndarray, n: int, faces: np.ndarray, rounds: int, around=None):
     """The pushes carried onto the neighbours by ``rounds`` of averaging, pushed vertices
     held. ``around``: the triangles around each vertex
     (:func:`app.deform.geometry.vertex_faces`); with it only the triangles within ``rounds``

@@ -267,12 +267,11 @@ def moved_faces(neutral, deformed, faces) -> np.ndarray:
     """Indices of the triangles with a corner whose coordinates changed at all (exact)."""
     v0, f = _as_mesh(neutral, faces)
     v1, _ = _as_mesh(deformed, faces)
-    changed = np.flatnonzero(np.any(v1 != v0, axis=1))
-    if len(changed) == 0:
+    d = v1 != v0
+    mark = d[:, 0] | d[:, 1] | d[:, 2]  # column by column: faster than any(axis=1)
+    if not mark.any():
         return np.zeros(0, dtype=np.int64)
-    mark = np.zeros(len(v0), dtype=bool)
-    mark[changed] = True
-    return np.flatnonzero(mark[f].any(axis=1))
+    return np.flatnonzero(mark[f[:, 0]] | mark[f[:, 1]] | mark[f[:, 2]])
 
 
 def _pairs_near_moved(v1, f, wanted, changed, index: TriangleSpheres) -> np.ndarray:
@@ -316,7 +315,7 @@ def near_pairs(neutral, deformed, faces, among, index: TriangleSpheres) -> np.nd
         return np.zeros((0, 2), dtype=np.int64)
     # spheres from ``deformed`` for the moved triangles and the wanted ones (an unmoved
     # triangle's are the index's, bit for bit)
-    changed = np.union1d(moved_faces(v0, v1, f), np.flatnonzero(wanted))
+    changed = unique(np.concatenate([moved_faces(v0, v1, f), np.flatnonzero(wanted)]))
     return _pairs_near_moved(v1, f, wanted, changed, index)
 
 
