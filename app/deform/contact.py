@@ -161,7 +161,19 @@ def separate_sheets(
                 hit[f[pairs[:, col]].ravel()] = True
             _, nb = _planes(x, f[pairs[:, 1]])
             np.add.at(push, f[pairs[:, 0]].ravel(), np.repeat(margin * nb, 3, axis=0))
-        x += _spread(push, hit, len(x), f, spread, around)
+        step = _spread(push, hit, len(x), f, spread, around)
+        x += step
         moved = region & (x != neutral).any(axis=1)[f].any(axis=1)
-        pairs = keep(new_crossings(neutral, x, f, moved, index))
+        if index is None:
+            pairs = keep(new_crossings(neutral, x, f, moved, index))
+            continue
+        # Only pairs with a triangle this round moved can have changed: the others' crossings
+        # are last round's. The same pairs, in the same order, as looking at every pair again.
+        d = step != 0
+        tv = d[:, 0] | d[:, 1] | d[:, 2]
+        touched = tv[f[:, 0]] | tv[f[:, 1]] | tv[f[:, 2]]
+        fresh = new_crossings(neutral, x, f, touched, index)
+        fresh = fresh[moved[fresh].any(axis=1)]
+        both = np.concatenate([pairs[~touched[pairs].any(axis=1)], fresh])
+        pairs = keep(both[np.argsort(both[:, 0] * len(f) + both[:, 1], kind="stable")])
     return x, first
