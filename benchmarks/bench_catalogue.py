@@ -193,7 +193,14 @@ def main() -> int:
                 f"{label:<26}{wall:8.1f}{60 * args.n / wall:10.2f}{cpu:8.1f}"
                 f"{60 * args.n / cpu:14.2f}{peak:8.0f}  {verdict} ({len(ref)} files)"
             )
-        if any(outputs(tmp / f) != ref for f in ("jobs2", "dask", "dask_warm")):
+        differ = False
+        for folder in folders[1:]:
+            got = outputs(tmp / folder)
+            names = sorted(n for n in set(ref) | set(got) if ref.get(n) != got.get(n))
+            if names:
+                differ = True
+                print(f"{folder}: {len(names)} files differ from jobs1's: {', '.join(names)}")
+        if differ:
             return 1
     return 0
 

@@ -14,6 +14,8 @@ numpy/scipy only; ``DESIGN-DECISIONS.md`` ("Self-intersections") says why not a 
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -222,17 +224,23 @@ class TriangleSpheres:
     def _index(self, centre: np.ndarray, radius: np.ndarray) -> None:
         self.centre, self.radius = centre, radius
         self.max_radius = float(radius.max()) if len(radius) else 0.0
-        size_class = _size_classes(radius)
+
+    @cached_property
+    def _trees(self) -> tuple[list, list, list]:
+        """``(classes, trees, reach)``: the KD-trees per size class, built at the first
+        :meth:`meeting` (the clone's checks need only the spheres)."""
+        size_class = _size_classes(self.radius)
         order = np.argsort(size_class, kind="stable")
-        bounds = np.searchsorted(size_class[order], np.unique(size_class), side="left")
-        self.classes = np.split(order, bounds[1:]) if len(order) else []
-        self.trees = [cKDTree(centre[c]) for c in self.classes]
-        self.reach = [float(radius[c].max()) for c in self.classes]
+        bounds = np.searchsorted(size_class[order], unique(size_class), side="left")
+        classes = np.split(order, bounds[1:]) if len(order) else []
+        trees = [cKDTree(self.centre[c]) for c in classes]
+        return classes, trees, [float(self.radius[c].max()) for c in classes]
 
     def meeting(self, centre: np.ndarray, radius: np.ndarray) -> np.ndarray:
         """Pairs ``(query, triangle)`` ``(k, 2)`` of query spheres and the index's spheres
         that meet (centres no farther apart than the sum of the radii)."""
-        if len(centre) == 0 or not self.classes:
+        classes, trees, reaches = self._trees
+        if len(centre) == 0 or not classes:
             return np.zeros((0, 2), dtype=np.int64)
         qclass = _size_classes(radius)
         found = []
@@ -240,7 +248,7 @@ class TriangleSpheres:
             rows = np.flatnonzero(qclass == k)
             sub = cKDTree(centre[rows])
             r_q = float(radius[rows].max())
-            for cls, tree, reach in zip(self.classes, self.trees, self.reach, strict=True):
+            for cls, tree, reach in zip(classes, trees, reaches, strict=True):
                 m = sub.sparse_distance_matrix(tree, r_q + reach, output_type="ndarray")
                 if len(m):
                     q, j = rows[m["i"]], cls[m["j"]]
