@@ -60,13 +60,15 @@ def _planes(points: np.ndarray, tri: np.ndarray):
     return a, n / np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None]
 
 
-def _pushes(neutral, x, faces, pairs, margin: float):
+def _pushes(neutral, x, faces, pairs, margin: float, size: float | None = None):
     """Per vertex, the push that brings it back in front of the triangle it crossed, where it
     was in the neutral (for a corner lying on that plane in the neutral, as the two lips of a
-    freshly cut closed mouth do, the side its own triangle's centre was on)."""
+    freshly cut closed mouth do, the side its own triangle's centre was on; ``size``: the
+    neutral's largest extent, when the caller has it)."""
     push = np.zeros_like(x)
     count = np.zeros(len(x))
-    size = float(np.ptp(neutral, axis=0).max()) if len(neutral) else 1.0
+    if size is None:
+        size = float(np.ptp(neutral, axis=0).max()) if len(neutral) else 1.0
     for a_col, b_col in ((0, 1), (1, 0)):
         ta, tb = faces[pairs[:, a_col]], faces[pairs[:, b_col]]
         pb, nb = _planes(x, tb)
@@ -155,7 +157,7 @@ def separate_sheets(
     for _ in range(rounds):
         if not len(pairs):
             break
-        push, hit = _pushes(neutral, x, f, pairs, margin)
+        push, hit = _pushes(neutral, x, f, pairs, margin, size)
         if not hit.any():  # edges crossing with every corner in front: push the pair apart
             for col in (0, 1):
                 hit[f[pairs[:, col]].ravel()] = True

@@ -12,6 +12,7 @@ from functools import cached_property
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
 
 from app.core.errors import InputError
 from app.core.mesh import TriMesh
@@ -166,7 +167,10 @@ class Character:
             return got[1]
         start = got[0] * 2.0 if got is not None else None
         if start is None:
-            reach = np.linalg.norm(v[need][:, None, :] - v[sources][None], axis=2).min(axis=1)
+            # the nearest source of each needed vertex (a KD-tree: the full need x sources
+            # table took seconds and hundreds of MB on a big mesh), measured as before
+            _, near = cKDTree(v[sources]).query(v[need])
+            reach = np.linalg.norm(v[need] - v[sources][near], axis=1)
             start = 2.0 * float(reach.max()) + 4.0 * self.mesh.longest_edge
         limit = start
         for _ in range(4):
