@@ -275,6 +275,7 @@ def clone_target(args, target: Target, area: str, progress=None) -> Outcome:
                 progress(target.index, done, label)
 
         res = clone_to_target(library, char, args.expression or None, tick, residuals=residuals)
+        char.drop_caches()  # the export needs the arrays only: its peak memory stays lower
         group = group_folder(Path(area), f"{target.name}.{secrets.token_hex(4)}")
         written = export_target(
             res,

@@ -150,6 +150,27 @@ class TriMesh:
     def bbox_diagonal(self) -> float:
         return float(np.linalg.norm(self.vertices.max(axis=0) - self.vertices.min(axis=0)))
 
+    #: The cached structures worth dropping: those the size of the mesh or larger.
+    HEAVY = (
+        "kdtree",
+        "squeeze_frames",
+        "vertex_faces",
+        "vertex_normals",
+        "face_normals",
+        "edges",
+        "triangle_edges",
+        "surface_index",
+        "triangle_spheres",
+        "warp_index",
+    )
+
+    def drop_caches(self) -> None:
+        """Forget the heavy cached structures (:data:`HEAVY`; built again if asked): a batch
+        drops them between a target's clones and its export, when only the arrays are left
+        to write."""
+        for name in self.HEAVY:
+            self.__dict__.pop(name, None)
+
     def with_vertices(self, vertices: np.ndarray) -> TriMesh:
         """The same topology (and attributes) with other vertex positions (an expression)."""
         return TriMesh(vertices, self.faces, self.name, self.attributes)

@@ -57,6 +57,16 @@ class Character:
         self._sides: dict[tuple, np.ndarray] = {}
         self._bounded: dict[tuple, tuple[float, np.ndarray]] = {}  # see _bounded_distance
 
+    def drop_caches(self) -> None:
+        """Forget the surface's distance fields, paths and indices (built again if asked) and
+        the mesh's (:meth:`TriMesh.drop_caches`): what a batch frees once a target is cloned."""
+        for name in ("geodesics", "_edge_graph"):
+            self.__dict__.pop(name, None)
+        self._polylines.clear()
+        self._sides.clear()
+        self._bounded.clear()
+        self.mesh.drop_caches()
+
     # -- landmarks ---------------------------------------------------------------------------
     def has(self, code: str) -> bool:
         return code in self.landmarks
