@@ -726,6 +726,7 @@ def build_glb(
         primitives.append(primitive)
     mesh = g.Mesh(name=name, primitives=primitives, weights=[0.0] * len(targets), extras=extras)
     blob = b"".join(chunks)
+    chunks.clear()  # the pieces' memory back before pygltflib copies the blob again
     doc = g.GLTF2(
         asset=g.Asset(generator="expression-cloning app.io", version="2.0"),
         scene=0,
