@@ -38,16 +38,6 @@ DETOUR = 1.5
 BOUNDED_ABOVE = 100_000
 
 
-def _expanded(got: tuple, n: int) -> np.ndarray:
-    """A kept bounded distance field as an ``(n,)`` array (inf where not reached)."""
-    _, reached, values = got
-    if reached is None:
-        return values
-    out = np.full(n, np.inf)
-    out[reached] = values
-    return out
-
-
 class Character:
     """A mesh with landmarks.
 
@@ -65,8 +55,7 @@ class Character:
         self.name = name or mesh.name
         self._polylines: dict[tuple, np.ndarray] = {}
         self._sides: dict[tuple, np.ndarray] = {}
-        # see _bounded_distance: (limit, reached vertices or None for all, their distances)
-        self._bounded: dict[tuple, tuple[float, np.ndarray | None, np.ndarray]] = {}
+        self._bounded: dict[tuple, tuple[float, np.ndarray]] = {}  # see _bounded_distance
 
     def drop_caches(self) -> None:
         """Forget the surface's distance fields, paths and indices (built again if asked) and
@@ -184,10 +173,8 @@ class Character:
         sources = self._source_vertices(key[1]) if margin is None else self._middle(margin)
         v = self.mesh.vertices
         got = self._bounded.get(key)
-        if got is not None:
-            known = _expanded(got, len(v))
-            if np.isfinite(known[need]).all():
-                return known
+        if got is not None and np.isfinite(got[1][need]).all():
+            return got[1]
         start = got[0] * 2.0 if got is not None else None
         if start is None:
             # the nearest source of each needed vertex (a KD-tree: the full need x sources
@@ -201,17 +188,13 @@ class Character:
                 self._edge_graph, directed=False, indices=sources, min_only=True, limit=limit
             )
             if np.isfinite(d[need]).all():
-                reached = np.flatnonzero(np.isfinite(d))  # kept compact: a part of the mesh
-                if 2 * len(reached) > len(d):
-                    self._bounded[key] = (limit, None, d)
-                else:
-                    self._bounded[key] = (limit, reached.astype(np.int32), d[reached])
+                self._bounded[key] = (limit, d)
                 return d
             limit *= 2.0
         d = self._distance_from(sources)
         if key[0] == "distance":
             self._sides[key] = d
-        self._bounded[key] = (np.inf, None, d)
+        self._bounded[key] = (np.inf, d)
         return d
 
     def _middle(self, margin: np.ndarray) -> np.ndarray:
