@@ -18,13 +18,27 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from app.deform.geometry import edges
-from app.deform.intersect import intersecting_pairs, triangles_intersect
+from app.deform._arrays import unique
+from app.deform.geometry import edges, faces_around
+from app.deform.intersect import (
+    TriangleSpheres,
+    intersecting_pairs,
+    near_pairs,
+    triangles_intersect,
+)
 
 
-def new_crossings(neutral, deformed, faces, moved: np.ndarray | None = None) -> np.ndarray:
+def new_crossings(
+    neutral,
+    deformed,
+    faces,
+    moved: np.ndarray | None = None,
+    index: TriangleSpheres | None = None,
+) -> np.ndarray:
     """Pairs of triangles ``(k, 2)`` that cross in ``deformed`` and did not in ``neutral``
-    (``moved``: a triangle mask; only pairs with a moved triangle are looked at)."""
+    (``moved``: a triangle mask; only pairs with a moved triangle are looked at).
+    ``index``: the neutral's :class:`~app.deform.intersect.TriangleSpheres`; with it only
+    the triangles near the moved ones are visited (the same pairs)."""
     f = np.asarray(faces, dtype=np.int64)
     v0 = np.asarray(neutral, dtype=np.float64)
     v1 = np.asarray(deformed, dtype=np.float64)
@@ -32,7 +46,8 @@ def new_crossings(neutral, deformed, faces, moved: np.ndarray | None = None) -> 
         moved = (v1 != v0).any(axis=1)[f].any(axis=1)
     if not moved.any():
         return np.zeros((0, 2), dtype=np.int64)
-    now = intersecting_pairs(v1, f, among=moved)
+    cand = None if index is None else near_pairs(v0, v1, f, moved, index)
+    now = intersecting_pairs(v1, f, among=moved, pairs=cand)
     if not len(now):
         return now.reshape(0, 2)
     before = triangles_intersect(v0[f[now[:, 0]]], v0[f[now[:, 1]]])
@@ -45,13 +60,15 @@ def _planes(points: np.ndarray, tri: np.ndarray):
     return a, n / np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None]
 
 
-def _pushes(neutral, x, faces, pairs, margin: float):
+def _pushes(neutral, x, faces, pairs, margin: float, size: float | None = None):
     """Per vertex, the push that brings it back in front of the triangle it crossed, where it
     was in the neutral (for a corner lying on that plane in the neutral, as the two lips of a
-    freshly cut closed mouth do, the side its own triangle's centre was on)."""
+    freshly cut closed mouth do, the side its own triangle's centre was on; ``size``: the
+    neutral's largest extent, when the caller has it)."""
     push = np.zeros_like(x)
     count = np.zeros(len(x))
-    size = float(np.ptp(neutral, axis=0).max()) if len(neutral) else 1.0
+    if size is None:
+        size = float(np.ptp(neutral, axis=0).max()) if len(neutral) else 1.0
     for a_col, b_col in ((0, 1), (1, 0)):
         ta, tb = faces[pairs[:, a_col]], faces[pairs[:, b_col]]
         pb, nb = _planes(x, tb)
@@ -77,11 +94,24 @@ def _pushes(neutral, x, faces, pairs, margin: float):
     return push, hit
 
 
-def _spread(push: np.ndarray, hit: np.ndarray, n: int, faces: np.ndarray, rounds: int):
+def _spread(push: np.ndarray, hit: np.ndarray, n: int, faces: np.ndarray, rounds: int, around=None):
     """The pushes carried onto the neighbours by ``rounds`` of averaging, pushed vertices
-    held."""
+    held. ``around``: the triangles around each vertex
+    (:func:`app.deform.geometry.vertex_faces`); with it only the triangles within ``rounds``
+    rings of the pushed vertices are visited (the same bits: the same neighbours, summed in
+    the same order)."""
     if rounds <= 0:
         return push
+    if around is not None:
+        reach = np.flatnonzero(hit)  # the vertices within ``rounds`` rings, all their triangles
+        for _ in range(rounds):
+            reach = unique(faces[faces_around(around, reach)])
+        local = faces[unique(faces_around(around, reach))]
+        ids = unique(local)
+        inner = _spread(push[ids], hit[ids], len(ids), np.searchsorted(ids, local), rounds)
+        out = push.copy()
+        out[ids] = inner
+        return out
     e = edges(faces)
     adj = sp.coo_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])))
     adj = adj.tocsr()[:n, :n] if adj.shape[0] >= n else sp.csr_matrix((n, n))
@@ -101,12 +131,18 @@ def separate_sheets(
     rounds: int = 12,
     spread: int = 1,
     where: np.ndarray | None = None,
+    index: TriangleSpheres | None = None,
+    around=None,
 ) -> tuple[np.ndarray, int]:
     """``(vertices, crossing)``: ``deformed`` with the sheets it pressed through each other
     pushed back to touch (see the module docstring), and how many new crossing pairs there
     were before. ``margin``: how far in front of the other sheet a pushed corner is left
     (a length; default 0, on the plane, nudged by 1e-6 of the mesh's size). ``where``: a
-    triangle mask; only pairs with a triangle in it are separated (default: every pair)."""
+    triangle mask; only pairs with a triangle in it are separated (default: every pair).
+    ``index``: the neutral's :class:`~app.deform.intersect.TriangleSpheres`, so that only
+    the surface near the moved triangles is visited (the same result); ``around``: the
+    triangles around each vertex (:func:`app.deform.geometry.vertex_faces`), so that the
+    pushes spread over the pushed vertices' surroundings only."""
     neutral = np.asarray(neutral, dtype=np.float64)
     x = np.asarray(deformed, dtype=np.float64).copy()
     f = np.asarray(faces, dtype=np.int64)
@@ -116,18 +152,30 @@ def separate_sheets(
     # only pairs with a moved triangle in the region: the others are not looked at
     moved = region & (x != neutral).any(axis=1)[f].any(axis=1)
     keep = (lambda p: p) if where is None else (lambda p: p[region[p].any(axis=1)])
-    pairs = keep(new_crossings(neutral, x, f, moved))
+    pairs = keep(new_crossings(neutral, x, f, moved, index))
     first = len(pairs)
     for _ in range(rounds):
         if not len(pairs):
             break
-        push, hit = _pushes(neutral, x, f, pairs, margin)
+        push, hit = _pushes(neutral, x, f, pairs, margin, size)
         if not hit.any():  # edges crossing with every corner in front: push the pair apart
             for col in (0, 1):
                 hit[f[pairs[:, col]].ravel()] = True
             _, nb = _planes(x, f[pairs[:, 1]])
             np.add.at(push, f[pairs[:, 0]].ravel(), np.repeat(margin * nb, 3, axis=0))
-        x += _spread(push, hit, len(x), f, spread)
+        step = _spread(push, hit, len(x), f, spread, around)
+        x += step
         moved = region & (x != neutral).any(axis=1)[f].any(axis=1)
-        pairs = keep(new_crossings(neutral, x, f, moved))
+        if index is None:
+            pairs = keep(new_crossings(neutral, x, f, moved, index))
+            continue
+        # Only pairs with a triangle this round moved can have changed: the others' crossings
+        # are last round's. The same pairs, in the same order, as looking at every pair again.
+        d = step != 0
+        tv = d[:, 0] | d[:, 1] | d[:, 2]
+        touched = tv[f[:, 0]] | tv[f[:, 1]] | tv[f[:, 2]]
+        fresh = new_crossings(neutral, x, f, touched, index)
+        fresh = fresh[moved[fresh].any(axis=1)]
+        both = np.concatenate([pairs[~touched[pairs].any(axis=1)], fresh])
+        pairs = keep(both[np.argsort(both[:, 0] * len(f) + both[:, 1], kind="stable")])
     return x, first

@@ -12,6 +12,7 @@ from functools import cached_property
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
 
 from app.core.errors import InputError
 from app.core.mesh import TriMesh
@@ -55,6 +56,16 @@ class Character:
         self._polylines: dict[tuple, np.ndarray] = {}
         self._sides: dict[tuple, np.ndarray] = {}
         self._bounded: dict[tuple, tuple[float, np.ndarray]] = {}  # see _bounded_distance
+
+    def drop_caches(self) -> None:
+        """Forget the surface's distance fields, paths and indices (built again if asked) and
+        the mesh's (:meth:`TriMesh.drop_caches`): what a batch frees once a target is cloned."""
+        for name in ("geodesics", "_edge_graph"):
+            self.__dict__.pop(name, None)
+        self._polylines.clear()
+        self._sides.clear()
+        self._bounded.clear()
+        self.mesh.drop_caches()
 
     # -- landmarks ---------------------------------------------------------------------------
     def has(self, code: str) -> bool:
@@ -166,7 +177,10 @@ class Character:
             return got[1]
         start = got[0] * 2.0 if got is not None else None
         if start is None:
-            reach = np.linalg.norm(v[need][:, None, :] - v[sources][None], axis=2).min(axis=1)
+            # the nearest source of each needed vertex (a KD-tree: the full need x sources
+            # table took seconds and hundreds of MB on a big mesh), measured as before
+            _, near = cKDTree(v[sources]).query(v[need])
+            reach = np.linalg.norm(v[need] - v[sources][near], axis=1)
             start = 2.0 * float(reach.max()) + 4.0 * self.mesh.longest_edge
         limit = start
         for _ in range(4):
