@@ -25,6 +25,7 @@ from app.model.cloning import (
     apply_expression,
     check_surface,
     clone_expression,
+    guard_mixes,
     guard_squeeze,
 )
 from app.model.landmarks import load_landmarks
@@ -118,7 +119,9 @@ def clone_to_target(
             clone = guard_squeeze(
                 replace(clone, vertices=clone.vertices + extra, residual=True), target
             )
-        clones.append(check_surface(clone, target))
+        clones.append(clone)
+    # every pair mixed at full weight kept unbroken (app.model.cloning.mixing)
+    clones = [check_surface(c, target) for c in guard_mixes(clones, target)]
     return TargetResult(target, clones)
 
 

@@ -28,6 +28,7 @@ from app.model.cloning.clone import (
     guard_squeeze,
     surface_damage,
 )
+from app.model.cloning.mixing import guard_mixes
 from app.model.cloning.options import (
     ANGLE_TOLERANCE,
     DEFAULT_OPTIONS,
@@ -68,6 +69,7 @@ __all__ = [
     "Probe",
     "RecordReport",
     "apply_expression",
+    "guard_mixes",
     "asymmetry",
     "base_landmarks",
     "check_surface",

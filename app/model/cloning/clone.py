@@ -19,6 +19,7 @@ from app.deform.measures import (
     is_length,
 )
 from app.deform.solve import solve_parameters
+from app.deform.untangle import surface_damage_of, untangle
 from app.deform.warp import ZoneArrays, warp_dense
 from app.model.character import Character
 from app.model.cloning.options import (
@@ -98,6 +99,8 @@ class CloneResult:
     folds_at_openings: int = 0  # of the folded triangles, those at the lips' or lids' lines
     squeezed_triangles: int = 0  # squeezed below the floor before the guard relaxed them
     pressed_pairs: int = 0  # triangle pairs pressed through each other, pushed back
+    drawn_back: int = 0  # triangles still folded or crossing after that, motion drawn back
+    mix_drawn_back: int = 0  # damaged triangles of mixes with other clones it was drawn back for
     # ... of which where an opening's two margins meet (lips or lids pressing through)
     crossings_at_openings: int | None = None
     # The solve's settings the clone was made with (the verdict weighs measures as they did).
@@ -127,6 +130,8 @@ class CloneResult:
             "folds_at_openings": self.folds_at_openings,
             "squeezed_triangles_relaxed": self.squeezed_triangles,
             "pressed_pairs_separated": self.pressed_pairs,
+            "damaged_triangles_drawn_back": self.drawn_back,
+            "mixed_damaged_triangles_drawn_back": self.mix_drawn_back,
             "intersecting_triangles": self.intersecting_triangles,
             "crossings_at_openings": self.crossings_at_openings,
             "zones": [
@@ -226,7 +231,12 @@ def guard_squeeze(result: CloneResult, target: Character) -> CloneResult:
        % open on the scan);
     2. no triangle squeezed below the options' ``squeeze_floor``
        (:func:`app.deform.compression.guard_compression`; skipped when it is 0);
-    3. the sheets separated again where the guard pushed them back through.
+    3. the sheets separated again where the guard pushed them back through;
+    4. with the options' ``untangle``, whatever still folds or crosses (the lids meeting, the
+       coplanar lips of a freshly cut mouth, a crease at a cut's corner) drawn back where
+       it does until it does not (:func:`app.deform.untangle.untangle`), counted in
+       :attr:`CloneResult.drawn_back`, then the squeeze guard and the draw-back once more
+       if the draw-back's fade squeezed skin below the floor.
     """
     opts = result.options or DEFAULT_OPTIONS
     mesh = target.mesh
@@ -240,13 +250,27 @@ def guard_squeeze(result: CloneResult, target: Character) -> CloneResult:
         )
         if lips is not None and squeezed:
             verts, _ = separate_sheets(mesh.vertices, verts, mesh.faces, where=lips)
-    if not squeezed and not pressed:
+    drawn = 0
+    if opts.untangle:
+        damage = surface_damage_of(
+            mesh.vertices, mesh.faces, 1e-9 * target.frame.scale, mesh.triangle_spheres
+        )
+        verts, drawn, _ = untangle(mesh.vertices, verts, mesh.faces, damage)
+        if drawn and opts.squeeze_floor:  # the draw-back's ramp kept mixable, then clean
+            verts, more = guard_compression(
+                mesh.vertices, verts, mesh.faces, opts.squeeze_floor, frames=mesh.squeeze_frames
+            )
+            if more:
+                squeezed += more
+                verts, _, _ = untangle(mesh.vertices, verts, mesh.faces, damage)
+    if not squeezed and not pressed and not drawn:
         return result
     return replace(
         result,
         vertices=verts,
         squeezed_triangles=result.squeezed_triangles + squeezed,
         pressed_pairs=result.pressed_pairs + pressed,
+        drawn_back=result.drawn_back + drawn,
     )
 
 

@@ -74,6 +74,10 @@ class CloneOptions:
     separate_sheets : bool
         Push sheets of the surface that the clone pressed through each other (the lips, the
         lids) back to touch (:func:`app.deform.contact.separate_sheets`).
+    untangle : bool
+        Last, where the clone still folds or crosses the surface (the lids, coplanar lips of
+        a freshly cut mouth, creases at a cut's corners), draw its motion back patch by patch
+        until it does not (:func:`app.deform.untangle.untangle`).
     """
 
     held_weight: float = 0.3
@@ -97,6 +101,7 @@ class CloneOptions:
     map_within: float = 0.15
     squeeze_floor: float = SQUEEZE_FLOOR
     separate_sheets: bool = True
+    untangle: bool = True
 
 
 DEFAULT_OPTIONS = CloneOptions()
