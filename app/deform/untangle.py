@@ -36,20 +36,43 @@ from app.deform.intersect import TriangleSpheres, created_intersections
 Damage = Callable[[np.ndarray], np.ndarray]
 
 
+def cut_seams(neutral, faces, rings: int = 6) -> np.ndarray:
+    """Triangles ``(m,)`` bool within ``rings`` edge rings of a cut: vertices that share
+    their position with another vertex (the two copies of a slit vertex that cutting a
+    closed mouth or eye leaves at one point)."""
+    v0 = np.asarray(neutral, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    if not len(v0):
+        return np.zeros(len(f), dtype=bool)
+    _, inv, count = np.unique(v0, axis=0, return_inverse=True, return_counts=True)
+    near = count[inv.ravel()] > 1
+    if near.any():
+        adj = _adjacency(f, len(v0))
+        for _ in range(rings):
+            near = near | ((adj @ near.astype(np.float64)) > 0)
+    return near[f].any(axis=1)
+
+
 def surface_damage_of(
-    neutral, faces, moved_tolerance: float = 0.0, index: TriangleSpheres | None = None
+    neutral,
+    faces,
+    moved_tolerance: float = 0.0,
+    index: TriangleSpheres | None = None,
+    where: np.ndarray | None = None,
 ) -> Damage:
     """The damage function of a mesh: triangles creased against a neighbour
     (:func:`app.deform.geometry.creased_faces`) or crossing one they did not cross in the
     neutral (:func:`app.deform.intersect.created_intersections`, with ``index`` the
-    neutral's :class:`TriangleSpheres` when the caller has it cached)."""
+    neutral's :class:`TriangleSpheres` when the caller has it cached); ``where``: a triangle
+    mask, only damage there counts (e.g. :func:`cut_seams`)."""
     v0 = np.asarray(neutral, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
 
     def damage(x: np.ndarray) -> np.ndarray:
         folded = np.flatnonzero(creased_faces(v0, x, f))
         crossing = created_intersections(v0, x, f, moved_tolerance, index=index)
-        return np.union1d(folded, crossing)
+        out = np.union1d(folded, crossing)
+        return out if where is None else out[where[out]]
 
     return damage
 

@@ -7,7 +7,7 @@ import pytest
 
 from app.deform.geometry import creased_faces
 from app.deform.intersect import created_intersections
-from app.deform.untangle import surface_damage_of, untangle
+from app.deform.untangle import cut_seams, surface_damage_of, untangle
 from tests.deform.test_compression import grid
 
 N = 41
@@ -90,3 +90,15 @@ def test_shapes_are_checked_at_the_entry():
     v, f = grid(5)
     with pytest.raises(ValueError, match="both be"):
         untangle(v, v[:-1], f)
+
+
+def test_the_cut_seams_are_found_near_a_cut_only():
+    v, f, _ = slit_sheet()
+    seams = cut_seams(v, f, rings=2)
+    centre = v[f].mean(axis=1)
+    assert seams.any()
+    # the triangles near the slit (row y = 0, between its ends) and none far from it
+    assert not seams[np.abs(centre[:, 1]) > 0.2].any()
+    assert seams[(np.abs(centre[:, 1]) < 0.05) & (np.abs(centre[:, 0]) < 0.3)].all()
+    g, gf = grid(N, 2.0)
+    assert not cut_seams(g, gf).any()  # an uncut mesh has none

@@ -16,6 +16,7 @@ from app.jobs import clone_to_target, load_character
 from app.model.cloning import CloneOptions, CloneResult, clone_expression, surface_damage
 from app.model.cloning.mixing import guard_mixes
 from app.model.library import load_library
+from tests.deform.test_compression import grid
 from tests.deform.test_contact import lips, pressed
 
 
@@ -29,54 +30,53 @@ def library():
     return load_library(DEFAULT_LIBRARY)
 
 
-def _lid_drop(char, verts) -> float:
-    """How far the vertex nearest the left upper lid's landmark moved."""
-    i = int(np.argmin(np.linalg.norm(char.mesh.vertices - char.point("ps_l"), axis=1)))
-    return float(np.linalg.norm(verts[i] - char.mesh.vertices[i]))
-
-
-def test_a_blink_on_the_scan_closes_without_its_lids_crossing(scan, library):
-    expr = library.expression("eye_blink_left")
-    raw = clone_expression(expr, library, scan, options=CloneOptions(untangle=False))
-    folded, crossing, _ = surface_damage(scan, raw.vertices)
-    assert crossing > 0  # the lids pass each other without the draw-back: the test can fail
-    res = clone_expression(expr, library, scan)
-    assert surface_damage(scan, res.vertices)[:2] == (0, 0)
-    assert res.drawn_back >= max(folded, crossing)
-    # the upper lid still comes most of the way down (81 % here): it stops at the lower lid
-    assert _lid_drop(scan, res.vertices) >= 0.75 * _lid_drop(scan, raw.vertices)
-    # and the draw-back stays at the eye: the other eye and the mouth keep their motion
-    # (to the squeeze guard's solve, run again round the draw-back)
-    far = np.linalg.norm(scan.mesh.vertices - scan.point("ps_l"), axis=1) > 0.6 * scan.frame.scale
-    moved = np.linalg.norm(res.vertices[far] - raw.vertices[far], axis=1).max()
-    assert moved < 1e-3 * scan.frame.scale, moved / scan.frame.scale
-
-
-def test_a_blink_and_a_frown_mixed_at_full_weight_do_not_cross(scan, library):
+def test_on_a_mesh_nobody_cut_the_clones_are_left_as_they_are(scan, library):
+    """The scan's openings are its own (no cut: no vertex shares its position), so the
+    draw-back and the mix guard leave its clones exactly as without them: drawing motion
+    back there costs the lips and lids (ICT faces: pucker 0.77 -> 0.28 of the truth)."""
     names = ["eye_blink_left", "frown"]
-    v0 = scan.mesh.vertices
-    alone = [clone_expression(library.expression(n), library, scan) for n in names]
-    mixed = alone[0].vertices + alone[1].vertices - v0
-    assert surface_damage(scan, mixed)[1] > 0  # each clean, the pair is not: can fail
+    off = CloneOptions(untangle=False)
+    raw = [clone_expression(library.expression(n), library, scan, options=off) for n in names]
+    assert surface_damage(scan, raw[0].vertices)[1] > 0  # its lids do cross: could change
     job = clone_to_target(library, scan, names)
-    blink, frown = job.clones
-    assert surface_damage(scan, blink.vertices + frown.vertices - v0)[:2] == (0, 0)
-    for c in job.clones:  # each alone still clean, and counted so in the report
-        assert (c.folded_triangles, c.intersecting_triangles) == (0, 0)
-    # the frown, which moves the lid less, gave way; the blink kept its motion
-    assert frown.mix_drawn_back > 0 and blink.mix_drawn_back == 0
-    assert np.array_equal(blink.vertices, alone[0].vertices)
-    assert job.report()["expressions"][1]["mixed_damaged_triangles_drawn_back"] > 0
+    for a, b in zip(raw, job.clones, strict=True):
+        assert np.array_equal(a.vertices, b.vertices)
+        assert b.drawn_back == 0 and b.mix_drawn_back == 0
 
 
 def _clone(name, verts) -> CloneResult:
     return CloneResult(name, verts, [], [], 0.0, 0)
 
 
+def cut_lips(gap: float = 0.1):
+    """Two sheets across a gap (as :func:`lips`, coarser: 11 x 11, spacing 0.2), each with
+    a short cut beside the middle, as the cure cuts a closed opening (the slit's inner
+    vertices doubled at the same points, the triangles above it on the copies), so that the
+    middle lies within the cut openings' reach; the cut lies outside :func:`pressed`'s
+    reach, so it does not move."""
+    g, gf = grid(11, 2.0)
+    n = len(g)
+    upper = g.copy()
+    upper[:, 2] = gap
+    v = np.concatenate([g, upper])
+    f = np.concatenate([gf, gf[:, ::-1] + n])
+    ids = np.arange(n).reshape(11, 11)  # x index * 11 + y index
+    for offset in (0, n):
+        slit = offset + ids[8:10, 5]  # x = 0.6, 0.8 on y = 0; the ends shared
+        copies = np.arange(len(v), len(v) + len(slit))
+        v = np.concatenate([v, v[slit]])
+        remap = np.arange(len(v))
+        remap[slit] = copies
+        sheet = (f >= offset).all(axis=1) & (f < offset + n).all(axis=1)
+        above = sheet & (v[f][:, :, 1] > -1e-9).all(axis=1) & np.isin(f, slit).any(axis=1)
+        f = np.where(above[:, None], remap[f], f)
+    return v, f, n
+
+
 def test_two_clean_shapes_whose_sum_crosses_are_made_mixable():
-    """Two sheets across a gap (the lips): each shape brings the upper one down, short of
-    the lower one; together they press it through. The smaller motion gives way."""
-    v, f, n = lips(gap=0.1)
+    """Two cut sheets across a gap (the lips): each shape brings the upper one down, short
+    of the lower one; together they press it through. The smaller motion gives way."""
+    v, f, n = cut_lips(gap=0.1)
     target = SimpleNamespace(mesh=TriMesh(v, f, name="lips"), frame=SimpleNamespace(scale=1.0))
     damage = surface_damage_of(v, f)
     big, small = _clone("big", pressed(v, n, 0.07)), _clone("small", pressed(v, n, 0.05))
@@ -91,3 +91,9 @@ def test_two_clean_shapes_whose_sum_crosses_are_made_mixable():
     off = CloneOptions(untangle=False)
     kept = guard_mixes([replace(big, options=off), replace(small, options=off)], target)
     assert np.array_equal(kept[1].vertices, small.vertices)
+    # and on sheets nobody cut (the model's own openings) nothing is drawn back
+    v2, f2, n2 = lips(gap=0.1)
+    plain = SimpleNamespace(mesh=TriMesh(v2, f2, name="lips"), frame=SimpleNamespace(scale=1.0))
+    a, b = _clone("a", pressed(v2, n2, 0.07)), _clone("b", pressed(v2, n2, 0.05))
+    left = guard_mixes([a, b], plain)
+    assert np.array_equal(left[1].vertices, b.vertices)

@@ -19,7 +19,7 @@ from app.deform.measures import (
     is_length,
 )
 from app.deform.solve import solve_parameters
-from app.deform.untangle import surface_damage_of, untangle
+from app.deform.untangle import cut_seams, surface_damage_of, untangle
 from app.deform.warp import ZoneArrays, warp_dense
 from app.model.character import Character
 from app.model.cloning.options import (
@@ -220,6 +220,29 @@ def _near_mouth(target: Character) -> np.ndarray | None:
     return d <= LIP_REACH * target.frame.scale
 
 
+_SEAMS: dict[int, tuple[object, np.ndarray]] = {}
+
+
+def seam_damage(target: Character):
+    """The damage function (:func:`app.deform.untangle.surface_damage_of`) of ``target``'s
+    mesh restricted to its cut openings (:func:`app.deform.untangle.cut_seams`), or None
+    when the mesh has none (its openings, if any, are the model's own: there the lips'
+    separation is enough, and drawing motion back costs the clones their lips and lids)."""
+    mesh = target.mesh
+    got = _SEAMS.get(id(mesh))
+    if got is None or got[0] is not mesh:
+        got = (mesh, cut_seams(mesh.vertices, mesh.faces))
+        if len(_SEAMS) > 16:
+            _SEAMS.clear()
+        _SEAMS[id(mesh)] = got
+    seams = got[1]
+    if not seams.any():
+        return None
+    return surface_damage_of(
+        mesh.vertices, mesh.faces, 1e-9 * target.frame.scale, mesh.triangle_spheres, seams
+    )
+
+
 def guard_squeeze(result: CloneResult, target: Character) -> CloneResult:
     """The result made safe to mix and free of pressed-through sheets, with what was done
     counted in :attr:`CloneResult.squeezed_triangles` and :attr:`CloneResult.pressed_pairs`:
@@ -232,9 +255,10 @@ def guard_squeeze(result: CloneResult, target: Character) -> CloneResult:
     2. no triangle squeezed below the options' ``squeeze_floor``
        (:func:`app.deform.compression.guard_compression`; skipped when it is 0);
     3. the sheets separated again where the guard pushed them back through;
-    4. with the options' ``untangle``, whatever still folds or crosses (the lids meeting, the
-       coplanar lips of a freshly cut mouth, a crease at a cut's corner) drawn back where
-       it does until it does not (:func:`app.deform.untangle.untangle`), counted in
+    4. with the options' ``untangle``, on a mesh whose openings were cut (:func:`seam_damage`),
+       whatever still folds or crosses near the cuts (the lids meeting, the coplanar lips of
+       a freshly cut mouth, a crease at a cut's corner) drawn back where it does until it
+       does not (:func:`app.deform.untangle.untangle`), counted in
        :attr:`CloneResult.drawn_back`, then the squeeze guard and the draw-back once more
        if the draw-back's fade squeezed skin below the floor.
     """
@@ -251,10 +275,8 @@ def guard_squeeze(result: CloneResult, target: Character) -> CloneResult:
         if lips is not None and squeezed:
             verts, _ = separate_sheets(mesh.vertices, verts, mesh.faces, where=lips)
     drawn = 0
-    if opts.untangle:
-        damage = surface_damage_of(
-            mesh.vertices, mesh.faces, 1e-9 * target.frame.scale, mesh.triangle_spheres
-        )
+    damage = seam_damage(target) if opts.untangle else None
+    if damage is not None:
         verts, drawn, _ = untangle(mesh.vertices, verts, mesh.faces, damage)
         if drawn and opts.squeeze_floor:  # the draw-back's ramp kept mixable, then clean
             verts, more = guard_compression(

@@ -26,9 +26,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from app.deform.untangle import surface_damage_of, untangle
+from app.deform.untangle import untangle
 from app.model.character import Character
-from app.model.cloning.clone import CloneResult
+from app.model.cloning.clone import CloneResult, seam_damage
 from app.model.cloning.options import DEFAULT_OPTIONS
 
 MIX_ROUNDS = 4  # passes over the pairs (a corrected clone is checked against the others)
@@ -44,9 +44,9 @@ def guard_mixes(
     mesh = target.mesh
     v0 = mesh.vertices
     use = [i for i, c in enumerate(clones) if (c.options or DEFAULT_OPTIONS).untangle]
-    if len(use) < 2:
+    damage = seam_damage(target)  # near the cut openings, as the clones' own draw-back
+    if len(use) < 2 or damage is None:
         return list(clones)
-    damage = surface_damage_of(v0, mesh.faces, 1e-9 * target.frame.scale, mesh.triangle_spheres)
     disp = {i: clones[i].vertices - v0 for i in use}
     counts = dict.fromkeys(use, 0)
     dirty = set(use)  # clones changed since their pairs were last checked
