@@ -50,7 +50,7 @@ def cut_seams(neutral, faces, rings: int = 6) -> np.ndarray:
         adj = _adjacency(f, len(v0))
         for _ in range(rings):
             near = near | ((adj @ near.astype(np.float64)) > 0)
-    return near[f].any(axis=1)
+    return np.asarray(near[f].any(axis=1), dtype=bool)
 
 
 def surface_damage_of(
