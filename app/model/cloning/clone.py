@@ -21,6 +21,7 @@ from app.deform.measures import (
     is_length,
 )
 from app.deform.solve import solve_parameters
+from app.deform.untangle import cut_seams, surface_damage_of, untangle
 from app.deform.warp import ZoneArrays, warp_dense
 from app.model.character import Character
 from app.model.cloning.options import (
@@ -101,6 +102,8 @@ class CloneResult:
     folds_at_openings: int = 0  # of the folded triangles, those at the lips' or lids' lines
     squeezed_triangles: int = 0  # squeezed below the floor before the guard relaxed them
     pressed_pairs: int = 0  # triangle pairs pressed through each other, pushed back
+    drawn_back: int = 0  # triangles still folded or crossing after that, motion drawn back
+    mix_drawn_back: int = 0  # damaged triangles of mixes with other clones it was drawn back for
     # ... of which where an opening's two margins meet (lips or lids pressing through)
     crossings_at_openings: int | None = None
     # The solve's settings the clone was made with (the verdict weighs measures as they did).
@@ -130,6 +133,8 @@ class CloneResult:
             "folds_at_openings": self.folds_at_openings,
             "squeezed_triangles_relaxed": self.squeezed_triangles,
             "pressed_pairs_separated": self.pressed_pairs,
+            "damaged_triangles_drawn_back": self.drawn_back,
+            "mixed_damaged_triangles_drawn_back": self.mix_drawn_back,
             "intersecting_triangles": self.intersecting_triangles,
             "crossings_at_openings": self.crossings_at_openings,
             "zones": [
@@ -233,6 +238,29 @@ def _near_mouth(target: Character) -> np.ndarray | None:
     return near
 
 
+_SEAMS: dict[int, tuple[object, np.ndarray]] = {}
+
+
+def seam_damage(target: Character):
+    """The damage function (:func:`app.deform.untangle.surface_damage_of`) of ``target``'s
+    mesh restricted to its cut openings (:func:`app.deform.untangle.cut_seams`), or None
+    when the mesh has none (its openings, if any, are the model's own: there the lips'
+    separation is enough, and drawing motion back costs the clones their lips and lids)."""
+    mesh = target.mesh
+    got = _SEAMS.get(id(mesh))
+    if got is None or got[0] is not mesh:
+        got = (mesh, cut_seams(mesh.vertices, mesh.faces))
+        if len(_SEAMS) > 16:
+            _SEAMS.clear()
+        _SEAMS[id(mesh)] = got
+    seams = got[1]
+    if not seams.any():
+        return None
+    return surface_damage_of(
+        mesh.vertices, mesh.faces, 1e-9 * target.frame.scale, mesh.triangle_spheres, seams
+    )
+
+
 def guard_squeeze(result: CloneResult, target: Character) -> CloneResult:
     """The result made safe to mix and free of pressed-through sheets, with what was done
     counted in :attr:`CloneResult.squeezed_triangles` and :attr:`CloneResult.pressed_pairs`:
@@ -244,7 +272,13 @@ def guard_squeeze(result: CloneResult, target: Character) -> CloneResult:
        % open on the scan);
     2. no triangle squeezed below the options' ``squeeze_floor``
        (:func:`app.deform.compression.guard_compression`; skipped when it is 0);
-    3. the sheets separated again where the guard pushed them back through.
+    3. the sheets separated again where the guard pushed them back through;
+    4. with the options' ``untangle``, on a mesh whose openings were cut (:func:`seam_damage`),
+       whatever still folds or crosses near the cuts (the lids meeting, the coplanar lips of
+       a freshly cut mouth, a crease at a cut's corner) drawn back where it does until it
+       does not (:func:`app.deform.untangle.untangle`), counted in
+       :attr:`CloneResult.drawn_back`, then the squeeze guard and the draw-back once more
+       if the draw-back's fade squeezed skin below the floor.
     """
     opts = result.options or DEFAULT_OPTIONS
     mesh = target.mesh
@@ -265,13 +299,30 @@ def guard_squeeze(result: CloneResult, target: Character) -> CloneResult:
         )
         if lips is not None and squeezed:
             verts, _ = separate_sheets(mesh.vertices, verts, mesh.faces, where=lips, **local)
-    if not squeezed and not pressed:
+    drawn = 0
+    damage = seam_damage(target) if opts.untangle else None
+    if damage is not None:
+        verts, drawn, _ = untangle(mesh.vertices, verts, mesh.faces, damage)
+        if drawn and opts.squeeze_floor:  # the draw-back's ramp kept mixable, then clean
+            verts, more = guard_compression(
+                mesh.vertices,
+                verts,
+                mesh.faces,
+                opts.squeeze_floor,
+                frames=mesh.squeeze_frames,
+                around=mesh.vertex_faces,
+            )
+            if more:
+                squeezed += more
+                verts, _, _ = untangle(mesh.vertices, verts, mesh.faces, damage)
+    if not squeezed and not pressed and not drawn:
         return result
     return replace(
         result,
         vertices=verts,
         squeezed_triangles=result.squeezed_triangles + squeezed,
         pressed_pairs=result.pressed_pairs + pressed,
+        drawn_back=result.drawn_back + drawn,
     )
 
 
