@@ -3,9 +3,9 @@
 The solve scales each zone's amount (or arc angle) to reach the stored proportions, within
 ``CloneOptions.scale_bounds``. On a target far from the base (a goat's long head, a cartoon's
 tiny mouth) a scale within those bounds can still carry the chin down through the neck. So each
-zone also gets a reach on the target: the largest distance any point may travel because of it
-(:func:`centre_travel`: the distance its centre moves), a stated fraction of the target's own measure of
-the feature the zone is centred on (DESIGN-DECISIONS, "How far a zone may travel"):
+zone also gets a reach on the target: how far its centre may travel (:func:`centre_travel`),
+a stated fraction of the target's own measure of the feature the zone is centred on
+(DESIGN-DECISIONS, "How far a zone may travel"):
 
 * the mouth, the jaw and the cheeks: at most the lower face's height (``lower_face_height``);
 * an eye, its lids and its brow: at most that eye's width (``eye_width_r`` / ``_l``);
