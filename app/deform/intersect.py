@@ -333,6 +333,7 @@ def created_intersections(
     faces,
     moved_tolerance: float = 0.0,
     index: TriangleSpheres | None = None,
+    where: np.ndarray | None = None,
 ) -> np.ndarray:
     """Triangles that cross another in ``deformed`` but did not cross it in ``neutral``.
 
@@ -343,6 +344,10 @@ def created_intersections(
     ``index``: :class:`TriangleSpheres` of ``neutral`` (cached by the mesh that owns it,
     :attr:`app.core.mesh.TriMesh.triangle_spheres`); with it the broad phase visits only the
     moved triangles and their neighbours instead of the whole mesh (the same answer).
+
+    ``where`` (bool ``(m,)``): only pairs with a triangle there are tested, so the answer is
+    every new pair's triangles for the pairs that touch ``where`` (those in ``where`` are
+    the same as without it; the narrow phase costs only those pairs).
     """
     v0, f = _as_mesh(neutral, faces)
     v1, _ = _as_mesh(deformed, faces)
@@ -357,7 +362,10 @@ def created_intersections(
         moved[changed] = moved_vertex[f[changed]].any(axis=1)
         if not moved.any():
             return np.zeros(0, dtype=np.int64)
-        now = intersecting_pairs(v1, f, pairs=_pairs_near_moved(v1, f, moved, changed, index))
+        pairs = _pairs_near_moved(v1, f, moved, changed, index)
+        if where is not None and len(pairs):
+            pairs = pairs[np.asarray(where, dtype=bool)[pairs].any(axis=1)]
+        now = intersecting_pairs(v1, f, pairs=pairs)
     else:
         moved_vertex = np.linalg.norm(v1 - v0, axis=1) > moved_tolerance
         moved = moved_vertex[f].any(axis=1)

@@ -29,7 +29,7 @@ from collections.abc import Callable
 import numpy as np
 import scipy.sparse as sp
 
-from app.deform.geometry import creased_faces, edges
+from app.deform.geometry import creased_faces, edges, face_normals
 from app.deform.intersect import TriangleSpheres, created_intersections
 
 #: A damage function: the triangles (indices) a pose folds or makes cross.
@@ -67,10 +67,18 @@ def surface_damage_of(
     mask, only damage there counts (e.g. :func:`cut_seams`)."""
     v0 = np.asarray(neutral, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
+    among = median = None
+    if where is not None:
+        where = np.asarray(where, dtype=bool)
+        # a triangle's crease needs its neighbours: the triangles sharing a corner with it
+        touched = np.zeros(len(v0), dtype=bool)
+        touched[f[where].ravel()] = True
+        among = np.flatnonzero(touched[f].any(axis=1))
+        median = float(np.median(np.linalg.norm(face_normals(v0, f, False), axis=1)))
 
     def damage(x: np.ndarray) -> np.ndarray:
-        folded = np.flatnonzero(creased_faces(v0, x, f))
-        crossing = created_intersections(v0, x, f, moved_tolerance, index=index)
+        folded = np.flatnonzero(creased_faces(v0, x, f, among=among, median_area=median))
+        crossing = created_intersections(v0, x, f, moved_tolerance, index=index, where=where)
         out = np.union1d(folded, crossing)
         return out if where is None else out[where[out]]
 

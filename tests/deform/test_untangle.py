@@ -102,3 +102,20 @@ def test_the_cut_seams_are_found_near_a_cut_only():
     assert seams[(np.abs(centre[:, 1]) < 0.05) & (np.abs(centre[:, 0]) < 0.3)].all()
     g, gf = grid(N, 2.0)
     assert not cut_seams(g, gf).any()  # an uncut mesh has none
+
+
+def test_damage_restricted_to_the_cuts_is_the_whole_check_filtered_there():
+    """``surface_damage_of(..., where=)`` checks only the pairs and creases that touch
+    ``where`` (the cost of the cut's surroundings, not of the moved region): the answer is
+    the whole mesh's damage filtered to ``where``, exactly."""
+    from app.deform.intersect import TriangleSpheres
+
+    v, f, upper = slit_sheet()
+    x = slid(v, upper, 0.4)
+    x[:, 2] += 0.3 * np.sin(7 * v[:, 0]) * (v[:, 1] > 0.5)  # creases away from the cut too
+    index = TriangleSpheres(v, f)
+    for where in (cut_seams(v, f, rings=1), cut_seams(v, f), np.zeros(len(f), dtype=bool)):
+        whole = surface_damage_of(v, f, 0.0, index)(x)
+        there = surface_damage_of(v, f, 0.0, index, where)(x)
+        assert np.array_equal(there, whole[where[whole]])
+    assert len(whole) > len(whole[cut_seams(v, f, rings=1)[whole]]) > 0  # the case can fail
