@@ -168,7 +168,7 @@ def test_default_options_reproduce_the_former_solve_and_others_change_it(recorde
         "map_spline": True,
         "map_within": 0.15,
     }
-    surface = {"squeeze_floor": 0.62, "separate_sheets": True}
+    surface = {"squeeze_floor": 0.62, "separate_sheets": True, "untangle": True}
     assert asdict(CloneOptions()) == {**FORMER_CONSTANTS, **placement, **surface}
     assert DEFAULT_OPTIONS == CloneOptions()
     with pytest.raises(FrozenInstanceError):
