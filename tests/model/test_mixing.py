@@ -97,3 +97,18 @@ def test_two_clean_shapes_whose_sum_crosses_are_made_mixable():
     a, b = _clone("a", pressed(v2, n2, 0.07)), _clone("b", pressed(v2, n2, 0.05))
     left = guard_mixes([a, b], plain)
     assert np.array_equal(left[1].vertices, b.vertices)
+
+
+def test_above_the_size_limit_the_mixes_are_left_as_they_are(monkeypatch):
+    """The draw-back and the mix guard are not run on meshes above
+    ``UNTANGLE_MAX_VERTICES`` (their cost follows the moved region: minutes at 1M)."""
+    import app.model.cloning.clone as clone_module
+
+    v, f, n = cut_lips(gap=0.1)
+    target = SimpleNamespace(mesh=TriMesh(v, f, name="lips"), frame=SimpleNamespace(scale=1.0))
+    big, small = _clone("big", pressed(v, n, 0.07)), _clone("small", pressed(v, n, 0.05))
+    assert clone_module.seam_damage(target) is not None
+    monkeypatch.setattr(clone_module, "UNTANGLE_MAX_VERTICES", len(v) - 1)
+    assert clone_module.seam_damage(target) is None
+    out = guard_mixes([big, small], target)
+    assert np.array_equal(out[1].vertices, small.vertices) and out[1].mix_drawn_back == 0

@@ -239,14 +239,22 @@ def _near_mouth(target: Character) -> np.ndarray | None:
 
 
 _SEAMS: dict[int, tuple[object, np.ndarray]] = {}
+# Above this many vertices the draw-back near cuts (and so the pairwise mix guard) is not run:
+# its damage checks follow the moved region, and on the 1M-vertex character (cut eyes and
+# mouth) the default library's clone took more than 18 minutes with it, 70 s without
+# (benchmarks/bench_big.py; DESIGN-DECISIONS, "No clone folds or pierces").
+UNTANGLE_MAX_VERTICES = 300_000
 
 
 def seam_damage(target: Character):
     """The damage function (:func:`app.deform.untangle.surface_damage_of`) of ``target``'s
     mesh restricted to its cut openings (:func:`app.deform.untangle.cut_seams`), or None
     when the mesh has none (its openings, if any, are the model's own: there the lips'
-    separation is enough, and drawing motion back costs the clones their lips and lids)."""
+    separation is enough, and drawing motion back costs the clones their lips and lids), or
+    more than :data:`UNTANGLE_MAX_VERTICES` vertices."""
     mesh = target.mesh
+    if mesh.n_vertices > UNTANGLE_MAX_VERTICES:
+        return None
     got = _SEAMS.get(id(mesh))
     if got is None or got[0] is not mesh:
         got = (mesh, cut_seams(mesh.vertices, mesh.faces))
