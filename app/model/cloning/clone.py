@@ -294,17 +294,21 @@ def guard_squeeze(result: CloneResult, target: Character) -> CloneResult:
     lips = _near_mouth(target) if opts.separate_sheets else None
     # the mesh's cached indices: the work costs in proportion to what moved
     local = {"index": mesh.triangle_spheres, "around": mesh.vertex_faces}
-    if lips is not None:
-        verts, pressed = separate_sheets(mesh.vertices, verts, mesh.faces, where=lips, **local)
-    if opts.squeeze_floor:
-        verts, squeezed = guard_compression(
+
+    def squeeze(x: np.ndarray) -> tuple[np.ndarray, int]:
+        return guard_compression(
             mesh.vertices,
-            verts,
+            x,
             mesh.faces,
             opts.squeeze_floor,
             frames=mesh.squeeze_frames,
             around=mesh.vertex_faces,
         )
+
+    if lips is not None:
+        verts, pressed = separate_sheets(mesh.vertices, verts, mesh.faces, where=lips, **local)
+    if opts.squeeze_floor:
+        verts, squeezed = squeeze(verts)
         if lips is not None and squeezed:
             verts, _ = separate_sheets(mesh.vertices, verts, mesh.faces, where=lips, **local)
     drawn = 0
@@ -312,14 +316,7 @@ def guard_squeeze(result: CloneResult, target: Character) -> CloneResult:
     if damage is not None:
         verts, drawn, _ = untangle(mesh.vertices, verts, mesh.faces, damage)
         if drawn and opts.squeeze_floor:  # the draw-back's ramp kept mixable, then clean
-            verts, more = guard_compression(
-                mesh.vertices,
-                verts,
-                mesh.faces,
-                opts.squeeze_floor,
-                frames=mesh.squeeze_frames,
-                around=mesh.vertex_faces,
-            )
+            verts, more = squeeze(verts)
             if more:
                 squeezed += more
                 verts, _, _ = untangle(mesh.vertices, verts, mesh.faces, damage)
