@@ -81,12 +81,13 @@ def make_character(cache: Path = CACHE, levels: int = 3) -> tuple[Path, Path]:
     return ply, obj
 
 
-def checkout(rev: str) -> Path:
-    """The tree of ``rev`` (app, main.py, resources) in the cache, extracted once."""
+def checkout(rev: str, cache: Path = CACHE) -> Path:
+    """The tree of ``rev`` (app, main.py, resources) in ``cache``, extracted once (also the
+    start-up benchmark's)."""
     sha = subprocess.run(
         ["git", "rev-parse", "--short", rev], cwd=ROOT, check=True, capture_output=True, text=True
     ).stdout.strip()
-    dest = CACHE / f"tree-{sha}"
+    dest = cache / f"tree-{sha}"
     if not (dest / "main.py").exists():
         dest.mkdir(parents=True, exist_ok=True)
         archive = subprocess.run(

@@ -28,6 +28,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 CACHE = ROOT / "benchmarks" / ".cache" / "startup"
+sys.path.insert(0, str(ROOT))
+from benchmarks.bench_big import checkout  # noqa: E402
 
 PROBE = r"""
 import os, sys, time
@@ -65,23 +67,6 @@ else:
 """
 
 
-def checkout(rev: str) -> Path:
-    sha = subprocess.run(
-        ["git", "rev-parse", "--short", rev], cwd=ROOT, check=True, capture_output=True, text=True
-    ).stdout.strip()
-    dest = CACHE / f"tree-{sha}"
-    if not (dest / "main.py").exists():
-        dest.mkdir(parents=True, exist_ok=True)
-        archive = subprocess.run(
-            ["git", "archive", sha, "app", "main.py", "resources"],
-            cwd=ROOT,
-            check=True,
-            capture_output=True,
-        ).stdout
-        subprocess.run(["tar", "-x", "-C", str(dest)], input=archive, check=True)
-    return dest
-
-
 def one_start(tree: Path, args: list[str], bare: bool, settings: Path) -> float:
     env = dict(os.environ, XDG_CONFIG_HOME=str(settings), PYTHONDONTWRITEBYTECODE="1")
     env.pop("PROBE_BARE", None)
@@ -115,7 +100,7 @@ def main(argv=None) -> int:
         return importtime(app_args, settings)
     runs: list[tuple[str, Path, bool]] = [("bare PySide6 window", ROOT, True)]
     if args.before:
-        runs.append((f"before ({args.before})", checkout(args.before), False))
+        runs.append((f"before ({args.before})", checkout(args.before, CACHE), False))
     runs.append(("after (this tree)", ROOT, False))
     times: dict[str, list[float]] = {label: [] for label, _, _ in runs}
     for _label, tree, bare in runs:  # warm-up: disk cache, numba's on-disk kernels
